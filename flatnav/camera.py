@@ -100,3 +100,13 @@ def ground_point(cfg: CameraConfig, u: float, v: float, position_w, roll: float,
         return None
     s = (ground_z - position_w[2]) / ray_w[2]
     return position_w + s * ray_w
+
+
+def project_nadir(cfg: CameraConfig, point_xy, x, y, z, yaw):
+    """Vectorized eq. 5 for a level camera (planning hypothesis of section 3.1):
+    pixel (u, v) of the ground point ``point_xy`` from positions (x, y, z) and yaw."""
+    dx, dy = point_xy[0] - np.asarray(x, float), point_xy[1] - np.asarray(y, float)
+    c, s = np.cos(yaw), np.sin(yaw)
+    x_m = (dx * c + dy * s) / z          # X_c / Z_c, x_c = (cos psi, sin psi, 0)
+    y_m = (dx * s - dy * c) / z          # Y_c / Z_c, y_c = (sin psi, -cos psi, 0)
+    return normalized_to_pixel(cfg, x_m, y_m)

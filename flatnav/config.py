@@ -79,8 +79,9 @@ class PlannerConfig:
     k1: float = _f(10.0, "1/s", 0.0, doc="eq. 14 gain on x_m", strict_lo=True)
     k2: float = _f(10.0, "1/s", 0.0, doc="eq. 14 gain on y_m", strict_lo=True)
     yaw_mode: str = _f("hold", choices=("hold", "path"),
-                       doc="holonomic robot only: hold the yaw, or turn with the image path's "
-                           "tangent (eq. 4 applied to the path direction)")
+                       doc="holonomic robot only: hold the yaw, or turn it with the image "
+                           "path's tangent (eq. 4 applied to the path; it swings far image "
+                           "points, so it is not the default)")
     rate_hz: float = _f(200.0, "Hz", 1.0, doc="sample rate of the published plan")
 
 
@@ -131,6 +132,15 @@ class ControlConfig:
     u1_max: float = _f(15.0, "m/s^2", 0.0, doc="|u1| < 15 (section 4.2)", strict_lo=True)
     state_timeout_s: float = _f(0.1, "s", 0.0, doc="state older than this: failsafe", strict_lo=True)
     failsafe_descent_mps: float = _f(0.5, "m/s", 0.0, doc="descent rate in failsafe")
+    failsafe_k: tuple[float, float] = _f((8.0, 16.0), "1/s^n", 0.0,
+                                         doc="failsafe levelling PD (rate, angle): (s+4)^2")
+    lead_s: float = _f(0.005, "s", 0.0, doc="sample the reference this far after the state "
+                                            "(half the command hold); the controller predicts "
+                                            "the state to the reference time")
+    tilt_cos_min: float = _f(0.2, "-", 0.0, 1.0, strict_lo=True,
+                             doc="cos(theta) cos(phi) below this: eq. 15 is singular, invalid")
+    thrust_accel_min: float = _f(1.0, "m/s^2", 0.0, strict_lo=True,
+                                 doc="nu_z + g below this: the map of eq. 27 cannot be inverted")
 
 
 @dataclass(frozen=True)
@@ -159,21 +169,45 @@ class SimConfig:
     drop_burst_frames: int = _f(0, "frames", 0, doc="length of forced runs of lost frames (0: none)")
     drop_burst_every_s: float = _f(4.0, "s", 0.0, doc="period of the forced loss runs", strict_lo=True)
     shadow: bool = _f(True, doc="draw the quadrotor's own shadow")
+    sun_elevation_deg: float = _f(65.0, "deg", 0.0, 90.0, strict_lo=True,
+                                  doc="sun elevation; the nadir shadow sits focal/tan(elev) px "
+                                      "from the principal point (93 px: in view at any yaw)")
+    sun_azimuth_deg: float = _f(20.0, "deg", doc="direction towards the sun, from world x "
+                                                 "towards world y")
     gust: GustConfig = field(default_factory=GustConfig)
 
 
 @dataclass(frozen=True)
 class VisionConfig:
-    """Section 5: binarization, opening, size criterion, Kalman filter."""
+    """Section 5: binarization, opening, size criterion, Kalman filter (flatnav/vision.py,
+    flatnav/tracker.py)."""
     threshold: int = _f(60, "grey level", 0, 255, doc="pixels darker than this are target")
-    opening_px: int = _f(3, "px", 1, doc="side of the square opening kernel")
+    opening_px: int = _f(3, "px", 1, doc="smallest side of the square opening kernel")
+    opening_m: float = _f(0.06, "m", 0.0,
+                          doc="ground width the opening removes (shadow arms); the kernel side "
+                              "is max(opening_px, opening_m * focal / altitude), made odd")
     area_tolerance: float = _f(0.5, "-", 0.0, 1.0,
                                doc="accept blobs whose area is within this fraction of the "
                                    "expected area at the current altitude")
-    roi_half_px: int = _f(40, "px", 4, doc="half-size of the zone of interest around the prediction")
+    max_elongation: float = _f(2.0, "-", 1.0,
+                               doc="reject blobs whose principal-axes ratio exceeds this "
+                                   "(the robot is 4:3)")
+    max_dark_fraction: float = _f(0.5, "-", 0.0, 1.0,
+                                  doc="a frame with more dark pixels than this is corrupted: "
+                                      "no detection")
+    roi_half_px: int = _f(40, "px", 4, doc="smallest half-size of the zone of interest around "
+                                           "the prediction (it grows with the target's size "
+                                           "and the prediction's uncertainty)")
     process_noise: float = _f(50.0, "px^2/s^3", 0.0, doc="Kalman white-acceleration intensity")
+    area_process_noise: float = _f(0.1, "1/s^3", 0.0,
+                                   doc="white-acceleration intensity of the area, relative "
+                                       "(times area^2)")
     measurement_noise_px: float = _f(1.0, "px", 0.0, doc="std of a centroid measurement",
                                      strict_lo=True)
+    area_noise_frac: float = _f(0.1, "-", 0.0, doc="std of an area measurement, fraction of "
+                                                   "the area", strict_lo=True)
+    init_speed_px_s: float = _f(30.0, "px/s", 0.0,
+                                doc="std of the image velocity when a track starts")
     gate_sigma: float = _f(5.0, "sigma", 0.0, doc="reject measurements beyond this distance",
                            strict_lo=True)
     lost_after_frames: int = _f(45, "frames", 1, doc="drop the track after this many misses")

@@ -1,0 +1,64 @@
+"""``flatnav bench``: the benchmark suite (entry-point layer: it reads the clock).
+
+Figures go to a JSON file and a Markdown table beside it (docs/benchmarks.md).
+Targets are reported, not asserted: a busy machine must not fail a test.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from flatnav.config import Config
+
+
+def _median_ms(fn, repeat: int) -> float:
+    fn()  # warm-up
+    samples = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        samples.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(samples)
+
+
+def bench_planner(repeat: int) -> dict:
+    from flatnav.planner import PlanRequest, plan
+
+    base = Config()
+    cfg = replace(base, planner=replace(base.planner, rate_hz=1000.0))
+    req = PlanRequest(0.0, cfg.path.start_px, 0.0, 0.0, cfg.mission.altitude_m, 0.0)
+    ms = _median_ms(lambda: plan(cfg, req), repeat)
+    return {"name": "plan_15s_at_1kHz", "value": round(ms, 2), "unit": "ms", "target": "<= 50",
+            "ok": ms <= 50.0, "detail": "paper path, unicycle robot, 15001 samples, checks included"}
+
+
+BENCHMARKS = (bench_planner,)
+
+
+def run_benchmarks(out: Path, quick: bool = False) -> int:
+    repeat = 3 if quick else 15
+    results = []
+    for bench in BENCHMARKS:
+        r = bench(repeat)
+        results.append(r)
+        print(f"{r['name']:<28} {r['value']:>10} {r['unit']:<4} target {r['target']:<8} "
+              f"{'ok' if r['ok'] else 'MISSED'}  {r['detail']}")
+    report = {"machine": f"{platform.machine()}, {platform.python_implementation()} "
+                         f"{platform.python_version()}", "date": time.strftime("%Y-%m-%d"),
+              "results": results}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    md = out.with_suffix(".md")
+    lines = ["# Benchmarks", "", f"Measured by `flatnav bench` on {report['machine']}, "
+             f"{report['date']} (median of {repeat} runs).", "",
+             "| benchmark | value | target | met | what |", "|---|---|---|---|---|"]
+    lines += [f"| {r['name']} | {r['value']} {r['unit']} | {r['target']} {r['unit']} | "
+              f"{'yes' if r['ok'] else 'no'} | {r['detail']} |" for r in results]
+    md.write_text("\n".join(lines) + "\n")
+    print(f"wrote {out} and {md}")
+    return 0

@@ -1,0 +1,102 @@
+"""The ``flatnav`` command (SPEC section 5).
+
+Exit codes: 0 success, 1 mismatch (replay), 2 bad usage or config,
+3 infeasible plan. Errors are one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from flatnav.config import Config, ConfigError
+
+EXIT_OK, EXIT_MISMATCH, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
+
+
+def _fail(message: str, code: int = EXIT_USAGE) -> int:
+    print(f"flatnav: error: {message}", file=sys.stderr)
+    return code
+
+
+def _checks_table(checks: list[dict]) -> str:
+    rows = [("check", "result", "worst t [s]", "value", "limit", "detail")]
+    for c in checks:
+        result = "ok" if c["ok"] else ("WARN" if c.get("level") == "warning" else "FAIL")
+        t = "" if c.get("t") is None else f"{c['t']:.2f}"
+        unit = c.get("unit", "")
+        value = "" if c.get("value") is None else f"{c['value']:.4g} {unit}".strip()
+        limit = "" if c.get("limit") is None else f"{c['limit']:g} {unit}".strip()
+        rows.append((c["name"], result, t, value, limit, c["detail"]))
+    widths = [max(len(r[i]) for r in rows) for i in range(5)]
+    return "\n".join("  ".join(r[i].ljust(widths[i]) for i in range(5)) + "  " + r[5] for r in rows)
+
+
+def plan_from_scenario(cfg: Config):
+    """Step 1 offline, from the scenario's expected first detection at the search altitude."""
+    from flatnav.planner import PlanRequest, plan
+
+    m = cfg.mission
+    req = PlanRequest(0.0, cfg.path.start_px, m.start_xy[0], m.start_xy[1], m.altitude_m, m.start_yaw)
+    return plan(cfg, req)
+
+
+def cmd_plan(args) -> int:
+    from flatnav.planner import plan_message
+    from flatnav.plots import plot_plan
+    from flatnav.scenarios import load_scenario
+
+    name, cfg = load_scenario(args.scenario)
+    result = plan_from_scenario(cfg)
+    msg = plan_message(result)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "plan.json").write_text(json.dumps(msg, separators=(",", ":"), allow_nan=False))
+    plot_plan(msg, out / "plan.png", cfg.camera.width, cfg.camera.height)
+    print(f"scenario {name}: {cfg.planner.robot} virtual robot, path {cfg.path.shape} "
+          f"{tuple(cfg.path.start_px)} -> {tuple(cfg.path.end_px)} px over "
+          f"[{cfg.path.t_i:g}, {cfg.path.t_f:g}] s at {cfg.mission.altitude_m:g} m")
+    print(_checks_table(msg["checks"]))
+    print(f"wrote {out / 'plan.json'} and {out / 'plan.png'}")
+    if not result.feasible:
+        reasons = "; ".join(f"{c.name} at t = {c.t:.2f} s: {c.detail}" for c in result.failed())
+        return _fail(f"plan infeasible: {reasons}", EXIT_INFEASIBLE)
+    return EXIT_OK
+
+
+def cmd_bench(args) -> int:
+    from flatnav.bench import run_benchmarks
+
+    return run_benchmarks(Path(args.out), args.quick)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="flatnav", description="IBVS-flatness quadrotor navigation")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("plan", help="step 1 offline: plan and check a path")
+    p.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
+    p.add_argument("--out", default="out", help="output folder (default: out)")
+    p.set_defaults(func=cmd_plan)
+    b = sub.add_parser("bench", help="benchmark suite")
+    b.add_argument("--out", default="docs/benchmarks.json", help="JSON file for the figures")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions")
+    b.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        return _fail(str(exc))
+    except (ValueError, OSError) as exc:
+        return _fail(str(exc))
+    except KeyboardInterrupt:
+        return _fail("interrupted", 130)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

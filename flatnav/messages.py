@@ -1,0 +1,182 @@
+"""Every message type, its JSON Schema and its topic key (SPEC section 4).
+
+This module is the one place that spells a key: services and tools use the
+``Topic`` objects below. Payloads are compact JSON (MCAP ``message_encoding:
+json``, schema encoding ``jsonschema``); camera frames use ``foxglove.RawImage``.
+:func:`decode` validates a payload against its schema (the subset of JSON
+Schema used here) and rejects non-finite numbers, so a node never sees NaN.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+DEFAULT_PREFIX = "flatnav"
+MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
+
+
+class DecodeError(ValueError):
+    """A payload that is not a valid message of its topic."""
+
+
+@dataclass(frozen=True)
+class Topic:
+    key: str            # after the prefix, e.g. "sim/state"
+    schema_name: str
+    schema: dict
+
+    def full_key(self, prefix: str = DEFAULT_PREFIX) -> str:
+        return f"{prefix}/{self.key}"
+
+
+NUM = {"type": "number"}
+NUM_OR_NULL = {"type": ["number", "null"]}
+BOOL = {"type": "boolean"}
+STR = {"type": "string"}
+NUM_ARRAY = {"type": "array", "items": NUM}
+NUM_ARRAY_NULLS = {"type": "array", "items": NUM_OR_NULL}
+
+
+def _obj(props: dict, required: list[str] | None = None, title: str | None = None) -> dict:
+    schema = {"type": "object", "properties": props,
+              "required": list(props) if required is None else required}
+    if title:
+        schema = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, **schema}
+    return schema
+
+
+_STATE_FIELDS = ["x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw",
+                 "roll_rate", "pitch_rate", "yaw_rate"]
+_SERIES = _obj({"t": NUM_ARRAY_NULLS, "u": NUM_ARRAY_NULLS, "v": NUM_ARRAY_NULLS})
+_CHECK = _obj({"name": STR, "ok": BOOL, "detail": STR, "t": NUM_OR_NULL, "value": NUM_OR_NULL,
+               "limit": NUM_OR_NULL, "unit": STR, "level": STR}, ["name", "ok", "detail"])
+_DERIVS = {"type": "array", "items": NUM_ARRAY_NULLS}
+
+SIM_STATE = Topic("sim/state", "flatnav.SimState", _obj(
+    {"t": NUM, **{k: NUM for k in _STATE_FIELDS}}, title="flatnav.SimState"))
+
+SIM_CAMERA = Topic("sim/camera", "foxglove.RawImage", _obj({
+    "timestamp": _obj({"sec": {"type": "integer"}, "nsec": {"type": "integer"}}),
+    "frame_id": STR,
+    "width": {"type": "integer"}, "height": {"type": "integer"},
+    "encoding": STR, "step": {"type": "integer"},
+    "data": {"type": "string", "contentEncoding": "base64"},
+}, title="foxglove.RawImage"))
+
+SIM_TARGET_TRUTH = Topic("sim/target_truth", "flatnav.TargetTruth", _obj(
+    {"t": NUM, "u": NUM_OR_NULL, "v": NUM_OR_NULL, "visible": BOOL}, title="flatnav.TargetTruth"))
+
+VISION_TARGET = Topic("vision/target", "flatnav.VisionTarget", _obj({
+    "t": NUM, "detected": BOOL, "u": NUM_OR_NULL, "v": NUM_OR_NULL, "area": NUM_OR_NULL,
+    "est_u": NUM_OR_NULL, "est_v": NUM_OR_NULL, "est_area": NUM_OR_NULL,
+}, title="flatnav.VisionTarget"))
+
+PLANNER_PLAN = Topic("planner/plan", "flatnav.Plan", _obj({
+    "t": NUM, "feasible": BOOL,
+    "checks": {"type": "array", "items": _CHECK},
+    "virtual_robot": {"type": "object"},
+    "image_path": _SERIES,
+    "robot_image_path": _SERIES,
+    "reference": _obj({"t": NUM_ARRAY_NULLS, "x": NUM_ARRAY_NULLS, "y": NUM_ARRAY_NULLS,
+                       "z": NUM_ARRAY_NULLS, "yaw": NUM_ARRAY_NULLS,
+                       "derivatives": _obj({"x": _DERIVS, "y": _DERIVS, "z": _DERIVS,
+                                            "yaw": _DERIVS})},
+                      ["t", "x", "y", "z", "yaw"]),
+}, title="flatnav.Plan"))
+
+_REF = _obj({"x": NUM, "y": NUM, "z": NUM, "yaw": NUM})
+CONTROL_COMMAND = Topic("control/command", "flatnav.ControlCommand", _obj({
+    "t": NUM, "u": {"type": "array", "items": NUM}, "thrust": {"type": "array", "items": NUM},
+    "ref": _REF, "mode": {"type": "string", "enum": ["hover", "track", "failsafe"]},
+    "saturated": BOOL,
+}, title="flatnav.ControlCommand"))
+
+RADIO_STATUS = Topic("radio/status", "flatnav.RadioStatus", _obj({
+    "t": NUM, "connected": BOOL, "frames_sent": {"type": "integer"},
+    "errors": {"type": "integer"}, "failsafe": BOOL}, title="flatnav.RadioStatus"))
+
+MISSION_PHASES = ("climb", "search", "plan", "track", "descend", "done", "abort")
+MISSION_STATUS = Topic("mission/status", "flatnav.MissionStatus", _obj({
+    "t": NUM, "phase": {"type": "string", "enum": list(MISSION_PHASES)}, "detail": STR,
+}, title="flatnav.MissionStatus"))
+
+TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TARGET,
+                             PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS)
+BY_KEY = {t.key: t for t in TOPICS}
+
+
+def topic_for_key(full_key: str, prefix: str = DEFAULT_PREFIX) -> Topic | None:
+    if not full_key.startswith(prefix + "/"):
+        return None
+    return BY_KEY.get(full_key[len(prefix) + 1:])
+
+
+# --------------------------------------------------------------------------------------
+
+def finite_or_none(values) -> list:
+    """A list for JSON: non-finite numbers become null (strict JSON has no NaN)."""
+    return [float(v) if math.isfinite(v) else None for v in (float(x) for x in values)]
+
+
+def encode(topic: Topic, msg: dict) -> bytes:
+    """Compact JSON; NaN or infinity is a programming error here, not a payload."""
+    return json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+
+
+_JSON_TYPES = {"number": (int, float), "integer": (int,), "string": (str,), "boolean": (bool,),
+               "object": (dict,), "array": (list,), "null": (type(None),)}
+
+
+def _type_ok(value, name: str) -> bool:
+    if isinstance(value, bool) and name in ("number", "integer"):
+        return False
+    if isinstance(value, float) and not math.isfinite(value):  # e.g. 1e400 parses as inf
+        return False
+    return isinstance(value, _JSON_TYPES[name])
+
+
+def _validate(value, schema: dict, where: str) -> None:
+    types = schema.get("type")
+    if types is not None:
+        names = types if isinstance(types, list) else [types]
+        if not any(_type_ok(value, n) for n in names):
+            raise DecodeError(f"{where}: expected {'/'.join(names)}, got {type(value).__name__}")
+    if "enum" in schema and value not in schema["enum"]:
+        raise DecodeError(f"{where}: {value!r} not in {schema['enum']}")
+    if isinstance(value, dict):
+        for key in schema.get("required", ()):
+            if key not in value:
+                raise DecodeError(f"{where}: missing field {key!r}")
+        for key, sub in schema.get("properties", {}).items():
+            if key in value:
+                _validate(value[key], sub, f"{where}.{key}")
+    elif isinstance(value, list) and "items" in schema:
+        items = schema["items"]
+        if items in (NUM, NUM_OR_NULL):  # fast path for the long arrays of a plan
+            allowed = (int, float) if items is NUM else (int, float, type(None))
+            if not all(isinstance(v, allowed) and not isinstance(v, bool)
+                       and (not isinstance(v, float) or math.isfinite(v)) for v in value):
+                raise DecodeError(f"{where}: expected an array of finite numbers")
+        else:
+            for i, v in enumerate(value):
+                _validate(v, items, f"{where}[{i}]")
+
+
+def _reject_constant(token: str):
+    raise DecodeError(f"non-finite number {token} in payload")
+
+
+def decode(topic: Topic, payload: bytes | str) -> dict:
+    """Parse and validate a payload of ``topic``; DecodeError on anything wrong."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise DecodeError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    try:
+        msg = json.loads(payload, parse_constant=_reject_constant)
+    except (ValueError, UnicodeDecodeError) as exc:
+        if isinstance(exc, DecodeError):
+            raise
+        raise DecodeError(f"malformed JSON: {exc}") from None
+    _validate(msg, topic.schema, topic.key)
+    return msg

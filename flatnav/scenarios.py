@@ -1,0 +1,66 @@
+"""Named scenarios: ``scenarios/<name>.toml`` or a path to a TOML file.
+
+A scenario is a TOML document whose tables override the defaults of
+:mod:`flatnav.config`. A top-level ``base = "name"`` starts from another
+scenario. This module reads files (it is called once, at the entry point).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from flatnav.config import Config, ConfigError, config_from_dict
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+DEFAULT_SCENARIO = "paper"
+
+
+def available() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _resolve(spec: str) -> Path:
+    p = Path(spec)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"scenario file {spec} does not exist")
+        return p
+    named = SCENARIO_DIR / f"{spec}.toml"
+    if not named.is_file():
+        raise ConfigError(f"unknown scenario {spec!r} (available: {', '.join(available())})")
+    return named
+
+
+def _read(path: Path, seen: tuple[Path, ...]) -> dict:
+    if path.resolve() in seen:
+        raise ConfigError(f"{path}: 'base' chain loops back on itself")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: malformed TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read: {exc}") from None
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: base: expected a scenario name")
+    return _merge(_read(_resolve(base), seen + (path.resolve(),)), data)
+
+
+def load_scenario(spec: str | None = None) -> tuple[str, Config]:
+    """(name, config) of a scenario name or TOML path; ConfigError on any problem."""
+    path = _resolve(spec or DEFAULT_SCENARIO)
+    data = _read(path, ())
+    try:
+        return path.stem, config_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path.name}: {exc}") from None

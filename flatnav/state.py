@@ -1,0 +1,64 @@
+"""Vehicle state and reference sample shared by the simulator, the controller and the planner.
+
+Angles and rates are those of eq. 1: ``roll`` = phi, ``pitch`` = theta,
+``yaw`` = psi (ZYX Euler, world z up) and their time derivatives (the model of
+eq. 1 drives the Euler angles' second derivatives directly).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import astuple, dataclass, fields
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    t: float
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+    roll: float
+    pitch: float
+    yaw: float
+    roll_rate: float
+    pitch_rate: float
+    yaw_rate: float
+
+    def is_finite(self) -> bool:
+        return all(math.isfinite(v) for v in astuple(self))
+
+    def vector(self) -> np.ndarray:
+        """[x, y, z, vx, vy, vz, roll, pitch, yaw, roll_rate, pitch_rate, yaw_rate]."""
+        return np.array(astuple(self)[1:], float)
+
+    @classmethod
+    def from_vector(cls, t: float, s) -> "VehicleState":
+        return cls(float(t), *(float(v) for v in s))
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """Flat outputs of eq. 27 and their derivatives at one instant.
+
+    ``x[k]``, ``y[k]``, ``z[k]`` are the k-th time derivatives (k = 0..4: eq. 30 needs
+    x_d^(4)); ``yaw[k]`` for k = 0..2 (eq. 34, third line).
+    """
+    t: float
+    x: tuple[float, float, float, float, float]
+    y: tuple[float, float, float, float, float]
+    z: tuple[float, float, float, float, float]
+    yaw: tuple[float, float, float]
+
+    @classmethod
+    def hover(cls, t: float, x: float, y: float, z: float, yaw: float) -> "ReferenceSample":
+        return cls(t, (x, 0.0, 0.0, 0.0, 0.0), (y, 0.0, 0.0, 0.0, 0.0),
+                   (z, 0.0, 0.0, 0.0, 0.0), (yaw, 0.0, 0.0))
