@@ -60,6 +60,21 @@ class VirtualRobotResult:
     target_xy: tuple[float, float]
 
 
+def interaction_matrix(x_m, y_m, z_d):
+    """Eq. 9: (x_m', y_m') = L (v_r, omega_r)."""
+    return np.array([[-1.0 / z_d, y_m], [0.0, -x_m]])
+
+
+def unicycle_law(x_m, y_m, z_d, theta_x, theta_y):
+    """Eqs. 11/13: (v_r, omega_r) from the auxiliary inputs (eq. 12); x_m must not be 0."""
+    return -z_d * theta_x - z_d * y_m * theta_y / x_m, -theta_y / x_m
+
+
+def auxiliary_inputs(star, dstar, m, k):
+    """Eq. 14: vartheta = d(star)/dt + k (star - m), for one coordinate."""
+    return dstar + k * (star - m)
+
+
 def _image_point(path: ImagePath, start: RobotStart, k1: float, k2: float, t: np.ndarray):
     """m(t) = m*(t) - e0 exp(-k (t - t_i)) with derivatives up to ORDER + 1."""
     xs, ys = path.jets(t, ORDER + 1)
@@ -111,8 +126,9 @@ def plan_virtual_robot(robot: str, yaw_mode: str, k1: float, k2: float, z_d: flo
     yaw_rate = yaw.derivative(1)
     if robot == "unicycle":
         # eq. 11 (and eq. 13 with the eq. 14 inputs, which equal m' on this trajectory)
-        inputs = {"v_r": -z_d * (m_x.derivative(1) + m_y.value * m_y.derivative(1) / m_x.value),
-                  "omega_r": -m_y.derivative(1) / m_x.value}
+        # on this trajectory the eq. 14 inputs equal m' (eq. 12)
+        v_r, omega_r = unicycle_law(m_x.value, m_y.value, z_d, m_x.derivative(1), m_y.derivative(1))
+        inputs = {"v_r": v_r, "omega_r": omega_r}
     else:
         vx_w, vy_w = x_d.derivative(1), y_d.derivative(1)
         cy, sy = np.cos(yaw.value), np.sin(yaw.value)
