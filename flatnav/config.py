@@ -106,6 +106,9 @@ class MissionConfig:
     climb_s: float = _f(4.2, "s", 0.0, doc="duration of the climb reference (quintic)", strict_lo=True)
     search_after_s: float = _f(5.0, "s", 0.0, doc="start looking for the target at this time")
     detect_frames: int = _f(5, "frames", 1, doc="consecutive detections before planning")
+    plan_latency_s: float = _f(0.5, "s", 0.0,
+                               doc="the plan starts this long after its detection frame, so it "
+                                   "reaches the controller before it starts on any transport")
     hold_s: float = _f(3.0, "s", 0.0, doc="hold the plan's end this long before 'done'")
     descent_to_m: float | None = _f(None, "m", 0.0, doc="final altitude; none: no descent",
                                     strict_lo=True)
@@ -134,9 +137,10 @@ class ControlConfig:
     failsafe_descent_mps: float = _f(0.5, "m/s", 0.0, doc="descent rate in failsafe")
     failsafe_k: tuple[float, float] = _f((8.0, 16.0), "1/s^n", 0.0,
                                          doc="failsafe levelling PD (rate, angle): (s+4)^2")
-    lead_s: float = _f(0.005, "s", 0.0, doc="sample the reference this far after the state "
-                                            "(half the command hold); the controller predicts "
-                                            "the state to the reference time")
+    lead_s: float | None = _f(None, "s", 0.0,
+                              doc="sample the reference this long after the state; the "
+                                  "controller predicts the state to the reference time. "
+                                  "None: half the zero-order hold, 0.5 / rate_hz")
     tilt_cos_min: float = _f(0.2, "-", 0.0, 1.0, strict_lo=True,
                              doc="cos(theta) cos(phi) below this: eq. 15 is singular, invalid")
     thrust_accel_min: float = _f(1.0, "m/s^2", 0.0, strict_lo=True,

@@ -115,6 +115,23 @@ def topic_for_key(full_key: str, prefix: str = DEFAULT_PREFIX) -> Topic | None:
 
 # --------------------------------------------------------------------------------------
 
+def message_time(topic: Topic, msg: dict) -> float:
+    """Sim time of a message (RawImage carries it as timestamp sec/nsec)."""
+    if topic is SIM_CAMERA:
+        return stamp_time(msg["timestamp"])
+    return float(msg["t"])
+
+
+def stamp_time(s: dict) -> float:
+    return s["sec"] + s["nsec"] * 1e-9
+
+
+def stamp(t: float) -> dict:
+    """foxglove Time of a sim time."""
+    ns = int(round(t * 1e9))
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
 def finite_or_none(values) -> list:
     """A list for JSON: non-finite numbers become null (strict JSON has no NaN)."""
     return [float(v) if math.isfinite(v) else None for v in (float(x) for x in values)]

@@ -1,0 +1,109 @@
+"""The Bus: one interface, two transports (in-process here, Zenoh in services/zenoh_bus.py).
+
+Nodes publish dicts and receive dicts; the bus encodes and decodes them with
+:mod:`flatnav.messages` exactly as on the wire, so a node cannot tell the
+transports apart. A payload that does not decode is dropped and counted, and
+logged at most once a second per topic; the node never sees it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import defaultdict, deque
+from typing import Callable
+
+from flatnav.messages import DEFAULT_PREFIX, DecodeError, Topic, decode, encode, message_time
+
+log = logging.getLogger("flatnav.bus")
+
+Handler = Callable[[dict], None]
+InvalidHandler = Callable[[str], None]   # called with the reason a payload was dropped
+Tap = Callable[[str, bytes, float], None]   # full key, payload, publish (sim) time
+
+
+class DropCounter:
+    """Counts dropped payloads per topic; logs at most once a second per topic."""
+
+    def __init__(self, name: str, clock=time.monotonic):
+        self.name = name
+        self.counts: dict[str, int] = defaultdict(int)
+        self._last_log: dict[str, float] = {}
+        self._clock = clock
+
+    def drop(self, key: str, reason: str) -> None:
+        self.counts[key] += 1
+        now = self._clock()
+        if now - self._last_log.get(key, -1e9) >= 1.0:
+            self._last_log[key] = now
+            log.warning("%s: dropped a message on %s (%d so far): %s", self.name, key,
+                        self.counts[key], reason)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
+class Bus:
+    """Interface shared by the transports."""
+    prefix: str = DEFAULT_PREFIX
+    drops: DropCounter
+
+    def publish(self, topic: Topic, msg: dict) -> None:
+        raise NotImplementedError
+
+    def subscribe(self, topic: Topic, handler: Handler,
+                  on_invalid: InvalidHandler | None = None) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def _deliver(self, topic: Topic, payload: bytes, handler: Handler,
+                 on_invalid: InvalidHandler | None) -> None:
+        try:
+            msg = decode(topic, payload)
+        except DecodeError as exc:
+            self.drops.drop(topic.key, str(exc))
+            if on_invalid is not None:
+                on_invalid(str(exc))
+            return
+        handler(msg)
+
+
+class InprocBus(Bus):
+    """Deterministic in-process transport: publish queues, :meth:`spin` delivers in order."""
+
+    def __init__(self, prefix: str = DEFAULT_PREFIX):
+        self.prefix = prefix
+        self.drops = DropCounter("inproc")
+        self._subs: dict[str, list[tuple[Topic, Handler, InvalidHandler | None]]] = defaultdict(list)
+        self._queue: deque[tuple[str, bytes]] = deque()
+        self._taps: list[Tap] = []
+
+    def publish(self, topic: Topic, msg: dict) -> None:
+        self.publish_raw(topic.full_key(self.prefix), encode(topic, msg), message_time(topic, msg))
+
+    def publish_raw(self, key: str, payload: bytes, t: float = 0.0) -> None:
+        """Put bytes on the bus as they are (tests inject malformed payloads this way)."""
+        for tap in self._taps:
+            tap(key, payload, t)
+        self._queue.append((key, payload))
+
+    def subscribe(self, topic: Topic, handler: Handler,
+                  on_invalid: InvalidHandler | None = None) -> None:
+        self._subs[topic.full_key(self.prefix)].append((topic, handler, on_invalid))
+
+    def tap(self, tap: Tap) -> None:
+        """Receive every payload published on the bus (the recorder)."""
+        self._taps.append(tap)
+
+    def spin(self, max_messages: int | None = None) -> int:
+        """Deliver queued messages (including ones published meanwhile); returns how many."""
+        n = 0
+        while self._queue and (max_messages is None or n < max_messages):
+            key, payload = self._queue.popleft()
+            for topic, handler, on_invalid in self._subs.get(key, ()):
+                self._deliver(topic, payload, handler, on_invalid)
+            n += 1
+        return n

@@ -1,0 +1,43 @@
+"""vision service: frames in, ``vision/target`` out (paper section 5, flatnav.vision_pipeline)."""
+
+from __future__ import annotations
+
+import base64
+import binascii
+
+import numpy as np
+
+from flatnav.config import Config
+from flatnav.messages import SIM_CAMERA, SIM_STATE, VISION_TARGET, message_time
+from flatnav.vision_pipeline import VisionPipeline
+from services.bus import Bus
+
+
+def frame_from_message(msg: dict) -> np.ndarray:
+    """The mono8 image of a RawImage message; an empty array when it is not one."""
+    try:
+        data = base64.b64decode(msg["data"], validate=True)
+    except (binascii.Error, ValueError):
+        return np.zeros((0, 0), np.uint8)
+    w, h = msg["width"], msg["height"]
+    if msg["encoding"] != "mono8" or w <= 0 or h <= 0 or msg["step"] != w or len(data) != w * h:
+        return np.zeros((0, 0), np.uint8)
+    return np.frombuffer(data, np.uint8).reshape(h, w)
+
+
+class VisionNode:
+    def __init__(self, cfg: Config, bus: Bus):
+        self.cfg, self.bus = cfg, bus
+        self.pipeline = VisionPipeline(cfg.vision, cfg.camera, cfg.target)
+        self.altitude = cfg.mission.altitude_m
+        bus.subscribe(SIM_STATE, self.on_state)
+        bus.subscribe(SIM_CAMERA, self.on_camera)
+
+    def on_state(self, msg: dict) -> None:
+        self.altitude = msg["z"]
+
+    def on_camera(self, msg: dict) -> None:
+        out = self.pipeline.process(frame_from_message(msg), message_time(SIM_CAMERA, msg),
+                                    self.altitude)
+        if out is not None:
+            self.bus.publish(VISION_TARGET, out)
