@@ -66,6 +66,50 @@ def cmd_plan(args) -> int:
     return EXIT_OK
 
 
+SUMMARY_KEYS = (("rms_xy_m", "m", "horizontal tracking error, RMS"),
+                ("max_xy_m", "m", "horizontal tracking error, max"),
+                ("rms_image_px", "px", "image-plane error (Kalman vs desired), RMS"),
+                ("altitude_settle_s", "s", "climb within 0.1 m of the search altitude"),
+                ("max_abs_u1", "m/s^2", "largest |u1|"),
+                ("max_tilt_deg", "deg", "largest tilt"),
+                ("vision_rms_px", "px", "Kalman estimate vs true projection, RMS"),
+                ("detection_rate_in_view", "", "frames detected while in view"),
+                ("frames", "", "camera frames delivered"),
+                ("sim_s", "s", "simulated time"),
+                ("wall_s", "s", "wall time"),
+                ("realtime_factor", "x", "faster than real time"))
+
+
+def _summary(name: str, metrics: dict) -> str:
+    lines = [f"scenario {name}: mission {metrics['phase']} ({metrics['phase_detail']})"]
+    for key, unit, what in SUMMARY_KEYS:
+        v = metrics.get(key)
+        text = "n/a" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
+        lines.append(f"  {key:<24} {text:>12} {unit:<6} {what}")
+    return "\n".join(lines)
+
+
+def cmd_run(args) -> int:
+    from flatnav.scenarios import load_scenario
+
+    name, cfg = load_scenario(args.scenario)
+    if args.endpoint != "sim":
+        return _fail(f"--endpoint {args.endpoint} is not available yet: only 'sim'")
+    if not args.inproc:
+        return _fail("the Zenoh multi-process launcher is not available yet: use --inproc")
+    if args.realtime:
+        return _fail("--realtime needs the Zenoh launcher, not available yet: run lockstep")
+    from services.inproc import run_inproc
+
+    out = Path(args.out)
+    print(f"scenario {name}: flying in one process on the in-process bus, lockstep", file=sys.stderr)
+    metrics = run_inproc(cfg, out, progress=not args.quiet)
+    print(_summary(name, metrics))
+    print(f"wrote {out / 'flight.mcap'} and {out / 'metrics.json'}")
+    return EXIT_OK if metrics["phase"] == "done" else _fail(
+        f"mission ended in phase {metrics['phase']}: {metrics['phase_detail']}", EXIT_INFEASIBLE)
+
+
 def cmd_bench(args) -> int:
     from flatnav.bench import run_benchmarks
 
@@ -79,6 +123,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
     p.add_argument("--out", default="out", help="output folder (default: out)")
     p.set_defaults(func=cmd_plan)
+    r = sub.add_parser("run", help="fly the whole mission")
+    r.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
+    r.add_argument("--out", default="out", help="output folder (default: out)")
+    r.add_argument("--inproc", action="store_true", help="all nodes in one process, in-process bus")
+    r.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
+    r.add_argument("--endpoint", choices=("sim", "radio", "hil"), default="sim",
+                   help="where the thrust commands go (default: sim)")
+    r.add_argument("--quiet", action="store_true", help="no progress lines")
+    r.set_defaults(func=cmd_run)
     b = sub.add_parser("bench", help="benchmark suite")
     b.add_argument("--out", default="docs/benchmarks.json", help="JSON file for the figures")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")

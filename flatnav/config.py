@@ -187,9 +187,10 @@ class VisionConfig:
     flatnav/tracker.py)."""
     threshold: int = _f(60, "grey level", 0, 255, doc="pixels darker than this are target")
     opening_px: int = _f(3, "px", 1, doc="smallest side of the square opening kernel")
-    opening_m: float = _f(0.06, "m", 0.0,
-                          doc="ground width the opening removes (shadow arms); the kernel side "
-                              "is max(opening_px, opening_m * focal / altitude), made odd")
+    opening_m: float = _f(0.15, "m", 0.0,
+                          doc="ground size the opening removes (the shadow's 0.16 m body, its "
+                              "arms and motors; the robot is 0.45 m wide); the kernel side is "
+                              "max(opening_px, opening_m * focal / altitude), made odd")
     area_tolerance: float = _f(0.5, "-", 0.0, 1.0,
                                doc="accept blobs whose area is within this fraction of the "
                                    "expected area at the current altitude")

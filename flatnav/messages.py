@@ -167,8 +167,14 @@ def _validate(value, schema: dict, where: str) -> None:
             if key not in value:
                 raise DecodeError(f"{where}: missing field {key!r}")
         for key, sub in schema.get("properties", {}).items():
-            if key in value:
-                _validate(value[key], sub, f"{where}.{key}")
+            if key not in value:
+                continue
+            v = value[key]
+            if sub is NUM:  # fast path: most fields are plain numbers
+                if type(v) is int or (type(v) is float and math.isfinite(v)):
+                    continue
+                raise DecodeError(f"{where}.{key}: expected a finite number, got {v!r}")
+            _validate(v, sub, f"{where}.{key}")
     elif isinstance(value, list) and "items" in schema:
         items = schema["items"]
         if items in (NUM, NUM_OR_NULL):  # fast path for the long arrays of a plan

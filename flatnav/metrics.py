@@ -118,6 +118,8 @@ def compute_metrics(cfg: Config, msgs: dict[str, list[dict]], wall_s: float) -> 
     flags = [not detected_at.get(m["t"], False) for m in truth if first is not None
              and m["t"] >= first and m["visible"]]
     out["max_missed_run_frames"] = _longest_run(flags)
+    out["out_of_view_frames_after_plan"] = sum(1 for m in truth if m["t"] >= track_start
+                                               and not m["visible"])
 
     if states:
         s = states[-1]

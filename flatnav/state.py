@@ -8,7 +8,7 @@ eq. 1 drives the Euler angles' second derivatives directly).
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, dataclass, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -29,12 +29,17 @@ class VehicleState:
     pitch_rate: float
     yaw_rate: float
 
+    def values(self) -> tuple[float, ...]:
+        """(x, y, z, vx, vy, vz, roll, pitch, yaw, roll_rate, pitch_rate, yaw_rate)."""
+        return (self.x, self.y, self.z, self.vx, self.vy, self.vz, self.roll, self.pitch,
+                self.yaw, self.roll_rate, self.pitch_rate, self.yaw_rate)
+
     def is_finite(self) -> bool:
-        return all(math.isfinite(v) for v in astuple(self))
+        return math.isfinite(self.t) and all(math.isfinite(v) for v in self.values())
 
     def vector(self) -> np.ndarray:
-        """[x, y, z, vx, vy, vz, roll, pitch, yaw, roll_rate, pitch_rate, yaw_rate]."""
-        return np.array(astuple(self)[1:], float)
+        """The values() as an array."""
+        return np.array(self.values(), float)
 
     @classmethod
     def from_vector(cls, t: float, s) -> "VehicleState":

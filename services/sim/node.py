@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import logging
+import math
 
 import numpy as np
 
@@ -79,14 +80,16 @@ class SimNode:
             return
         thrusts = tuple(float(v) for v in cmd["thrust"])
         dt, gust = self.cfg.sim.dt_s, self.cfg.sim.gust
-        s, t0 = tuple(self.state.vector().tolist()), self.state.t
+        s, t0 = self.state.values(), self.state.t
+        n0 = round(t0 / dt)  # integer step count keeps the times exact multiples of dt
         for k in range(self.substeps):
             s = step(self.cfg.vehicle, s, thrusts, dt, gust_force(gust, t0 + (k + 0.5) * dt))
-            # integer step count keeps the times exact multiples of dt
-            self.state = VehicleState.from_vector(round((t0 + (k + 1) * dt) / dt) * dt, s)
-            if not self.state.is_finite():
+            t = (n0 + k + 1) * dt
+            if not all(math.isfinite(v) for v in s):
                 self.diverged = True
-                log.error("vehicle state diverged at t = %.3f s", self.state.t)
+                log.error("vehicle state diverged at t = %.3f s", t)
                 return
-            self._frames_due()
+            if self.frame_index / self.cfg.camera.rate_hz <= t + 1e-9 or k == self.substeps - 1:
+                self.state = VehicleState.from_vector(t, s)
+                self._frames_due()
         self.bus.publish(SIM_STATE, state_message(self.state))

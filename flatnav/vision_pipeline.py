@@ -1,0 +1,60 @@
+"""Per-frame vision processing of section 5: detection in the zone of interest, Kalman
+tracking, and the fields of the ``vision/target`` message (SPEC section 4).
+
+While a track exists the detector searches the zone of interest predicted for
+the frame's time (Fig. 10, red rectangle); otherwise the whole frame.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from flatnav.config import CameraConfig, TargetConfig, VisionConfig
+from flatnav.tracker import TargetTracker, TrackEstimate
+from flatnav.vision import Detection, detect
+
+
+class VisionPipeline:
+    """One target, one camera. Call :meth:`process` for every frame that arrives, in order."""
+
+    def __init__(self, vision_cfg: VisionConfig, camera_cfg: CameraConfig, target_cfg: TargetConfig):
+        self._vision, self._camera, self._target = vision_cfg, camera_cfg, target_cfg
+        self.tracker = TargetTracker(vision_cfg, camera_cfg, target_cfg)
+
+    def process(self, frame: np.ndarray, t: float, altitude_m: float) -> dict | None:
+        """``vision/target`` fields for the frame taken at ``t`` (s) from ``altitude_m`` (m).
+
+        None when ``t`` is not after the previous frame's (out of order, or not a
+        number): the frame is ignored and nothing should be published.
+        """
+        if not isinstance(t, numbers.Real) or not math.isfinite(t):
+            return None
+        roi = self.tracker.roi(t)
+        if self.tracker.tracking and roi is None:
+            return None  # t is not after the last frame
+        detection = detect(frame, altitude_m, self._vision, self._camera, self._target, roi)
+        estimate = self.tracker.step(t, detection)
+        return _message(t, detection, estimate) if estimate.valid else None
+
+    def predict_only(self, t: float) -> dict | None:
+        """Fields for a frame known to be lost at ``t``: no detection, the Kalman prediction."""
+        if not isinstance(t, numbers.Real) or not math.isfinite(t):
+            return None
+        estimate = self.tracker.step(t, None)
+        return _message(t, Detection(False), estimate) if estimate.valid else None
+
+
+def _message(t: float, detection: Detection, estimate: TrackEstimate) -> dict:
+    return {
+        "t": float(t),
+        "detected": detection.detected,
+        "u": detection.u,
+        "v": detection.v,
+        "area": detection.area,
+        "est_u": estimate.est_u,
+        "est_v": estimate.est_v,
+        "est_area": estimate.est_area,
+    }
