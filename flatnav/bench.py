@@ -37,7 +37,25 @@ def bench_planner(repeat: int) -> dict:
             "ok": ms <= 50.0, "detail": "paper path, unicycle robot, 15001 samples, checks included"}
 
 
-BENCHMARKS = (bench_planner,)
+def bench_mission_inproc(repeat: int) -> dict:
+    import tempfile
+
+    from flatnav.scenarios import load_scenario
+    from services.inproc import run_inproc
+
+    _, cfg = load_scenario("paper")
+    factors = []
+    for _ in range(max(1, repeat // 5)):
+        with tempfile.TemporaryDirectory() as tmp:
+            m = run_inproc(cfg, Path(tmp), progress=False)
+        factors.append(m["sim_s"] / m["wall_s"])
+    f = statistics.median(factors)
+    return {"name": "mission_paper_inproc", "value": round(f, 1), "unit": "x", "target": ">= 50",
+            "ok": f >= 50.0, "detail": f"--inproc paper, {m['sim_s']:.1f} s simulated, frames, "
+                                       "vision and MCAP recording included (sim time / wall time)"}
+
+
+BENCHMARKS = (bench_planner, bench_mission_inproc)
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> int:

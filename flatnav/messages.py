@@ -197,9 +197,9 @@ def decode(topic: Topic, payload: bytes | str) -> dict:
         raise DecodeError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
     try:
         msg = json.loads(payload, parse_constant=_reject_constant)
-    except (ValueError, UnicodeDecodeError) as exc:
-        if isinstance(exc, DecodeError):
-            raise
-        raise DecodeError(f"malformed JSON: {exc}") from None
+    except DecodeError:
+        raise
+    except (ValueError, UnicodeDecodeError, RecursionError) as exc:
+        raise DecodeError(f"malformed JSON: {type(exc).__name__}: {exc}"[:200]) from None
     _validate(msg, topic.schema, topic.key)
     return msg

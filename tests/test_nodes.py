@@ -1,0 +1,113 @@
+"""Node tests on the in-process bus: bad input never crashes a node."""
+import base64
+import json
+
+import numpy as np
+
+from flatnav.config import Config
+from flatnav.messages import (CONTROL_COMMAND, PLANNER_PLAN, SIM_CAMERA, SIM_STATE, VISION_TARGET,
+                              stamp)
+from services.bus import InprocBus
+from services.control.node import ControlNode
+from services.sim.node import SimNode, camera_message, state_message
+from services.vision.node import VisionNode
+
+
+def _collect(bus, topic):
+    got = []
+    bus.subscribe(topic, got.append)
+    return got
+
+
+def _hover_state(t=10.0, z=15.0):
+    return {"t": t, "x": 0.0, "y": 0.0, "z": z, "vx": 0.0, "vy": 0.0, "vz": 0.0, "roll": 0.0,
+            "pitch": 0.0, "yaw": 0.0, "roll_rate": 0.0, "pitch_rate": 0.0, "yaw_rate": 0.0}
+
+
+def test_bus_drops_and_counts_bad_payloads():
+    bus = InprocBus("t1")
+    got = _collect(bus, SIM_STATE)
+    key = SIM_STATE.full_key("t1")
+    for payload in (b"{not json", b'{"t": 1.0}', json.dumps({**_hover_state(), "x": "a"}).encode(),
+                    b'{"t": NaN}', json.dumps(_hover_state()).replace("0.0", "1e400", 1).encode(),
+                    b"[" * 100000):
+        bus.publish_raw(key, payload)
+    bus.publish(SIM_STATE, _hover_state())
+    bus.spin()
+    assert len(got) == 1 and bus.drops.counts["sim/state"] == 6
+
+
+def test_control_goes_to_failsafe_on_an_invalid_state():
+    bus = InprocBus("t2")
+    ControlNode(Config(), bus)
+    cmds = _collect(bus, CONTROL_COMMAND)
+    bus.publish(SIM_STATE, _hover_state())
+    bus.spin()
+    assert cmds[-1]["mode"] == "hover"
+    bad = json.dumps(_hover_state(t=10.01)).replace('"x":0.0', '"x":NaN').replace('"x": 0.0', '"x": NaN')
+    bus.publish_raw(SIM_STATE.full_key("t2"), bad.encode())
+    bus.spin()
+    assert cmds[-1]["mode"] == "failsafe"
+    assert all(np.isfinite(cmds[-1]["thrust"]))
+
+
+def test_control_ignores_an_infeasible_plan_and_tracks_a_feasible_one():
+    from flatnav.cli import plan_from_scenario
+    from flatnav.planner import plan_message
+    from flatnav.scenarios import load_scenario
+
+    bus = InprocBus("t3")
+    node = ControlNode(Config(), bus)
+    bus.publish(PLANNER_PLAN, plan_message(plan_from_scenario(load_scenario("paper-experiment")[1])))
+    bus.spin()
+    assert node.trajectory is None
+    bus.publish(PLANNER_PLAN, plan_message(plan_from_scenario(load_scenario("paper")[1])))
+    bus.spin()
+    assert node.trajectory is not None
+    cmds = _collect(bus, CONTROL_COMMAND)
+    bus.publish(SIM_STATE, _hover_state(t=7.0))
+    bus.spin()
+    assert cmds[-1]["mode"] == "track"
+
+
+def _frame_msg(t, img):
+    return camera_message(t, img)
+
+
+def test_vision_reports_no_detection_on_degenerate_frames():
+    cfg = Config()
+    bus = InprocBus("t4")
+    VisionNode(cfg, bus)
+    out = _collect(bus, VISION_TARGET)
+    h, w = cfg.camera.height, cfg.camera.width
+    frames = [np.zeros((h, w), np.uint8), np.full((h, w), 255, np.uint8)]
+    for i, img in enumerate(frames):
+        bus.publish(SIM_CAMERA, _frame_msg(0.1 * (i + 1), img))
+    empty = {"timestamp": stamp(0.3), "frame_id": "camera", "width": 0, "height": 0,
+             "encoding": "mono8", "step": 0, "data": ""}
+    wrong = {**_frame_msg(0.4, frames[0]), "width": 10}
+    garbage = {**_frame_msg(0.5, frames[0]), "data": "!!not base64!!"}
+    for msg in (empty, wrong, garbage):
+        bus.publish(SIM_CAMERA, msg)
+    bus.spin()
+    assert len(out) == 5 and not any(m["detected"] for m in out)
+
+
+def test_sim_waits_for_the_command_of_its_last_state():
+    cfg = Config()
+    bus = InprocBus("t5")
+    sim = SimNode(cfg, bus)
+    states = _collect(bus, SIM_STATE)
+    sim.start()
+    bus.spin()
+    assert [s["t"] for s in states] == [0.0]
+    hover = [cfg.vehicle.m * cfg.vehicle.g / 4] * 4
+    cmd = {"t": 5.0, "u": [9.81, 0, 0, 0], "thrust": hover,
+           "ref": {"x": 0, "y": 0, "z": 0, "yaw": 0}, "mode": "hover", "saturated": False}
+    bus.publish(CONTROL_COMMAND, cmd)  # not for the last state: ignored
+    bus.spin()
+    assert len(states) == 1 and sim.stale_commands == 1
+    bus.publish(CONTROL_COMMAND, {**cmd, "t": 0.0})
+    bus.spin()
+    assert len(states) == 2 and np.isclose(states[-1]["t"], 1.0 / cfg.control.rate_hz)
+    assert states[-1]["z"] == 0.0  # hover thrust does not lift it off the ground
