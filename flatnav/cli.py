@@ -61,7 +61,7 @@ def cmd_plan(args) -> int:
     print(_checks_table(msg["checks"]))
     print(f"wrote {out / 'plan.json'} and {out / 'plan.png'}")
     if not result.feasible:
-        reasons = "; ".join(f"{c.name} at t = {c.t:.2f} s: {c.detail}" for c in result.failed())
+        reasons = "; ".join(f"{c.name}: {c.detail}" for c in result.failed())
         return _fail(f"plan infeasible: {reasons}", EXIT_INFEASIBLE)
     return EXIT_OK
 

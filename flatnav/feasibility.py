@@ -18,6 +18,7 @@ import numpy as np
 
 from flatnav.camera import in_frame
 from flatnav.config import CameraConfig, LimitsConfig
+from flatnav.flatness import tilt_from_acceleration
 
 
 @dataclass(frozen=True)
@@ -37,12 +38,8 @@ class Check:
 
 def attitude_from_acceleration(ax, ay, az, yaw, g: float):
     """(theta, phi, u1) of eq. 28 and eq. 15 for a desired acceleration (ax, ay, az)."""
-    ax, ay, az, yaw = (np.asarray(a, float) for a in (ax, ay, az, yaw))
-    lift = az + g
-    norm = np.sqrt(ax * ax + ay * ay + lift * lift)
-    theta = np.arctan((np.cos(yaw) * ax + np.sin(yaw) * ay) / lift)
-    phi = np.arcsin(np.clip((np.sin(yaw) * ax - np.cos(yaw) * ay) / norm, -1.0, 1.0))
-    return theta, phi, lift / (np.cos(theta) * np.cos(phi))
+    theta, phi = tilt_from_acceleration(ax, ay, az, yaw, g)
+    return theta, phi, (np.asarray(az, float) + g) / (np.cos(theta) * np.cos(phi))
 
 
 def _worst(values: np.ndarray, t: np.ndarray, largest: bool = True) -> tuple[int, float]:

@@ -45,13 +45,13 @@ def input_matrix(theta: float, phi: float, psi: float, w: float) -> np.ndarray:
                          [sec2_t * sp - tf * tt * cp / ct, -sec2_f * cp / ct]])
 
 
-def tilt_from_acceleration(xdd: float, ydd: float, zdd: float, psi: float,
-                           g: float) -> tuple[float, float]:
-    """(theta, phi) of eq. 28 for the acceleration (x'', y'', z'') at yaw psi.
+def tilt_from_acceleration(xdd, ydd, zdd, psi, g: float):
+    """(theta, phi) of eq. 28 for the acceleration (x'', y'', z'') at yaw psi (arrays or floats).
 
     atan2 equals eq. 28's arctan for z'' + g > 0 and stays defined at z'' + g = 0.
     """
-    theta = math.atan2(math.cos(psi) * xdd + math.sin(psi) * ydd, zdd + g)
-    phi = math.asin((math.sin(psi) * xdd - math.cos(psi) * ydd)
-                    / math.sqrt(xdd ** 2 + ydd ** 2 + (zdd + g) ** 2))
+    xdd, ydd, zdd, psi = (np.asarray(a, float) for a in (xdd, ydd, zdd, psi))
+    theta = np.arctan2(np.cos(psi) * xdd + np.sin(psi) * ydd, zdd + g)
+    phi = np.arcsin(np.clip((np.sin(psi) * xdd - np.cos(psi) * ydd)
+                            / np.sqrt(xdd ** 2 + ydd ** 2 + (zdd + g) ** 2), -1.0, 1.0))
     return theta, phi
