@@ -54,11 +54,8 @@ from __future__ import annotations
 import math
 from dataclasses import astuple, dataclass, replace
 
-import numpy as np
-
 from flatnav.config import ControlConfig, VehicleConfig
-from flatnav.flatness import input_matrix, lateral_jets
-from flatnav.jet import Jet
+from flatnav.flatness import input_matrix, lateral_derivatives
 from flatnav.mixer import thrusts_from_inputs
 from flatnav.state import ReferenceSample, VehicleState
 
@@ -179,16 +176,17 @@ def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState,
             f"thrust acceleration {w:.2f} m/s^2 below thrust_accel_min: eq. 27 not invertible"
     nu_z1 = zd[3] + cfg.k11 * (zd[2] - nu_z) + cfg.k12 * (zd[1] - s.vz)
     nu_z2 = zd[4] + cfg.k11 * (zd[3] - nu_z1) + cfg.k12 * (zd[2] - nu_z)
-    # Jets of eq. 27 to the 2nd order with theta'' = phi'' = 0: the snap's drift.
-    ax, ay = lateral_jets(Jet.from_derivatives([s.pitch, s.pitch_rate, 0.0]),
-                          Jet.from_derivatives([s.roll, s.roll_rate, 0.0]),
-                          Jet.from_derivatives([s.yaw, s.yaw_rate, u4]),
-                          Jet.from_derivatives([w, nu_z1, nu_z2]))
-    ex = _errors(ref.x, (s.x, s.vx, float(ax.derivative(0)), float(ax.derivative(1))))
-    ey = _errors(ref.y, (s.y, s.vy, float(ay.derivative(0)), float(ay.derivative(1))))
-    v = np.array([ref.x[4] + _feedback(cfg.k2, ex) - float(ax.derivative(2)),
-                  ref.y[4] + _feedback(cfg.k3, ey) - float(ay.derivative(2))])
-    u2, u3 = np.linalg.solve(input_matrix(s.pitch, s.roll, s.yaw, w), v)
+    # Eq. 27 differentiated twice with theta'' = phi'' = 0: the snap's drift.
+    (ax, jx, drift_x), (ay, jy, drift_y) = lateral_derivatives(
+        (s.pitch, s.pitch_rate, 0.0), (s.roll, s.roll_rate, 0.0), (s.yaw, s.yaw_rate, u4),
+        (w, nu_z1, nu_z2))
+    ex = _errors(ref.x, (s.x, s.vx, ax, jx))
+    ey = _errors(ref.y, (s.y, s.vy, ay, jy))
+    vx = ref.x[4] + _feedback(cfg.k2, ex) - drift_x
+    vy = ref.y[4] + _feedback(cfg.k3, ey) - drift_y
+    (b11, b12), (b21, b22) = input_matrix(s.pitch, s.roll, s.yaw, w)
+    det = b11 * b22 - b12 * b21  # -w^2 / (cos^3 theta cos^2 phi): non-zero here
+    u2, u3 = (b22 * vx - b12 * vy) / det, (b11 * vy - b21 * vx) / det
     return (u1, float(u2), float(u3), u4), u1_clipped, ""
 
 
