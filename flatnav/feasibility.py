@@ -42,7 +42,7 @@ def attitude_from_acceleration(ax, ay, az, yaw, g: float):
     return theta, phi, (np.asarray(az, float) + g) / (np.cos(theta) * np.cos(phi))
 
 
-def _worst(values: np.ndarray, t: np.ndarray, largest: bool = True) -> tuple[int, float]:
+def _worst(values: np.ndarray, largest: bool = True) -> tuple[int, float]:
     """Index and value of the worst sample; non-finite values are the worst of all."""
     v = np.where(np.isfinite(values), values, np.inf if largest else -np.inf)
     i = int(np.argmax(v) if largest else np.argmin(v))
@@ -52,7 +52,7 @@ def _worst(values: np.ndarray, t: np.ndarray, largest: bool = True) -> tuple[int
 def check_frame(cam: CameraConfig, lim: LimitsConfig, t, u, v) -> Check:
     m = lim.frame_margin_px
     dist = np.minimum.reduce([u - m, cam.width - m - u, v - m, cam.height - m - v])
-    i, d = _worst(dist, t, largest=False)
+    i, d = _worst(dist, largest=False)
     where = f"(u, v) = ({u[i]:.1f}, {v[i]:.1f}) px at t = {t[i]:.2f} s"
     if d >= 0:
         return Check("frame", True, f"closest to the border {d + m:.1f} px: {where}", float(t[i]),
@@ -66,7 +66,7 @@ def check_singularity(cam: CameraConfig, lim: LimitsConfig, robot: str, t, x_m) 
         return Check("singularity", True, f"{robot} robot: no singularity")
     margin = lim.singular_margin
     crossing = np.nonzero(np.sign(x_m[:-1]) * np.sign(x_m[1:]) <= 0)[0]
-    i, a = _worst(np.abs(x_m), t, largest=False)
+    i, a = _worst(np.abs(x_m), largest=False)
     px = a * cam.focal_px
     if crossing.size:
         j = int(crossing[0])
@@ -81,7 +81,7 @@ def check_singularity(cam: CameraConfig, lim: LimitsConfig, robot: str, t, x_m) 
 
 
 def check_max(name: str, t, values, limit: float, unit: str, what: str) -> Check:
-    i, v = _worst(values, t)
+    i, v = _worst(values)
     ok = v < limit
     verb = "within" if ok else "exceeds"
     return Check(name, ok, f"{what} {v:.3g} {unit} at t = {t[i]:.2f} s {verb} the limit {limit:g} {unit}",
@@ -89,8 +89,8 @@ def check_max(name: str, t, values, limit: float, unit: str, what: str) -> Check
 
 
 def check_thrust(lim: LimitsConfig, t, u1) -> Check:
-    i_hi, hi = _worst(u1, t)
-    i_lo, lo = _worst(u1, t, largest=False)
+    i_hi, hi = _worst(u1)
+    i_lo, lo = _worst(u1, largest=False)
     if lo < 0:
         return Check("thrust", False, f"u1 = {lo:.3g} m/s^2 < 0 at t = {t[i_lo]:.2f} s (thrust cannot "
                      "be negative)", float(t[i_lo]), lo, 0.0, "m/s^2")

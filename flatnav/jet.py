@@ -25,13 +25,6 @@ class Jet:
 
     # ---- construction / access ---------------------------------------------------
     @classmethod
-    def from_derivatives(cls, derivs) -> "Jet":
-        """Jet from ``[f, f', f'', ...]`` (each entry a scalar or an array)."""
-        d = np.asarray(np.broadcast_arrays(*[np.asarray(x, float) for x in derivs]), float)
-        scale = np.array([1.0 / factorial(k) for k in range(len(d))])
-        return cls(d * scale.reshape((-1,) + (1,) * (d.ndim - 1)))
-
-    @classmethod
     def variable(cls, t, order: int) -> "Jet":
         """The independent variable itself: value t, first derivative 1."""
         t = np.asarray(t, float)

@@ -10,7 +10,7 @@ the drone's pose and the detection; the result reports, the caller decides.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -53,7 +53,6 @@ class Plan:
     robot_v: np.ndarray
     target_xy: tuple[float, float]
     path_window: tuple[float, float]   # (t_i, t_f) absolute
-    extras: dict = field(default_factory=dict)
 
     def failed(self) -> list[Check]:
         return [c for c in self.checks if not c.ok and c.level == "error"]

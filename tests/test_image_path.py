@@ -80,3 +80,10 @@ def test_via_point_and_line():
 def test_bad_window():
     with pytest.raises(ValueError):
         smoothstep_jet(np.array([0.0]), 2.0, 2.0, 3)
+
+
+def test_peak_accelerations_behind_the_climb_choice():
+    """flatnav/altitude.py chooses the quintic climb from these peaks of S''."""
+    from flatnav.smoothstep import peak_derivatives
+    assert np.isclose(peak_derivatives(2)[2], 10 / np.sqrt(3), rtol=1e-4)  # 5.77
+    assert np.isclose(peak_derivatives(5)[2], 11.2666, rtol=1e-4)

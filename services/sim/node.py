@@ -46,7 +46,6 @@ class SimNode:
         self.rng = np.random.default_rng([cfg.sim.seed, 0x5E45])
         self.substeps = max(1, round(1.0 / (cfg.control.rate_hz * cfg.sim.dt_s)))
         self.frame_index = 0
-        self.frames_published = 0
         self.stale_commands = 0
         self.diverged = False
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
@@ -71,7 +70,6 @@ class SimNode:
                 if corrupted:
                     frame = self.faults.corrupt(frame, self.rng)
                 self.bus.publish(SIM_CAMERA, camera_message(t_frame, frame))
-                self.frames_published += 1
             self.frame_index += 1
 
     def on_command(self, cmd: dict) -> None:
