@@ -1,7 +1,8 @@
 """The ``flatnav`` command (SPEC section 5).
 
-Exit codes: 0 success, 1 mismatch (replay), 2 bad usage or config,
-3 infeasible plan. Errors are one line on stderr, never a traceback.
+Exit codes: 0 success, 1 replay mismatch or a flight that failed (a service
+crashed for good, lockstep stalled), 2 bad usage or config, 3 infeasible plan
+or a mission that aborted. Errors are one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -12,8 +13,10 @@ import sys
 from pathlib import Path
 
 from flatnav.config import Config, ConfigError
+from flatnav.messages import SERVICES
 
 EXIT_OK, EXIT_MISMATCH, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
+EXIT_FAILED = EXIT_MISMATCH
 
 
 def _fail(message: str, code: int = EXIT_USAGE) -> int:
@@ -90,20 +93,31 @@ def _summary(name: str, metrics: dict) -> str:
 
 
 def cmd_run(args) -> int:
-    from flatnav.scenarios import load_scenario
+    from flatnav.scenarios import load_scenario, scenario_path
 
     name, cfg = load_scenario(args.scenario)
     if args.endpoint != "sim":
         return _fail(f"--endpoint {args.endpoint} is not available yet: only 'sim'")
-    if not args.inproc:
-        return _fail("the Zenoh multi-process launcher is not available yet: use --inproc")
-    if args.realtime:
-        return _fail("--realtime needs the Zenoh launcher, not available yet: run lockstep")
-    from services.inproc import run_inproc
-
     out = Path(args.out)
-    print(f"scenario {name}: flying in one process on the in-process bus, lockstep", file=sys.stderr)
-    metrics = run_inproc(cfg, out, progress=not args.quiet)
+    if args.inproc:
+        if args.realtime:
+            return _fail("--realtime runs the services on Zenoh: drop --inproc")
+        from services.inproc import run_inproc
+
+        print(f"scenario {name}: flying in one process on the in-process bus, lockstep",
+              file=sys.stderr)
+        metrics = run_inproc(cfg, out, progress=not args.quiet)
+    else:
+        from services.launcher import LaunchError, run_zenoh
+
+        mode = "real time" if args.realtime else "lockstep"
+        print(f"scenario {name}: flying {len(SERVICES)} services on Zenoh, {mode} "
+              f"(logs in {out}/<service>.log)", file=sys.stderr)
+        try:
+            metrics = run_zenoh(cfg, str(scenario_path(args.scenario)), out, args.realtime,
+                                progress=not args.quiet)
+        except LaunchError as exc:
+            return _fail(f"the flight failed: {exc}", EXIT_FAILED)
     print(_summary(name, metrics))
     print(f"wrote {out / 'flight.mcap'} and {out / 'metrics.json'}")
     return EXIT_OK if metrics["phase"] == "done" else _fail(

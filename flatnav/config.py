@@ -340,3 +340,14 @@ def describe(cls: type = Config, prefix: str = "") -> list[tuple[str, Any, str, 
             default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
             rows.append((key, default, f.metadata.get("unit", ""), f.metadata.get("doc", "")))
     return rows
+
+
+def config_to_dict(cfg: Config) -> dict:
+    """Nested plain dicts (tuples as lists): ``config_from_dict`` of it gives ``cfg`` back."""
+    def plain(v):
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        if isinstance(v, (tuple, list)):
+            return [plain(x) for x in v]
+        return v
+    return plain(dataclasses.asdict(cfg))

@@ -102,9 +102,29 @@ MISSION_STATUS = Topic("mission/status", "flatnav.MissionStatus", _obj({
     "t": NUM, "phase": {"type": "string", "enum": list(MISSION_PHASES)}, "detail": STR,
 }, title="flatnav.MissionStatus"))
 
+# Not in SPEC section 4: the lockstep handshake. The planner acknowledges every
+# state and every target it has processed (``input`` key, ``input_t`` its time;
+# ``t`` the latest time the service has seen), so a lockstep sim never runs ahead
+# of the mission logic: same results on every transport (services/sim/node.py).
+LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", _obj({
+    "t": NUM, "service": STR, "input": STR, "input_t": NUM}, title="flatnav.LockstepAck"))
+
 TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TARGET,
-                             PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS)
+                             PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS,
+                             LOCKSTEP_ACK)
 BY_KEY = {t.key: t for t in TOPICS}
+
+SERVICES = ("sim", "vision", "planner", "control", "recorder")
+
+
+def liveliness_key(service: str, prefix: str = DEFAULT_PREFIX) -> str:
+    """Key of the liveliness token a running service holds."""
+    return f"{prefix}/live/{service}"
+
+
+def all_keys(prefix: str = DEFAULT_PREFIX) -> str:
+    """Key expression matching every topic under ``prefix`` (what the recorder records)."""
+    return f"{prefix}/**"
 
 
 def topic_for_key(full_key: str, prefix: str = DEFAULT_PREFIX) -> Topic | None:

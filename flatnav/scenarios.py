@@ -27,6 +27,11 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+def scenario_path(spec: str | None = None) -> Path:
+    """The absolute TOML path of a scenario name or path (what child processes are given)."""
+    return _resolve(spec or DEFAULT_SCENARIO).resolve()
+
+
 def _resolve(spec: str) -> Path:
     p = Path(spec)
     if p.suffix == ".toml" or p.exists():

@@ -2,8 +2,11 @@
 
 Nodes publish dicts and receive dicts; the bus encodes and decodes them with
 :mod:`flatnav.messages` exactly as on the wire, so a node cannot tell the
-transports apart. A payload that does not decode is dropped and counted, and
-logged at most once a second per topic; the node never sees it.
+transports apart. A payload that does not decode (malformed JSON, wrong schema,
+NaN, oversized) or whose time goes backwards on its topic is dropped and
+counted, and logged at most once a second per topic; the node never sees it.
+Each payload is decoded once and handed to every handler of its key, in
+subscription order.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from flatnav.messages import DEFAULT_PREFIX, DecodeError, Topic, decode, encode,
 log = logging.getLogger("flatnav.bus")
 
 Handler = Callable[[dict], None]
+Subscription = tuple[Topic, Handler, "InvalidHandler | None"]
 InvalidHandler = Callable[[str], None]   # called with the reason a payload was dropped
 Tap = Callable[[str, bytes, float], None]   # full key, payload, publish (sim) time
 
@@ -48,6 +52,7 @@ class Bus:
     """Interface shared by the transports."""
     prefix: str = DEFAULT_PREFIX
     drops: DropCounter
+    _last_t: dict[str, float]   # last accepted message time per key
 
     def publish(self, topic: Topic, msg: dict) -> None:
         raise NotImplementedError
@@ -59,16 +64,26 @@ class Bus:
     def close(self) -> None:
         pass
 
-    def _deliver(self, topic: Topic, payload: bytes, handler: Handler,
-                 on_invalid: InvalidHandler | None) -> None:
+    def _dispatch(self, key: str, payload: bytes, subs: list[Subscription]) -> None:
+        """Decode once, check time order, call every handler of ``key``."""
+        if not subs:
+            return
+        topic = subs[0][0]
         try:
             msg = decode(topic, payload)
+            t = message_time(topic, msg)
+            last = self._last_t.get(key)
+            if last is not None and t < last:
+                raise DecodeError(f"time went backwards: {t!r} after {last!r}")
         except DecodeError as exc:
             self.drops.drop(topic.key, str(exc))
-            if on_invalid is not None:
-                on_invalid(str(exc))
+            for _, _, on_invalid in subs:
+                if on_invalid is not None:
+                    on_invalid(str(exc))
             return
-        handler(msg)
+        self._last_t[key] = t
+        for _, handler, _ in subs:
+            handler(msg)
 
 
 class InprocBus(Bus):
@@ -77,7 +92,8 @@ class InprocBus(Bus):
     def __init__(self, prefix: str = DEFAULT_PREFIX):
         self.prefix = prefix
         self.drops = DropCounter("inproc")
-        self._subs: dict[str, list[tuple[Topic, Handler, InvalidHandler | None]]] = defaultdict(list)
+        self._last_t: dict[str, float] = {}
+        self._subs: dict[str, list[Subscription]] = defaultdict(list)
         self._queue: deque[tuple[str, bytes]] = deque()
         self._taps: list[Tap] = []
 
@@ -103,7 +119,6 @@ class InprocBus(Bus):
         n = 0
         while self._queue and (max_messages is None or n < max_messages):
             key, payload = self._queue.popleft()
-            for topic, handler, on_invalid in self._subs.get(key, ()):
-                self._deliver(topic, payload, handler, on_invalid)
+            self._dispatch(key, payload, self._subs.get(key, []))
             n += 1
         return n

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from flatnav.config import Config
+from flatnav.config import Config, config_to_dict
 from flatnav.messages import MISSION_STATUS
 from flatnav.metrics import compute_metrics
 from services.bus import InprocBus
@@ -21,7 +21,6 @@ from services.planner.node import PlannerNode
 from services.sim.node import SimNode
 from services.vision.node import VisionNode
 
-ABORT_HOVER_S = 1.0        # keep flying this long after an abort, so the log shows the hover
 PROGRESS_EVERY_S = 1.0     # wall seconds between progress lines
 
 
@@ -46,7 +45,7 @@ class Progress:
 def run_inproc(cfg: Config, out: Path, progress: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     bus = InprocBus()
-    log = McapLog(out / "flight.mcap", bus.prefix)
+    log = McapLog(out / "flight.mcap", bus.prefix, config=config_to_dict(cfg))
     bus.tap(log.write)
     phase = {"phase": "climb", "t": 0.0}
 
@@ -60,15 +59,11 @@ def run_inproc(cfg: Config, out: Path, progress: bool = True) -> dict:
     wall0 = time.perf_counter()
     try:
         sim.start()
-        while True:
-            if bus.spin(max_messages=200) == 0:
-                raise RuntimeError(f"the mission stalled at t = {sim.state.t:.3f} s "
-                                   f"(diverged: {sim.diverged})")
-            t = sim.state.t
-            if phase["phase"] == "done" or (phase["phase"] == "abort"
-                                            and t >= phase["t"] + ABORT_HOVER_S):
-                break
-            bar.show(t, phase["phase"], time.perf_counter() - wall0)
+        while bus.spin(max_messages=200):
+            bar.show(sim.state.t, phase["phase"], time.perf_counter() - wall0)
+        if not sim.finished:
+            raise RuntimeError(f"the mission stalled at t = {sim.state.t:.3f} s "
+                               f"(diverged: {sim.diverged})")
     finally:
         log.close()
     wall = time.perf_counter() - wall0

@@ -1,20 +1,30 @@
 """MCAP recording and reading: one channel per topic, ``json`` + ``jsonschema``.
 
-Payloads are written byte for byte as they crossed the bus; log and publish
-times are the message's sim time (ns), so a recording is deterministic.
+Payloads are written byte for byte as they crossed the bus, in arrival order;
+log and publish times are the message's sim time (ns). The config the flight
+ran with is stored as metadata ``flatnav.config`` (replay uses it).
+
+Reading is sequential (file order = arrival order) and tolerates a file that
+was never finished (a recorder killed with SIGKILL): every complete chunk is
+read, the torn tail is reported, not raised.
 """
 
 from __future__ import annotations
 
 import json
 from collections import defaultdict
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-from mcap.reader import make_reader
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from flatnav.messages import DEFAULT_PREFIX, decode, topic_for_key
+
+CONFIG_METADATA = "flatnav.config"
 
 
 def _ns(t: float) -> int:
@@ -25,13 +35,15 @@ class McapLog:
     """Writes payloads to ``path``; schemas come from the topics module."""
 
     def __init__(self, path: str | Path, prefix: str = DEFAULT_PREFIX,
-                 chunk_size: int = 512 * 1024):
+                 chunk_size: int = 512 * 1024, config: dict | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.prefix = prefix
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="flatnav")
+        if config is not None:
+            self._writer.add_metadata(CONFIG_METADATA, {"json": json.dumps(config)})
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence = 0
@@ -59,6 +71,11 @@ class McapLog:
         self._writer.add_message(self._channel(key), _ns(t), payload, _ns(t), self._sequence)
         self.messages += 1
 
+    def flush(self) -> None:
+        """End the chunk in progress and hand it to the OS: it survives a SIGKILL."""
+        if not self.closed:
+            self._writer.flush()
+
     def close(self) -> None:
         if not self.closed:
             self._writer.finish()
@@ -66,18 +83,56 @@ class McapLog:
             self.closed = True
 
 
-def iter_payloads(path: str | Path) -> Iterator[tuple[str, bytes, float, str | None]]:
-    """(topic, payload, log time in s, schema name) of every message, in log-time order."""
+@dataclass
+class LogContents:
+    """What a sequential read found."""
+    records: list[tuple[str, bytes, float, str | None]] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    truncated: str | None = None    # why reading stopped early (a file never finished)
+
+
+def read_log(path: str | Path) -> LogContents:
+    """Every message as (topic, payload, log time in s, schema name), in file order."""
+    out = LogContents()
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, int]] = {}
     with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
-            yield channel.topic, message.data, message.log_time * 1e-9, schema.name if schema else None
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = (record.topic, record.schema_id)
+                elif isinstance(record, Message):
+                    topic, schema_id = channels[record.channel_id]
+                    out.records.append((topic, record.data, record.log_time * 1e-9,
+                                        schemas.get(schema_id)))
+                elif isinstance(record, Metadata):
+                    out.metadata[record.name] = dict(record.metadata)
+        except (McapError, EOFError, ValueError, KeyError) as exc:
+            out.truncated = f"{type(exc).__name__}: {exc}"[:200]
+    return out
+
+
+def iter_payloads(path: str | Path) -> Iterator[tuple[str, bytes, float, str | None]]:
+    """(topic, payload, log time in s, schema name) of every message, in file order."""
+    yield from read_log(path).records
+
+
+def recorded_config(path: str | Path) -> dict | None:
+    """The config dict a recording was made with, if it says."""
+    meta = read_log(path).metadata.get(CONFIG_METADATA)
+    return json.loads(meta["json"]) if meta else None
 
 
 def load_messages(path: str | Path, prefix: str = DEFAULT_PREFIX) -> dict[str, list[dict]]:
-    """Decoded messages per topic key (after the prefix), in order."""
+    """Decoded messages per topic key (after the prefix), in order; invalid payloads skipped."""
     out: dict[str, list[dict]] = defaultdict(list)
     for key, payload, _, _ in iter_payloads(path):
         topic = topic_for_key(key, prefix)
         if topic is not None:
-            out[topic.key].append(decode(topic, payload))
+            try:
+                out[topic.key].append(decode(topic, payload))
+            except ValueError:
+                continue
     return out

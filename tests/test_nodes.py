@@ -5,7 +5,8 @@ import json
 import numpy as np
 
 from flatnav.config import Config
-from flatnav.messages import (CONTROL_COMMAND, PLANNER_PLAN, SIM_CAMERA, SIM_STATE, VISION_TARGET,
+from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, PLANNER_PLAN, SIM_CAMERA, SIM_STATE,
+                              VISION_TARGET,
                               stamp)
 from services.bus import InprocBus
 from services.control.node import ControlNode
@@ -93,7 +94,7 @@ def test_vision_reports_no_detection_on_degenerate_frames():
     assert len(out) == 5 and not any(m["detected"] for m in out)
 
 
-def test_sim_waits_for_the_command_of_its_last_state():
+def test_sim_waits_for_the_command_of_its_last_state_and_the_planner_acks():
     cfg = Config()
     bus = InprocBus("t5")
     sim = SimNode(cfg, bus)
@@ -102,12 +103,16 @@ def test_sim_waits_for_the_command_of_its_last_state():
     bus.spin()
     assert [s["t"] for s in states] == [0.0]
     hover = [cfg.vehicle.m * cfg.vehicle.g / 4] * 4
-    cmd = {"t": 5.0, "u": [9.81, 0, 0, 0], "thrust": hover,
+    cmd = {"t": -1.0, "u": [9.81, 0, 0, 0], "thrust": hover,
            "ref": {"x": 0, "y": 0, "z": 0, "yaw": 0}, "mode": "hover", "saturated": False}
     bus.publish(CONTROL_COMMAND, cmd)  # not for the last state: ignored
     bus.spin()
     assert len(states) == 1 and sim.stale_commands == 1
     bus.publish(CONTROL_COMMAND, {**cmd, "t": 0.0})
     bus.spin()
+    assert len(states) == 1  # the planner has not acknowledged state 0 and frame 0 yet
+    for key in (SIM_STATE.key, VISION_TARGET.key):
+        bus.publish(LOCKSTEP_ACK, {"t": 0.0, "service": "planner", "input": key, "input_t": 0.0})
+        bus.spin()
     assert len(states) == 2 and np.isclose(states[-1]["t"], 1.0 / cfg.control.rate_hz)
     assert states[-1]["z"] == 0.0  # hover thrust does not lift it off the ground

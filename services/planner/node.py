@@ -1,12 +1,20 @@
-"""planner service: mission phases and the offline plan of step 1 (flatnav.planner)."""
+"""planner service: mission phases and the offline plan of step 1 (flatnav.planner).
+
+Every state and every target processed is acknowledged on ``lockstep/ack``
+(the lockstep sim waits for it). Status and ack times are the latest time the
+node has seen, so they never go backwards on their topics.
+"""
 
 from __future__ import annotations
 
 from flatnav.config import Config
-from flatnav.messages import MISSION_STATUS, PLANNER_PLAN, SIM_STATE, VISION_TARGET
+from flatnav.messages import (LOCKSTEP_ACK, MISSION_STATUS, PLANNER_PLAN, SIM_STATE,
+                              VISION_TARGET)
 from flatnav.mission import Mission, PlanWindow
 from flatnav.planner import PlanRequest, plan, plan_message
 from services.bus import Bus
+
+SERVICE = "planner"
 
 
 class PlannerNode:
@@ -15,26 +23,40 @@ class PlannerNode:
         self.mission = Mission(cfg.mission)
         self.state: dict | None = None
         self.plan = None
+        self.now = 0.0   # latest message time seen
         self._announced = False
         bus.subscribe(SIM_STATE, self.on_state)
         bus.subscribe(VISION_TARGET, self.on_target)
 
-    def _status(self, t: float) -> None:
-        self.bus.publish(MISSION_STATUS, {"t": t, "phase": self.mission.phase,
+    def _status(self) -> None:
+        self.bus.publish(MISSION_STATUS, {"t": self.now, "phase": self.mission.phase,
                                           "detail": self.mission.detail})
+
+    def _ack(self, topic, t: float) -> None:
+        self.bus.publish(LOCKSTEP_ACK, {"t": self.now, "service": SERVICE, "input": topic.key,
+                                        "input_t": t})
 
     def on_state(self, msg: dict) -> None:
         self.state = msg
+        self.now = max(self.now, msg["t"])
         if self.mission.on_time(msg["t"]) or not self._announced:
             self._announced = True
-            self._status(msg["t"])
+            self._status()
+        self._ack(SIM_STATE, msg["t"])
 
     def on_target(self, msg: dict) -> None:
-        if self.state is None or not self.mission.on_target(msg["detected"]):
-            return
-        u, v = (msg["est_u"], msg["est_v"]) if msg["est_u"] is not None else (msg["u"], msg["v"])
+        self.now = max(self.now, msg["t"])
+        if self.state is not None and self.mission.on_target(msg["detected"]):
+            self._plan(msg)
+        self._ack(VISION_TARGET, msg["t"])
+
+    def _plan(self, target: dict) -> None:
+        if target["est_u"] is not None:
+            u, v = target["est_u"], target["est_v"]
+        else:
+            u, v = target["u"], target["v"]
         s = self.state
-        req = PlanRequest(msg["t"] + self.cfg.mission.plan_latency_s, (u, v), s["x"], s["y"],
+        req = PlanRequest(target["t"] + self.cfg.mission.plan_latency_s, (u, v), s["x"], s["y"],
                           self.cfg.mission.altitude_m, s["yaw"])
         result = plan(self.cfg, req)
         self.plan = result
@@ -42,4 +64,4 @@ class PlannerNode:
         window = PlanWindow(*result.path_window, float(result.t[-1])) if result.feasible else None
         reasons = "; ".join(f"{c.name}: {c.detail}" for c in result.failed())
         self.mission.planned(result.feasible, window, reasons)
-        self._status(msg["t"])
+        self._status()

@@ -1,8 +1,18 @@
 """sim service: eq. 1 at 1 kHz driven by the commanded thrusts, camera at 15 Hz.
 
-Lockstep: the vehicle advances one control period (ZOH thrusts) when the
-command for its last published state arrives; frames are rendered at the
-physics step where they fall due, dropped or corrupted by the link model.
+Frames are rendered at the physics step where they fall due, dropped or
+corrupted by the link model. Two ways to advance one control period (ZOH
+thrusts):
+
+- ``lockstep``: when the command for the last published state has arrived
+  *and* the planner has acknowledged that state and every frame published
+  since (``lockstep/ack``). The sim never runs ahead of the mission logic, so
+  the flight is the same on every transport and at every speed.
+- ``realtime``: the service calls :meth:`SimNode.tick` every control period of
+  wall time, with the latest command received.
+
+The sim stops advancing when the mission is done, or ``ABORT_HOVER_S`` after
+an abort (so the log shows the hover).
 """
 
 from __future__ import annotations
@@ -17,12 +27,16 @@ from flatnav.camera import project
 from flatnav.config import Config
 from flatnav.dynamics import gust_force, step
 from flatnav.link_faults import LinkFaults
-from flatnav.messages import CONTROL_COMMAND, SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH, stamp, stamp_time
+from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS, SIM_CAMERA, SIM_STATE,
+                              SIM_TARGET_TRUTH, VISION_TARGET, stamp, stamp_time)
 from flatnav.render import Renderer
 from flatnav.state import VehicleState
 from services.bus import Bus
 
 log = logging.getLogger("flatnav.sim")
+
+MODES = ("lockstep", "realtime")
+ABORT_HOVER_S = 1.0   # keep flying this long after an abort
 
 
 def camera_message(t: float, frame: np.ndarray) -> dict:
@@ -36,8 +50,10 @@ def state_message(s: VehicleState) -> dict:
 
 
 class SimNode:
-    def __init__(self, cfg: Config, bus: Bus):
-        self.cfg, self.bus = cfg, bus
+    def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep"):
+        if mode not in MODES:
+            raise ValueError(f"sim mode {mode!r} is not one of {MODES}")
+        self.cfg, self.bus, self.mode = cfg, bus, mode
         m = cfg.mission
         self.state = VehicleState(0.0, m.start_xy[0], m.start_xy[1], 0.0, 0.0, 0.0, 0.0,
                                   0.0, 0.0, m.start_yaw, 0.0, 0.0, 0.0)
@@ -48,12 +64,59 @@ class SimNode:
         self.frame_index = 0
         self.stale_commands = 0
         self.diverged = False
+        self.finished = False
+        self._abort_t: float | None = None
+        self._command: dict | None = None          # lockstep: for the current state; realtime: latest
+        self._awaiting: set[tuple[str, float]] = set()   # lockstep acks the next step needs
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
         bus.subscribe(CONTROL_COMMAND, self.on_command)
+        bus.subscribe(MISSION_STATUS, self.on_status)
+        if mode == "lockstep":
+            bus.subscribe(LOCKSTEP_ACK, self.on_ack)
+
+    @property
+    def can_step(self) -> bool:
+        return not (self.finished or self.diverged)
 
     def start(self) -> None:
         self._frames_due()
+        self._publish_state()
+
+    def _publish_state(self) -> None:
+        if self.mode == "lockstep":
+            self._awaiting.add((SIM_STATE.key, self.state.t))
         self.bus.publish(SIM_STATE, state_message(self.state))
+
+    def on_status(self, msg: dict) -> None:
+        if msg["phase"] == "done":
+            self.finished = True
+        elif msg["phase"] == "abort" and self._abort_t is None:
+            self._abort_t = msg["t"]
+
+    def on_ack(self, msg: dict) -> None:
+        self._awaiting.discard((msg["input"], msg["input_t"]))
+        self._try_lockstep()
+
+    def on_command(self, cmd: dict) -> None:
+        if self.mode == "realtime":
+            if cmd["t"] <= self.state.t:
+                self._command = cmd
+            return
+        if cmd["t"] != self.state.t or not self.can_step:
+            self.stale_commands += 1
+            return
+        self._command = cmd
+        self._try_lockstep()
+
+    def _try_lockstep(self) -> None:
+        if self._command is not None and not self._awaiting and self.can_step:
+            cmd, self._command = self._command, None
+            self._advance(cmd["thrust"])
+
+    def tick(self) -> None:
+        """Realtime: one control period with the latest command (no thrust before the first)."""
+        if self.can_step:
+            self._advance(self._command["thrust"] if self._command else (0.0, 0.0, 0.0, 0.0))
 
     def _frames_due(self) -> None:
         s = self.state
@@ -69,14 +132,13 @@ class SimNode:
                 frame = self.renderer.render(s, self.rng)
                 if corrupted:
                     frame = self.faults.corrupt(frame, self.rng)
+                if self.mode == "lockstep":
+                    self._awaiting.add((VISION_TARGET.key, t_frame))
                 self.bus.publish(SIM_CAMERA, camera_message(t_frame, frame))
             self.frame_index += 1
 
-    def on_command(self, cmd: dict) -> None:
-        if cmd["t"] != self.state.t or self.diverged:
-            self.stale_commands += 1
-            return
-        thrusts = tuple(float(v) for v in cmd["thrust"])
+    def _advance(self, thrust) -> None:
+        thrusts = tuple(float(v) for v in thrust)
         dt, gust = self.cfg.sim.dt_s, self.cfg.sim.gust
         s, t0 = self.state.values(), self.state.t
         n0 = round(t0 / dt)  # integer step count keeps the times exact multiples of dt
@@ -90,4 +152,6 @@ class SimNode:
             if self.frame_index / self.cfg.camera.rate_hz <= t + 1e-9 or k == self.substeps - 1:
                 self.state = VehicleState.from_vector(t, s)
                 self._frames_due()
-        self.bus.publish(SIM_STATE, state_message(self.state))
+        if self._abort_t is not None and self.state.t >= self._abort_t + ABORT_HOVER_S:
+            self.finished = True
+        self._publish_state()

@@ -1,0 +1,111 @@
+"""What every ``python -m services.<name>`` shares: arguments, config, bus, signals, loop.
+
+A service is a *driver* object built from (config, bus, arguments). The loop
+delivers bus messages on the main thread and calls ``driver.poll(now)``
+(monotonic wall seconds; returns how long it may sleep, or None) between
+deliveries, until SIGTERM or SIGINT; then ``driver.finish()`` and the session
+is closed. Configuration: ``--scenario`` (name or TOML path, default ``paper``)
+and the environment, read here once (``FLATNAV_PREFIX``, ``ZENOH_*``, see
+services/zenoh_bus.py).
+
+Exit codes: 0 stopped by a signal (or the driver finished), 1 the service
+failed, 2 bad arguments or config, 4 no zenoh session (router unreachable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Callable, Mapping, Protocol
+
+from flatnav.config import Config, ConfigError
+from flatnav.messages import DEFAULT_PREFIX
+from flatnav.scenarios import load_scenario
+from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
+
+EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_BUS = 0, 1, 2, 4
+SPIN_S = 0.05   # longest wait for a message, so a signal is seen promptly
+
+
+class Driver(Protocol):
+    def poll(self, now: float) -> float | None: ...
+    def finish(self) -> None: ...
+    @property
+    def done(self) -> bool: ...
+
+
+class NodeDriver:
+    """A node that only reacts to messages."""
+    done = False
+
+    def __init__(self, node):
+        self.node = node
+
+    def poll(self, now: float) -> float | None:
+        return None
+
+    def finish(self) -> None:
+        pass
+
+
+def base_parser(name: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"python -m services.{name}",
+                                description=f"flatnav {name} service on Zenoh")
+    p.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
+    p.add_argument("--prefix", default=None,
+                   help=f"key prefix (default: $FLATNAV_PREFIX or {DEFAULT_PREFIX})")
+    p.add_argument("--log-level", default="INFO", help="logging level (default: INFO)")
+    return p
+
+
+def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace], Driver],
+                argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None,
+                env: Mapping[str, str] = os.environ) -> int:
+    args = (parser or base_parser(name)).parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
+                        format=f"%(asctime)s {name} %(levelname)s %(message)s")
+    log = logging.getLogger(f"flatnav.{name}")
+    try:
+        _, cfg = load_scenario(args.scenario)
+        settings = ZenohSettings.from_env(env)
+    except ConfigError as exc:
+        log.error("%s", exc)
+        return EXIT_CONFIG
+    prefix = args.prefix or env.get("FLATNAV_PREFIX") or DEFAULT_PREFIX
+    try:
+        session = open_session(settings)
+    except ZenohConfigError as exc:
+        log.error("%s", exc)
+        return EXIT_BUS
+
+    stop = threading.Event()
+
+    def on_signal(signum, _frame):
+        log.info("%s received: stopping", signal.Signals(signum).name)
+        stop.set()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, on_signal)
+    bus = ZenohBus(session, prefix, name)
+    driver = None
+    try:
+        driver = build(cfg, bus, args)
+        bus.declare_alive(name)
+        log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
+        while not stop.is_set() and not driver.done:
+            wait = driver.poll(time.monotonic())
+            bus.spin(timeout=SPIN_S if wait is None else max(0.0, min(SPIN_S, wait)))
+        driver.finish()
+        return EXIT_OK
+    except Exception:
+        log.exception("%s failed", name)
+        return EXIT_FAILED
+    finally:
+        if bus.drops.total:
+            log.info("dropped %d invalid messages: %s", bus.drops.total, dict(bus.drops.counts))
+        bus.close()

@@ -1,0 +1,190 @@
+"""The Zenoh transport of the Bus: one session per service, joined through a router.
+
+Where the session connects is a :class:`ZenohSettings`, read once at the entry
+point from the environment (deployment overrides):
+
+- ``ZENOH_CONFIG``: a JSON5 zenoh config file, used as it is;
+- ``ZENOH_CONNECT``: comma-separated endpoints to connect to (e.g. a ``zenohd``
+  on another machine, ``tcp/10.0.0.2:7447``);
+- ``ZENOH_LISTEN``: comma-separated endpoints to listen on.
+
+Without them a service is a client of the launcher's embedded router on
+loopback. Multicast scouting is always off unless a config file says otherwise.
+
+Zenoh calls subscriber callbacks on its own threads; they only put the raw
+payload in one inbox. :meth:`ZenohBus.spin` delivers the inbox on the caller's
+thread, in arrival order, so node code stays single-threaded. Publishers are
+reliable and block on congestion: lockstep must not lose a message.
+"""
+
+from __future__ import annotations
+
+import queue
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import zenoh
+
+from flatnav.messages import (DEFAULT_PREFIX, Topic, all_keys, encode, liveliness_key,
+                              message_time)
+from services.bus import Bus, DropCounter, Handler, InvalidHandler, Subscription
+
+RawHandler = Callable[[str, bytes], None]   # full key, payload
+_RAW = object()                              # inbox marker for raw (recorder) subscriptions
+
+
+class ZenohConfigError(ValueError):
+    """The zenoh settings from the environment are unusable."""
+
+
+def _endpoints(value: str | None) -> tuple[str, ...]:
+    return tuple(e.strip() for e in (value or "").split(",") if e.strip())
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    mode: str = "client"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: str | None = None
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str], mode: str = "client") -> "ZenohSettings":
+        return cls(mode=mode, connect=_endpoints(env.get("ZENOH_CONNECT")),
+                   listen=_endpoints(env.get("ZENOH_LISTEN")),
+                   config_file=env.get("ZENOH_CONFIG") or None)
+
+    def to_config(self) -> zenoh.Config:
+        if self.config_file:
+            try:
+                return zenoh.Config.from_file(self.config_file)
+            except Exception as exc:  # zenoh raises its own ZError for any bad file
+                raise ZenohConfigError(f"ZENOH_CONFIG {self.config_file}: {exc}") from None
+        if self.mode == "client" and not self.connect:
+            raise ZenohConfigError("no router to connect to: set ZENOH_CONNECT "
+                                   "(e.g. tcp/127.0.0.1:7447) or ZENOH_CONFIG")
+        conf = zenoh.Config()
+        conf.insert_json5("mode", f'"{self.mode}"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", _json_list(self.connect))
+        conf.insert_json5("listen/endpoints", _json_list(self.listen))
+        return conf
+
+
+def _json_list(items) -> str:
+    return "[" + ",".join(f'"{i}"' for i in items) + "]"
+
+
+def open_session(settings: ZenohSettings) -> zenoh.Session:
+    try:
+        return zenoh.open(settings.to_config())
+    except ZenohConfigError:
+        raise
+    except Exception as exc:
+        raise ZenohConfigError(f"cannot open a zenoh session ({settings}): {exc}") from None
+
+
+def open_router(endpoint: str) -> zenoh.Session:
+    """The embedded router: a router-mode session listening on ``endpoint``."""
+    return open_session(ZenohSettings(mode="router", listen=(endpoint,)))
+
+
+class ZenohBus(Bus):
+    def __init__(self, session: zenoh.Session, prefix: str = DEFAULT_PREFIX, name: str = "zenoh"):
+        self.prefix = prefix
+        self.drops = DropCounter(name)
+        self._last_t: dict[str, float] = {}
+        self._session = session
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._subs: dict[str, list[Subscription]] = defaultdict(list)
+        self._raw: list[RawHandler] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._declared: list = []   # subscribers and tokens, undeclared on close
+        self._closed = False
+
+    # -- publishing -----------------------------------------------------------------
+    def publish(self, topic: Topic, msg: dict) -> None:
+        self.publish_raw(topic.full_key(self.prefix), encode(topic, msg), message_time(topic, msg))
+
+    def publish_raw(self, key: str, payload: bytes, t: float = 0.0) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE)
+            self._publishers[key] = pub
+        pub.put(payload)
+
+    # -- subscribing ----------------------------------------------------------------
+    def subscribe(self, topic: Topic, handler: Handler,
+                  on_invalid: InvalidHandler | None = None) -> None:
+        key = topic.full_key(self.prefix)
+        if key not in self._subs:
+            inbox = self._inbox
+            self._declared.append(self._session.declare_subscriber(
+                key, lambda sample, k=key: inbox.put((k, sample.payload.to_bytes()))))
+        self._subs[key].append((topic, handler, on_invalid))
+
+    def subscribe_raw(self, handler: RawHandler) -> None:
+        """Every payload under the prefix, undecoded (the recorder)."""
+        inbox = self._inbox
+        if not self._raw:
+            self._declared.append(self._session.declare_subscriber(
+                all_keys(self.prefix),
+                lambda s: inbox.put((_RAW, str(s.key_expr), s.payload.to_bytes()))))
+        self._raw.append(handler)
+
+    def spin(self, timeout: float = 0.0, max_messages: int | None = None) -> int:
+        """Deliver what has arrived, waiting up to ``timeout`` s for the first message."""
+        n = 0
+        try:
+            item = self._inbox.get(timeout=timeout) if timeout > 0 else self._inbox.get_nowait()
+            while True:
+                if item[0] is _RAW:
+                    for handler in self._raw:
+                        handler(item[1], item[2])
+                else:
+                    self._dispatch(item[0], item[1], self._subs.get(item[0], []))
+                n += 1
+                if max_messages is not None and n >= max_messages:
+                    break
+                item = self._inbox.get_nowait()
+        except queue.Empty:
+            pass
+        return n
+
+    def pending(self) -> int:
+        return self._inbox.qsize()
+
+    # -- liveliness -----------------------------------------------------------------
+    def declare_alive(self, service: str) -> None:
+        self._declared.append(
+            self._session.liveliness().declare_token(liveliness_key(service, self.prefix)))
+
+    def watch_alive(self) -> set[str]:
+        """A set of the services holding a liveliness token, kept up to date by zenoh."""
+        base = liveliness_key("", self.prefix)
+        alive: set[str] = set()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            name = str(sample.key_expr)[len(base):]
+            if sample.kind == zenoh.SampleKind.PUT:
+                alive.add(name)
+            else:
+                alive.discard(name)
+
+        self._declared.append(self._session.liveliness().declare_subscriber(
+            base + "*", on_token, history=True))
+        return alive
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for entity in self._declared + list(self._publishers.values()):
+            try:
+                entity.undeclare()
+            except Exception:  # already gone with a broken session: nothing left to free
+                pass
+        self._session.close()
