@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flatnav.jet import Jet
-from flatnav.smoothstep import EQ39_ORDER, smoothstep_jet
+from flatnav.smoothstep import EQ39_ORDER, smoothstep_derivatives, smoothstep_jet
 
 CLIMB_SMOOTHNESS = 2   # quintic
 DESCENT_SMOOTHNESS = EQ39_ORDER
@@ -44,6 +44,14 @@ class AltitudeProfile:
         for seg in self.segments:
             z = z + smoothstep_jet(t, seg.t0, seg.t1, order, seg.n) * (seg.z1 - seg.z0)
         return z
+
+    def derivatives_at(self, t: float, order: int = 4) -> tuple[float, ...]:
+        """z_d and its first ``order`` derivatives at one float t (same values as :meth:`jet`)."""
+        z = [self.z_start] + [0.0] * order
+        for seg in self.segments:
+            for k, d in enumerate(smoothstep_derivatives(t, seg.t0, seg.t1, order, seg.n)):
+                z[k] += d * (seg.z1 - seg.z0)
+        return tuple(z)
 
     def end_time(self) -> float:
         return max((s.t1 for s in self.segments), default=0.0)

@@ -124,6 +124,23 @@ def cmd_run(args) -> int:
         f"mission ended in phase {metrics['phase']}: {metrics['phase_detail']}", EXIT_INFEASIBLE)
 
 
+def cmd_replay(args) -> int:
+    from services.replay import ReplayError, replay
+
+    if not Path(args.log).is_file():
+        return _fail(f"{args.log}: no such recording")
+    cfg = None
+    if args.scenario:
+        from flatnav.scenarios import load_scenario
+        _, cfg = load_scenario(args.scenario)
+    try:
+        result = replay(args.log, args.service, cfg, args.tol)
+    except ReplayError as exc:
+        return _fail(str(exc))
+    print(result.summary())
+    return EXIT_OK if result.ok else EXIT_MISMATCH
+
+
 def cmd_bench(args) -> int:
     from flatnav.bench import run_benchmarks
 
@@ -146,6 +163,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where the thrust commands go (default: sim)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.set_defaults(func=cmd_run)
+    rp = sub.add_parser("replay", help="feed a recording to a fresh service, compare its outputs")
+    rp.add_argument("log", help="the MCAP recording")
+    rp.add_argument("--service", required=True, choices=("vision", "planner", "control"))
+    rp.add_argument("--scenario", default=None,
+                    help="config to use (default: the one stored in the recording)")
+    rp.add_argument("--tol", type=float, default=1e-9,
+                    help="absolute and relative tolerance on numbers (default 1e-9; 0: equal)")
+    rp.set_defaults(func=cmd_replay)
     b = sub.add_parser("bench", help="benchmark suite")
     b.add_argument("--out", default="docs/benchmarks.json", help="JSON file for the figures")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")

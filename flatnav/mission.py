@@ -12,6 +12,11 @@ from dataclasses import dataclass
 from flatnav.config import MissionConfig
 
 
+# Phases in which the mission still uses vision targets (to decide when to plan);
+# afterwards the offline plan is flown and targets only go to the log.
+TARGET_PHASES = ("climb", "search")
+
+
 @dataclass(frozen=True)
 class PlanWindow:
     track_start: float   # t_i, absolute

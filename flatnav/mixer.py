@@ -10,6 +10,8 @@ With the Phantom's parameters the inverse reproduces the matrix of eq. 41.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from flatnav.config import VehicleConfig
@@ -26,9 +28,12 @@ def allocation_matrix(vehicle: VehicleConfig) -> np.ndarray:
     ])
 
 
+@lru_cache(maxsize=8)   # VehicleConfig is frozen: one inverse per vehicle, not per command
 def mixer_matrix(vehicle: VehicleConfig) -> np.ndarray:
     """M^-1 with T = M^-1 u (eq. 41)."""
-    return np.linalg.inv(allocation_matrix(vehicle))
+    m = np.linalg.inv(allocation_matrix(vehicle))
+    m.flags.writeable = False
+    return m
 
 
 def inputs_from_thrusts(vehicle: VehicleConfig, thrusts) -> np.ndarray:

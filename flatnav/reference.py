@@ -23,10 +23,9 @@ def climb_profile(mission: MissionConfig) -> AltitudeProfile:
 
 
 def climb_reference(mission: MissionConfig, profile: AltitudeProfile, t: float) -> ReferenceSample:
-    z = profile.jet(np.array([t]), 4).derivatives()[:, 0]
     x0, y0 = mission.start_xy
     return ReferenceSample(t, (x0, 0.0, 0.0, 0.0, 0.0), (y0, 0.0, 0.0, 0.0, 0.0),
-                           tuple(float(v) for v in z), (mission.start_yaw, 0.0, 0.0))
+                           profile.derivatives_at(t, 4), (mission.start_yaw, 0.0, 0.0))
 
 
 def _hermite(d: np.ndarray, i: int, s: float, h: float) -> tuple[float, ...]:

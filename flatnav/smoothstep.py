@@ -13,6 +13,7 @@ keeps |u1| < 15 on a 15 m climb in about 4 s).
 
 from __future__ import annotations
 
+from functools import lru_cache
 from math import comb
 
 import numpy as np
@@ -41,6 +42,31 @@ def smoothstep_jet(t, t_i: float, t_f: float, order: int, n: int = EQ39_ORDER) -
     if order >= 1:
         sigma.c[1] = inside / (t_f - t_i)
     return polyval(smoothstep_coeffs(n), sigma)
+
+
+@lru_cache(maxsize=None)
+def _derivative_coeffs(n: int, order: int) -> tuple[tuple[float, ...], ...]:
+    """Coefficients (highest degree first, for Horner) of S_n and its first ``order`` derivatives."""
+    c = np.polynomial.Polynomial(smoothstep_coeffs(n))
+    return tuple(tuple(float(a) for a in c.deriv(k).coef[::-1]) for k in range(order + 1))
+
+
+def smoothstep_derivatives(t: float, t_i: float, t_f: float, order: int,
+                           n: int = EQ39_ORDER) -> tuple[float, ...]:
+    """d^k/dt^k S_n(sigma(t)), k = 0..order, at one float t (the controller's fast path)."""
+    if t_f <= t_i:
+        raise ValueError(f"t_f = {t_f} must be after t_i = {t_i}")
+    if t <= t_i or t >= t_f:
+        return (0.0 if t <= t_i else 1.0,) + (0.0,) * order
+    T = t_f - t_i
+    sigma = (t - t_i) / T
+    out = []
+    for k, coeffs in enumerate(_derivative_coeffs(n, order)):
+        acc = 0.0
+        for a in coeffs:
+            acc = acc * sigma + a
+        out.append(acc / T ** k)
+    return tuple(out)
 
 
 def peak_derivatives(n: int = EQ39_ORDER, samples: int = 20001) -> np.ndarray:

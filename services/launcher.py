@@ -6,8 +6,9 @@
    each in its own session group, killed with SIGTERM if the launcher dies.
 3. Wait for their liveliness tokens (``STARTUP_TIMEOUT_S``); the sim starts
    by itself once it sees the others.
-4. Watch: progress from ``sim/state``, the end from ``mission/status``. In
-   lockstep, no new state for ``LOCKSTEP_TIMEOUT_S`` is an error naming the
+4. Watch: progress from ``sim/target_truth`` (15 Hz, small: the launcher
+   does not take the control-rate traffic), the end from ``mission/status``.
+   Nothing new from the sim for ``LOCKSTEP_TIMEOUT_S`` is an error naming the
    last time reached. A service that exits unexpectedly is restarted (at most
    ``MAX_RESTARTS`` times each); a restarted recorder writes the next part.
 5. Stop on every path (done, error, Ctrl-C, SIGTERM): the flight services
@@ -30,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flatnav.config import Config
-from flatnav.messages import DEFAULT_PREFIX, MISSION_STATUS, SERVICES, SIM_STATE
+from flatnav.messages import DEFAULT_PREFIX, MISSION_STATUS, SERVICES, SIM_TARGET_TRUTH
 from flatnav.metrics import compute_metrics
 from services.inproc import Progress
 from services.mcap_log import load_messages
@@ -40,7 +41,7 @@ from services.zenoh_bus import ZenohBus, ZenohSettings, open_router, open_sessio
 log = logging.getLogger("flatnav.launcher")
 
 STARTUP_TIMEOUT_S = 60.0    # all services alive (imports, sessions) on a busy machine
-LOCKSTEP_TIMEOUT_S = 20.0   # no new sim/state for this long in lockstep: stalled
+LOCKSTEP_TIMEOUT_S = 20.0   # nothing new from the sim for this long in lockstep: stalled
 REALTIME_TIMEOUT_S = 5.0    # the same in real time (the sim steps by itself)
 STOP_TIMEOUT_S = 10.0       # SIGTERM to exit, then SIGKILL
 MAX_RESTARTS = 3
@@ -76,9 +77,10 @@ class Child:
 
 
 class Launcher:
-    def __init__(self, scenario: str, out: Path, realtime: bool, env: dict[str, str],
-                 prefix: str | None = None, progress: bool = True):
+    def __init__(self, cfg: Config, scenario: str, out: Path, realtime: bool,
+                 env: dict[str, str], prefix: str | None = None, progress: bool = True):
         self.out, self.realtime, self.progress = out, realtime, progress
+        self.frame_period = 1.0 / cfg.camera.rate_hz
         self.prefix = prefix or env.get("FLATNAV_PREFIX") or DEFAULT_PREFIX
         self.env = dict(env)
         self.scenario = scenario
@@ -146,7 +148,7 @@ class Launcher:
                     p.wait()
 
     # -- the run --------------------------------------------------------------------
-    def _on_state(self, msg: dict) -> None:
+    def _on_truth(self, msg: dict) -> None:
         self.sim_t = msg["t"]
         self._last_state_wall = time.monotonic()
 
@@ -155,8 +157,9 @@ class Launcher:
 
     def _finished(self) -> bool:
         p = self.phase
-        return p["phase"] == "done" or (p["phase"] == "abort"
-                                        and self.sim_t >= p["t"] + ABORT_HOVER_S)
+        # the sim stops ABORT_HOVER_S after an abort; truth comes once a frame period
+        return p["phase"] == "done" or (p["phase"] == "abort" and self.sim_t + self.frame_period
+                                        >= p["t"] + ABORT_HOVER_S)
 
     def _connect(self) -> None:
         settings = ZenohSettings.from_env(self.env)
@@ -172,7 +175,7 @@ class Launcher:
         self.out.mkdir(parents=True, exist_ok=True)
         self._connect()
         alive = self.bus.watch_alive()
-        self.bus.subscribe(SIM_STATE, self._on_state)
+        self.bus.subscribe(SIM_TARGET_TRUTH, self._on_truth)
         self.bus.subscribe(MISSION_STATUS, self._on_status)
         for name in SERVICES:
             self._spawn(name)
@@ -191,7 +194,7 @@ class Launcher:
             self._check_children()
             now = time.monotonic()
             if now - self._last_state_wall > stall_s:
-                raise LaunchError(f"no new sim/state for {stall_s:g} s: the mission stalled at "
+                raise LaunchError(f"nothing new from the sim for {stall_s:g} s: the mission stalled at "
                                   f"t = {self.sim_t:.3f} s in phase {self.phase['phase']}")
             bar.show(max(self.sim_t, 0.0), self.phase["phase"], now - wall0)
         wall = time.monotonic() - wall0
@@ -214,7 +217,7 @@ def _raise_interrupt(signum, frame):
 
 def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
               progress: bool = True, env: dict[str, str] | None = None) -> dict:
-    launcher = Launcher(scenario, out, realtime, dict(os.environ if env is None else env),
+    launcher = Launcher(cfg, scenario, out, realtime, dict(os.environ if env is None else env),
                         progress=progress)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:

@@ -24,7 +24,7 @@ from mcap.writer import CompressionType, Writer
 
 from flatnav.messages import DEFAULT_PREFIX, decode, topic_for_key
 
-CONFIG_METADATA = "flatnav.config"
+CONFIG_METADATA = "flatnav.config"   # {"json": the config as JSON, "prefix": the key prefix}
 
 
 def _ns(t: float) -> int:
@@ -43,7 +43,8 @@ class McapLog:
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="flatnav")
         if config is not None:
-            self._writer.add_metadata(CONFIG_METADATA, {"json": json.dumps(config)})
+            self._writer.add_metadata(CONFIG_METADATA, {"json": json.dumps(config),
+                                                        "prefix": prefix})
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence = 0
@@ -119,10 +120,26 @@ def iter_payloads(path: str | Path) -> Iterator[tuple[str, bytes, float, str | N
     yield from read_log(path).records
 
 
-def recorded_config(path: str | Path) -> dict | None:
-    """The config dict a recording was made with, if it says."""
-    meta = read_log(path).metadata.get(CONFIG_METADATA)
-    return json.loads(meta["json"]) if meta else None
+def recorded_config(log: LogContents) -> tuple[dict, str] | None:
+    """(config dict, key prefix) a recording was made with, if it says."""
+    meta = log.metadata.get(CONFIG_METADATA)
+    return (json.loads(meta["json"]), meta.get("prefix", DEFAULT_PREFIX)) if meta else None
+
+
+def filter_log(src: str | Path, dst: str | Path, keys: set[str], until_s: float | None = None
+               ) -> int:
+    """Copy the messages of ``keys`` (full keys) with log time <= ``until_s`` to ``dst``,
+    byte for byte, metadata included; returns how many."""
+    log = read_log(src)
+    meta = recorded_config(log)
+    out = McapLog(dst, meta[1] if meta else DEFAULT_PREFIX, config=meta[0] if meta else None)
+    try:
+        for key, payload, t, _ in log.records:
+            if key in keys and (until_s is None or t <= until_s):
+                out.write(key, payload, t)
+    finally:
+        out.close()
+    return out.messages
 
 
 def load_messages(path: str | Path, prefix: str = DEFAULT_PREFIX) -> dict[str, list[dict]]:

@@ -3,8 +3,9 @@
 A service is a *driver* object built from (config, bus, arguments). The loop
 delivers bus messages on the main thread and calls ``driver.poll(now)``
 (monotonic wall seconds; returns how long it may sleep, or None) between
-deliveries, until SIGTERM or SIGINT; then ``driver.finish()`` and the session
-is closed. Configuration: ``--scenario`` (name or TOML path, default ``paper``)
+deliveries, until SIGTERM or SIGINT; then ``driver.finish()`` (a node first
+handles the messages already received, so the log is complete) and the
+session is closed. Configuration: ``--scenario`` (name or TOML path, default ``paper``)
 and the environment, read here once (``FLATNAV_PREFIX``, ``ZENOH_*``, see
 services/zenoh_bus.py).
 
@@ -40,17 +41,18 @@ class Driver(Protocol):
 
 
 class NodeDriver:
-    """A node that only reacts to messages."""
+    """A node that only reacts to messages; on stop it first handles what has arrived."""
     done = False
 
-    def __init__(self, node):
-        self.node = node
+    def __init__(self, node, bus: ZenohBus):
+        self.node, self.bus = node, bus
 
     def poll(self, now: float) -> float | None:
         return None
 
     def finish(self) -> None:
-        pass
+        while self.bus.spin():
+            pass
 
 
 def base_parser(name: str) -> argparse.ArgumentParser:

@@ -94,14 +94,32 @@ def test_vision_reports_no_detection_on_degenerate_frames():
     assert len(out) == 5 and not any(m["detected"] for m in out)
 
 
-def test_sim_waits_for_the_command_of_its_last_state_and_the_planner_acks():
+def _ack(bus, topic, t):
+    bus.publish(LOCKSTEP_ACK, {"t": t, "service": "planner", "input": topic.key, "input_t": t})
+    bus.spin()
+
+
+def test_sim_holds_a_state_after_a_frame_until_the_target_is_acknowledged():
     cfg = Config()
     bus = InprocBus("t5")
     sim = SimNode(cfg, bus)
     states = _collect(bus, SIM_STATE)
+    frames = _collect(bus, SIM_CAMERA)
     sim.start()
     bus.spin()
+    assert len(frames) == 1 and states == []   # frame 0 is out, state 0 waits for its target
+    _ack(bus, VISION_TARGET, 0.0)
     assert [s["t"] for s in states] == [0.0]
+
+
+def test_sim_waits_for_the_command_of_its_last_state_and_the_planner_acks():
+    cfg = Config()
+    bus = InprocBus("t6")
+    sim = SimNode(cfg, bus)
+    states = _collect(bus, SIM_STATE)
+    sim.start()
+    bus.spin()
+    _ack(bus, VISION_TARGET, 0.0)
     hover = [cfg.vehicle.m * cfg.vehicle.g / 4] * 4
     cmd = {"t": -1.0, "u": [9.81, 0, 0, 0], "thrust": hover,
            "ref": {"x": 0, "y": 0, "z": 0, "yaw": 0}, "mode": "hover", "saturated": False}
@@ -110,9 +128,7 @@ def test_sim_waits_for_the_command_of_its_last_state_and_the_planner_acks():
     assert len(states) == 1 and sim.stale_commands == 1
     bus.publish(CONTROL_COMMAND, {**cmd, "t": 0.0})
     bus.spin()
-    assert len(states) == 1  # the planner has not acknowledged state 0 and frame 0 yet
-    for key in (SIM_STATE.key, VISION_TARGET.key):
-        bus.publish(LOCKSTEP_ACK, {"t": 0.0, "service": "planner", "input": key, "input_t": 0.0})
-        bus.spin()
+    assert len(states) == 1  # the planner has not acknowledged state 0 yet
+    _ack(bus, SIM_STATE, 0.0)
     assert len(states) == 2 and np.isclose(states[-1]["t"], 1.0 / cfg.control.rate_hz)
     assert states[-1]["z"] == 0.0  # hover thrust does not lift it off the ground

@@ -7,7 +7,7 @@ from services.runtime import NodeDriver, run_service
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_service("control", lambda cfg, bus, args: NodeDriver(ControlNode(cfg, bus)), argv)
+    return run_service("control", lambda cfg, bus, args: NodeDriver(ControlNode(cfg, bus), bus), argv)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """planner service: mission phases and the offline plan of step 1 (flatnav.planner).
 
-Every state and every target processed is acknowledged on ``lockstep/ack``
-(the lockstep sim waits for it). Status and ack times are the latest time the
-node has seen, so they never go backwards on their topics.
+Every state, and every target while the mission still uses targets
+(``TARGET_PHASES``), is acknowledged on ``lockstep/ack``: the lockstep sim
+waits for these (services/sim/node.py). Status and ack times are the latest
+time the node has seen, so they never go backwards on their topics.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 from flatnav.config import Config
 from flatnav.messages import (LOCKSTEP_ACK, MISSION_STATUS, PLANNER_PLAN, SIM_STATE,
                               VISION_TARGET)
-from flatnav.mission import Mission, PlanWindow
+from flatnav.mission import TARGET_PHASES, Mission, PlanWindow
 from flatnav.planner import PlanRequest, plan, plan_message
 from services.bus import Bus
 
@@ -45,6 +46,8 @@ class PlannerNode:
         self._ack(SIM_STATE, msg["t"])
 
     def on_target(self, msg: dict) -> None:
+        if self.mission.phase not in TARGET_PHASES:
+            return
         self.now = max(self.now, msg["t"])
         if self.state is not None and self.mission.on_target(msg["detected"]):
             self._plan(msg)

@@ -5,9 +5,14 @@ corrupted by the link model. Two ways to advance one control period (ZOH
 thrusts):
 
 - ``lockstep``: when the command for the last published state has arrived
-  *and* the planner has acknowledged that state and every frame published
-  since (``lockstep/ack``). The sim never runs ahead of the mission logic, so
-  the flight is the same on every transport and at every speed.
+  and the planner has acknowledged that state (``lockstep/ack``). While the
+  mission still uses targets (``TARGET_PHASES``), a state that follows a frame
+  is published only once the planner has acknowledged the target of that
+  frame: the planner then always sees a frame's target after the states
+  before the frame and before the states after it, whatever the transport's
+  timing. The sim never runs ahead of the mission logic, so the flight is the
+  same on every transport and at every speed; once the plan is made, vision
+  runs alongside (its output only goes to the log).
 - ``realtime``: the service calls :meth:`SimNode.tick` every control period of
   wall time, with the latest command received.
 
@@ -27,6 +32,7 @@ from flatnav.camera import project
 from flatnav.config import Config
 from flatnav.dynamics import gust_force, step
 from flatnav.link_faults import LinkFaults
+from flatnav.mission import TARGET_PHASES
 from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS, SIM_CAMERA, SIM_STATE,
                               SIM_TARGET_TRUTH, VISION_TARGET, stamp, stamp_time)
 from flatnav.render import Renderer
@@ -66,8 +72,10 @@ class SimNode:
         self.diverged = False
         self.finished = False
         self._abort_t: float | None = None
+        self._phase = "climb"
         self._command: dict | None = None          # lockstep: for the current state; realtime: latest
         self._awaiting: set[tuple[str, float]] = set()   # lockstep acks the next step needs
+        self._state_published = False
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
         bus.subscribe(CONTROL_COMMAND, self.on_command)
         bus.subscribe(MISSION_STATUS, self.on_status)
@@ -83,18 +91,35 @@ class SimNode:
         self._publish_state()
 
     def _publish_state(self) -> None:
+        """Publish the current state, unless a frame's target is still being waited for."""
+        self._state_published = False
         if self.mode == "lockstep":
+            if any(key == VISION_TARGET.key for key, _ in self._awaiting):
+                return   # on_ack publishes it
             self._awaiting.add((SIM_STATE.key, self.state.t))
+        self._state_published = True
         self.bus.publish(SIM_STATE, state_message(self.state))
 
     def on_status(self, msg: dict) -> None:
+        self._phase = msg["phase"]
+        if self.mode == "lockstep" and self._phase not in TARGET_PHASES:
+            self._release_frames()   # frames are no longer waited for
         if msg["phase"] == "done":
             self.finished = True
         elif msg["phase"] == "abort" and self._abort_t is None:
             self._abort_t = msg["t"]
+        if self.mode == "lockstep":
+            self._try_lockstep()
+
+    def _release_frames(self) -> None:
+        self._awaiting = {a for a in self._awaiting if a[0] != VISION_TARGET.key}
+        if not self._state_published:
+            self._publish_state()
 
     def on_ack(self, msg: dict) -> None:
         self._awaiting.discard((msg["input"], msg["input_t"]))
+        if not self._state_published:
+            self._publish_state()
         self._try_lockstep()
 
     def on_command(self, cmd: dict) -> None:
@@ -109,7 +134,8 @@ class SimNode:
         self._try_lockstep()
 
     def _try_lockstep(self) -> None:
-        if self._command is not None and not self._awaiting and self.can_step:
+        if (self._command is not None and self._state_published and not self._awaiting
+                and self.can_step):
             cmd, self._command = self._command, None
             self._advance(cmd["thrust"])
 
@@ -132,7 +158,7 @@ class SimNode:
                 frame = self.renderer.render(s, self.rng)
                 if corrupted:
                     frame = self.faults.corrupt(frame, self.rng)
-                if self.mode == "lockstep":
+                if self.mode == "lockstep" and self._phase in TARGET_PHASES:
                     self._awaiting.add((VISION_TARGET.key, t_frame))
                 self.bus.publish(SIM_CAMERA, camera_message(t_frame, frame))
             self.frame_index += 1
@@ -145,7 +171,7 @@ class SimNode:
         for k in range(self.substeps):
             s = step(self.cfg.vehicle, s, thrusts, dt, gust_force(gust, t0 + (k + 0.5) * dt))
             t = (n0 + k + 1) * dt
-            if not all(math.isfinite(v) for v in s):
+            if not math.isfinite(sum(s)):   # NaN or inf anywhere (an overflow is divergence too)
                 self.diverged = True
                 log.error("vehicle state diverged at t = %.3f s", t)
                 return

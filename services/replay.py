@@ -1,0 +1,173 @@
+"""``flatnav replay LOG.mcap --service vision|planner|control``.
+
+A fresh instance of the service's node is built with the config the flight
+was recorded with (MCAP metadata ``flatnav.config``, or ``--scenario``) on the
+in-process transport of the Bus; the recorded inputs of that service are fed
+to it byte for byte, in recorded order, each one delivered before the next;
+everything it publishes is compared, topic by topic and in order, with what
+was recorded.
+
+Comparison: a payload matches when it is byte-identical, or when both decode
+to the same structure whose numbers agree within ``tol`` (absolute and
+relative; default ``DEFAULT_TOL``, ``--tol 0`` demands equal numbers). The
+tolerance exists only for last-bit differences of floating point between
+library builds (OpenCV, NumPy); the summary says how many payloads were
+byte-identical.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from flatnav.config import Config, config_from_dict
+from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS, PLANNER_PLAN, SIM_CAMERA,
+                              SIM_STATE, VISION_TARGET, Topic)
+from services.bus import InprocBus
+from services.control.node import ControlNode
+from services.mcap_log import read_log, recorded_config
+from services.planner.node import PlannerNode
+from services.vision.node import VisionNode
+
+DEFAULT_TOL = 1e-9
+
+# service -> (node class, input topics, output topics)
+SERVICES: dict[str, tuple[type, tuple[Topic, ...], tuple[Topic, ...]]] = {
+    "vision": (VisionNode, (SIM_STATE, SIM_CAMERA), (VISION_TARGET,)),
+    "planner": (PlannerNode, (SIM_STATE, VISION_TARGET), (PLANNER_PLAN, MISSION_STATUS, LOCKSTEP_ACK)),
+    "control": (ControlNode, (SIM_STATE, PLANNER_PLAN), (CONTROL_COMMAND,)),
+}
+
+
+class ReplayError(ValueError):
+    """The recording cannot be replayed (no config, no inputs, unknown service)."""
+
+
+@dataclass
+class TopicDiff:
+    key: str
+    recorded: int
+    replayed: int
+    identical: int = 0          # byte-identical payloads
+    within_tol: int = 0         # equal after decoding, numbers within the tolerance
+    mismatched: int = 0
+    first_mismatch: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.mismatched == 0 and self.recorded == self.replayed
+
+
+@dataclass
+class ReplayResult:
+    service: str
+    inputs: int
+    topics: list[TopicDiff] = field(default_factory=list)
+    truncated: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return all(t.ok for t in self.topics)
+
+    def summary(self) -> str:
+        lines = [f"replay of {self.service}: {self.inputs} recorded inputs fed"]
+        if self.truncated:
+            lines.append(f"  note: the recording ends early ({self.truncated})")
+        for d in self.topics:
+            state = "match" if d.ok else "MISMATCH"
+            lines.append(f"  {d.key:<28} recorded {d.recorded:>6}  replayed {d.replayed:>6}  "
+                         f"identical {d.identical:>6}  within tol {d.within_tol:>4}  "
+                         f"differ {d.mismatched:>4}  {state}")
+            if d.first_mismatch:
+                lines.append(f"    first difference: {d.first_mismatch}")
+        lines.append("result: " + ("outputs match the recording" if self.ok
+                                   else "outputs differ from the recording"))
+        return "\n".join(lines)
+
+
+def _differences(a, b, tol: float, where: str = "") -> list[str]:
+    """Where two decoded payloads differ (numbers within ``tol`` are equal)."""
+    if isinstance(a, bool) or isinstance(b, bool) or not (
+            isinstance(a, (int, float)) and isinstance(b, (int, float))):
+        if type(a) is not type(b):
+            return [f"{where or '.'}: {a!r} != {b!r}"]
+    if isinstance(a, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                out.append(f"{where}.{k}: present in only one")
+            else:
+                out += _differences(a[k], b[k], tol, f"{where}.{k}")
+        return out
+    if isinstance(a, list):
+        if len(a) != len(b):
+            return [f"{where}: {len(a)} items != {len(b)}"]
+        out = []
+        for i, (x, y) in enumerate(zip(a, b)):
+            out += _differences(x, y, tol, f"{where}[{i}]")
+        return out
+    if isinstance(a, (int, float)) and not isinstance(a, bool):
+        if not math.isclose(a, b, rel_tol=tol, abs_tol=tol):
+            return [f"{where}: recorded {a!r}, replayed {b!r} (diff {abs(a - b):.3g})"]
+        return []
+    return [] if a == b else [f"{where or '.'}: {a!r} != {b!r}"]
+
+
+def _compare(key: str, recorded: list[bytes], replayed: list[bytes], tol: float) -> TopicDiff:
+    d = TopicDiff(key, len(recorded), len(replayed))
+    for i, (a, b) in enumerate(zip(recorded, replayed)):
+        if a == b:
+            d.identical += 1
+            continue
+        try:
+            diffs = _differences(json.loads(a), json.loads(b), tol)
+        except ValueError:
+            diffs = ["a payload is not JSON"]
+        if diffs:
+            d.mismatched += 1
+            if d.first_mismatch is None:
+                more = f" (+{len(diffs) - 1} more fields)" if len(diffs) > 1 else ""
+                d.first_mismatch = f"message {i}: {diffs[0]}{more}"
+        else:
+            d.within_tol += 1
+    if d.recorded != d.replayed and d.first_mismatch is None:
+        d.first_mismatch = (f"message {min(d.recorded, d.replayed)}: only in the "
+                            f"{'recording' if d.recorded > d.replayed else 'replay'}")
+    return d
+
+
+def replay(path: str | Path, service: str, cfg: Config | None = None,
+           tol: float = DEFAULT_TOL) -> ReplayResult:
+    if service not in SERVICES:
+        raise ReplayError(f"cannot replay {service!r}: one of {', '.join(SERVICES)}")
+    log = read_log(path)
+    meta = recorded_config(log)
+    if cfg is None:
+        if meta is None:
+            raise ReplayError(f"{path}: no {'flatnav.config'} metadata: give --scenario")
+        cfg = config_from_dict(meta[0])
+    prefix = meta[1] if meta else "flatnav"
+    node_cls, inputs, outputs = SERVICES[service]
+    in_keys = {t.full_key(prefix) for t in inputs}
+    out_keys = [t.full_key(prefix) for t in outputs]
+    bus = InprocBus(prefix)
+    replayed: dict[str, list[bytes]] = {k: [] for k in out_keys}
+    node_cls(cfg, bus)
+    bus.tap(lambda key, payload, t: replayed[key].append(payload) if key in replayed else None)
+    recorded: dict[str, list[bytes]] = {k: [] for k in out_keys}
+    fed = 0
+    for key, payload, t, _ in log.records:
+        if key in in_keys:
+            bus.publish_raw(key, payload, t)
+            bus.spin()
+            fed += 1
+        elif key in recorded:
+            recorded[key].append(payload)
+    if fed == 0:
+        raise ReplayError(f"{path}: no inputs of {service} recorded "
+                          f"({', '.join(sorted(in_keys))})")
+    result = ReplayResult(service, fed, truncated=log.truncated)
+    result.topics = [_compare(k, recorded[k], replayed[k], tol) for k in out_keys]
+    return result
