@@ -1,0 +1,178 @@
+"""``flatnav run`` over Zenoh, one process per service: same flight as in-process,
+complete recording, replay, restarts, and no process left behind on any exit path."""
+import json
+import os
+import signal
+import subprocess
+import threading
+
+import pytest
+
+from conftest import FIXTURES, flatnav_argv, processes_with, stop_process, unique_prefix, wait_until
+from flatnav.cli import main as flatnav_main
+from flatnav.messages import CONTROL_COMMAND, SIM_CAMERA, SIM_STATE, TOPICS
+from services.mcap_log import McapLog, read_log, recorded_config
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def _env(prefix):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
+    env["FLATNAV_PREFIX"] = prefix
+    return env
+
+
+def _payloads(path, key):
+    return [p for k, p, _, _ in read_log(path).records if k == key]
+
+
+@pytest.fixture(scope="module")
+def paper_flights(tmp_path_factory):
+    """The paper mission over Zenoh (lockstep, separate processes) and in-process."""
+    prefix = unique_prefix()
+    zdir, idir = tmp_path_factory.mktemp("zenoh"), tmp_path_factory.mktemp("inproc")
+    proc = subprocess.run(flatnav_argv("run", "--scenario", "paper", "--out", str(zdir)),
+                          env=_env(prefix), capture_output=True, text=True, timeout=200)
+    leftovers = processes_with(prefix)
+    for pid in leftovers:   # never leave them behind, even when the assertion below fails
+        os.kill(pid, signal.SIGKILL)
+    assert flatnav_main(["run", "--inproc", "--quiet", "--scenario", "paper",
+                         "--out", str(idir)]) == 0
+    return {"proc": proc, "prefix": prefix, "zenoh": zdir, "inproc": idir, "leftovers": leftovers}
+
+
+def test_zenoh_flight_completes_and_leaves_no_process(paper_flights):
+    proc = paper_flights["proc"]
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "mission done" in proc.stdout
+    assert paper_flights["leftovers"] == []
+    metrics = json.loads((paper_flights["zenoh"] / "metrics.json").read_text())
+    assert metrics["transport"] == "zenoh" and metrics["phase"] == "done"
+    assert metrics["restarts"] == {}
+
+
+def test_zenoh_states_are_identical_to_inproc(paper_flights):
+    zkey = SIM_STATE.full_key(paper_flights["prefix"])
+    zenoh_states = _payloads(paper_flights["zenoh"] / "flight.mcap", zkey)
+    inproc_states = _payloads(paper_flights["inproc"] / "flight.mcap", SIM_STATE.full_key())
+    assert len(zenoh_states) > 2000
+    assert zenoh_states == inproc_states
+
+
+def test_every_topic_is_recorded_with_its_schema(paper_flights):
+    log = read_log(paper_flights["zenoh"] / "flight.mcap")
+    assert log.truncated is None
+    schemas = {k: s for k, _, _, s in log.records}
+    prefix = paper_flights["prefix"]
+    expected = {t.full_key(prefix): t.schema_name for t in TOPICS if t.key != "radio/status"}
+    assert schemas == expected
+    assert schemas[SIM_CAMERA.full_key(prefix)] == "foxglove.RawImage"
+    assert recorded_config(log)[1] == prefix
+
+
+@pytest.mark.parametrize("service", ["vision", "planner", "control"])
+def test_replay_of_a_fresh_recording_matches(paper_flights, service, capsys):
+    assert flatnav_main(["replay", str(paper_flights["zenoh"] / "flight.mcap"),
+                         "--service", service]) == 0
+    out = capsys.readouterr().out
+    assert "outputs match the recording" in out and "MISMATCH" not in out
+
+
+def test_replay_detects_an_altered_output(paper_flights, tmp_path, capsys):
+    src = paper_flights["zenoh"] / "flight.mcap"
+    log = read_log(src)
+    config, prefix = recorded_config(log)
+    key = CONTROL_COMMAND.full_key(prefix)
+    altered = tmp_path / "altered.mcap"
+    out = McapLog(altered, prefix, config=config)
+    n = 0
+    for k, payload, t, _ in log.records:
+        if k == key:
+            n += 1
+            if n == 1500:   # one command, one thrust, 1 mN more
+                msg = json.loads(payload)
+                msg["thrust"][2] += 1e-3
+                payload = json.dumps(msg, separators=(",", ":")).encode()
+        out.write(k, payload, t)
+    out.close()
+    assert flatnav_main(["replay", str(altered), "--service", "control"]) == 1
+    text = capsys.readouterr().out
+    assert "message 1499: .thrust[2]" in text and "MISMATCH" in text
+
+
+def test_replay_rejects_what_it_cannot_replay(tmp_path, capsys):
+    assert flatnav_main(["replay", str(tmp_path / "missing.mcap"), "--service", "vision"]) == 2
+    empty = tmp_path / "empty.mcap"
+    McapLog(empty).close()
+    assert flatnav_main(["replay", str(empty), "--service", "vision"]) == 2
+    assert "no flatnav.config" in capsys.readouterr().err
+
+
+def _watch_stderr(proc, lines):
+    for line in proc.stderr:
+        lines.append(line)
+
+
+def test_ctrl_c_stops_every_process_and_finishes_the_file(tmp_path, spawn):
+    prefix = unique_prefix()
+    proc = spawn(flatnav_argv("run", "--scenario", "paper", "--out", str(tmp_path)),
+                 _env(prefix), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    threading.Thread(target=_watch_stderr, args=(proc, lines), daemon=True).start()
+    assert wait_until(lambda: any("phase climb" in ln and "t =   0.00" not in ln for ln in lines),
+                      120.0), "".join(lines)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 130
+    assert wait_until(lambda: processes_with(prefix) == [], 10.0)
+    log = read_log(tmp_path / "flight.mcap")
+    assert log.truncated is None and len(log.records) > 100
+
+
+def test_realtime_vision_killed_mid_track_is_restarted(tmp_path, spawn):
+    prefix = unique_prefix()
+    proc = spawn(flatnav_argv("run", "--realtime", "--scenario", str(FIXTURES / "short.toml"),
+                              "--out", str(tmp_path)),
+                 _env(prefix), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    threading.Thread(target=_watch_stderr, args=(proc, lines), daemon=True).start()
+    assert wait_until(lambda: sum("phase track" in ln for ln in lines) >= 2, 120.0), "".join(lines)
+    vision = [pid for pid in processes_with(prefix) if "services.vision" in
+              open(f"/proc/{pid}/cmdline", "rb").read().decode(errors="replace")]
+    assert len(vision) == 1
+    os.kill(vision[0], signal.SIGKILL)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, "".join(lines)[-2000:]
+    assert "mission done" in out
+    assert processes_with(prefix) == []
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["restarts"] == {"vision": 1}
+    log = read_log(tmp_path / "flight.mcap")
+    targets = [json.loads(p)["t"] for k, p, _, _ in log.records if k == f"{prefix}/vision/target"]
+    gaps = [b - a for a, b in zip(targets, targets[1:])]
+    assert max(gaps) > 0.2, "the kill left no gap: was vision killed?"
+    assert max(gaps) <= 2.0, f"vision published again only after {max(gaps):.2f} s"
+    assert metrics["rms_xy_m"] < 0.05   # the offline plan is flown on regardless
+
+
+def test_lockstep_stall_is_a_clear_error_and_stops_everything(tmp_path, monkeypatch, capsys):
+    """A planner killed in lockstep loses the handshake: the launcher says so and cleans up."""
+    from flatnav.scenarios import load_scenario, scenario_path
+    from services import launcher
+
+    prefix = unique_prefix()
+    monkeypatch.setattr(launcher, "LOCKSTEP_TIMEOUT_S", 3.0)
+    monkeypatch.setenv("FLATNAV_PREFIX", prefix)
+    original = launcher.Launcher._on_truth
+
+    def kill_planner_at_2s(self, msg):
+        original(self, msg)
+        planner = self.children["planner"].proc
+        if msg["t"] >= 2.0 and self.children["planner"].restarts == 0 and planner.poll() is None:
+            planner.kill()
+
+    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_planner_at_2s)
+    _, cfg = load_scenario("paper")
+    with pytest.raises(launcher.LaunchError, match="stalled at t = "):
+        launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
+    assert wait_until(lambda: processes_with(prefix) == [], 10.0)
+    assert read_log(tmp_path / "flight.mcap").truncated is None

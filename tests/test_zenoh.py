@@ -1,0 +1,172 @@
+"""Integration over real Zenoh on loopback: the transport, one service, the recorder."""
+import json
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from conftest import service_argv, stop_process, wait_until
+from flatnav.messages import (CONTROL_COMMAND, MAX_PAYLOAD_BYTES, SIM_STATE, encode,
+                              liveliness_key)
+from services.mcap_log import read_log
+from services.zenoh_bus import ZenohConfigError, ZenohSettings
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _state(t, z=15.0):
+    return {"t": t, "x": 0.0, "y": 0.0, "z": z, "vx": 0.0, "vy": 0.0, "vz": 0.0, "roll": 0.0,
+            "pitch": 0.0, "yaw": 0.0, "roll_rate": 0.0, "pitch_rate": 0.0, "yaw_rate": 0.0}
+
+
+def _spin_until(bus, predicate, timeout_s=10.0):
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        bus.spin(timeout=0.05)
+    return predicate()
+
+
+def test_settings_from_the_environment(tmp_path):
+    s = ZenohSettings.from_env({"ZENOH_CONNECT": "tcp/127.0.0.1:7447, tcp/127.0.0.1:7448",
+                                "ZENOH_LISTEN": "tcp/127.0.0.1:0"})
+    assert s.connect == ("tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448")
+    assert s.listen == ("tcp/127.0.0.1:0",)
+    conf = s.to_config()
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(conf.get_json("connect/endpoints")) == list(s.connect)
+    with pytest.raises(ZenohConfigError, match="ZENOH_CONNECT"):
+        ZenohSettings.from_env({}).to_config()
+    good = tmp_path / "zenoh.json5"
+    good.write_text('{mode: "client", connect: {endpoints: ["tcp/127.0.0.1:7447"]},'
+                    ' scouting: {multicast: {enabled: false}}}')
+    conf = ZenohSettings.from_env({"ZENOH_CONFIG": str(good)}).to_config()
+    assert json.loads(conf.get_json("mode")) == "client"
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{mode: ")
+    with pytest.raises(ZenohConfigError, match="bad.json5"):
+        ZenohSettings.from_env({"ZENOH_CONFIG": str(bad)}).to_config()
+
+
+def test_bus_delivers_in_order_and_drops_bad_input(bus_factory):
+    a, b = bus_factory("a"), bus_factory("b")
+    got, invalid = [], []
+    b.subscribe(SIM_STATE, got.append, on_invalid=invalid.append)
+    key = SIM_STATE.full_key(a.prefix)
+    time.sleep(0.3)   # let the subscription reach the router
+    a.publish(SIM_STATE, _state(1.0))
+    a.publish_raw(key, b"{not json")
+    a.publish_raw(key, b'{"t": 1.5}')                                    # wrong schema
+    a.publish_raw(key, encode(SIM_STATE, _state(1.6)).replace(b'"z":15.0', b'"z":NaN'))
+    a.publish_raw(key, b" " * (MAX_PAYLOAD_BYTES + 1))                   # oversized
+    a.publish(SIM_STATE, _state(0.5))                                    # time went backwards
+    for t in (2.0, 3.0):
+        a.publish(SIM_STATE, _state(t))
+    assert _spin_until(b, lambda: len(got) + len(invalid) >= 8)
+    assert [m["t"] for m in got] == [1.0, 2.0, 3.0]
+    assert len(invalid) == 5 and b.drops.counts["sim/state"] == 5
+
+
+def test_liveliness_comes_and_goes(bus_factory):
+    watcher, service = bus_factory("watcher"), bus_factory("service")
+    alive = watcher.watch_alive()
+    service.declare_alive("vision")
+    assert wait_until(lambda: "vision" in alive, 10.0)
+    service.close()
+    assert wait_until(lambda: "vision" not in alive, 10.0)
+
+
+def test_a_service_answers_survives_bad_input_and_stops_on_sigterm(router, bus_factory, spawn):
+    _, prefix, env = router
+    bus = bus_factory()
+    alive = bus.watch_alive()
+    commands = []
+    bus.subscribe(CONTROL_COMMAND, commands.append)
+    proc = spawn(service_argv("control"), env, stderr=subprocess.PIPE)
+    assert wait_until(lambda: "control" in alive, 60.0), "control never came up"
+    key = SIM_STATE.full_key(prefix)
+    bus.publish_raw(key, b"\xff\xfe garbage")
+    bus.publish_raw(key, b'{"t": NaN}')
+    bus.publish(SIM_STATE, _state(5.0))
+    assert _spin_until(bus, lambda: commands, 10.0), "no command for a valid state"
+    assert commands[-1]["t"] == 5.0 and commands[-1]["mode"] in ("hover", "failsafe")
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=10) == 0
+    log = proc.stderr.read().decode()
+    assert "SIGTERM received" in log and "dropped 2 invalid messages" in log
+    assert wait_until(lambda: "control" not in alive, 10.0)
+
+
+def test_service_exit_codes(tmp_path, spawn):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
+    no_router = spawn(service_argv("vision"), env, stderr=subprocess.DEVNULL)
+    assert no_router.wait(timeout=60) == 4
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[mission]\naltitude_m = -3.0\n")
+    bad_config = spawn(service_argv("planner", "--scenario", str(bad)),
+                       {**env, "ZENOH_CONNECT": "tcp/127.0.0.1:9"}, stderr=subprocess.DEVNULL)
+    assert bad_config.wait(timeout=60) == 2
+
+
+def _start_recorder(router, bus_factory, spawn, path):
+    _, prefix, env = router
+    bus = bus_factory()
+    alive = bus.watch_alive()
+    proc = spawn(service_argv("recorder", "--out", str(path)), env)
+    assert wait_until(lambda: "recorder" in alive, 60.0)
+    time.sleep(0.3)   # the recorder's subscription reaches the router with its token
+    return bus, proc
+
+
+def _publish_for(bus, seconds, period=0.01):
+    """States with t = their index, every ``period`` s of wall time; (t, wall) of each."""
+    sent, n, end = [], 0, time.monotonic() + seconds
+    while time.monotonic() < end:
+        bus.publish(SIM_STATE, _state(float(n)))
+        sent.append((float(n), time.monotonic()))
+        n += 1
+        time.sleep(period)
+    return sent
+
+
+def _recorded_states(path, prefix):
+    log = read_log(path)
+    key = SIM_STATE.full_key(prefix)
+    ts = []
+    for k, payload, _, _ in log.records:
+        if k == key and payload.startswith(b"{"):
+            ts.append(json.loads(payload)["t"])
+    return log, ts
+
+
+def test_recorder_after_sigkill_keeps_everything_older_than_a_second(router, bus_factory, spawn,
+                                                                    tmp_path):
+    path = tmp_path / "killed.mcap"
+    bus, proc = _start_recorder(router, bus_factory, spawn, path)
+    sent = _publish_for(bus, 3.0)
+    killed_at = time.monotonic()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    log, ts = _recorded_states(path, router[1])
+    assert log.truncated, "a killed recorder cannot have finished the file"
+    expected = [t for t, wall in sent if wall <= killed_at - 1.0]
+    assert ts[:len(expected)] == expected and len(expected) > 100
+    assert ts == [t for t, _ in sent][:len(ts)]   # in order, nothing invented
+
+
+def test_recorder_finishes_the_file_on_sigterm(router, bus_factory, spawn, tmp_path):
+    path = tmp_path / "stopped.mcap"
+    bus, proc = _start_recorder(router, bus_factory, spawn, path)
+    sent = _publish_for(bus, 1.0)
+    bus.publish_raw(SIM_STATE.full_key(router[1]), b"not json")   # recorded as it was
+    time.sleep(0.2)
+    assert stop_process(proc) == 0
+    log, ts = _recorded_states(path, router[1])
+    assert log.truncated is None
+    assert ts == [t for t, _ in sent]
+    raw = [p for k, p, _, _ in log.records if p == b"not json"]
+    assert raw == [b"not json"]
+    schemas = {k: s for k, _, _, s in log.records}
+    assert schemas[SIM_STATE.full_key(router[1])] == "flatnav.SimState"
