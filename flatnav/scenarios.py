@@ -32,8 +32,11 @@ def scenario_path(spec: str | None = None) -> Path:
     return _resolve(spec or DEFAULT_SCENARIO).resolve()
 
 
-def _resolve(spec: str) -> Path:
+def _resolve(spec: str, relative_to: Path | None = None) -> Path:
+    """A scenario name, or a TOML path (a relative ``base`` path is from the including file)."""
     p = Path(spec)
+    if relative_to is not None and p.suffix == ".toml" and not p.is_absolute():
+        p = relative_to / p
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise ConfigError(f"scenario file {spec} does not exist")
@@ -57,8 +60,8 @@ def _read(path: Path, seen: tuple[Path, ...]) -> dict:
     if base is None:
         return data
     if not isinstance(base, str):
-        raise ConfigError(f"{path}: base: expected a scenario name")
-    return _merge(_read(_resolve(base), seen + (path.resolve(),)), data)
+        raise ConfigError(f"{path}: base: expected a scenario name or a TOML path")
+    return _merge(_read(_resolve(base, path.parent), seen + (path.resolve(),)), data)
 
 
 def load_scenario(spec: str | None = None) -> tuple[str, Config]:

@@ -1,0 +1,87 @@
+"""Replay tests from the committed fixtures (tests/fixtures/README.md)."""
+import json
+
+import pytest
+
+from conftest import FIXTURES
+from flatnav.messages import VISION_TARGET
+from services.mcap_log import McapLog, read_log, recorded_config
+from services.replay import ReplayError, _differences, replay
+
+
+@pytest.mark.parametrize("service", ["vision", "planner", "control"])
+def test_fixture_replays_exactly(service):
+    result = replay(FIXTURES / f"{service}.mcap", service)
+    assert result.ok, result.summary()
+    assert result.inputs > 100
+    assert all(d.recorded > 0 and d.identical == d.recorded for d in result.topics), result.summary()
+
+
+def _altered(src, dst, key, index, change):
+    log = read_log(src)
+    config, prefix = recorded_config(log)
+    out = McapLog(dst, prefix, config=config)
+    n = -1
+    for k, payload, t, _ in log.records:
+        if k == key:
+            n += 1
+            if n == index:
+                msg = json.loads(payload)
+                change(msg)
+                payload = json.dumps(msg, separators=(",", ":")).encode()
+        out.write(k, payload, t)
+    out.close()
+
+
+def test_an_altered_vision_output_is_a_mismatch(tmp_path):
+    src = FIXTURES / "vision.mcap"
+    log = read_log(src)
+    key = VISION_TARGET.full_key(recorded_config(log)[1])
+    targets = [json.loads(p) for k, p, _, _ in log.records if k == key]
+    tracked = [i for i, m in enumerate(targets) if m["est_u"] is not None]
+    i = tracked[len(tracked) // 2]
+    _altered(src, tmp_path / "a.mcap", key, i, lambda m: m.update(est_u=m["est_u"] + 0.01))
+    result = replay(tmp_path / "a.mcap", "vision")
+    assert not result.ok
+    d = result.topics[0]
+    assert d.mismatched == 1 and d.identical == d.recorded - 1
+    assert d.first_mismatch.startswith(f"message {i}: .est_u")
+
+
+def test_a_missing_output_is_a_mismatch(tmp_path):
+    src = FIXTURES / "planner.mcap"
+    log = read_log(src)
+    config, prefix = recorded_config(log)
+    out = McapLog(tmp_path / "p.mcap", prefix, config=config)
+    for k, payload, t, _ in log.records:
+        if not k.endswith("/planner/plan"):
+            out.write(k, payload, t)
+    out.close()
+    result = replay(tmp_path / "p.mcap", "planner")
+    plan = next(d for d in result.topics if d.key.endswith("planner/plan"))
+    assert not result.ok and plan.recorded == 0 and plan.replayed == 1
+    assert "only in the replay" in plan.first_mismatch
+
+
+def test_differences_within_and_beyond_the_tolerance():
+    a = {"t": 1.0, "u": [1.0, 2.0], "mode": "track", "ok": True}
+    assert _differences(a, {**a, "u": [1.0, 2.0 + 1e-12]}, 1e-9) == []
+    assert _differences(a, {**a, "u": [1.0, 2.0 + 1e-12]}, 0.0) != []
+    assert _differences(a, {**a, "mode": "hover"}, 1e-9) == [".mode: 'track' != 'hover'"]
+    assert _differences(a, {**a, "ok": 1}, 1e-9) != []          # a bool is not a number
+    assert _differences(a, {**a, "u": [1.0]}, 1e-9) == [".u: 2 items != 1"]
+    assert _differences(a, {"t": 1.0}, 1e-9)                     # fields missing
+
+
+def test_unknown_service_and_no_inputs(tmp_path):
+    with pytest.raises(ReplayError, match="one of vision, planner, control"):
+        replay(FIXTURES / "vision.mcap", "sim")
+    log = read_log(FIXTURES / "control.mcap")
+    config, prefix = recorded_config(log)
+    only_outputs = McapLog(tmp_path / "o.mcap", prefix, config=config)
+    for k, payload, t, _ in log.records:
+        if k.endswith("/control/command"):
+            only_outputs.write(k, payload, t)
+    only_outputs.close()
+    with pytest.raises(ReplayError, match="no inputs of control"):
+        replay(tmp_path / "o.mcap", "control")
