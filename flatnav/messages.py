@@ -211,12 +211,30 @@ def _reject_constant(token: str):
     raise DecodeError(f"non-finite number {token} in payload")
 
 
+def _finite_float(token: str) -> float:
+    v = float(token)
+    if not math.isfinite(v):   # 1e999 parses as inf: refused wherever it is, not only in typed fields
+        raise DecodeError(f"non-finite number {token[:20]} in payload")
+    return v
+
+
+_INT_LIMIT = 2 ** 63
+
+
+def _bounded_int(token: str) -> int:
+    v = int(token)
+    if not -_INT_LIMIT <= v < _INT_LIMIT:   # no field needs more; a float() of it could overflow
+        raise DecodeError(f"integer {token[:20]}... out of range")
+    return v
+
+
 def decode(topic: Topic, payload: bytes | str) -> dict:
     """Parse and validate a payload of ``topic``; DecodeError on anything wrong."""
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise DecodeError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
     try:
-        msg = json.loads(payload, parse_constant=_reject_constant)
+        msg = json.loads(payload, parse_constant=_reject_constant, parse_float=_finite_float,
+                         parse_int=_bounded_int)
     except DecodeError:
         raise
     except (ValueError, UnicodeDecodeError, RecursionError) as exc:

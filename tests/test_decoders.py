@@ -1,0 +1,195 @@
+"""Property tests of every message decoder, and of bad input on the in-process bus."""
+import json
+
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from flatnav.messages import (MAX_PAYLOAD_BYTES, PLANNER_PLAN, SIM_CAMERA, SIM_STATE, TOPICS,
+                              DecodeError, decode, encode)
+from services.bus import InprocBus
+
+FLOATS = st.floats(allow_nan=False, allow_infinity=False)
+INTS = st.integers(-2 ** 63, 2 ** 63 - 1)   # the decoder's integer range
+SCALARS = {"number": FLOATS | INTS, "integer": INTS,
+           "string": st.text(max_size=8), "boolean": st.booleans(), "null": st.none()}
+NON_FINITE = ["NaN", "Infinity", "-Infinity", "1e999", "-1e999"]
+ANY_VALUE = (st.text(max_size=3) | st.integers() | FLOATS | st.booleans() | st.none()
+             | st.lists(st.integers(), max_size=2)
+             | st.dictionaries(st.text(max_size=2), st.integers(), max_size=2))
+by_key = pytest.mark.parametrize("topic", TOPICS, ids=lambda t: t.key)
+quick = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def from_schema(schema):
+    """Strategy of values valid under ``schema`` (the JSON Schema subset of messages.py)."""
+    if "enum" in schema:
+        return st.sampled_from(schema["enum"])
+    kind = schema["type"]
+    if isinstance(kind, list):
+        return st.one_of([from_schema({**schema, "type": k}) for k in kind])
+    if kind == "object":
+        props = schema.get("properties")
+        if props is None:  # free-form object (virtual_robot)
+            return st.dictionaries(st.text(max_size=5), FLOATS, max_size=3)
+        required = schema.get("required", [])
+        return st.fixed_dictionaries(
+            {k: from_schema(s) for k, s in props.items() if k in required},
+            optional={k: from_schema(s) for k, s in props.items() if k not in required})
+    if kind == "array":
+        return st.lists(from_schema(schema["items"]), max_size=5)
+    return SCALARS[kind]
+
+
+def _fits(value, schema):
+    """Is ``value`` valid for a (scalar-level) field schema? Written apart from messages.py."""
+    ok = {"number": type(value) in (int, float), "integer": type(value) is int,
+          "string": type(value) is str, "boolean": type(value) is bool, "null": value is None,
+          "object": type(value) is dict, "array": type(value) is list}
+    kinds = schema["type"] if isinstance(schema["type"], list) else [schema["type"]]
+    return any(ok[k] for k in kinds) and value in schema.get("enum", [value])
+
+
+def _fields(topic, *kinds):
+    return [k for k, s in topic.schema["properties"].items()
+            if set(kinds) & set(s["type"] if isinstance(s["type"], list) else [s["type"]])]
+
+
+def _with_token(topic, msg, field, token):
+    """``msg`` encoded with ``field`` set to a raw JSON token (NaN is not valid JSON to dump)."""
+    rest = {k: v for k, v in msg.items() if k != field}
+    return encode(topic, rest)[:-1] + f',"{field}":{token}}}'.encode()
+
+
+def _state(t):
+    keys = ["x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate"]
+    return {"t": t, **{k: 0.5 for k in keys}}
+
+
+@by_key
+@quick
+@given(data=st.data())
+def test_valid_messages_round_trip(topic, data):
+    msg = data.draw(from_schema(topic.schema))
+    out = decode(topic, encode(topic, msg))
+    assert out == msg and repr(out) == repr(msg)  # repr: ints stay ints, floats exact, -0.0 kept
+
+
+@by_key
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_decode_returns_a_dict_or_raises_decode_error(topic, data):
+    names = st.sampled_from(sorted(topic.schema["properties"])) | st.text(max_size=3)
+    json_ish = st.recursive(ANY_VALUE, lambda c: st.lists(c, max_size=3)
+                            | st.dictionaries(names, c, max_size=4), max_leaves=12)
+    payload = data.draw(st.binary() | st.text() | json_ish.map(json.dumps)
+                        | json_ish.map(lambda v: json.dumps(v).encode()))
+    try:
+        msg = decode(topic, payload)
+    except DecodeError:
+        return
+    assert isinstance(msg, dict)
+
+
+@by_key
+@quick
+@given(data=st.data())
+def test_non_finite_top_level_number_is_rejected(topic, data):
+    fields = _fields(topic, "number", "integer")
+    msg = data.draw(from_schema(topic.schema))
+    field = data.draw(st.sampled_from(fields))
+    with pytest.raises(DecodeError):
+        decode(topic, _with_token(topic, msg, field, data.draw(st.sampled_from(NON_FINITE))))
+
+
+@by_key
+@quick
+@given(data=st.data())
+def test_missing_required_field_is_rejected(topic, data):
+    msg = data.draw(from_schema(topic.schema))
+    del msg[data.draw(st.sampled_from(topic.schema["required"]))]
+    with pytest.raises(DecodeError):
+        decode(topic, encode(topic, msg))
+
+
+@by_key
+@quick
+@given(data=st.data())
+def test_wrong_type_or_enum_value_is_rejected(topic, data):
+    msg = data.draw(from_schema(topic.schema))
+    field = data.draw(st.sampled_from(_fields(topic, "number", "integer", "string", "boolean")))
+    schema = topic.schema["properties"][field]
+    msg[field] = data.draw(ANY_VALUE.filter(lambda v: not _fits(v, schema)))
+    with pytest.raises(DecodeError):
+        decode(topic, encode(topic, msg))
+
+
+@by_key
+def test_oversized_and_deeply_nested_payloads_are_rejected(topic):
+    padded = b" " * MAX_PAYLOAD_BYTES + encode(SIM_STATE, _state(1.0))  # valid JSON, too big
+    for payload in (padded, padded.decode(), "[" * 100000, b"[" * 100000 + b"]" * 100000,
+                    '{"t":' * 100000):
+        with pytest.raises(DecodeError):
+            decode(topic, payload)
+
+
+@pytest.mark.parametrize("topic, payload", [
+    (PLANNER_PLAN, '{"t":1,"feasible":true,"checks":[],"virtual_robot":{"v":1e999},'
+                   + ",".join(f'"{k}":{{"t":[],"u":[],"v":[]}}' for k in ("image_path", "robot_image_path"))
+                   + ',"reference":{"t":[],"x":[],"y":[],"z":[],"yaw":[]}}'),
+    (SIM_STATE, encode(SIM_STATE, _state(1.0))[:-1].decode() + ',"extra":-1e999}'),
+], ids=["free-form-object", "extra-field"])
+def test_non_finite_number_anywhere_is_rejected(topic, payload):
+    decode(topic, payload.replace("1e999", "1.0"))  # the payload is otherwise valid
+    with pytest.raises(DecodeError):
+        msg = decode(topic, payload)
+        raise AssertionError(f"decode accepted a non-finite number: {msg}")
+
+
+def test_bus_drops_counts_and_keeps_working():
+    bus = InprocBus("dec")
+    got, invalid = [], []
+    bus.subscribe(SIM_STATE, got.append, invalid.append)
+    key = SIM_STATE.full_key("dec")
+    for payload in (b"{not json", json.dumps({**_state(1.0), "x": "a"}).encode(),
+                    _with_token(SIM_STATE, _state(1.0), "x", "NaN"),
+                    b" " * MAX_PAYLOAD_BYTES + encode(SIM_STATE, _state(1.5)),
+                    encode(SIM_STATE, _state(2.0)), encode(SIM_STATE, _state(1.0)),
+                    encode(SIM_STATE, _state(3.0))):
+        bus.publish_raw(key, payload)
+    assert bus.spin() == 7
+    assert got == [_state(2.0), _state(3.0)]
+    assert dict(bus.drops.counts) == {SIM_STATE.key: 5} and len(invalid) == 5
+    bus.publish(SIM_STATE, _state(4.0))
+    bus.spin()
+    assert got[-1] == _state(4.0) and bus.drops.total == 5
+
+
+@pytest.mark.parametrize("topic, msg", [
+    (SIM_STATE, {**_state(1.0), "t": 10 ** 400}),
+    (SIM_CAMERA, {"timestamp": {"sec": 10 ** 400, "nsec": 0}, "frame_id": "cam", "width": 1,
+                  "height": 1, "encoding": "mono8", "step": 1, "data": "AA=="}),
+], ids=["state-t", "camera-sec"])
+def test_bus_survives_a_time_too_large_for_a_float(topic, msg):
+    bus = InprocBus("big")
+    got, invalid = [], []
+    bus.subscribe(topic, got.append, invalid.append)
+    bus.publish_raw(topic.full_key("big"), json.dumps(msg).encode())
+    try:
+        bus.spin()
+    except Exception as exc:  # noqa: BLE001 - the point is that nothing escapes
+        raise AssertionError(f"spin() raised {type(exc).__name__}: {exc}") from exc
+    assert got == [] and len(invalid) == 1 and bus.drops.counts[topic.key] == 1
+
+
+@quick
+@given(st.lists(st.binary(max_size=64) | from_schema(SIM_STATE.schema).map(lambda m: encode(SIM_STATE, m))
+                | st.floats(0, 10).map(lambda t: encode(SIM_STATE, _state(t))), max_size=12))
+def test_bus_delivers_or_counts_every_payload(payloads):
+    bus = InprocBus("prop")
+    got, invalid = [], []
+    bus.subscribe(SIM_STATE, got.append, invalid.append)
+    for payload in payloads:
+        bus.publish_raw(SIM_STATE.full_key("prop"), payload)
+    assert bus.spin() == len(payloads)
+    assert len(got) + bus.drops.total == len(payloads) and len(invalid) == bus.drops.total
+    assert [m["t"] for m in got] == sorted(m["t"] for m in got)
