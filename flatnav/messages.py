@@ -68,6 +68,11 @@ SIM_CAMERA = Topic("sim/camera", "foxglove.RawImage", _obj({
 SIM_TARGET_TRUTH = Topic("sim/target_truth", "flatnav.TargetTruth", _obj(
     {"t": NUM, "u": NUM_OR_NULL, "v": NUM_OR_NULL, "visible": BOOL}, title="flatnav.TargetTruth"))
 
+# Not in SPEC section 4: the altimeter, sampled with each frame (same ``t``), so that
+# vision needs no control-rate state stream. ``z`` m above the ground.
+SIM_ALTIMETER = Topic("sim/altimeter", "flatnav.Altimeter", _obj(
+    {"t": NUM, "z": NUM}, title="flatnav.Altimeter"))
+
 VISION_TARGET = Topic("vision/target", "flatnav.VisionTarget", _obj({
     "t": NUM, "detected": BOOL, "u": NUM_OR_NULL, "v": NUM_OR_NULL, "area": NUM_OR_NULL,
     "est_u": NUM_OR_NULL, "est_v": NUM_OR_NULL, "est_area": NUM_OR_NULL,
@@ -102,16 +107,18 @@ MISSION_STATUS = Topic("mission/status", "flatnav.MissionStatus", _obj({
     "t": NUM, "phase": {"type": "string", "enum": list(MISSION_PHASES)}, "detail": STR,
 }, title="flatnav.MissionStatus"))
 
-# Not in SPEC section 4: the lockstep handshake. The planner acknowledges every
-# state and every target it has processed (``input`` key, ``input_t`` its time;
-# ``t`` the latest time the service has seen), so a lockstep sim never runs ahead
-# of the mission logic: same results on every transport (services/sim/node.py).
+# Not in SPEC section 4: the lockstep handshake (services/sim/node.py). The planner
+# acknowledges a message it has processed (``input`` key, ``input_t`` its time; ``t``
+# the latest time it has seen) and says from which state time it must be waited
+# for again (``next_t``, null: never), so a lockstep sim never runs ahead of the
+# mission logic: the same flight on every transport.
 LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", _obj({
-    "t": NUM, "service": STR, "input": STR, "input_t": NUM}, title="flatnav.LockstepAck"))
+    "t": NUM, "service": STR, "input": STR, "input_t": NUM, "next_t": NUM_OR_NULL},
+    title="flatnav.LockstepAck"))
 
 TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TARGET,
                              PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS,
-                             LOCKSTEP_ACK)
+                             SIM_ALTIMETER, LOCKSTEP_ACK)
 BY_KEY = {t.key: t for t in TOPICS}
 
 SERVICES = ("sim", "vision", "planner", "control", "recorder")

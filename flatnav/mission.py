@@ -56,6 +56,24 @@ class Mission:
             return self._set("track", f"tracking the plan until t = {w.track_end:.2f} s")
         return False
 
+    def next_change_t(self) -> float | None:
+        """Earliest time at which :meth:`on_time` may change the phase (None: never).
+
+        Lockstep uses it: the sim waits for the planner only at such instants.
+        """
+        if self.phase in ("done", "abort"):
+            return None
+        t, w = self.cfg.timeout_s, self.window
+        if self.phase == "climb":
+            return min(t, self.cfg.search_after_s)
+        if w is None:
+            return t
+        if self.phase == "plan":
+            return min(t, w.track_start)
+        if self.phase == "track" and w.end > w.track_end:
+            return min(t, w.track_end)
+        return min(t, w.end + self.cfg.hold_s)
+
     def on_target(self, detected: bool) -> bool:
         """Count consecutive detections while searching; True when it is time to plan."""
         if self.phase != "search":

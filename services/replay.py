@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flatnav.config import Config, config_from_dict
-from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS, PLANNER_PLAN, SIM_CAMERA,
-                              SIM_STATE, VISION_TARGET, Topic)
+from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS, PLANNER_PLAN,
+                              SIM_ALTIMETER, SIM_CAMERA, SIM_STATE, VISION_TARGET, Topic)
 from services.bus import InprocBus
 from services.control.node import ControlNode
 from services.mcap_log import read_log, recorded_config
@@ -35,7 +35,7 @@ DEFAULT_TOL = 1e-9
 
 # service -> (node class, input topics, output topics)
 SERVICES: dict[str, tuple[type, tuple[Topic, ...], tuple[Topic, ...]]] = {
-    "vision": (VisionNode, (SIM_STATE, SIM_CAMERA), (VISION_TARGET,)),
+    "vision": (VisionNode, (SIM_ALTIMETER, SIM_CAMERA), (VISION_TARGET,)),
     "planner": (PlannerNode, (SIM_STATE, VISION_TARGET), (PLANNER_PLAN, MISSION_STATUS, LOCKSTEP_ACK)),
     "control": (ControlNode, (SIM_STATE, PLANNER_PLAN), (CONTROL_COMMAND,)),
 }

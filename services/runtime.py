@@ -34,6 +34,8 @@ SPIN_S = 0.05   # longest wait for a message, so a signal is seen promptly
 
 
 class Driver(Protocol):
+    # batch_s (optional attribute): handle messages in batches this often instead of
+    # as each arrives (a recorder is not on anyone's critical path)
     def poll(self, now: float) -> float | None: ...
     def finish(self) -> None: ...
     @property
@@ -99,9 +101,14 @@ def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace
         driver = build(cfg, bus, args)
         bus.declare_alive(name)
         log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
+        batch_s = getattr(driver, "batch_s", None)
         while not stop.is_set() and not driver.done:
             wait = driver.poll(time.monotonic())
-            bus.spin(timeout=SPIN_S if wait is None else max(0.0, min(SPIN_S, wait)))
+            if batch_s:   # not on the critical path: wake once per batch, not per message
+                stop.wait(batch_s)
+                bus.spin()
+            else:
+                bus.spin(timeout=SPIN_S if wait is None else max(0.0, min(SPIN_S, wait)))
         driver.finish()
         return EXIT_OK
     except Exception:

@@ -138,20 +138,20 @@ def test_realtime_vision_killed_mid_track_is_restarted(tmp_path, spawn):
     assert wait_until(lambda: sum("phase track" in ln for ln in lines) >= 2, 120.0), "".join(lines)
     vision = [pid for pid in processes_with(prefix) if "services.vision" in
               open(f"/proc/{pid}/cmdline", "rb").read().decode(errors="replace")]
-    assert len(vision) == 1
+    assert len(vision) == 1, vision
     os.kill(vision[0], signal.SIGKILL)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, "".join(lines)[-2000:]
-    assert "mission done" in out
+    assert "mission done" in out, out
     assert processes_with(prefix) == []
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert metrics["restarts"] == {"vision": 1}
+    assert metrics["restarts"] == {"vision": 1}, metrics
     log = read_log(tmp_path / "flight.mcap")
     targets = [json.loads(p)["t"] for k, p, _, _ in log.records if k == f"{prefix}/vision/target"]
     gaps = [b - a for a, b in zip(targets, targets[1:])]
     assert max(gaps) > 0.2, "the kill left no gap: was vision killed?"
     assert max(gaps) <= 2.0, f"vision published again only after {max(gaps):.2f} s"
-    assert metrics["rms_xy_m"] < 0.05   # the offline plan is flown on regardless
+    assert metrics["rms_xy_m"] < 0.05, metrics   # the offline plan is flown on regardless
 
 
 def test_lockstep_stall_is_a_clear_error_and_stops_everything(tmp_path, monkeypatch, capsys):

@@ -95,7 +95,8 @@ def test_vision_reports_no_detection_on_degenerate_frames():
 
 
 def _ack(bus, topic, t):
-    bus.publish(LOCKSTEP_ACK, {"t": t, "service": "planner", "input": topic.key, "input_t": t})
+    bus.publish(LOCKSTEP_ACK, {"t": t, "service": "planner", "input": topic.key, "input_t": t,
+                               "next_t": 0.0})
     bus.spin()
 
 

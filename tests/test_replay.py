@@ -13,7 +13,7 @@ from services.replay import ReplayError, _differences, replay
 def test_fixture_replays_exactly(service):
     result = replay(FIXTURES / f"{service}.mcap", service)
     assert result.ok, result.summary()
-    assert result.inputs > 100
+    assert result.inputs > 50
     assert all(d.recorded > 0 and d.identical == d.recorded for d in result.topics), result.summary()
 
 

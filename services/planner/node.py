@@ -1,9 +1,11 @@
 """planner service: mission phases and the offline plan of step 1 (flatnav.planner).
 
-Every state, and every target while the mission still uses targets
-(``TARGET_PHASES``), is acknowledged on ``lockstep/ack``: the lockstep sim
-waits for these (services/sim/node.py). Status and ack times are the latest
-time the node has seen, so they never go backwards on their topics.
+Every target while the mission still uses targets (``TARGET_PHASES``), and
+every state at or after the instant the mission may next change phase by time
+(``Mission.next_change_t``, carried by the acks as ``next_t``), is
+acknowledged on ``lockstep/ack``: the lockstep sim waits for exactly these
+(services/sim/node.py). Status and ack times are the latest time the node has
+seen, so they never go backwards on their topics.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ class PlannerNode:
         self.state: dict | None = None
         self.plan = None
         self.now = 0.0   # latest message time seen
+        self.next_ack_t: float | None = 0.0   # the first state is always acknowledged
         self._announced = False
         bus.subscribe(SIM_STATE, self.on_state)
         bus.subscribe(VISION_TARGET, self.on_target)
@@ -34,16 +37,19 @@ class PlannerNode:
                                           "detail": self.mission.detail})
 
     def _ack(self, topic, t: float) -> None:
+        self.next_ack_t = self.mission.next_change_t()
         self.bus.publish(LOCKSTEP_ACK, {"t": self.now, "service": SERVICE, "input": topic.key,
-                                        "input_t": t})
+                                        "input_t": t, "next_t": self.next_ack_t})
 
     def on_state(self, msg: dict) -> None:
         self.state = msg
         self.now = max(self.now, msg["t"])
+        awaited = self.next_ack_t is not None and msg["t"] >= self.next_ack_t
         if self.mission.on_time(msg["t"]) or not self._announced:
             self._announced = True
             self._status()
-        self._ack(SIM_STATE, msg["t"])
+        if awaited:
+            self._ack(SIM_STATE, msg["t"])
 
     def on_target(self, msg: dict) -> None:
         if self.mission.phase not in TARGET_PHASES:

@@ -27,10 +27,12 @@ log = logging.getLogger("flatnav.recorder")
 FLUSH_EVERY_S = 0.5     # wall seconds between chunk flushes (SIGKILL loses at most this)
 DRAIN_QUIET_S = 0.3     # on stop, keep recording until nothing arrived for this long
 DRAIN_MAX_S = 5.0       # but never longer than this
+BATCH_S = 0.02          # record in batches: one wake-up per batch, not one per message
 
 
 class RecorderDriver:
     done = False
+    batch_s = BATCH_S
 
     def __init__(self, cfg, bus, path: str):
         self.bus = bus

@@ -5,7 +5,10 @@ corrupted by the link model. Two ways to advance one control period (ZOH
 thrusts):
 
 - ``lockstep``: when the command for the last published state has arrived
-  and the planner has acknowledged that state (``lockstep/ack``). While the
+  and, if that state is at or after the instant the mission may next change
+  phase (``next_t`` of the planner's last ``lockstep/ack``), the planner has
+  acknowledged it: the sim then knows of a ``done`` or an ``abort`` before it
+  would step past it. While the
   mission still uses targets (``TARGET_PHASES``), a state that follows a frame
   is published only once the planner has acknowledged the target of that
   frame: the planner then always sees a frame's target after the states
@@ -33,8 +36,9 @@ from flatnav.config import Config
 from flatnav.dynamics import gust_force, step
 from flatnav.link_faults import LinkFaults
 from flatnav.mission import TARGET_PHASES
-from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS, SIM_CAMERA, SIM_STATE,
-                              SIM_TARGET_TRUTH, VISION_TARGET, stamp, stamp_time)
+from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS, SIM_ALTIMETER,
+                              SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH, VISION_TARGET, stamp,
+                              stamp_time)
 from flatnav.render import Renderer
 from flatnav.state import VehicleState
 from services.bus import Bus
@@ -76,6 +80,7 @@ class SimNode:
         self._command: dict | None = None          # lockstep: for the current state; realtime: latest
         self._awaiting: set[tuple[str, float]] = set()   # lockstep acks the next step needs
         self._state_published = False
+        self._next_ack_t: float | None = 0.0     # the planner's: wait for it from this state time
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
         bus.subscribe(CONTROL_COMMAND, self.on_command)
         bus.subscribe(MISSION_STATUS, self.on_status)
@@ -96,7 +101,8 @@ class SimNode:
         if self.mode == "lockstep":
             if any(key == VISION_TARGET.key for key, _ in self._awaiting):
                 return   # on_ack publishes it
-            self._awaiting.add((SIM_STATE.key, self.state.t))
+            if self._next_ack_t is not None and self.state.t >= self._next_ack_t:
+                self._awaiting.add((SIM_STATE.key, self.state.t))
         self._state_published = True
         self.bus.publish(SIM_STATE, state_message(self.state))
 
@@ -118,6 +124,7 @@ class SimNode:
 
     def on_ack(self, msg: dict) -> None:
         self._awaiting.discard((msg["input"], msg["input_t"]))
+        self._next_ack_t = msg["next_t"]
         if not self._state_published:
             self._publish_state()
         self._try_lockstep()
@@ -160,6 +167,7 @@ class SimNode:
                     frame = self.faults.corrupt(frame, self.rng)
                 if self.mode == "lockstep" and self._phase in TARGET_PHASES:
                     self._awaiting.add((VISION_TARGET.key, t_frame))
+                self.bus.publish(SIM_ALTIMETER, {"t": t_frame, "z": s.z})
                 self.bus.publish(SIM_CAMERA, camera_message(t_frame, frame))
             self.frame_index += 1
 

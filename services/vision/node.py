@@ -1,4 +1,9 @@
-"""vision service: frames in, ``vision/target`` out (paper section 5, flatnav.vision_pipeline)."""
+"""vision service: frames in, ``vision/target`` out (paper section 5, flatnav.vision_pipeline).
+
+The altitude that sizes the opening and the area criterion comes from
+``sim/altimeter``, sampled with each frame (the mission altitude until one
+arrives).
+"""
 
 from __future__ import annotations
 
@@ -8,7 +13,7 @@ import binascii
 import numpy as np
 
 from flatnav.config import Config
-from flatnav.messages import SIM_CAMERA, SIM_STATE, VISION_TARGET, message_time
+from flatnav.messages import SIM_ALTIMETER, SIM_CAMERA, VISION_TARGET, message_time
 from flatnav.vision_pipeline import VisionPipeline
 from services.bus import Bus
 
@@ -30,10 +35,10 @@ class VisionNode:
         self.cfg, self.bus = cfg, bus
         self.pipeline = VisionPipeline(cfg.vision, cfg.camera, cfg.target)
         self.altitude = cfg.mission.altitude_m
-        bus.subscribe(SIM_STATE, self.on_state)
+        bus.subscribe(SIM_ALTIMETER, self.on_altimeter)
         bus.subscribe(SIM_CAMERA, self.on_camera)
 
-    def on_state(self, msg: dict) -> None:
+    def on_altimeter(self, msg: dict) -> None:
         self.altitude = msg["z"]
 
     def on_camera(self, msg: dict) -> None:
