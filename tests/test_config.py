@@ -1,9 +1,9 @@
 """Typed configuration and scenario files: defaults, overrides, clear errors."""
 import pytest
 
-from flatnav.config import Config, ConfigError, config_from_dict, describe
+from flatnav.config import Config, ConfigError, config_from_dict, config_to_dict, describe
 from flatnav.mixer import mixer_matrix
-from flatnav.scenarios import available, load_scenario
+from flatnav.scenarios import available, load_scenario, scenario_path
 
 import numpy as np
 
@@ -77,3 +77,20 @@ def test_scenario_errors(tmp_path):
     ok.write_text('base = "paper"\n[path]\nt_f = 20.0\n')
     name, cfg = load_scenario(str(ok))
     assert name == "mine" and cfg.path.t_f == 20.0 and cfg.target.xy == (9.0, -6.0)
+
+
+@pytest.mark.parametrize("name", ["paper", "gust", "landing", "paper-descent", "paper-experiment"])
+def test_config_round_trips_through_a_dict(name):
+    """What a recording stores (MCAP metadata) gives the same config back."""
+    _, cfg = load_scenario(name)
+    assert config_from_dict(config_to_dict(cfg)) == cfg
+
+
+def test_a_relative_base_is_read_from_the_including_file(tmp_path, monkeypatch):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "parent.toml").write_text('base = "paper"\n[path]\nt_f = 12.0\n')
+    (tmp_path / "sub" / "child.toml").write_text('base = "parent.toml"\n[mission]\nhold_s = 1.0\n')
+    monkeypatch.chdir(tmp_path)   # not the folder of the files
+    _, cfg = load_scenario("sub/child.toml")
+    assert cfg.path.t_f == 12.0 and cfg.mission.hold_s == 1.0
+    assert scenario_path("sub/child.toml") == (tmp_path / "sub" / "child.toml").resolve()
