@@ -55,7 +55,39 @@ def bench_mission_inproc(repeat: int) -> dict:
                                        "vision and MCAP recording included (sim time / wall time)"}
 
 
-BENCHMARKS = (bench_planner, bench_mission_inproc)
+def bench_mission_zenoh(repeat: int) -> dict:
+    import os
+    import tempfile
+
+    from flatnav.scenarios import load_scenario, scenario_path
+    from services.launcher import run_zenoh
+
+    _, cfg = load_scenario("paper")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
+    factors = []
+    for _ in range(max(1, repeat // 5)):
+        with tempfile.TemporaryDirectory() as tmp:
+            m = run_zenoh(cfg, str(scenario_path("paper")), Path(tmp), progress=False, env=env)
+        factors.append(m["sim_s"] / m["wall_s"])
+    f = statistics.median(factors)
+    return {"name": "mission_paper_zenoh_lockstep", "value": round(f, 1), "unit": "x",
+            "target": ">= 5", "ok": f >= 5.0,
+            "detail": f"flatnav run paper: 5 services + router on loopback, lockstep, recorder on, "
+                      f"{m['sim_s']:.1f} s simulated (sim time / wall time, start-up excluded)"}
+
+
+def bench_round_trip(repeat: int) -> dict:
+    from services.bench_zenoh import round_trips
+
+    r = round_trips(n=200 * repeat)
+    return {"name": "state_to_command_round_trip", "value": round(r["ratio"], 2), "unit": "x",
+            "target": "<= 1.5", "ok": r["ratio"] <= 1.5,
+            "detail": f"median sim/state -> control/command through the control service "
+                      f"{r['control_us']:.0f} us vs a bare zenoh-python ping-pong "
+                      f"{r['bare_us']:.0f} us ({r['payload_bytes']} B), same router, same run"}
+
+
+BENCHMARKS = (bench_planner, bench_mission_inproc, bench_mission_zenoh, bench_round_trip)
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> int:

@@ -16,6 +16,7 @@ failed, 2 bad arguments or config, 4 no zenoh session (router unreachable).
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import os
 import signal
@@ -99,6 +100,8 @@ def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace
     driver = None
     try:
         driver = build(cfg, bus, args)
+        gc.collect()
+        gc.freeze()   # start-up objects (modules, textures, tables) leave the GC's scans
         bus.declare_alive(name)
         log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
         batch_s = getattr(driver, "batch_s", None)

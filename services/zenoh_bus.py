@@ -31,7 +31,7 @@ from flatnav.messages import (DEFAULT_PREFIX, Topic, all_keys, encode, livelines
 from services.bus import Bus, DropCounter, Handler, InvalidHandler, Subscription
 
 RawHandler = Callable[[str, bytes], None]   # full key, payload
-_RAW = object()                              # inbox marker for raw (recorder) subscriptions
+RAW_QUEUE_CAPACITY = 100_000   # raw samples zenoh may hold before it pushes back on the router
 
 
 class ZenohConfigError(ValueError):
@@ -99,6 +99,7 @@ class ZenohBus(Bus):
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._subs: dict[str, list[Subscription]] = defaultdict(list)
         self._raw: list[RawHandler] = []
+        self._raw_sub: zenoh.Subscriber | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._declared: list = []   # subscribers and tokens, undeclared on close
         self._closed = False
@@ -127,25 +128,35 @@ class ZenohBus(Bus):
         self._subs[key].append((topic, handler, on_invalid))
 
     def subscribe_raw(self, handler: RawHandler) -> None:
-        """Every payload under the prefix, undecoded (the recorder)."""
-        inbox = self._inbox
-        if not self._raw:
-            self._declared.append(self._session.declare_subscriber(
-                all_keys(self.prefix),
-                lambda s: inbox.put((_RAW, str(s.key_expr), s.payload.to_bytes()))))
+        """Every payload under the prefix, undecoded (the recorder).
+
+        Queued by zenoh itself (a FIFO channel, no Python callback per sample):
+        handed to ``handler`` by :meth:`spin`, in arrival order.
+        """
+        if self._raw_sub is None:
+            self._raw_sub = self._session.declare_subscriber(
+                all_keys(self.prefix), zenoh.handlers.FifoChannel(RAW_QUEUE_CAPACITY))
+            self._declared.append(self._raw_sub)
         self._raw.append(handler)
+
+    def _spin_raw(self) -> int:
+        n = 0
+        while (sample := self._raw_sub.try_recv()) is not None:
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            for handler in self._raw:
+                handler(key, payload)
+            n += 1
+        return n
 
     def spin(self, timeout: float = 0.0, max_messages: int | None = None) -> int:
         """Deliver what has arrived, waiting up to ``timeout`` s for the first message."""
-        n = 0
+        n = self._spin_raw() if self._raw_sub is not None else 0
+        if n and timeout > 0:
+            timeout = 0.0
         try:
             item = self._inbox.get(timeout=timeout) if timeout > 0 else self._inbox.get_nowait()
             while True:
-                if item[0] is _RAW:
-                    for handler in self._raw:
-                        handler(item[1], item[2])
-                else:
-                    self._dispatch(item[0], item[1], self._subs.get(item[0], []))
+                self._dispatch(item[0], item[1], self._subs.get(item[0], []))
                 n += 1
                 if max_messages is not None and n >= max_messages:
                     break

@@ -2,6 +2,7 @@
 complete recording, replay, restarts, and no process left behind on any exit path."""
 import json
 import os
+import re
 import signal
 import subprocess
 import threading
@@ -119,7 +120,8 @@ def test_ctrl_c_stops_every_process_and_finishes_the_file(tmp_path, spawn):
                  _env(prefix), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     lines: list[str] = []
     threading.Thread(target=_watch_stderr, args=(proc, lines), daemon=True).start()
-    assert wait_until(lambda: any("phase climb" in ln and "t =   0.00" not in ln for ln in lines),
+    flying = re.compile(r"t = +[0-9.]+ s +phase (climb|search|plan|track)")
+    assert wait_until(lambda: any(flying.search(ln) and "t =   0.00" not in ln for ln in lines),
                       120.0), "".join(lines)
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=60) == 130

@@ -2,9 +2,10 @@
 
 Payloads are written byte for byte, in arrival order, with the schema of their
 topic from flatnav.messages (unknown keys get a channel without a schema). The
-log time of a message is its sim time; a payload that does not decode is
-still recorded (the log shows what was on the bus), at the latest sim time
-seen, and counted as invalid. Chunks are closed and handed to the OS at least
+log time of a message is its sim time, read without validating the schema
+(the recorder keeps what was sent; the services validate what they use). A
+payload without a readable, finite time is still recorded (the log shows what
+was on the bus), at the latest sim time seen, and counted as invalid. Chunks are closed and handed to the OS at least
 every ``FLUSH_EVERY_S``, so after a SIGKILL the file reads back up to its last
 chunk. On SIGTERM/SIGINT the recorder drains what has arrived until the bus
 has been quiet for ``DRAIN_QUIET_S``, then finishes the file.
@@ -13,12 +14,14 @@ has been quiet for ``DRAIN_QUIET_S``, then finishes the file.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import math
 import sys
 import time
 
 from flatnav.config import config_to_dict
-from flatnav.messages import DecodeError, decode, message_time, topic_for_key
+from flatnav.messages import message_time, topic_for_key
 from services.mcap_log import McapLog
 from services.runtime import base_parser, run_service
 
@@ -49,8 +52,12 @@ class RecorderDriver:
             self.unknown += 1
         else:
             try:
-                self.t = max(self.t, message_time(topic, decode(topic, payload)))
-            except DecodeError:
+                t = float(message_time(topic, json.loads(payload)))
+            except (ValueError, KeyError, TypeError, AttributeError, OverflowError):
+                t = math.nan
+            if math.isfinite(t):
+                self.t = max(self.t, t)
+            else:
                 self.invalid += 1
         try:
             self.log.write(key, payload, self.t)

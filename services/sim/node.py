@@ -80,6 +80,7 @@ class SimNode:
         self._command: dict | None = None          # lockstep: for the current state; realtime: latest
         self._awaiting: set[tuple[str, float]] = set()   # lockstep acks the next step needs
         self._state_published = False
+        self._due: list[tuple[int, VehicleState]] = []   # frame slots reached, not yet rendered
         self._next_ack_t: float | None = 0.0     # the planner's: wait for it from this state time
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
         bus.subscribe(CONTROL_COMMAND, self.on_command)
@@ -93,7 +94,7 @@ class SimNode:
 
     def start(self) -> None:
         self._frames_due()
-        self._publish_state()
+        self._publish_step()
 
     def _publish_state(self) -> None:
         """Publish the current state, unless a frame's target is still being waited for."""
@@ -152,24 +153,41 @@ class SimNode:
             self._advance(self._command["thrust"] if self._command else (0.0, 0.0, 0.0, 0.0))
 
     def _frames_due(self) -> None:
-        s = self.state
-        while self.frame_index / self.cfg.camera.rate_hz <= s.t + 1e-9:
+        """Note the frame slots the current state reaches (rendered by _emit_frames)."""
+        while self.frame_index / self.cfg.camera.rate_hz <= self.state.t + 1e-9:
+            self._due.append((self.frame_index, self.state))
+            self.frame_index += 1
+
+    def _emit_frames(self) -> None:
+        gate = self.mode == "lockstep" and self._phase in TARGET_PHASES
+        for index, s in self._due:
             p = project(self.cfg.camera, self._target_w, [s.x, s.y, s.z], s.roll, s.pitch, s.yaw)
             # the frame's time as the RawImage stamp carries it, so truth and vision agree
             t_frame = stamp_time(stamp(s.t))
             self.bus.publish(SIM_TARGET_TRUTH, {"t": t_frame, "u": p.u if p.visible else None,
                                                 "v": p.v if p.visible else None,
                                                 "visible": p.visible})
-            dropped, corrupted = self.faults.decide(self.frame_index)
+            dropped, corrupted = self.faults.decide(index)
             if not dropped:
                 frame = self.renderer.render(s, self.rng)
                 if corrupted:
                     frame = self.faults.corrupt(frame, self.rng)
-                if self.mode == "lockstep" and self._phase in TARGET_PHASES:
+                if gate:
                     self._awaiting.add((VISION_TARGET.key, t_frame))
                 self.bus.publish(SIM_ALTIMETER, {"t": t_frame, "z": s.z})
                 self.bus.publish(SIM_CAMERA, camera_message(t_frame, frame))
-            self.frame_index += 1
+        self._due.clear()
+
+    def _publish_step(self) -> None:
+        """The frames of the step and its final state. While frames gate the step, frames
+        first (the state waits for their targets); otherwise the state first, so the
+        command is computed while the frames render."""
+        if self.mode == "lockstep" and self._phase in TARGET_PHASES:
+            self._emit_frames()
+            self._publish_state()
+        else:
+            self._publish_state()
+            self._emit_frames()
 
     def _advance(self, thrust) -> None:
         thrusts = tuple(float(v) for v in thrust)
@@ -188,4 +206,4 @@ class SimNode:
                 self._frames_due()
         if self._abort_t is not None and self.state.t >= self._abort_t + ABORT_HOVER_S:
             self.finished = True
-        self._publish_state()
+        self._publish_step()
