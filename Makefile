@@ -13,7 +13,7 @@ $(BIN)/.installed: pyproject.toml
 	touch $@
 
 demo: $(BIN)/.installed
-	$(BIN)/flatnav run --inproc --scenario paper --out $(OUT)/paper
+	$(BIN)/flatnav run --scenario paper --out $(OUT)/paper
 
 test: $(BIN)/.installed
 	$(BIN)/python -m pytest -q

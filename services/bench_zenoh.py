@@ -24,7 +24,6 @@ import sys
 import threading
 import time
 
-import zenoh
 
 from flatnav.config import Config
 from flatnav.messages import CONTROL_COMMAND, SIM_STATE, encode

@@ -11,9 +11,12 @@ point from the environment (deployment overrides):
 Without them a service is a client of the launcher's embedded router on
 loopback. Multicast scouting is always off unless a config file says otherwise.
 
-Zenoh calls subscriber callbacks on its own threads; they only put the raw
-payload in one inbox. :meth:`ZenohBus.spin` delivers the inbox on the caller's
-thread, in arrival order, so node code stays single-threaded. Publishers are
+Subscriber callbacks run on zenoh's receive thread (``indirect=False``: by
+default zenoh-python gives each callback subscriber a thread of its own, and
+messages on different keys then overtake each other, which breaks the lockstep
+ordering; tests/test_zenoh.py checks the order). They only put the raw payload
+in one inbox; :meth:`ZenohBus.spin` delivers the inbox on the caller's thread,
+in arrival order, so node code stays single-threaded. Publishers are
 reliable and block on congestion: lockstep must not lose a message.
 """
 
@@ -72,6 +75,11 @@ class ZenohSettings:
         return conf
 
 
+def _on_zenoh_thread(fn) -> zenoh.handlers.Callback:
+    """A callback run in order on zenoh's receive thread (it must be short)."""
+    return zenoh.handlers.Callback(fn, indirect=False)
+
+
 def _json_list(items) -> str:
     return "[" + ",".join(f'"{i}"' for i in items) + "]"
 
@@ -123,8 +131,8 @@ class ZenohBus(Bus):
         key = topic.full_key(self.prefix)
         if key not in self._subs:
             inbox = self._inbox
-            self._declared.append(self._session.declare_subscriber(
-                key, lambda sample, k=key: inbox.put((k, sample.payload.to_bytes()))))
+            self._declared.append(self._session.declare_subscriber(key, _on_zenoh_thread(
+                lambda sample, k=key: inbox.put((k, sample.payload.to_bytes())))))
         self._subs[key].append((topic, handler, on_invalid))
 
     def subscribe_raw(self, handler: RawHandler) -> None:
@@ -165,9 +173,6 @@ class ZenohBus(Bus):
             pass
         return n
 
-    def pending(self) -> int:
-        return self._inbox.qsize()
-
     # -- liveliness -----------------------------------------------------------------
     def declare_alive(self, service: str) -> None:
         self._declared.append(
@@ -186,7 +191,7 @@ class ZenohBus(Bus):
                 alive.discard(name)
 
         self._declared.append(self._session.liveliness().declare_subscriber(
-            base + "*", on_token, history=True))
+            base + "*", _on_zenoh_thread(on_token), history=True))
         return alive
 
     def close(self) -> None:

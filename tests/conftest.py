@@ -53,6 +53,20 @@ def wait_until(predicate, timeout_s: float, poll_s: float = 0.05) -> bool:
     return predicate()
 
 
+def hover_state(t: float, z: float = 15.0) -> dict:
+    """A ``sim/state`` message at rest at altitude ``z``."""
+    return {"t": t, "x": 0.0, "y": 0.0, "z": z, "vx": 0.0, "vy": 0.0, "vz": 0.0, "roll": 0.0,
+            "pitch": 0.0, "yaw": 0.0, "roll_rate": 0.0, "pitch_rate": 0.0, "yaw_rate": 0.0}
+
+
+def spin_until(bus, predicate, timeout_s: float = 10.0) -> bool:
+    """Deliver a bus's messages until ``predicate()`` holds or ``timeout_s`` passes."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        bus.spin(timeout=0.05)
+    return predicate()
+
+
 def stop_process(proc: subprocess.Popen, sig=signal.SIGTERM) -> int:
     if proc.poll() is None:
         proc.send_signal(sig)

@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from conftest import FIXTURES, flatnav_argv, processes_with, stop_process, unique_prefix, wait_until
+from conftest import FIXTURES, flatnav_argv, processes_with, unique_prefix, wait_until
 from flatnav.cli import main as flatnav_main
 from flatnav.messages import CONTROL_COMMAND, SIM_CAMERA, SIM_STATE, TOPICS
 from services.mcap_log import McapLog, read_log, recorded_config

@@ -31,7 +31,6 @@ def test_boundary_conditions_eqs_37_38():
 
 def test_constraints_eq35():
     c = paper_curve(START, END)
-    x_mid = (START[0] + END[0]) / 2
     s = Jet.variable(np.array([0.0, 0.5, 1.0]), 2)
     x, y = polyval(c.cx, s), polyval(c.cy, s)
     assert np.allclose(x.value, [280, 250, 220])

@@ -1,5 +1,4 @@
 """Node tests on the in-process bus: bad input never crashes a node."""
-import base64
 import json
 
 import numpy as np
@@ -10,7 +9,7 @@ from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, PLANNER_PLAN, SIM_C
                               stamp)
 from services.bus import InprocBus
 from services.control.node import ControlNode
-from services.sim.node import SimNode, camera_message, state_message
+from services.sim.node import SimNode, camera_message
 from services.vision.node import VisionNode
 
 

@@ -56,7 +56,7 @@ def test_tilt_of_eq28_against_a_forward_simulation_of_eq27():
     for ax, ay, az, psi in [(1.0, -0.5, 0.3, 0.0), (-2.0, 1.5, -0.4, 0.9), (0.3, 2.2, 0.0, -2.5)]:
         theta, phi, u1 = attitude_from_acceleration(ax, ay, az, psi, g)
         nu_z = az
-        x = y = vx = vy = 0.0
+        vx = vy = 0.0
         dt, T = 1e-3, 1.0
         for _ in range(int(T / dt)):  # eq. 27, first two lines
             accx = (nu_z + g) * (np.tan(theta) * np.cos(psi) + np.tan(phi) / np.cos(theta) * np.sin(psi))

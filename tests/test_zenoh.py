@@ -7,25 +7,13 @@ import time
 
 import pytest
 
-from conftest import service_argv, stop_process, wait_until
-from flatnav.messages import (CONTROL_COMMAND, MAX_PAYLOAD_BYTES, SIM_STATE, encode,
-                              liveliness_key)
+from conftest import hover_state, service_argv, spin_until, stop_process, wait_until
+from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MAX_PAYLOAD_BYTES, MISSION_STATUS,
+                              SIM_STATE, encode)
 from services.mcap_log import read_log
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def _state(t, z=15.0):
-    return {"t": t, "x": 0.0, "y": 0.0, "z": z, "vx": 0.0, "vy": 0.0, "vz": 0.0, "roll": 0.0,
-            "pitch": 0.0, "yaw": 0.0, "roll_rate": 0.0, "pitch_rate": 0.0, "yaw_rate": 0.0}
-
-
-def _spin_until(bus, predicate, timeout_s=10.0):
-    deadline = time.monotonic() + timeout_s
-    while not predicate() and time.monotonic() < deadline:
-        bus.spin(timeout=0.05)
-    return predicate()
 
 
 def test_settings_from_the_environment(tmp_path):
@@ -55,17 +43,37 @@ def test_bus_delivers_in_order_and_drops_bad_input(bus_factory):
     b.subscribe(SIM_STATE, got.append, on_invalid=invalid.append)
     key = SIM_STATE.full_key(a.prefix)
     time.sleep(0.3)   # let the subscription reach the router
-    a.publish(SIM_STATE, _state(1.0))
+    a.publish(SIM_STATE, hover_state(1.0))
     a.publish_raw(key, b"{not json")
     a.publish_raw(key, b'{"t": 1.5}')                                    # wrong schema
-    a.publish_raw(key, encode(SIM_STATE, _state(1.6)).replace(b'"z":15.0', b'"z":NaN'))
+    a.publish_raw(key, encode(SIM_STATE, hover_state(1.6)).replace(b'"z":15.0', b'"z":NaN'))
     a.publish_raw(key, b" " * (MAX_PAYLOAD_BYTES + 1))                   # oversized
-    a.publish(SIM_STATE, _state(0.5))                                    # time went backwards
+    a.publish(SIM_STATE, hover_state(0.5))                              # time went backwards
     for t in (2.0, 3.0):
-        a.publish(SIM_STATE, _state(t))
-    assert _spin_until(b, lambda: len(got) + len(invalid) >= 8)
+        a.publish(SIM_STATE, hover_state(t))
+    assert spin_until(b, lambda: len(got) + len(invalid) >= 8)
     assert [m["t"] for m in got] == [1.0, 2.0, 3.0]
     assert len(invalid) == 5 and b.drops.counts["sim/state"] == 5
+
+
+def test_messages_on_different_keys_arrive_in_publication_order(bus_factory):
+    """The lockstep relies on it (zenoh-python reorders keys unless callbacks are direct)."""
+    a, b = bus_factory("a"), bus_factory("b")
+    got = []
+    makers = ((SIM_STATE, hover_state),
+              (MISSION_STATUS, lambda t: {"t": t, "phase": "track", "detail": ""}),
+              (LOCKSTEP_ACK, lambda t: {"t": t, "service": "planner", "input": "sim/state",
+                                        "input_t": t, "next_t": None}))
+    for topic, _ in makers:
+        b.subscribe(topic, lambda m, k=topic.key: got.append((k, m["t"])))
+    time.sleep(0.3)
+    sent = []
+    for i in range(3000):
+        topic, make = makers[i % 3]
+        a.publish(topic, make(float(i)))
+        sent.append((topic.key, float(i)))
+    assert spin_until(b, lambda: len(got) >= len(sent), 30.0)
+    assert got == sent
 
 
 def test_liveliness_comes_and_goes(bus_factory):
@@ -88,8 +96,8 @@ def test_a_service_answers_survives_bad_input_and_stops_on_sigterm(router, bus_f
     key = SIM_STATE.full_key(prefix)
     bus.publish_raw(key, b"\xff\xfe garbage")
     bus.publish_raw(key, b'{"t": NaN}')
-    bus.publish(SIM_STATE, _state(5.0))
-    assert _spin_until(bus, lambda: commands, 10.0), "no command for a valid state"
+    bus.publish(SIM_STATE, hover_state(5.0))
+    assert spin_until(bus, lambda: commands, 10.0), "no command for a valid state"
     assert commands[-1]["t"] == 5.0 and commands[-1]["mode"] in ("hover", "failsafe")
     assert proc.poll() is None
     proc.send_signal(signal.SIGTERM)
@@ -103,6 +111,11 @@ def test_service_exit_codes(tmp_path, spawn):
     env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
     no_router = spawn(service_argv("vision"), env, stderr=subprocess.DEVNULL)
     assert no_router.wait(timeout=60) == 4
+    from services.launcher import free_port
+    unreachable = spawn(service_argv("control"),
+                        {**env, "ZENOH_CONNECT": f"tcp/127.0.0.1:{free_port()}"},
+                        stderr=subprocess.DEVNULL)
+    assert unreachable.wait(timeout=60) == 4
     bad = tmp_path / "bad.toml"
     bad.write_text("[mission]\naltitude_m = -3.0\n")
     bad_config = spawn(service_argv("planner", "--scenario", str(bad)),
@@ -124,7 +137,7 @@ def _publish_for(bus, seconds, period=0.01):
     """States with t = their index, every ``period`` s of wall time; (t, wall) of each."""
     sent, n, end = [], 0, time.monotonic() + seconds
     while time.monotonic() < end:
-        bus.publish(SIM_STATE, _state(float(n)))
+        bus.publish(SIM_STATE, hover_state(float(n)))
         sent.append((float(n), time.monotonic()))
         n += 1
         time.sleep(period)

@@ -1,4 +1,7 @@
-"""``python -m services.planner``: the planner node as its own process on Zenoh (services/runtime.py)."""
+"""``python -m services.planner``: the planner node as its own process on Zenoh.
+
+Arguments, config, signals and exit codes: services/runtime.py.
+"""
 
 import sys
 
@@ -7,7 +10,8 @@ from services.runtime import NodeDriver, run_service
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_service("planner", lambda cfg, bus, args: NodeDriver(PlannerNode(cfg, bus), bus), argv)
+    return run_service("planner", lambda cfg, bus, args: NodeDriver(PlannerNode(cfg, bus), bus),
+                       argv)
 
 
 if __name__ == "__main__":

@@ -5,10 +5,11 @@ topic from flatnav.messages (unknown keys get a channel without a schema). The
 log time of a message is its sim time, read without validating the schema
 (the recorder keeps what was sent; the services validate what they use). A
 payload without a readable, finite time is still recorded (the log shows what
-was on the bus), at the latest sim time seen, and counted as invalid. Chunks are closed and handed to the OS at least
-every ``FLUSH_EVERY_S``, so after a SIGKILL the file reads back up to its last
-chunk. On SIGTERM/SIGINT the recorder drains what has arrived until the bus
-has been quiet for ``DRAIN_QUIET_S``, then finishes the file.
+was on the bus), at the latest sim time seen, and counted as invalid. Chunks
+are closed and handed to the OS at least every ``FLUSH_EVERY_S``, so after a
+SIGKILL the file reads back up to its last chunk. On SIGTERM/SIGINT the
+recorder drains what has arrived until the bus has been quiet for
+``DRAIN_QUIET_S``, then finishes the file.
 """
 
 from __future__ import annotations
@@ -73,7 +74,8 @@ class RecorderDriver:
 
     def finish(self) -> None:
         start = quiet_since = time.monotonic()
-        while time.monotonic() - quiet_since < DRAIN_QUIET_S and time.monotonic() - start < DRAIN_MAX_S:
+        while (time.monotonic() - quiet_since < DRAIN_QUIET_S
+               and time.monotonic() - start < DRAIN_MAX_S):
             if self.bus.spin(timeout=DRAIN_QUIET_S / 3):
                 quiet_since = time.monotonic()
         self.log.close()

@@ -1,0 +1,51 @@
+"""``python -m services.router``: a standalone Zenoh router for the services to join.
+
+The launcher embeds its own router; a deployment without it (docker compose,
+several machines) runs this one instead. It listens on ``ZENOH_LISTEN``
+(comma-separated endpoints, required unless ``ZENOH_CONFIG`` names a config
+file), multicast scouting off (services/zenoh_bus.py), until SIGTERM or SIGINT.
+
+Exit codes (services/runtime.py): 0 stopped by a signal, 2 no endpoint to
+listen on, 4 the router session could not be opened.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import sys
+import threading
+
+from services.runtime import EXIT_BUS, EXIT_CONFIG, EXIT_OK
+from services.zenoh_bus import ZenohConfigError, ZenohSettings, open_session
+
+log = logging.getLogger("flatnav.router")
+
+
+def main(env=os.environ) -> int:
+    logging.basicConfig(level="INFO", stream=sys.stderr,
+                        format="%(asctime)s router %(levelname)s %(message)s")
+    settings = ZenohSettings.from_env(env, mode="router")
+    if not (settings.listen or settings.config_file):
+        log.error("no endpoint to listen on: set ZENOH_LISTEN (e.g. tcp/0.0.0.0:7447) or ZENOH_CONFIG")
+        return EXIT_CONFIG
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):   # before the session: no signal is missed
+        signal.signal(sig, lambda signum, _frame: stop.set())
+    try:
+        session = open_session(settings)
+    except ZenohConfigError as exc:
+        log.error("%s", exc)
+        return EXIT_BUS
+    log.info("router up on %s", ", ".join(settings.listen) or settings.config_file)
+    try:
+        stop.wait()
+        log.info("stopping")
+    finally:
+        session.close()
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())
