@@ -70,7 +70,8 @@ def base_parser(name: str) -> argparse.ArgumentParser:
 
 def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace], Driver],
                 argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None,
-                env: Mapping[str, str] = os.environ) -> int:
+                env: Mapping[str, str] = os.environ, direct: bool = False) -> int:
+    """``direct``: messages are handled on zenoh's thread (services/zenoh_bus.py)."""
     args = (parser or base_parser(name)).parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
                         format=f"%(asctime)s {name} %(levelname)s %(message)s")
@@ -96,7 +97,7 @@ def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
-    bus = ZenohBus(session, prefix, name)
+    bus = ZenohBus(session, prefix, name, direct=direct)
     driver = None
     try:
         driver = build(cfg, bus, args)
@@ -106,13 +107,15 @@ def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace
         log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
         batch_s = getattr(driver, "batch_s", None)
         while not stop.is_set() and not driver.done:
-            wait = driver.poll(time.monotonic())
+            with bus.lock:   # a direct bus delivers under it: the node is never entered twice
+                wait = driver.poll(time.monotonic())
             if batch_s:   # not on the critical path: wake once per batch, not per message
                 stop.wait(batch_s)
                 bus.spin()
             else:
                 bus.spin(timeout=SPIN_S if wait is None else max(0.0, min(SPIN_S, wait)))
-        driver.finish()
+        with bus.lock:
+            driver.finish()
         return EXIT_OK
     except Exception:
         log.exception("%s failed", name)

@@ -14,15 +14,22 @@ loopback. Multicast scouting is always off unless a config file says otherwise.
 Subscriber callbacks run on zenoh's receive thread (``indirect=False``: by
 default zenoh-python gives each callback subscriber a thread of its own, and
 messages on different keys then overtake each other, which breaks the lockstep
-ordering; tests/test_zenoh.py checks the order). They only put the raw payload
-in one inbox; :meth:`ZenohBus.spin` delivers the inbox on the caller's thread,
-in arrival order, so node code stays single-threaded. Publishers are
+ordering; tests/test_zenoh.py checks the order). Two ways to deliver:
+
+- queued (default): the callback only puts the raw payload in one inbox;
+  :meth:`ZenohBus.spin` delivers the inbox on the caller's thread, in arrival
+  order. For nodes that work long on a message (vision).
+- ``direct``: the callback delivers at once, under :attr:`ZenohBus.lock`
+  (the service loop takes the same lock, so node code stays single-threaded).
+  No thread hand-off on the lockstep round trip (sim, control, planner); an
+  exception in a handler is raised again by the next :meth:`spin`. Publishers are
 reliable and block on congestion: lockstep must not lose a message.
 """
 
 from __future__ import annotations
 
 import queue
+import threading
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Callable, Mapping
@@ -99,8 +106,13 @@ def open_router(endpoint: str) -> zenoh.Session:
 
 
 class ZenohBus(Bus):
-    def __init__(self, session: zenoh.Session, prefix: str = DEFAULT_PREFIX, name: str = "zenoh"):
+    def __init__(self, session: zenoh.Session, prefix: str = DEFAULT_PREFIX, name: str = "zenoh",
+                 direct: bool = False):
         self.prefix = prefix
+        self.direct = direct
+        self.lock = threading.Lock()
+        self._error: BaseException | None = None
+        self._error_set = threading.Event()
         self.drops = DropCounter(name)
         self._last_t: dict[str, float] = {}
         self._session = session
@@ -130,10 +142,26 @@ class ZenohBus(Bus):
                   on_invalid: InvalidHandler | None = None) -> None:
         key = topic.full_key(self.prefix)
         if key not in self._subs:
-            inbox = self._inbox
-            self._declared.append(self._session.declare_subscriber(key, _on_zenoh_thread(
-                lambda sample, k=key: inbox.put((k, sample.payload.to_bytes())))))
+            if self.direct:
+                def on_sample(sample, k=key):
+                    self._deliver_now(k, sample.payload.to_bytes())
+            else:
+                def on_sample(sample, k=key, inbox=self._inbox):
+                    inbox.put((k, sample.payload.to_bytes()))
+            self._declared.append(
+                self._session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
         self._subs[key].append((topic, handler, on_invalid))
+
+    def _deliver_now(self, key: str, payload: bytes) -> None:
+        """Direct delivery, on zenoh's thread."""
+        with self.lock:
+            if self._closed or self._error is not None:
+                return
+            try:
+                self._dispatch(key, payload, self._subs.get(key, []))
+            except BaseException as exc:   # raised again on the service's thread by spin()
+                self._error = exc
+                self._error_set.set()
 
     def subscribe_raw(self, handler: RawHandler) -> None:
         """Every payload under the prefix, undecoded (the recorder).
@@ -157,7 +185,15 @@ class ZenohBus(Bus):
         return n
 
     def spin(self, timeout: float = 0.0, max_messages: int | None = None) -> int:
-        """Deliver what has arrived, waiting up to ``timeout`` s for the first message."""
+        """Deliver what has arrived, waiting up to ``timeout`` s for the first message.
+
+        Direct delivery: wait up to ``timeout`` s; raise a handler's exception, if any.
+        """
+        if self.direct:
+            self._error_set.wait(timeout)
+            if self._error is not None:
+                raise self._error
+            return 0
         n = self._spin_raw() if self._raw_sub is not None else 0
         if n and timeout > 0:
             timeout = 0.0

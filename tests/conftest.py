@@ -103,8 +103,8 @@ def bus_factory(router):
     _, prefix, env = router
     buses = []
 
-    def make(name: str = "test"):
-        bus = ZenohBus(open_session(ZenohSettings.from_env(env)), prefix, name)
+    def make(name: str = "test", direct: bool = False):
+        bus = ZenohBus(open_session(ZenohSettings.from_env(env)), prefix, name, direct=direct)
         buses.append(bus)
         return bus
 

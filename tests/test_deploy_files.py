@@ -134,7 +134,7 @@ def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name, m
     # parse the arguments with the service's own parser (run_service is replaced, nothing starts)
     module = importlib.import_module(f"services.{name}.__main__")
     from services.runtime import base_parser
-    monkeypatch.setattr(module, "run_service", lambda n, build, argv, parser=None:
+    monkeypatch.setattr(module, "run_service", lambda n, build, argv, parser=None, **_:
                         (parser or base_parser(n)).parse_args(argv))
     parsed = module.main(args)
     assert parsed.scenario == "paper" and (ROOT / "scenarios" / "paper.toml").is_file()

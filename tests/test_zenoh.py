@@ -76,6 +76,31 @@ def test_messages_on_different_keys_arrive_in_publication_order(bus_factory):
     assert got == sent
 
 
+def test_direct_delivery_keeps_order_and_reraises_a_handler_error(bus_factory):
+    a, b = bus_factory("a"), bus_factory("b", direct=True)
+    got = []
+
+    def handler(msg):
+        if msg["t"] == 13.0:
+            raise RuntimeError("handler bug at t = 13")
+        got.append(msg["t"])
+
+    b.subscribe(SIM_STATE, handler)
+    b.subscribe(MISSION_STATUS, lambda m: got.append(("status", m["t"])))
+    time.sleep(0.3)
+    for t in range(10):
+        a.publish(SIM_STATE, hover_state(float(t)))
+        a.publish(MISSION_STATUS, {"t": float(t), "phase": "track", "detail": ""})
+    assert wait_until(lambda: len(got) == 20, 10.0)
+    assert got == [x for t in range(10) for x in (float(t), ("status", float(t)))]
+    assert b.spin(timeout=0.01) == 0   # nothing queued: handled on zenoh's thread
+    a.publish(SIM_STATE, hover_state(13.0))
+    with pytest.raises(RuntimeError, match="handler bug"):
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            b.spin(timeout=0.05)
+
+
 def test_liveliness_comes_and_goes(bus_factory):
     watcher, service = bus_factory("watcher"), bus_factory("service")
     alive = watcher.watch_alive()

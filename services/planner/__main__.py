@@ -11,7 +11,7 @@ from services.runtime import NodeDriver, run_service
 
 def main(argv: list[str] | None = None) -> int:
     return run_service("planner", lambda cfg, bus, args: NodeDriver(PlannerNode(cfg, bus), bus),
-                       argv)
+                       argv, direct=True)   # on the lockstep round trip: no thread hand-off
 
 
 if __name__ == "__main__":

@@ -56,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="comma-separated services to wait for before starting "
                              "(default: all the others)")
     return run_service("sim", lambda cfg, bus, args: SimDriver(
-        cfg, bus, args.mode, {s for s in args.wait_for.split(",") if s}), argv, parser)
+        cfg, bus, args.mode, {s for s in args.wait_for.split(",") if s}), argv, parser,
+        direct=True)   # on the lockstep round trip: no thread hand-off
 
 
 if __name__ == "__main__":
