@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
+import mcap.writer
+import zstandard
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -24,7 +26,20 @@ from mcap.writer import CompressionType, Writer
 
 from flatnav.messages import DEFAULT_PREFIX, decode, topic_for_key
 
+ZSTD_LEVEL = 1   # mcap compresses chunks at zstd's default level 3; 1 is 4x faster, 15 % larger
 CONFIG_METADATA = "flatnav.config"   # {"json": the config as JSON, "prefix": the key prefix}
+
+
+class _ChunkCompressor:
+    """What mcap's Writer calls as ``zstandard.compress``, at ``ZSTD_LEVEL`` (same format)."""
+    _context = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+
+    @classmethod
+    def compress(cls, data: bytes) -> bytes:
+        return cls._context.compress(data)
+
+
+mcap.writer.zstandard = _ChunkCompressor   # the recorder is CPU-bound on a small machine
 
 
 def _ns(t: float) -> int:
