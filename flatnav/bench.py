@@ -34,6 +34,7 @@ def bench_planner(repeat: int) -> dict:
     req = PlanRequest(0.0, cfg.path.start_px, 0.0, 0.0, cfg.mission.altitude_m, 0.0)
     ms = _median_ms(lambda: plan(cfg, req), repeat)
     return {"name": "plan_15s_at_1kHz", "value": round(ms, 2), "unit": "ms", "target": "<= 50",
+            "runs": repeat,
             "ok": ms <= 50.0, "detail": "paper path, unicycle robot, 15001 samples, checks included"}
 
 
@@ -51,6 +52,7 @@ def bench_mission_inproc(repeat: int) -> dict:
         factors.append(m["sim_s"] / m["wall_s"])
     f = statistics.median(factors)
     return {"name": "mission_paper_inproc", "value": round(f, 1), "unit": "x", "target": ">= 50",
+            "runs": len(factors),
             "ok": f >= 50.0, "detail": f"--inproc paper, {m['sim_s']:.1f} s simulated, frames, "
                                        "vision and MCAP recording included (sim time / wall time)"}
 
@@ -71,7 +73,7 @@ def bench_mission_zenoh(repeat: int) -> dict:
         factors.append(m["sim_s"] / m["wall_s"])
     f = statistics.median(factors)
     return {"name": "mission_paper_zenoh_lockstep", "value": round(f, 1), "unit": "x",
-            "target": ">= 5", "ok": f >= 5.0,
+            "target": ">= 5", "ok": f >= 5.0, "runs": len(factors),
             "detail": f"flatnav run paper: 5 services + router on loopback, lockstep, recorder on, "
                       f"{m['sim_s']:.1f} s simulated (sim time / wall time, start-up excluded)"}
 
@@ -81,7 +83,7 @@ def bench_round_trip(repeat: int) -> dict:
 
     r = round_trips(n=200 * repeat)
     return {"name": "state_to_command_round_trip", "value": round(r["ratio"], 2), "unit": "x",
-            "target": "<= 1.5", "ok": r["ratio"] <= 1.5,
+            "target": "<= 1.5", "ok": r["ratio"] <= 1.5, "runs": r["n"],
             "detail": f"median sim/state -> control/command through the control service "
                       f"{r['control_us']:.0f} us vs a bare zenoh-python ping-pong "
                       f"{r['bare_us']:.0f} us ({r['payload_bytes']} B), same router, same run"}
@@ -105,10 +107,10 @@ def run_benchmarks(out: Path, quick: bool = False) -> int:
     out.write_text(json.dumps(report, indent=2) + "\n")
     md = out.with_suffix(".md")
     lines = ["# Benchmarks", "", f"Measured by `flatnav bench` on {report['machine']}, "
-             f"{report['date']} (median of {repeat} runs).", "",
-             "| benchmark | value | target | met | what |", "|---|---|---|---|---|"]
+             f"{report['date']}: medians over the runs (or round trips) shown.", "",
+             "| benchmark | value | target | met | runs | what |", "|---|---|---|---|---|---|"]
     lines += [f"| {r['name']} | {r['value']} {r['unit']} | {r['target']} {r['unit']} | "
-              f"{'yes' if r['ok'] else 'no'} | {r['detail']} |" for r in results]
+              f"{'yes' if r['ok'] else 'no'} | {r['runs']} | {r['detail']} |" for r in results]
     md.write_text("\n".join(lines) + "\n")
     print(f"wrote {out} and {md}")
     return 0
