@@ -178,3 +178,32 @@ def test_lockstep_stall_is_a_clear_error_and_stops_everything(tmp_path, monkeypa
         launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
     assert read_log(tmp_path / "flight.mcap").truncated is None
+
+
+def test_a_killed_recorder_is_restarted_into_a_new_part(tmp_path, monkeypatch):
+    """The first file reads back up to its last chunk; the restart records the rest."""
+    from flatnav.scenarios import load_scenario, scenario_path
+    from services import launcher
+
+    prefix = unique_prefix()
+    monkeypatch.setenv("FLATNAV_PREFIX", prefix)
+    original = launcher.Launcher._on_truth
+
+    def kill_recorder_at_8s(self, msg):
+        original(self, msg)
+        recorder = self.children["recorder"]
+        if msg["t"] >= 8.0 and recorder.restarts == 0 and recorder.proc.poll() is None:
+            recorder.proc.kill()
+
+    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_recorder_at_8s)
+    _, cfg = load_scenario("paper")
+    metrics = launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
+    assert metrics["phase"] == "done" and metrics["restarts"] == {"recorder": 1}
+    assert metrics["recording_parts"] == ["flight.mcap", "flight.part1.mcap"]
+    first, second = read_log(tmp_path / "flight.mcap"), read_log(tmp_path / "flight.part1.mcap")
+    assert first.truncated and second.truncated is None
+    key = SIM_STATE.full_key(prefix)
+    t_first = [json.loads(p)["t"] for k, p, _, _ in first.records if k == key]
+    t_second = [json.loads(p)["t"] for k, p, _, _ in second.records if k == key]
+    assert t_first[0] == 0.0 and 5.0 < t_first[-1] < t_second[0] and t_second[-1] > 23.0
+    assert wait_until(lambda: processes_with(prefix) == [], 10.0)

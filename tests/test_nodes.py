@@ -132,3 +132,17 @@ def test_sim_waits_for_the_command_of_its_last_state_and_the_planner_acks():
     _ack(bus, SIM_STATE, 0.0)
     assert len(states) == 2 and np.isclose(states[-1]["t"], 1.0 / cfg.control.rate_hz)
     assert states[-1]["z"] == 0.0  # hover thrust does not lift it off the ground
+
+
+def test_drops_are_counted_each_time_and_logged_at_most_once_a_second(caplog):
+    from services.bus import DropCounter
+
+    now = [100.0]
+    drops = DropCounter("t", clock=lambda: now[0])
+    with caplog.at_level("WARNING", logger="flatnav.bus"):
+        for dt in (0.0, 0.3, 0.6, 1.1, 1.2):
+            now[0] = 100.0 + dt
+            drops.drop("sim/state", "malformed")
+    assert drops.counts["sim/state"] == 5 and drops.total == 5
+    logged = [r.getMessage() for r in caplog.records]
+    assert len(logged) == 2 and "(1 so far)" in logged[0] and "(4 so far)" in logged[1]
