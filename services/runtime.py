@@ -98,7 +98,6 @@ def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
     bus = ZenohBus(session, prefix, name, direct=direct)
-    driver = None
     try:
         driver = build(cfg, bus, args)
         gc.collect()
