@@ -36,8 +36,8 @@ from typing import Callable, Mapping
 
 import zenoh
 
-from flatnav.messages import (DEFAULT_PREFIX, Topic, all_keys, encode, liveliness_key,
-                              message_time)
+from flatnav.messages import (DEFAULT_PREFIX, DecodeError, Topic, all_keys, decode, encode,
+                              liveliness_key, message_time)
 from services.bus import Bus, DropCounter, Handler, InvalidHandler, Subscription
 
 RawHandler = Callable[[str, bytes], None]   # full key, payload
@@ -121,6 +121,7 @@ class ZenohBus(Bus):
         self._raw: list[RawHandler] = []
         self._raw_sub: zenoh.Subscriber | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._served: dict[str, bytes | None] = {}   # key -> latest payload, for serve_latest
         self._declared: list = []   # subscribers and tokens, undeclared on close
         self._closed = False
 
@@ -129,6 +130,8 @@ class ZenohBus(Bus):
         self.publish_raw(topic.full_key(self.prefix), encode(topic, msg), message_time(topic, msg))
 
     def publish_raw(self, key: str, payload: bytes, t: float = 0.0) -> None:
+        if key in self._served:
+            self._served[key] = payload
         pub = self._publishers.get(key)
         if pub is None:
             pub = self._session.declare_publisher(
@@ -208,6 +211,30 @@ class ZenohBus(Bus):
         except queue.Empty:
             pass
         return n
+
+    # -- the latest message, on request (a restarted service catches up) -------------
+    def serve_latest(self, topic: Topic) -> None:
+        """Answer queries on ``topic`` with the last message this bus published on it."""
+        key = topic.full_key(self.prefix)
+        self._served[key] = None
+
+        def on_query(query: zenoh.Query) -> None:
+            payload = self._served.get(key)
+            if payload is not None:
+                query.reply(key, payload)
+
+        self._declared.append(self._session.declare_queryable(key, _on_zenoh_thread(on_query)))
+
+    def fetch_latest(self, topic: Topic, timeout_s: float = 2.0) -> dict | None:
+        """The message a ``serve_latest`` peer holds for ``topic`` (None: none, or invalid)."""
+        for reply in self._session.get(topic.full_key(self.prefix), timeout=timeout_s):
+            if reply.ok is None:
+                continue
+            try:
+                return decode(topic, reply.ok.payload.to_bytes())
+            except DecodeError as exc:
+                self.drops.drop(topic.key, str(exc))
+        return None
 
     # -- liveliness -----------------------------------------------------------------
     def declare_alive(self, service: str) -> None:

@@ -207,3 +207,31 @@ def test_a_killed_recorder_is_restarted_into_a_new_part(tmp_path, monkeypatch):
     t_second = [json.loads(p)["t"] for k, p, _, _ in second.records if k == key]
     assert t_first[0] == 0.0 and 5.0 < t_first[-1] < t_second[0] and t_second[-1] > 23.0
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
+
+
+def test_lockstep_flies_on_through_a_control_crash(paper_flights, tmp_path, monkeypatch):
+    """Control killed mid-track: restarted, it fetches the plan and gets the waiting state
+    again; the flight is the one flown without the crash, state for state."""
+    from flatnav.scenarios import load_scenario, scenario_path
+    from services import launcher
+
+    prefix = unique_prefix()
+    monkeypatch.setenv("FLATNAV_PREFIX", prefix)
+    original = launcher.Launcher._on_truth
+
+    def kill_control_at_10s(self, msg):
+        original(self, msg)
+        control = self.children["control"]
+        if msg["t"] >= 10.0 and control.restarts == 0 and control.proc.poll() is None:
+            control.proc.kill()
+
+    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_control_at_10s)
+    _, cfg = load_scenario("paper")
+    metrics = launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
+    assert metrics["phase"] == "done" and metrics["restarts"] == {"control": 1}
+    states = _payloads(tmp_path / "flight.mcap", SIM_STATE.full_key(prefix))
+    flown = [p for i, p in enumerate(states) if i == 0 or p != states[i - 1]]
+    assert len(flown) == len(states) - 1   # the waiting state, sent once more
+    assert flown == _payloads(paper_flights["inproc"] / "flight.mcap", SIM_STATE.full_key())
+    assert "took over the plan" in (tmp_path / "control.log").read_text()
+    assert wait_until(lambda: processes_with(prefix) == [], 10.0)

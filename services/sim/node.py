@@ -73,6 +73,7 @@ class SimNode:
         self.substeps = max(1, round(1.0 / (cfg.control.rate_hz * cfg.sim.dt_s)))
         self.frame_index = 0
         self.stale_commands = 0
+        self.late_commands = 0
         self.diverged = False
         self.finished = False
         self._abort_t: float | None = None
@@ -106,6 +107,11 @@ class SimNode:
                 self._awaiting.add((SIM_STATE.key, self.state.t))
         self._state_published = True
         self.bus.publish(SIM_STATE, state_message(self.state))
+
+    def republish_state(self) -> None:
+        """Lockstep: send the state waiting for its command again (control was restarted)."""
+        if self.mode == "lockstep" and self._state_published and self.can_step:
+            self.bus.publish(SIM_STATE, state_message(self.state))
 
     def on_status(self, msg: dict) -> None:
         self._phase = msg["phase"]
@@ -149,8 +155,11 @@ class SimNode:
 
     def tick(self) -> None:
         """Realtime: one control period with the latest command (no thrust before the first)."""
-        if self.can_step:
-            self._advance(self._command["thrust"] if self._command else (0.0, 0.0, 0.0, 0.0))
+        if not self.can_step:
+            return
+        if self._command is not None and self._command["t"] != self.state.t:
+            self.late_commands += 1   # the command for this state has not arrived in time
+        self._advance(self._command["thrust"] if self._command else (0.0, 0.0, 0.0, 0.0))
 
     def _frames_due(self) -> None:
         """Note the frame slots the current state reaches (rendered by _emit_frames)."""
