@@ -134,7 +134,7 @@ def cmd_replay(args) -> int:
         from flatnav.scenarios import load_scenario
         _, cfg = load_scenario(args.scenario)
     try:
-        result = replay(args.log, args.service, cfg, args.tol)
+        result = replay(args.log, args.service, cfg, args.tol, args.transport)
     except ReplayError as exc:
         return _fail(str(exc))
     print(result.summary())
@@ -168,6 +168,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--service", required=True, choices=("vision", "planner", "control"))
     rp.add_argument("--scenario", default=None,
                     help="config to use (default: the one stored in the recording)")
+    rp.add_argument("--transport", choices=("inproc", "zenoh"), default="inproc",
+                    help="inproc: the node in this process (default); zenoh: the service as "
+                         "its own process on a private loopback router")
     rp.add_argument("--tol", type=float, default=1e-9,
                     help="absolute and relative tolerance on numbers (default 1e-9; 0: equal)")
     rp.set_defaults(func=cmd_replay)

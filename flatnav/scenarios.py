@@ -7,6 +7,7 @@ scenario. This module reads files (it is called once, at the entry point).
 
 from __future__ import annotations
 
+import json
 import tomllib
 from pathlib import Path
 
@@ -37,7 +38,7 @@ def _resolve(spec: str, relative_to: Path | None = None) -> Path:
     p = Path(spec)
     if relative_to is not None and p.suffix == ".toml" and not p.is_absolute():
         p = relative_to / p
-    if p.suffix == ".toml" or p.exists():
+    if p.suffix in (".toml", ".json") or p.exists():
         if not p.is_file():
             raise ConfigError(f"scenario file {spec} does not exist")
         return p
@@ -65,9 +66,18 @@ def _read(path: Path, seen: tuple[Path, ...]) -> dict:
 
 
 def load_scenario(spec: str | None = None) -> tuple[str, Config]:
-    """(name, config) of a scenario name or TOML path; ConfigError on any problem."""
+    """(name, config) of a scenario name, a TOML path, or a JSON file holding a whole
+    config (as a recording stores it); ConfigError on any problem."""
     path = _resolve(spec or DEFAULT_SCENARIO)
-    data = _read(path, ())
+    if path.suffix == ".json":
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ConfigError(f"{path}: cannot read a JSON config: {exc}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: expected a JSON object")
+    else:
+        data = _read(path, ())
     try:
         return path.stem, config_from_dict(data)
     except ConfigError as exc:

@@ -24,10 +24,9 @@ import sys
 import threading
 import time
 
-
 from flatnav.config import Config
 from flatnav.messages import CONTROL_COMMAND, SIM_STATE, encode
-from services.launcher import STOP_TIMEOUT_S, free_port
+from services.launcher import free_port, stop_process
 from services.zenoh_bus import ZenohBus, ZenohSettings, open_router, open_session
 
 READY_TIMEOUT_S = 60.0
@@ -38,16 +37,6 @@ def _hover_state(t: float, cfg: Config) -> dict:
     return {"t": t, "x": 0.0, "y": 0.0, "z": cfg.mission.altitude_m, "vx": 0.0, "vy": 0.0,
             "vz": 0.0, "roll": 0.0, "pitch": 0.0, "yaw": 0.0, "roll_rate": 0.0,
             "pitch_rate": 0.0, "yaw_rate": 0.0}
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def _median_us(samples: list[float]) -> float:
@@ -86,7 +75,7 @@ def bare_ping_pong(endpoint: str, prefix: str, n: int, payload: bytes) -> float:
         sub.undeclare()
         pub.undeclare()
         session.close()
-        _stop(child)
+        stop_process(child)
 
 
 def control_round_trip(endpoint: str, prefix: str, n: int, cfg: Config) -> float:
@@ -117,7 +106,7 @@ def control_round_trip(endpoint: str, prefix: str, n: int, cfg: Config) -> float
         return _median_us(samples)
     finally:
         bus.close()
-        _stop(child)
+        stop_process(child)
 
 
 def round_trips(n: int = 2000) -> dict:

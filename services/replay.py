@@ -1,11 +1,15 @@
-"""``flatnav replay LOG.mcap --service vision|planner|control``.
+"""``flatnav replay LOG.mcap --service vision|planner|control [--transport inproc|zenoh]``.
 
-A fresh instance of the service's node is built with the config the flight
-was recorded with (MCAP metadata ``flatnav.config``, or ``--scenario``) on the
-in-process transport of the Bus; the recorded inputs of that service are fed
-to it byte for byte, in recorded order, each one delivered before the next;
-everything it publishes is compared, topic by topic and in order, with what
-was recorded.
+A fresh instance of the service is given the config the flight was recorded
+with (MCAP metadata ``flatnav.config``, or ``--scenario``), and the recorded
+inputs of that service byte for byte, in recorded order; everything it
+publishes is compared, topic by topic and in order, with what was recorded.
+
+- ``inproc`` (default): the node on the in-process transport of the Bus, each
+  input delivered before the next.
+- ``zenoh``: ``python -m services.<name>`` as its own process on a private
+  router on loopback; the inputs are published from one session (so they
+  arrive in order), and the outputs are collected until they stop coming.
 
 Comparison: a payload matches when it is byte-identical, or when both decode
 to the same structure whose numbers agree within ``tol`` (absolute and
@@ -138,10 +142,15 @@ def _compare(key: str, recorded: list[bytes], replayed: list[bytes], tol: float)
     return d
 
 
+TRANSPORTS = ("inproc", "zenoh")
+
+
 def replay(path: str | Path, service: str, cfg: Config | None = None,
-           tol: float = DEFAULT_TOL) -> ReplayResult:
+           tol: float = DEFAULT_TOL, transport: str = "inproc") -> ReplayResult:
     if service not in SERVICES:
         raise ReplayError(f"cannot replay {service!r}: one of {', '.join(SERVICES)}")
+    if transport not in TRANSPORTS:
+        raise ReplayError(f"unknown transport {transport!r}: one of {', '.join(TRANSPORTS)}")
     log = read_log(path)
     meta = recorded_config(log)
     if cfg is None:
@@ -152,22 +161,31 @@ def replay(path: str | Path, service: str, cfg: Config | None = None,
     node_cls, inputs, outputs = SERVICES[service]
     in_keys = {t.full_key(prefix) for t in inputs}
     out_keys = [t.full_key(prefix) for t in outputs]
+    feed = [(key, payload, t) for key, payload, t, _ in log.records if key in in_keys]
+    if not feed:
+        raise ReplayError(f"{path}: no inputs of {service} recorded "
+                          f"({', '.join(sorted(in_keys))})")
+    recorded: dict[str, list[bytes]] = {k: [] for k in out_keys}
+    for key, payload, _, _ in log.records:
+        if key in recorded:
+            recorded[key].append(payload)
+    if transport == "inproc":
+        replayed = _replay_inproc(node_cls, cfg, prefix, feed, out_keys)
+    else:
+        from services.replay_zenoh import replay_process
+        replayed = replay_process(service, cfg, prefix, feed, out_keys,
+                                  {k: len(v) for k, v in recorded.items()})
+    result = ReplayResult(service, len(feed), truncated=log.truncated)
+    result.topics = [_compare(k, recorded[k], replayed[k], tol) for k in out_keys]
+    return result
+
+
+def _replay_inproc(node_cls, cfg: Config, prefix: str, feed, out_keys) -> dict[str, list[bytes]]:
     bus = InprocBus(prefix)
     replayed: dict[str, list[bytes]] = {k: [] for k in out_keys}
     node_cls(cfg, bus)
     bus.tap(lambda key, payload, t: replayed[key].append(payload) if key in replayed else None)
-    recorded: dict[str, list[bytes]] = {k: [] for k in out_keys}
-    fed = 0
-    for key, payload, t, _ in log.records:
-        if key in in_keys:
-            bus.publish_raw(key, payload, t)
-            bus.spin()
-            fed += 1
-        elif key in recorded:
-            recorded[key].append(payload)
-    if fed == 0:
-        raise ReplayError(f"{path}: no inputs of {service} recorded "
-                          f"({', '.join(sorted(in_keys))})")
-    result = ReplayResult(service, fed, truncated=log.truncated)
-    result.topics = [_compare(k, recorded[k], replayed[k], tol) for k in out_keys]
-    return result
+    for key, payload, t in feed:
+        bus.publish_raw(key, payload, t)
+        bus.spin()
+    return replayed

@@ -94,3 +94,18 @@ def test_a_relative_base_is_read_from_the_including_file(tmp_path, monkeypatch):
     _, cfg = load_scenario("sub/child.toml")
     assert cfg.path.t_f == 12.0 and cfg.mission.hold_s == 1.0
     assert scenario_path("sub/child.toml") == (tmp_path / "sub" / "child.toml").resolve()
+
+
+def test_a_json_config_as_recorded_loads_as_a_scenario(tmp_path):
+    import json
+
+    _, cfg = load_scenario("gust")
+    path = tmp_path / "recorded.json"
+    path.write_text(json.dumps(config_to_dict(cfg)))
+    assert load_scenario(str(path)) == ("recorded", cfg)
+    path.write_text("[1, 2]")
+    with pytest.raises(ConfigError, match="expected a JSON object"):
+        load_scenario(str(path))
+    path.write_text('{"mission": {"altitude_m": -1}}')
+    with pytest.raises(ConfigError, match="altitude_m"):
+        load_scenario(str(path))

@@ -17,6 +17,15 @@ def test_fixture_replays_exactly(service):
     assert all(d.recorded > 0 and d.identical == d.recorded for d in result.topics), result.summary()
 
 
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("service", ["vision", "planner", "control"])
+def test_fixture_replays_exactly_through_the_service_process(service):
+    """python -m services.<name> on a private loopback router, fed over Zenoh."""
+    result = replay(FIXTURES / f"{service}.mcap", service, transport="zenoh")
+    assert result.ok, result.summary()
+    assert all(d.recorded > 0 and d.identical == d.recorded for d in result.topics), result.summary()
+
+
 def _altered(src, dst, key, index, change):
     log = read_log(src)
     config, prefix = recorded_config(log)
@@ -33,6 +42,7 @@ def _altered(src, dst, key, index, change):
     out.close()
 
 
+@pytest.mark.timeout(120)
 def test_an_altered_vision_output_is_a_mismatch(tmp_path):
     src = FIXTURES / "vision.mcap"
     log = read_log(src)
@@ -41,11 +51,12 @@ def test_an_altered_vision_output_is_a_mismatch(tmp_path):
     tracked = [i for i, m in enumerate(targets) if m["est_u"] is not None]
     i = tracked[len(tracked) // 2]
     _altered(src, tmp_path / "a.mcap", key, i, lambda m: m.update(est_u=m["est_u"] + 0.01))
-    result = replay(tmp_path / "a.mcap", "vision")
-    assert not result.ok
-    d = result.topics[0]
-    assert d.mismatched == 1 and d.identical == d.recorded - 1
-    assert d.first_mismatch.startswith(f"message {i}: .est_u")
+    for transport in ("inproc", "zenoh"):
+        result = replay(tmp_path / "a.mcap", "vision", transport=transport)
+        assert not result.ok
+        d = result.topics[0]
+        assert d.mismatched == 1 and d.identical == d.recorded - 1
+        assert d.first_mismatch.startswith(f"message {i}: .est_u")
 
 
 def test_a_missing_output_is_a_mismatch(tmp_path):
