@@ -27,7 +27,8 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 
 from flatnav.config import Config
@@ -84,7 +85,6 @@ class Child:
     argv: list[str]
     proc: subprocess.Popen | None = None
     restarts: int = 0
-    exits: list[int] = field(default_factory=list)
 
 
 class Launcher:
@@ -101,7 +101,7 @@ class Launcher:
         self.recorder_parts: list[Path] = []
         self.phase = {"phase": "climb", "t": 0.0, "detail": ""}
         self.sim_t = -1.0
-        self._last_state_wall = 0.0
+        self._last_sim_wall = 0.0
 
     # -- processes ------------------------------------------------------------------
     def _argv(self, name: str) -> list[str]:
@@ -132,7 +132,6 @@ class Launcher:
             code = child.proc.poll()
             if code is None:
                 continue
-            child.exits.append(code)
             if child.restarts >= MAX_RESTARTS:
                 raise LaunchError(f"{child.name} exited with code {code} and was restarted "
                                   f"{MAX_RESTARTS} times already; see {self.out / child.name}.log")
@@ -161,7 +160,7 @@ class Launcher:
     # -- the run --------------------------------------------------------------------
     def _on_truth(self, msg: dict) -> None:
         self.sim_t = msg["t"]
-        self._last_state_wall = time.monotonic()
+        self._last_sim_wall = time.monotonic()
 
     def _on_status(self, msg: dict) -> None:
         self.phase = {"phase": msg["phase"], "t": msg["t"], "detail": msg["detail"]}
@@ -197,16 +196,17 @@ class Launcher:
                 raise LaunchError(f"services not alive after {STARTUP_TIMEOUT_S:g} s: "
                                   f"{', '.join(sorted(set(SERVICES) - alive))}")
             self.bus.spin(timeout=WATCH_S)
-        wall0 = self._last_state_wall = time.monotonic()
+        wall0 = self._last_sim_wall = time.monotonic()
         bar = Progress(self.progress)
         stall_s = REALTIME_TIMEOUT_S if self.realtime else LOCKSTEP_TIMEOUT_S
         while not self._finished():
             self.bus.spin(timeout=WATCH_S)
             self._check_children()
             now = time.monotonic()
-            if now - self._last_state_wall > stall_s:
-                raise LaunchError(f"nothing new from the sim for {stall_s:g} s: the mission stalled at "
-                                  f"t = {self.sim_t:.3f} s in phase {self.phase['phase']}")
+            if now - self._last_sim_wall > stall_s:
+                raise LaunchError(f"nothing new from the sim for {stall_s:g} s: the mission "
+                                  f"stalled at t = {self.sim_t:.3f} s in phase "
+                                  f"{self.phase['phase']}")
             bar.show(max(self.sim_t, 0.0), self.phase["phase"], now - wall0)
         wall = time.monotonic() - wall0
         bar.show(self.sim_t, self.phase["phase"], wall, force=True)
@@ -236,8 +236,8 @@ def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
     finally:
         launcher.close()
         signal.signal(signal.SIGTERM, previous)
-    msgs = load_messages(out / "flight.mcap", launcher.prefix)
-    for part in launcher.recorder_parts[1:]:
+    msgs: dict[str, list[dict]] = defaultdict(list)
+    for part in launcher.recorder_parts:   # flight.mcap, then one part per recorder restart
         for key, items in load_messages(part, launcher.prefix).items():
             msgs[key].extend(items)
     metrics = compute_metrics(cfg, msgs, wall)

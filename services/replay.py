@@ -38,9 +38,10 @@ from services.vision.node import VisionNode
 DEFAULT_TOL = 1e-9
 
 # service -> (node class, input topics, output topics)
-SERVICES: dict[str, tuple[type, tuple[Topic, ...], tuple[Topic, ...]]] = {
+REPLAYABLE: dict[str, tuple[type, tuple[Topic, ...], tuple[Topic, ...]]] = {
     "vision": (VisionNode, (SIM_ALTIMETER, SIM_CAMERA), (VISION_TARGET,)),
-    "planner": (PlannerNode, (SIM_STATE, VISION_TARGET), (PLANNER_PLAN, MISSION_STATUS, LOCKSTEP_ACK)),
+    "planner": (PlannerNode, (SIM_STATE, VISION_TARGET),
+                (PLANNER_PLAN, MISSION_STATUS, LOCKSTEP_ACK)),
     "control": (ControlNode, (SIM_STATE, PLANNER_PLAN), (CONTROL_COMMAND,)),
 }
 
@@ -147,8 +148,8 @@ TRANSPORTS = ("inproc", "zenoh")
 
 def replay(path: str | Path, service: str, cfg: Config | None = None,
            tol: float = DEFAULT_TOL, transport: str = "inproc") -> ReplayResult:
-    if service not in SERVICES:
-        raise ReplayError(f"cannot replay {service!r}: one of {', '.join(SERVICES)}")
+    if service not in REPLAYABLE:
+        raise ReplayError(f"cannot replay {service!r}: one of {', '.join(REPLAYABLE)}")
     if transport not in TRANSPORTS:
         raise ReplayError(f"unknown transport {transport!r}: one of {', '.join(TRANSPORTS)}")
     log = read_log(path)
@@ -158,7 +159,7 @@ def replay(path: str | Path, service: str, cfg: Config | None = None,
             raise ReplayError(f"{path}: no {'flatnav.config'} metadata: give --scenario")
         cfg = config_from_dict(meta[0])
     prefix = meta[1] if meta else "flatnav"
-    node_cls, inputs, outputs = SERVICES[service]
+    node_cls, inputs, outputs = REPLAYABLE[service]
     in_keys = {t.full_key(prefix) for t in inputs}
     out_keys = [t.full_key(prefix) for t in outputs]
     feed = [(key, payload, t) for key, payload, t, _ in log.records if key in in_keys]

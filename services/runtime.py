@@ -39,13 +39,10 @@ class Driver(Protocol):
     # as each arrives (a recorder is not on anyone's critical path)
     def poll(self, now: float) -> float | None: ...
     def finish(self) -> None: ...
-    @property
-    def done(self) -> bool: ...
 
 
 class NodeDriver:
     """A node that only reacts to messages; on stop it first handles what has arrived."""
-    done = False
 
     def __init__(self, node, bus: ZenohBus):
         self.node, self.bus = node, bus
@@ -105,7 +102,7 @@ def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace
         bus.declare_alive(name)
         log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
         batch_s = getattr(driver, "batch_s", None)
-        while not stop.is_set() and not driver.done:
+        while not stop.is_set():
             with bus.lock:   # a direct bus delivers under it: the node is never entered twice
                 wait = driver.poll(time.monotonic())
             if batch_s:   # not on the critical path: wake once per batch, not per message

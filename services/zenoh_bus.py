@@ -187,7 +187,7 @@ class ZenohBus(Bus):
             n += 1
         return n
 
-    def spin(self, timeout: float = 0.0, max_messages: int | None = None) -> int:
+    def spin(self, timeout: float = 0.0) -> int:
         """Deliver what has arrived, waiting up to ``timeout`` s for the first message.
 
         Direct delivery: wait up to ``timeout`` s; raise a handler's exception, if any.
@@ -205,8 +205,6 @@ class ZenohBus(Bus):
             while True:
                 self._dispatch(item[0], item[1], self._subs.get(item[0], []))
                 n += 1
-                if max_messages is not None and n >= max_messages:
-                    break
                 item = self._inbox.get_nowait()
         except queue.Empty:
             pass

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -20,7 +19,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 FIXTURES = ROOT / "tests" / "fixtures"
-STOP_TIMEOUT_S = 10.0
 _counter = itertools.count()
 
 
@@ -67,14 +65,11 @@ def spin_until(bus, predicate, timeout_s: float = 10.0) -> bool:
     return predicate()
 
 
-def stop_process(proc: subprocess.Popen, sig=signal.SIGTERM) -> int:
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=STOP_TIMEOUT_S)
+def stop_process(proc: subprocess.Popen) -> int:
+    """The launcher's SIGTERM-then-SIGKILL stop; the exit code."""
+    from services.launcher import stop_process as stop
+
+    stop(proc)
     return proc.returncode
 
 

@@ -156,48 +156,43 @@ def test_realtime_vision_killed_mid_track_is_restarted(tmp_path, spawn):
     assert metrics["rms_xy_m"] < 0.05, metrics   # the offline plan is flown on regardless
 
 
-def test_lockstep_stall_is_a_clear_error_and_stops_everything(tmp_path, monkeypatch, capsys):
-    """A planner killed in lockstep loses the handshake: the launcher says so and cleans up."""
+def _fly_paper_killing(service, at_t, prefix, tmp_path, monkeypatch, **launcher_constants):
+    """Fly ``paper`` under ``prefix`` with the launcher in this process; SIGKILL ``service``
+    once, when the sim reaches ``at_t``. The run's metrics."""
     from flatnav.scenarios import load_scenario, scenario_path
     from services import launcher
 
-    prefix = unique_prefix()
-    monkeypatch.setattr(launcher, "LOCKSTEP_TIMEOUT_S", 3.0)
     monkeypatch.setenv("FLATNAV_PREFIX", prefix)
+    for name, value in launcher_constants.items():
+        monkeypatch.setattr(launcher, name, value)
     original = launcher.Launcher._on_truth
 
-    def kill_planner_at_2s(self, msg):
+    def kill_once(self, msg):
         original(self, msg)
-        planner = self.children["planner"].proc
-        if msg["t"] >= 2.0 and self.children["planner"].restarts == 0 and planner.poll() is None:
-            planner.kill()
+        child = self.children[service]
+        if msg["t"] >= at_t and child.restarts == 0 and child.proc.poll() is None:
+            child.proc.kill()
 
-    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_planner_at_2s)
+    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_once)
     _, cfg = load_scenario("paper")
-    with pytest.raises(launcher.LaunchError, match="stalled at t = "):
-        launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
+    return launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
+
+
+def test_lockstep_stall_is_a_clear_error_and_stops_everything(tmp_path, monkeypatch):
+    """A planner killed in lockstep loses the handshake: the launcher says so and cleans up."""
+    from services.launcher import LaunchError
+
+    prefix = unique_prefix()
+    with pytest.raises(LaunchError, match="stalled at t = "):
+        _fly_paper_killing("planner", 2.0, prefix, tmp_path, monkeypatch, LOCKSTEP_TIMEOUT_S=3.0)
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
     assert read_log(tmp_path / "flight.mcap").truncated is None
 
 
 def test_a_killed_recorder_is_restarted_into_a_new_part(tmp_path, monkeypatch):
     """The first file reads back up to its last chunk; the restart records the rest."""
-    from flatnav.scenarios import load_scenario, scenario_path
-    from services import launcher
-
     prefix = unique_prefix()
-    monkeypatch.setenv("FLATNAV_PREFIX", prefix)
-    original = launcher.Launcher._on_truth
-
-    def kill_recorder_at_8s(self, msg):
-        original(self, msg)
-        recorder = self.children["recorder"]
-        if msg["t"] >= 8.0 and recorder.restarts == 0 and recorder.proc.poll() is None:
-            recorder.proc.kill()
-
-    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_recorder_at_8s)
-    _, cfg = load_scenario("paper")
-    metrics = launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
+    metrics = _fly_paper_killing("recorder", 8.0, prefix, tmp_path, monkeypatch)
     assert metrics["phase"] == "done" and metrics["restarts"] == {"recorder": 1}
     assert metrics["recording_parts"] == ["flight.mcap", "flight.part1.mcap"]
     first, second = read_log(tmp_path / "flight.mcap"), read_log(tmp_path / "flight.part1.mcap")
@@ -212,22 +207,8 @@ def test_a_killed_recorder_is_restarted_into_a_new_part(tmp_path, monkeypatch):
 def test_lockstep_flies_on_through_a_control_crash(paper_flights, tmp_path, monkeypatch):
     """Control killed mid-track: restarted, it fetches the plan and gets the waiting state
     again; the flight is the one flown without the crash, state for state."""
-    from flatnav.scenarios import load_scenario, scenario_path
-    from services import launcher
-
     prefix = unique_prefix()
-    monkeypatch.setenv("FLATNAV_PREFIX", prefix)
-    original = launcher.Launcher._on_truth
-
-    def kill_control_at_10s(self, msg):
-        original(self, msg)
-        control = self.children["control"]
-        if msg["t"] >= 10.0 and control.restarts == 0 and control.proc.poll() is None:
-            control.proc.kill()
-
-    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_control_at_10s)
-    _, cfg = load_scenario("paper")
-    metrics = launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
+    metrics = _fly_paper_killing("control", 10.0, prefix, tmp_path, monkeypatch)
     assert metrics["phase"] == "done" and metrics["restarts"] == {"control": 1}
     states = _payloads(tmp_path / "flight.mcap", SIM_STATE.full_key(prefix))
     flown = [p for i, p in enumerate(states) if i == 0 or p != states[i - 1]]

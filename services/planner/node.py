@@ -25,7 +25,6 @@ class PlannerNode:
         self.cfg, self.bus = cfg, bus
         self.mission = Mission(cfg.mission)
         self.state: dict | None = None
-        self.plan = None
         self.now = 0.0   # latest message time seen
         self.next_ack_t: float | None = 0.0   # the first state is always acknowledged
         self._announced = False
@@ -68,7 +67,6 @@ class PlannerNode:
         req = PlanRequest(target["t"] + self.cfg.mission.plan_latency_s, (u, v), s["x"], s["y"],
                           self.cfg.mission.altitude_m, s["yaw"])
         result = plan(self.cfg, req)
-        self.plan = result
         self.bus.publish(PLANNER_PLAN, plan_message(result))
         window = PlanWindow(*result.path_window, float(result.t[-1])) if result.feasible else None
         reasons = "; ".join(f"{c.name}: {c.detail}" for c in result.failed())

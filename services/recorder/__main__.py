@@ -35,7 +35,6 @@ BATCH_S = 0.02          # record in batches: one wake-up per batch, not one per 
 
 
 class RecorderDriver:
-    done = False
     batch_s = BATCH_S
 
     def __init__(self, cfg, bus, path: str):

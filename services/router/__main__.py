@@ -28,7 +28,8 @@ def main(env=os.environ) -> int:
                         format="%(asctime)s router %(levelname)s %(message)s")
     settings = ZenohSettings.from_env(env, mode="router")
     if not (settings.listen or settings.config_file):
-        log.error("no endpoint to listen on: set ZENOH_LISTEN (e.g. tcp/0.0.0.0:7447) or ZENOH_CONFIG")
+        log.error("no endpoint to listen on: set ZENOH_LISTEN (e.g. tcp/0.0.0.0:7447) "
+                  "or ZENOH_CONFIG")
         return EXIT_CONFIG
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):   # before the session: no signal is missed

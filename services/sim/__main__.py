@@ -21,7 +21,6 @@ log = logging.getLogger("flatnav.sim")
 
 
 class SimDriver:
-    done = False
 
     def __init__(self, cfg, bus, mode: str, wait_for: set[str]):
         self.node = SimNode(cfg, bus, mode)

@@ -78,7 +78,7 @@ class SimNode:
         self.finished = False
         self._abort_t: float | None = None
         self._phase = "climb"
-        self._command: dict | None = None          # lockstep: for the current state; realtime: latest
+        self._command: dict | None = None   # lockstep: for the current state; realtime: latest
         self._awaiting: set[tuple[str, float]] = set()   # lockstep acks the next step needs
         self._state_published = False
         self._due: list[tuple[int, VehicleState]] = []   # frame slots reached, not yet rendered
