@@ -1,308 +1,423 @@
 """One typed configuration, with the paper's values as defaults.
 
-Every value carries its unit and, where one applies, its limit in the field's
-metadata (``unit``, ``lo``, ``hi``, ``doc``). Scenarios (``scenarios/*.toml``)
+Each section is a frozen :class:`msgspec.Struct`. Every value's unit, doc and
+limits live in its field's ``msgspec.Meta``: ``description`` is the doc,
+``extra={"unit": ...}`` the unit (``-`` when dimensionless), ``ge``/``gt``/``le``
+the limits; choices are ``Literal[...]`` types. Scenarios (``scenarios/*.toml``)
 override any subset: a TOML table per section, keys named as the fields below.
-Unknown sections or keys, wrong types and out-of-range values raise
-:class:`ConfigError` with one line naming the offending key.
+They are decoded by :func:`msgspec.convert`; unknown sections or keys, wrong
+types, out-of-range or non-finite values raise :class:`ConfigError` with one
+line naming the offending key (``control.k11: 0.0 must be > 0 1/s``).
 
 Paper sources: physical parameters §5 (eq. 41), IBVS gains eq. 14, altitude
 gains eq. 17, flatness gains Table 1 (eq. 34), |u1| < 15 (§4.2).
 """
 
-from __future__ import annotations
-
-import dataclasses
 import math
-from dataclasses import dataclass, field
-from typing import Any, get_args, get_origin, get_type_hints
+import re
+import typing
+from typing import Annotated, Any, Literal
+
+import msgspec
 
 
 class ConfigError(ValueError):
     """A scenario or configuration value that cannot be used (one-line message)."""
 
 
-def _f(default: Any, unit: str = "", lo: float | None = None, hi: float | None = None,
-       doc: str = "", choices: tuple[str, ...] | None = None, strict_lo: bool = False):
-    return field(default=default, metadata={"unit": unit, "lo": lo, "hi": hi, "doc": doc,
-                                            "choices": choices, "strict_lo": strict_lo})
+def _meta(unit: str, doc: str, **limits: float) -> msgspec.Meta:
+    """Field metadata: the doc, the unit and the limits (``ge``, ``gt``, ``le``)."""
+    return msgspec.Meta(description=doc, extra={"unit": unit}, **limits)
 
 
-@dataclass(frozen=True)
-class VehicleConfig:
+# Element types of tuples (the field's own Meta carries the unit and the doc).
+_NonNeg = Annotated[float, msgspec.Meta(ge=0)]
+_Pos = Annotated[float, msgspec.Meta(gt=0)]
+
+_STRUCT = dict(frozen=True, forbid_unknown_fields=True, kw_only=True)
+
+
+class VehicleConfig(msgspec.Struct, **_STRUCT):
     """DJI Phantom 1 as identified in the paper's section 5 (eqs. 1, 2, 41)."""
-    m: float = _f(0.670, "kg", 0.0, doc="total mass", strict_lo=True)
-    l: float = _f(0.175, "m", 0.0, doc="centre of gravity to rotor", strict_lo=True)
-    I1: float = _f(0.0137, "kg m^2", 0.0, doc="inertia about x (pitch, eq. 2)", strict_lo=True)
-    I2: float = _f(0.0137, "kg m^2", 0.0, doc="inertia about y (roll, eq. 2)", strict_lo=True)
-    I3: float = _f(0.0231, "kg m^2", 0.0, doc="inertia about z (yaw)", strict_lo=True)
-    C: float = _f(0.4, "m", 0.0, doc="force-moment scaling factor of eq. 2", strict_lo=True)
-    g: float = _f(9.81, "m/s^2", 0.0, doc="gravity", strict_lo=True)
-    drag: tuple[float, float, float, float, float, float] = _f(
-        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), "N s/m | N m s", 0.0,
-        doc="K1..K6 of eq. 1 (the paper neglects them)")
-    thrust_max_n: float = _f(3.0, "N", 0.0, doc="maximum thrust of one rotor", strict_lo=True)
+    m: Annotated[float, _meta("kg", "total mass", gt=0)] = 0.670
+    l: Annotated[float, _meta("m", "centre of gravity to rotor", gt=0)] = 0.175
+    I1: Annotated[float, _meta("kg m^2", "inertia about x (pitch, eq. 2)", gt=0)] = 0.0137
+    I2: Annotated[float, _meta("kg m^2", "inertia about y (roll, eq. 2)", gt=0)] = 0.0137
+    I3: Annotated[float, _meta("kg m^2", "inertia about z (yaw)", gt=0)] = 0.0231
+    C: Annotated[float, _meta("m", "force-moment scaling factor of eq. 2", gt=0)] = 0.4
+    g: Annotated[float, _meta("m/s^2", "gravity", gt=0)] = 9.81
+    drag: Annotated[tuple[_NonNeg, _NonNeg, _NonNeg, _NonNeg, _NonNeg, _NonNeg],
+                    _meta("N s/m | N m s", "K1..K6 of eq. 1 (the paper neglects them)")] = (
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    thrust_max_n: Annotated[float, _meta("N", "maximum thrust of one rotor", gt=0)] = 3.0
 
 
-@dataclass(frozen=True)
-class CameraConfig:
+class CameraConfig(msgspec.Struct, **_STRUCT):
     """Pinhole camera of eq. 5; f*alpha_u = f*alpha_v = focal_px."""
-    width: int = _f(320, "px", 1)
-    height: int = _f(240, "px", 1)
-    cu: float = _f(160.0, "px", doc="principal point, column")
-    cv: float = _f(120.0, "px", doc="principal point, row")
-    focal_px: float = _f(200.0, "px", 0.0, doc="f*alpha_u = f*alpha_v", strict_lo=True)
-    mount: str = _f("nadir", choices=("nadir", "body"),
-                    doc="nadir: 2-axis gimbal, optical axis down, turns with yaw; body: body-fixed")
-    rate_hz: float = _f(15.0, "Hz", 0.0, doc="frame rate", strict_lo=True)
+    width: Annotated[int, _meta("px", "image width (columns)", ge=1)] = 320
+    height: Annotated[int, _meta("px", "image height (rows)", ge=1)] = 240
+    cu: Annotated[float, _meta("px", "principal point, column")] = 160.0
+    cv: Annotated[float, _meta("px", "principal point, row")] = 120.0
+    focal_px: Annotated[float, _meta("px", "f*alpha_u = f*alpha_v", gt=0)] = 200.0
+    mount: Annotated[Literal["nadir", "body"],
+                     _meta("", "nadir: 2-axis gimbal, optical axis down, turns with yaw; "
+                               "body: body-fixed")] = "nadir"
+    rate_hz: Annotated[float, _meta("Hz", "frame rate", gt=0)] = 15.0
 
 
-@dataclass(frozen=True)
-class PathConfig:
+class PathConfig(msgspec.Struct, **_STRUCT):
     """Desired image path (eqs. 35-40). Times are relative to the plan's start."""
-    start_px: tuple[float, float] = _f((280.0, 200.0), "px",
-                                       doc="(u, v) where the target is expected first; the "
-                                           "mission replaces it with the detection")
-    end_px: tuple[float, float] = _f((220.0, 120.0), "px", doc="(u, v) where it must end")
-    via_px: tuple[float, float] | None = _f(None, "px", doc="optional via-point (obstacle bypass)")
-    shape: str = _f("paper", choices=("paper", "line", "via"),
-                    doc="paper: eq. 36 through its peak; line: straight; via: through via_px")
-    t_i: float = _f(0.0, "s", 0.0, doc="start of the path after the plan time")
-    t_f: float = _f(15.0, "s", 0.0, doc="end of the path after the plan time")
+    start_px: Annotated[tuple[float, float],
+                        _meta("px", "(u, v) where the target is expected first; the mission "
+                                    "replaces it with the detection")] = (280.0, 200.0)
+    end_px: Annotated[tuple[float, float], _meta("px", "(u, v) where it must end")] = (
+        220.0, 120.0)
+    via_px: Annotated[tuple[float, float] | None,
+                      _meta("px", "optional via-point (obstacle bypass)")] = None
+    shape: Annotated[Literal["paper", "line", "via"],
+                     _meta("", "paper: eq. 36 through its peak; line: straight; "
+                               "via: through via_px")] = "paper"
+    t_i: Annotated[float, _meta("s", "start of the path after the plan time", ge=0)] = 0.0
+    t_f: Annotated[float, _meta("s", "end of the path after the plan time", ge=0)] = 15.0
 
 
-@dataclass(frozen=True)
-class PlannerConfig:
-    robot: str = _f("unicycle", choices=("unicycle", "holonomic"),
-                    doc="virtual robot: the paper's unicycle (eqs. 3, 9-14) or the holonomic "
-                        "robot of SPEC errata 1")
-    k1: float = _f(10.0, "1/s", 0.0, doc="eq. 14 gain on x_m", strict_lo=True)
-    k2: float = _f(10.0, "1/s", 0.0, doc="eq. 14 gain on y_m", strict_lo=True)
-    yaw_mode: str = _f("hold", choices=("hold", "path"),
-                       doc="holonomic robot only: hold the yaw, or turn it with the image "
-                           "path's tangent (eq. 4 applied to the path; it swings far image "
-                           "points, so it is not the default)")
-    rate_hz: float = _f(200.0, "Hz", 1.0, doc="sample rate of the published plan")
+class PlannerConfig(msgspec.Struct, **_STRUCT):
+    """Virtual robot and image-based law of the planner (eqs. 3, 9-14)."""
+    robot: Annotated[Literal["unicycle", "holonomic"],
+                     _meta("", "virtual robot: the paper's unicycle (eqs. 3, 9-14) or the "
+                               "holonomic robot of errata 1 (docs/errata.md)")] = "unicycle"
+    k1: Annotated[float, _meta("1/s", "eq. 14 gain on x_m", gt=0)] = 10.0
+    k2: Annotated[float, _meta("1/s", "eq. 14 gain on y_m", gt=0)] = 10.0
+    yaw_mode: Annotated[Literal["hold", "path"],
+                        _meta("", "holonomic robot only: hold the yaw, or turn it with the "
+                                  "image path's tangent (eq. 4 applied to the path; it swings "
+                                  "far image points, so it is not the default)")] = "hold"
+    rate_hz: Annotated[float, _meta("Hz", "sample rate of the published plan", ge=1)] = 200.0
 
 
-@dataclass(frozen=True)
-class LimitsConfig:
+class LimitsConfig(msgspec.Struct, **_STRUCT):
     """Feasibility limits checked by the planner."""
-    frame_margin_px: float = _f(5.0, "px", 0.0, doc="keep the path this far inside the frame")
-    singular_margin: float = _f(0.05, "-", 0.0,
-                                doc="minimum |x_m| for the unicycle law (eq. 11 divides by x_m)")
-    tilt_max_deg: float = _f(30.0, "deg", 0.0, 90.0, doc="largest tilt the vehicle may need (eq. 28)")
-    u1_max: float = _f(15.0, "m/s^2", 0.0, doc="|u1| bound of section 4.2 (eqs. 15-17)",
-                       strict_lo=True)
-    speed_max_mps: float = _f(10.0, "m/s", 0.0, doc="horizontal speed limit", strict_lo=True)
-    yaw_rate_max: float = _f(2.0, "rad/s", 0.0, doc="yaw-rate limit", strict_lo=True)
+    frame_margin_px: Annotated[float, _meta("px", "keep the path this far inside the frame",
+                                            ge=0)] = 5.0
+    singular_margin: Annotated[float, _meta("-", "minimum |x_m| for the unicycle law "
+                                                 "(eq. 11 divides by x_m)", ge=0)] = 0.05
+    tilt_max_deg: Annotated[float, _meta("deg", "largest tilt the vehicle may need (eq. 28)",
+                                         ge=0, le=90)] = 30.0
+    u1_max: Annotated[float, _meta("m/s^2", "|u1| bound of section 4.2 (eqs. 15-17)",
+                                   gt=0)] = 15.0
+    speed_max_mps: Annotated[float, _meta("m/s", "horizontal speed limit", gt=0)] = 10.0
+    yaw_rate_max: Annotated[float, _meta("rad/s", "yaw-rate limit", gt=0)] = 2.0
 
 
-@dataclass(frozen=True)
-class MissionConfig:
-    altitude_m: float = _f(15.0, "m", 0.0, doc="altitude z_d of search and planning", strict_lo=True)
-    start_xy: tuple[float, float] = _f((0.0, 0.0), "m", doc="take-off point")
-    start_yaw: float = _f(0.0, "rad", doc="yaw at take-off")
-    climb_s: float = _f(4.2, "s", 0.0, doc="duration of the climb reference (quintic)", strict_lo=True)
-    search_after_s: float = _f(5.0, "s", 0.0, doc="start looking for the target at this time")
-    detect_frames: int = _f(5, "frames", 1, doc="consecutive detections before planning")
-    plan_latency_s: float = _f(0.5, "s", 0.0,
-                               doc="the plan starts this long after its detection frame, so it "
-                                   "reaches the controller before it starts on any transport")
-    hold_s: float = _f(3.0, "s", 0.0, doc="hold the plan's end this long before 'done'")
-    descent_to_m: float | None = _f(None, "m", 0.0, doc="final altitude; none: no descent",
-                                    strict_lo=True)
-    descent_start: str = _f("after", choices=("with_path", "after"),
-                            doc="descend while the path is tracked, or after it")
-    descent_s: float = _f(15.0, "s", 0.0, doc="duration of the descent", strict_lo=True)
-    timeout_s: float = _f(120.0, "s", 0.0, doc="abort the mission after this sim time",
-                          strict_lo=True)
+class MissionConfig(msgspec.Struct, **_STRUCT):
+    """Take-off, search, planning, descent and end of the mission."""
+    altitude_m: Annotated[float, _meta("m", "altitude z_d of search and planning", gt=0)] = 15.0
+    start_xy: Annotated[tuple[float, float], _meta("m", "take-off point")] = (0.0, 0.0)
+    start_yaw: Annotated[float, _meta("rad", "yaw at take-off")] = 0.0
+    climb_s: Annotated[float, _meta("s", "duration of the climb reference (quintic)",
+                                    gt=0)] = 4.2
+    search_after_s: Annotated[float, _meta("s", "start looking for the target at this time",
+                                           ge=0)] = 5.0
+    detect_frames: Annotated[int, _meta("frames", "consecutive detections before planning",
+                                        ge=1)] = 5
+    plan_latency_s: Annotated[float, _meta("s", "the plan starts this long after its detection "
+                                                "frame, so it reaches the controller before "
+                                                "it starts on any transport", ge=0)] = 0.5
+    hold_s: Annotated[float, _meta("s", "hold the plan's end this long before 'done'",
+                                   ge=0)] = 3.0
+    descent_to_m: Annotated[_Pos | None, _meta("m", "final altitude; none: no descent")] = None
+    descent_start: Annotated[Literal["with_path", "after"],
+                             _meta("", "descend while the path is tracked, or after it")] = (
+        "after")
+    descent_s: Annotated[float, _meta("s", "duration of the descent", gt=0)] = 15.0
+    timeout_s: Annotated[float, _meta("s", "abort the mission after this sim time", gt=0)] = 120.0
 
 
-@dataclass(frozen=True)
-class ControlConfig:
-    variant: str = _f("exact", choices=("exact", "paper"),
-                      doc="paper: eqs. 30-34 as published (small angles, roll sign of eq. 28); "
-                          "exact: full map of eq. 28 with yaw coupling")
-    rate_hz: float = _f(100.0, "Hz", 1.0, doc="CONTROL_RATE_HZ: state and command rate")
-    k11: float = _f(10.0, "1/s", 0.0, doc="eq. 17, velocity gain", strict_lo=True)
-    k12: float = _f(25.0, "1/s^2", 0.0, doc="eq. 17, position gain", strict_lo=True)
-    k2: tuple[float, float, float, float] = _f((4.0, 6.0, 4.0, 1.0), "1/s^n", 0.0,
-                                               doc="k21..k24 of eq. 34, Table 1: (s+1)^4")
-    k3: tuple[float, float, float, float] = _f((4.0, 6.0, 4.0, 1.0), "1/s^n", 0.0,
-                                               doc="k31..k34 of eq. 34, Table 1: (s+1)^4")
-    k4: tuple[float, float] = _f((2.0, 1.0), "1/s^n", 0.0, doc="k41, k42 of eq. 34: (s+1)^2")
-    u1_max: float = _f(15.0, "m/s^2", 0.0, doc="|u1| < 15 (section 4.2)", strict_lo=True)
-    state_timeout_s: float = _f(0.1, "s", 0.0, doc="state older than this: failsafe", strict_lo=True)
-    failsafe_descent_mps: float = _f(0.5, "m/s", 0.0, doc="descent rate in failsafe")
-    failsafe_k: tuple[float, float] = _f((8.0, 16.0), "1/s^n", 0.0,
-                                         doc="failsafe levelling PD (rate, angle): (s+4)^2")
-    lead_s: float | None = _f(None, "s", 0.0,
-                              doc="sample the reference this long after the state; the "
-                                  "controller predicts the state to the reference time. "
-                                  "None: half the zero-order hold, 0.5 / rate_hz")
-    tilt_cos_min: float = _f(0.2, "-", 0.0, 1.0, strict_lo=True,
-                             doc="cos(theta) cos(phi) below this: eq. 15 is singular, invalid")
-    thrust_accel_min: float = _f(1.0, "m/s^2", 0.0, strict_lo=True,
-                                 doc="nu_z + g below this: the map of eq. 27 cannot be inverted")
+class ControlConfig(msgspec.Struct, **_STRUCT):
+    """Altitude (eq. 17) and flatness-based (eqs. 27-34) controller."""
+    variant: Annotated[Literal["exact", "paper"],
+                       _meta("", "paper: eqs. 30-34 as published (small angles, roll sign of "
+                                 "eq. 28); exact: full map of eq. 28 with yaw coupling")] = "exact"
+    rate_hz: Annotated[float, _meta("Hz", "CONTROL_RATE_HZ: state and command rate", ge=1)] = 100.0
+    k11: Annotated[float, _meta("1/s", "eq. 17, velocity gain", gt=0)] = 10.0
+    k12: Annotated[float, _meta("1/s^2", "eq. 17, position gain", gt=0)] = 25.0
+    k2: Annotated[tuple[_NonNeg, _NonNeg, _NonNeg, _NonNeg],
+                  _meta("1/s^n", "k21..k24 of eq. 34, Table 1: (s+1)^4")] = (4.0, 6.0, 4.0, 1.0)
+    k3: Annotated[tuple[_NonNeg, _NonNeg, _NonNeg, _NonNeg],
+                  _meta("1/s^n", "k31..k34 of eq. 34, Table 1: (s+1)^4")] = (4.0, 6.0, 4.0, 1.0)
+    k4: Annotated[tuple[_NonNeg, _NonNeg], _meta("1/s^n", "k41, k42 of eq. 34: (s+1)^2")] = (
+        2.0, 1.0)
+    u1_max: Annotated[float, _meta("m/s^2", "|u1| < 15 (section 4.2)", gt=0)] = 15.0
+    state_timeout_s: Annotated[float, _meta("s", "state older than this: failsafe", gt=0)] = 0.1
+    failsafe_descent_mps: Annotated[float, _meta("m/s", "descent rate in failsafe", ge=0)] = 0.5
+    failsafe_k: Annotated[tuple[_NonNeg, _NonNeg],
+                          _meta("1/s^n", "failsafe levelling PD (rate, angle): (s+4)^2")] = (
+        8.0, 16.0)
+    lead_s: Annotated[_NonNeg | None,
+                      _meta("s", "sample the reference this long after the state; the "
+                                 "controller predicts the state to the reference time. "
+                                 "None: half the zero-order hold, 0.5 / rate_hz")] = None
+    tilt_cos_min: Annotated[float, _meta("-", "cos(theta) cos(phi) below this: eq. 15 is "
+                                              "singular, invalid", gt=0, le=1)] = 0.2
+    thrust_accel_min: Annotated[float, _meta("m/s^2", "nu_z + g below this: the map of eq. 27 "
+                                                      "cannot be inverted", gt=0)] = 1.0
 
 
-@dataclass(frozen=True)
-class TargetConfig:
+class TargetConfig(msgspec.Struct, **_STRUCT):
     """The black ground robot of section 5."""
-    xy: tuple[float, float] = _f((9.0, -6.0), "m", doc="position of the tracked point")
-    yaw: float = _f(0.3, "rad", doc="heading of the robot")
-    length_m: float = _f(0.6, "m", 0.0, doc="length", strict_lo=True)
-    width_m: float = _f(0.45, "m", 0.0, doc="width", strict_lo=True)
+    xy: Annotated[tuple[float, float], _meta("m", "position of the tracked point")] = (9.0, -6.0)
+    yaw: Annotated[float, _meta("rad", "heading of the robot")] = 0.3
+    length_m: Annotated[float, _meta("m", "length", gt=0)] = 0.6
+    width_m: Annotated[float, _meta("m", "width", gt=0)] = 0.45
 
 
-@dataclass(frozen=True)
-class GustConfig:
-    start_s: float = _f(0.0, "s", 0.0)
-    duration_s: float = _f(0.0, "s", 0.0, doc="0: no gust")
-    force_n: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "N", doc="peak force (world)")
+class GustConfig(msgspec.Struct, **_STRUCT):
+    """Wind gust: a world force rising and falling as (1 - cos) over its window."""
+    start_s: Annotated[float, _meta("s", "sim time at which the gust starts", ge=0)] = 0.0
+    duration_s: Annotated[float, _meta("s", "length of the gust window (0: no gust)",
+                                       ge=0)] = 0.0
+    force_n: Annotated[tuple[float, float, float],
+                       _meta("N", "peak force (world), reached mid-window")] = (0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True)
-class SimConfig:
-    dt_s: float = _f(0.001, "s", 0.0, 0.1, doc="RK4 step (1 kHz)", strict_lo=True)
-    seed: int = _f(1, doc="seed of the terrain, noise and link faults")
-    image_noise_std: float = _f(2.0, "grey levels", 0.0, doc="sensor noise")
-    drop_rate: float = _f(0.0, "-", 0.0, 1.0, doc="probability a frame is lost")
-    corrupt_rate: float = _f(0.0, "-", 0.0, 1.0, doc="probability a frame is corrupted")
-    drop_burst_frames: int = _f(0, "frames", 0, doc="length of forced runs of lost frames (0: none)")
-    drop_burst_every_s: float = _f(4.0, "s", 0.0, doc="period of the forced loss runs", strict_lo=True)
-    shadow: bool = _f(True, doc="draw the quadrotor's own shadow")
-    sun_elevation_deg: float = _f(65.0, "deg", 0.0, 90.0, strict_lo=True,
-                                  doc="sun elevation; the nadir shadow sits focal/tan(elev) px "
-                                      "from the principal point (93 px: in view at any yaw)")
-    sun_azimuth_deg: float = _f(20.0, "deg", doc="direction towards the sun, from world x "
-                                                 "towards world y")
-    gust: GustConfig = field(default_factory=GustConfig)
+class SimConfig(msgspec.Struct, **_STRUCT):
+    """Simulation: integration step, rendering, sensor noise and video-link faults."""
+    dt_s: Annotated[float, _meta("s", "RK4 step (1 kHz)", gt=0, le=0.1)] = 0.001
+    seed: Annotated[int, _meta("-", "seed of the terrain, noise and link faults")] = 1
+    image_noise_std: Annotated[float, _meta("grey levels", "sensor noise", ge=0)] = 2.0
+    drop_rate: Annotated[float, _meta("-", "probability a frame is lost", ge=0, le=1)] = 0.0
+    corrupt_rate: Annotated[float, _meta("-", "probability a frame is corrupted",
+                                         ge=0, le=1)] = 0.0
+    drop_burst_frames: Annotated[int, _meta("frames", "length of forced runs of lost frames "
+                                                      "(0: none)", ge=0)] = 0
+    drop_burst_every_s: Annotated[float, _meta("s", "period of the forced loss runs",
+                                               gt=0)] = 4.0
+    shadow: Annotated[bool, _meta("", "draw the quadrotor's own shadow")] = True
+    sun_elevation_deg: Annotated[float, _meta("deg", "sun elevation; the nadir shadow sits "
+                                                     "focal/tan(elev) px from the principal "
+                                                     "point (93 px: in view at any yaw)",
+                                              gt=0, le=90)] = 65.0
+    sun_azimuth_deg: Annotated[float, _meta("deg", "direction towards the sun, from world x "
+                                                   "towards world y")] = 20.0
+    gust: GustConfig = msgspec.field(default_factory=GustConfig)
 
 
-@dataclass(frozen=True)
-class VisionConfig:
+class VisionConfig(msgspec.Struct, **_STRUCT):
     """Section 5: binarization, opening, size criterion, Kalman filter (flatnav/vision.py,
     flatnav/tracker.py)."""
-    threshold: int = _f(60, "grey level", 0, 255, doc="pixels darker than this are target")
-    opening_px: int = _f(3, "px", 1, doc="smallest side of the square opening kernel")
-    opening_m: float = _f(0.15, "m", 0.0,
-                          doc="ground size the opening removes (the shadow's 0.16 m body, its "
-                              "arms and motors; the robot is 0.45 m wide); the kernel side is "
-                              "max(opening_px, opening_m * focal / altitude), made odd")
-    area_tolerance: float = _f(0.5, "-", 0.0, 1.0,
-                               doc="accept blobs whose area is within this fraction of the "
-                                   "expected area at the current altitude")
-    max_elongation: float = _f(2.0, "-", 1.0,
-                               doc="reject blobs whose principal-axes ratio exceeds this "
-                                   "(the robot is 4:3)")
-    max_dark_fraction: float = _f(0.5, "-", 0.0, 1.0,
-                                  doc="a frame with more dark pixels than this is corrupted: "
-                                      "no detection")
-    roi_half_px: int = _f(40, "px", 4, doc="smallest half-size of the zone of interest around "
-                                           "the prediction (it grows with the target's size "
-                                           "and the prediction's uncertainty)")
-    process_noise: float = _f(50.0, "px^2/s^3", 0.0, doc="Kalman white-acceleration intensity")
-    area_process_noise: float = _f(0.1, "1/s^3", 0.0,
-                                   doc="white-acceleration intensity of the area, relative "
-                                       "(times area^2)")
-    measurement_noise_px: float = _f(1.0, "px", 0.0, doc="std of a centroid measurement",
-                                     strict_lo=True)
-    area_noise_frac: float = _f(0.1, "-", 0.0, doc="std of an area measurement, fraction of "
-                                                   "the area", strict_lo=True)
-    init_speed_px_s: float = _f(30.0, "px/s", 0.0,
-                                doc="std of the image velocity when a track starts")
-    gate_sigma: float = _f(5.0, "sigma", 0.0, doc="reject measurements beyond this distance",
-                           strict_lo=True)
-    lost_after_frames: int = _f(45, "frames", 1, doc="drop the track after this many misses")
+    threshold: Annotated[int, _meta("grey level", "pixels darker than this are target",
+                                    ge=0, le=255)] = 60
+    opening_px: Annotated[int, _meta("px", "smallest side of the square opening kernel",
+                                     ge=1)] = 3
+    opening_m: Annotated[float, _meta("m", "ground size the opening removes (the shadow's "
+                                           "0.16 m body, its arms and motors; the robot is "
+                                           "0.45 m wide); the kernel side is max(opening_px, "
+                                           "opening_m * focal / altitude), made odd",
+                                      ge=0)] = 0.15
+    area_tolerance: Annotated[float, _meta("-", "accept blobs whose area is within this "
+                                                "fraction of the expected area at the "
+                                                "current altitude", ge=0, le=1)] = 0.5
+    max_elongation: Annotated[float, _meta("-", "reject blobs whose principal-axes ratio "
+                                                "exceeds this (the robot is 4:3)", ge=1)] = 2.0
+    max_dark_fraction: Annotated[float, _meta("-", "a frame with more dark pixels than this "
+                                                   "is corrupted: no detection",
+                                              ge=0, le=1)] = 0.5
+    roi_half_px: Annotated[int, _meta("px", "smallest half-size of the zone of interest around "
+                                            "the prediction (it grows with the target's size "
+                                            "and the prediction's uncertainty)", ge=4)] = 40
+    process_noise: Annotated[float, _meta("px^2/s^3", "Kalman white-acceleration intensity",
+                                          ge=0)] = 50.0
+    area_process_noise: Annotated[float, _meta("1/s^3", "white-acceleration intensity of the "
+                                                        "area, relative (times area^2)",
+                                               ge=0)] = 0.1
+    measurement_noise_px: Annotated[float, _meta("px", "std of a centroid measurement",
+                                                 gt=0)] = 1.0
+    area_noise_frac: Annotated[float, _meta("-", "std of an area measurement, fraction of the "
+                                                 "area", gt=0)] = 0.1
+    init_speed_px_s: Annotated[float, _meta("px/s", "std of the image velocity when a track "
+                                                    "starts", ge=0)] = 30.0
+    gate_sigma: Annotated[float, _meta("sigma", "reject measurements beyond this distance",
+                                       gt=0)] = 5.0
+    lost_after_frames: Annotated[int, _meta("frames", "drop the track after this many misses",
+                                            ge=1)] = 45
 
 
-@dataclass(frozen=True)
-class Config:
-    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
-    camera: CameraConfig = field(default_factory=CameraConfig)
-    path: PathConfig = field(default_factory=PathConfig)
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    limits: LimitsConfig = field(default_factory=LimitsConfig)
-    mission: MissionConfig = field(default_factory=MissionConfig)
-    control: ControlConfig = field(default_factory=ControlConfig)
-    target: TargetConfig = field(default_factory=TargetConfig)
-    sim: SimConfig = field(default_factory=SimConfig)
-    vision: VisionConfig = field(default_factory=VisionConfig)
+class Config(msgspec.Struct, **_STRUCT):
+    """The whole configuration: one section per subsystem."""
+    vehicle: VehicleConfig = msgspec.field(default_factory=VehicleConfig)
+    camera: CameraConfig = msgspec.field(default_factory=CameraConfig)
+    path: PathConfig = msgspec.field(default_factory=PathConfig)
+    planner: PlannerConfig = msgspec.field(default_factory=PlannerConfig)
+    limits: LimitsConfig = msgspec.field(default_factory=LimitsConfig)
+    mission: MissionConfig = msgspec.field(default_factory=MissionConfig)
+    control: ControlConfig = msgspec.field(default_factory=ControlConfig)
+    target: TargetConfig = msgspec.field(default_factory=TargetConfig)
+    sim: SimConfig = msgspec.field(default_factory=SimConfig)
+    vision: VisionConfig = msgspec.field(default_factory=VisionConfig)
 
 
 # --------------------------------------------------------------------------------------
-# Building a Config from nested dicts (parsed TOML), with validation.
+# Field introspection (for describe() and for error messages).
 
-def _coerce(value: Any, hint: Any, where: str) -> Any:
-    origin = get_origin(hint)
-    args = get_args(hint)
-    if origin is None and dataclasses.is_dataclass(hint):
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where}: expected a table")
-        return _build(hint, value, where)
-    if type(None) in args:  # "X | None"
-        if value is None:
-            return None
-        inner = [a for a in args if a is not type(None)][0]
-        return _coerce(value, inner, where)
-    if origin is tuple:
-        if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ConfigError(f"{where}: expected a list of {len(args)} numbers, got {value!r}")
-        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected true or false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
-        return value
-    raise ConfigError(f"{where}: unsupported type {hint!r}")
+def _is_section(tp: Any) -> bool:
+    return isinstance(tp, type) and issubclass(tp, msgspec.Struct)
 
 
-def _check_range(value: Any, meta: dict, where: str) -> None:
-    if value is None:
-        return
-    if meta.get("choices") and value not in meta["choices"]:
-        raise ConfigError(f"{where}: {value!r} is not one of {', '.join(meta['choices'])}")
-    values = value if isinstance(value, tuple) else (value,)
-    lo, hi = meta.get("lo"), meta.get("hi")
-    for v in values:
-        if not isinstance(v, (int, float)) or isinstance(v, bool):
+def _split(hint: Any) -> tuple[Any, msgspec.Meta | None]:
+    """(bare type, outer Meta) of a field's annotation."""
+    meta = None
+    if typing.get_origin(hint) is Annotated:
+        metas = [m for m in hint.__metadata__ if isinstance(m, msgspec.Meta)]
+        meta = metas[-1] if metas else None
+        hint = hint.__origin__
+    return hint, meta
+
+
+def _unannotated(hint: Any) -> Any:
+    return _split(hint)[0]
+
+
+def _non_none(hint: Any) -> Any:
+    """``X`` of ``X | None`` (else ``hint``), unannotated."""
+    hint = _unannotated(hint)
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if type(None) in typing.get_args(hint) and len(args) == 1:
+        return _unannotated(args[0])
+    return hint
+
+
+def _unit(meta: msgspec.Meta | None) -> str:
+    return (meta.extra or {}).get("unit", "") if meta is not None else ""
+
+
+def _fields(cls: type) -> dict[str, msgspec.structs.FieldInfo]:
+    return {f.name: f for f in msgspec.structs.fields(cls)}
+
+
+def describe(cls: type = Config, prefix: str = "") -> list[tuple[str, Any, str, str]]:
+    """(key, default, unit, doc) for every leaf value, for the docs."""
+    rows = []
+    for f in msgspec.structs.fields(cls):
+        key = f"{prefix}{f.name}"
+        tp, meta = _split(f.type)
+        if _is_section(tp):
+            rows += describe(tp, key + ".")
+        else:
+            default = f.default if f.default is not msgspec.NODEFAULT else f.default_factory()
+            rows.append((key, default, _unit(meta), (meta.description or "") if meta else ""))
+    return rows
+
+
+# --------------------------------------------------------------------------------------
+# Building a Config from nested dicts (parsed TOML), with one-line errors.
+
+_AT = re.compile(r"^(?P<msg>.*?)(?: - at (?P<key>`key` in )?`\$(?P<path>[^`]*)`)?$", re.S)
+_PART = re.compile(r"\.([^.\[]+)|\[(\d+)\]")
+_KINDS = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
+          "object": "a table", "array": "a list", "null": "none"}
+
+
+def _parts(path: str) -> list[str | int]:
+    return [name if name else int(index) for name, index in _PART.findall(path)]
+
+
+def _dotted(parts: list[str | int]) -> str:
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
+    return out
+
+
+_MISSING = object()
+
+
+def _lookup(data: Any, parts: list[str | int]) -> Any:
+    """The raw value at ``parts`` (``_MISSING`` if there is none)."""
+    for p in parts:
+        try:
+            data = data[p]
+        except (KeyError, IndexError, TypeError):
+            return _MISSING
+    return data
+
+
+def _field_at(parts: list[str | int]) -> tuple[Any, msgspec.Meta | None]:
+    """(bare type, Meta) of the field at ``parts`` (list indices skipped); (None, None) if
+    the path names no field. The empty path is Config itself."""
+    tp, meta = Config, None
+    for p in parts:
+        if isinstance(p, int):
             continue
-        if lo is not None and (v < lo or (meta.get("strict_lo") and v == lo)):
-            op = ">" if meta.get("strict_lo") else ">="
-            raise ConfigError(f"{where}: {v!r} must be {op} {lo} {meta.get('unit', '')}".rstrip())
-        if hi is not None and v > hi:
-            raise ConfigError(f"{where}: {v!r} must be <= {hi} {meta.get('unit', '')}".rstrip())
+        if not _is_section(tp) or p not in _fields(tp):
+            return None, None
+        tp, meta = _split(_fields(tp)[p].type)
+    return tp, meta
 
 
-def _build(cls: type, data: dict, where: str) -> Any:
-    hints = get_type_hints(cls)
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(names))
-    if unknown:
-        raise ConfigError(f"{where + '.' if where else ''}{unknown[0]}: unknown key "
-                          f"(known: {', '.join(sorted(names))})")
-    kwargs = {}
-    for name, value in data.items():
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _tuple_len(tp: Any) -> int | None:
+    tp = _non_none(tp)
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        if args and args[-1] is not Ellipsis:
+            return len(args)
+    return None
+
+
+def _expected(kinds: str, tp: Any) -> str:
+    n = _tuple_len(tp)
+    words = [f"a list of {n} numbers" if k == "array" and n else _KINDS.get(k, f"`{k}`")
+             for k in kinds.split(" | ")]
+    return " or ".join(words)
+
+
+def _translate(err: msgspec.ValidationError, data: Any) -> ConfigError:
+    """msgspec's ``Expected `float` > 0.0 - at `$.control.k11``` as
+    ``control.k11: 0.0 must be > 0 1/s``."""
+    m = _AT.match(str(err).replace("\n", " "))
+    msg, parts = m["msg"], _parts(m["path"] or "")
+    value = _lookup(data, parts)
+    shown = _show(value) if value is not _MISSING else "it"
+    tp, meta = _field_at(parts)
+    where = _dotted(parts)
+    if m["key"]:
+        return ConfigError(f"{where or 'config'}: keys must be strings")
+    if (u := re.fullmatch(r"Object contains unknown field `(.*)`", msg)) and _is_section(tp):
+        key = _dotted(parts + [u[1]])
+        return ConfigError(f"{key}: unknown key (known: {', '.join(sorted(_fields(tp)))})")
+    if isinstance(value, float) and not math.isfinite(value):
+        return ConfigError(f"{where}: expected a finite number, got {shown}")
+    if r := re.fullmatch(r"Expected `[^`]+` (>=|>|<=|<) (\S+)", msg):
+        unit = _unit(meta)
+        unit = "" if unit == "-" else unit
+        bound = float(r[2])
+        return ConfigError(f"{where}: {shown} must be {r[1]} {bound:g} {unit}".rstrip())
+    if t := re.fullmatch(r"Expected `([^`]+)`, got `[^`]+`", msg):
+        return ConfigError(f"{where or 'config'}: expected {_expected(t[1], tp)}, got {shown}")
+    if n := re.fullmatch(r"Expected `array` of length (\d+), got \d+", msg):
+        return ConfigError(f"{where}: expected a list of {n[1]} numbers, got {shown}")
+    if re.fullmatch(r"Invalid enum value .*", msg):
+        choices = typing.get_args(_non_none(tp))
+        return ConfigError(f"{where}: {shown} is not one of {', '.join(map(str, choices))}")
+    return ConfigError(f"{where or 'config'}: {msg[:1].lower()}{msg[1:]}")
+
+
+def _check_finite(obj: msgspec.Struct, where: str = "") -> None:
+    """msgspec accepts nan and inf for unbounded floats: refuse them here."""
+    for name in obj.__struct_fields__:
         key = f"{where}.{name}" if where else name
-        v = _coerce(value, hints[name], key)
-        _check_range(v, names[name].metadata, key)
-        kwargs[name] = v
-    return cls(**kwargs)
+        value = getattr(obj, name)
+        if isinstance(value, msgspec.Struct):
+            _check_finite(value, key)
+            continue
+        for i, v in enumerate(value if isinstance(value, tuple) else (value,)):
+            if isinstance(v, float) and not math.isfinite(v):
+                at = f"{key}[{i}]" if isinstance(value, tuple) else key
+                raise ConfigError(f"{at}: expected a finite number, got {v!r}")
 
 
 def _validate(cfg: Config) -> None:
@@ -323,31 +438,21 @@ def _validate(cfg: Config) -> None:
 
 def config_from_dict(data: dict) -> Config:
     """Defaults overridden by ``data`` (nested dicts as parsed from TOML)."""
-    cfg = _build(Config, data, "")
+    try:
+        cfg = msgspec.convert(data, Config)
+    except msgspec.ValidationError as exc:
+        raise _translate(exc, data) from None
+    _check_finite(cfg)
     _validate(cfg)
     return cfg
 
 
-def describe(cls: type = Config, prefix: str = "") -> list[tuple[str, Any, str, str]]:
-    """(key, default, unit, doc) for every leaf value, for the docs."""
-    rows = []
-    for f in dataclasses.fields(cls):
-        key = f"{prefix}{f.name}"
-        hint = get_type_hints(cls)[f.name]
-        if dataclasses.is_dataclass(hint):
-            rows += describe(hint, key + ".")
-        else:
-            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-            rows.append((key, default, f.metadata.get("unit", ""), f.metadata.get("doc", "")))
-    return rows
-
-
 def config_to_dict(cfg: Config) -> dict:
     """Nested plain dicts (tuples as lists): ``config_from_dict`` of it gives ``cfg`` back."""
-    def plain(v):
+    def lists(v: Any) -> Any:
         if isinstance(v, dict):
-            return {k: plain(x) for k, x in v.items()}
+            return {k: lists(x) for k, x in v.items()}
         if isinstance(v, (tuple, list)):
-            return [plain(x) for x in v]
+            return [lists(x) for x in v]
         return v
-    return plain(dataclasses.asdict(cfg))
+    return lists(msgspec.to_builtins(cfg))

@@ -14,7 +14,7 @@ Loop 2, lateral tracking, ``cfg.variant``:
       u3 = -(y_d^(4) + k31 e_y^(3) + k32 e_y'' + k33 e_y' + k34 e_y) / g
 
   with the state's x'' ~ g theta, x''' ~ g theta', y'' ~ -g phi, y''' ~ -g phi'.
-  Deviations from the print: the roll sign follows eq. 28 (SPEC errata 3: phi ~ -y''/g,
+  Deviations from the print: the roll sign follows eq. 28 (errata 3 (docs/errata.md): phi ~ -y''/g,
   eq. 33 writes +), the error terms are k21 e^(3) + k22 e'' + k23 e' + k24 e (errata 5),
   and the gains multiply *before* the 1/g, so the error dynamics are Table 1's
   (s + 1)^4 (e^(4) + k21 e^(3) + ... + k24 e = 0).
@@ -52,7 +52,7 @@ and descends slowly; choosing it is the service's decision.
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, dataclass, replace
+from dataclasses import dataclass, replace
 
 from flatnav.config import ControlConfig, VehicleConfig
 from flatnav.flatness import input_matrix, lateral_derivatives
@@ -133,7 +133,7 @@ def failsafe_command(cfg: ControlConfig, vehicle: VehicleConfig,
 
 def _invalid_reason(cfg: ControlConfig, state: VehicleState, ref: ReferenceSample) -> str:
     if not state.is_finite():
-        bad = [n for n, v in zip(VehicleState.field_names(), astuple(state))
+        bad = [n for n, v in zip(VehicleState.field_names(), (state.t, *state.values()))
                if not math.isfinite(v)]
         return f"state not finite: {', '.join(bad)}"
     if not all(math.isfinite(v) for v in (ref.t, *ref.x, *ref.y, *ref.z, *ref.yaw)):

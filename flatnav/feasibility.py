@@ -2,38 +2,22 @@
 
 - ``frame``: the desired image path stays inside the image, with a margin.
 - ``singularity``: |x_m| along the path for the unicycle law (eq. 11 divides by
-  x_m; SPEC errata 1). Crossing x_m = 0 is named as such.
+  x_m; errata 1 (docs/errata.md)). Crossing x_m = 0 is named as such.
 - ``tilt``: the tilt the reference needs through eq. 28.
 - ``thrust``: u1 of eqs. 15-17 on the reference (nu_z = z_d''), 0 <= u1 < u1_max.
 - ``speed`` and ``yaw_rate``: horizontal speed and |psi_d'| limits.
 - ``finite``: the reference has no NaN or infinity.
-- ``descent_view`` (warning, SPEC errata 6): a descent makes the target leave the view.
+- ``descent_view`` (warning, errata 6 (docs/errata.md)): a descent makes the target leave the view.
 """
 
 from __future__ import annotations
-
-from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from flatnav.camera import in_frame
 from flatnav.config import CameraConfig, LimitsConfig
 from flatnav.flatness import tilt_from_acceleration
-
-
-@dataclass(frozen=True)
-class Check:
-    name: str
-    ok: bool
-    detail: str
-    t: float | None = None       # worst time, s
-    value: float | None = None   # worst value, in ``unit``
-    limit: float | None = None
-    unit: str = ""
-    level: str = "error"         # "error" makes the plan infeasible; "warning" does not
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+from flatnav.messages import PlanCheck as Check   # a check is published as it is
 
 
 def attitude_from_acceleration(ax, ay, az, yaw, g: float):
@@ -107,7 +91,7 @@ def check_finite(t, arrays: dict) -> Check:
 
 
 def check_descent_view(cam: CameraConfig, t, u, v, descending) -> Check:
-    """Warning only: the Cartesian plan ignores altitude (SPEC errata 6)."""
+    """Warning only: the Cartesian plan ignores altitude (errata 6 (docs/errata.md))."""
     if not np.any(descending):
         return Check("descent_view", True, "no descent in the plan", level="warning")
     lost = descending & ~in_frame(cam, u, v)

@@ -1,127 +1,270 @@
-"""Every message type, its JSON Schema and its topic key (SPEC section 4).
+"""Every message type, its JSON Schema and its topic key (docs/conventions.md, topics).
 
 This module is the one place that spells a key: services and tools use the
-``Topic`` objects below. Payloads are compact JSON (MCAP ``message_encoding:
-json``, schema encoding ``jsonschema``); camera frames use ``foxglove.RawImage``.
-:func:`decode` validates a payload against its schema (the subset of JSON
-Schema used here) and rejects non-finite numbers, so a node never sees NaN.
+``Topic`` objects below. Every message is a :class:`msgspec.Struct`; the wire is
+compact JSON (MCAP ``message_encoding: json``, schema encoding ``jsonschema``),
+and each topic's JSON Schema is generated from its type. Camera frames use
+``foxglove.RawImage``.
+
+:func:`decode` is msgspec's typed decoder plus the refusals a flight needs, each
+a :class:`DecodeError` with a one-line reason:
+
+- non-finite numbers anywhere (``1e999`` overflows: msgspec refuses it in a
+  typed field, and the slow path below refuses it in an unknown one);
+- integers beyond int64 (``Int64``);
+- wrong types, missing fields, values outside an enum;
+- payloads over ``MAX_PAYLOAD_BYTES``.
+
+Unknown fields are allowed (a newer producer may add some) but checked for the
+same refusals: a payload with one takes a slower path that validates the
+whole document before the typed conversion. A non-finite float given to
+:func:`encode` becomes ``null``, which only a nullable field accepts.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+from flatnav.state import VehicleState
 
 DEFAULT_PREFIX = "flatnav"
 MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
+INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
+
+Int64 = Annotated[int, msgspec.Meta(ge=INT64_MIN, le=INT64_MAX)]
+Series = list[float | None]   # a sampled signal; null where a value was not finite
 
 
 class DecodeError(ValueError):
     """A payload that is not a valid message of its topic."""
 
 
+class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Base of every message: ``t`` is its sim time (s), unless it says otherwise."""
+
+    def time_s(self) -> float:
+        return self.t
+
+
+# -- the messages ----------------------------------------------------------------------
+# sim/state is the core's VehicleState itself (flatnav/state.py): no conversion.
+
+class Time(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """foxglove Time."""
+    sec: Int64
+    nsec: Int64
+
+
+class RawImage(Message, frozen=True):
+    """foxglove.RawImage; ``data`` travels base64-encoded."""
+    timestamp: Time
+    frame_id: str
+    width: Int64
+    height: Int64
+    encoding: str
+    step: Int64
+    data: bytes
+
+    def time_s(self) -> float:
+        return stamp_time(self.timestamp)
+
+
+class TargetTruth(Message, frozen=True):
+    t: float
+    u: float | None      # px, null when not visible
+    v: float | None
+    visible: bool
+
+
+class Altimeter(Message, frozen=True):
+    """Added to the topics of docs/conventions.md: the altitude sampled with each frame (same ``t``), so that
+    vision needs no control-rate state stream. ``z`` m above the ground."""
+    t: float
+    z: float
+
+
+class VisionTarget(Message, frozen=True):
+    t: float                  # frame time
+    detected: bool
+    u: float | None           # px, null when not detected
+    v: float | None
+    area: float | None        # px^2
+    est_u: float | None       # Kalman estimate, present once tracking
+    est_v: float | None
+    est_area: float | None
+
+
+class PlanCheck(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """One feasibility check of a plan (flatnav/feasibility.py)."""
+    name: str
+    ok: bool
+    detail: str
+    t: float | None = None        # worst time, s
+    value: float | None = None    # worst value, in ``unit``
+    limit: float | None = None
+    unit: str = ""
+    level: str = "error"          # "error" makes the plan infeasible; "warning" does not
+
+
+class ImageSeries(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    t: Series
+    u: Series
+    v: Series
+
+
+class Derivatives(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Rows k = 1.. of each flat output's derivatives (x, y, z: up to 4; yaw: up to 2)."""
+    x: list[Series]
+    y: list[Series]
+    z: list[Series]
+    yaw: list[Series]
+
+
+class ReferenceSeries(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    t: Series
+    x: Series
+    y: Series
+    z: Series
+    yaw: Series
+    derivatives: Derivatives | None = None
+
+
+class VirtualRobot(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    kind: str
+    k1: float
+    k2: float
+    yaw_mode: str
+    inputs: dict[str, Series]             # the robot's inputs over time (v, omega, ...)
+    target_xy: tuple[float, float]        # m
+    path_window: tuple[float, float]      # (t_i, t_f), absolute s
+
+
+class Plan(Message, frozen=True):
+    t: float
+    feasible: bool
+    checks: list[PlanCheck]
+    virtual_robot: VirtualRobot
+    image_path: ImageSeries
+    robot_image_path: ImageSeries
+    reference: ReferenceSeries
+
+
+class RefPoint(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    x: float
+    y: float
+    z: float
+    yaw: float
+
+
+class ControlCommand(Message, frozen=True):
+    t: float
+    u: list[float]                         # [u1, u2, u3, u4]
+    thrust: list[float]                    # [T1..T4] N
+    ref: RefPoint
+    mode: Literal["hover", "track", "failsafe"]
+    saturated: bool
+
+
+class RadioStatus(Message, frozen=True):
+    t: float
+    connected: bool
+    frames_sent: Int64
+    errors: Int64
+    failsafe: bool
+
+
+MISSION_PHASES = ("climb", "search", "plan", "track", "descend", "done", "abort")
+Phase = Literal["climb", "search", "plan", "track", "descend", "done", "abort"]
+
+
+class MissionStatus(Message, frozen=True):
+    t: float
+    phase: Phase
+    detail: str
+
+
+class LockstepAck(Message, frozen=True):
+    """Added to the topics of docs/conventions.md: a lockstep barrier's acknowledgement (flatnav/lockstep.py).
+    The node that processed ``input`` at ``input_t`` says so; ``t`` is the latest time it
+    has seen, ``next_t`` the state time from which it must be waited for again (null:
+    never)."""
+    t: float
+    service: str
+    input: str
+    input_t: float
+    next_t: float | None
+
+
+# -- topics ----------------------------------------------------------------------------
+
+def _inline_refs(node: Any, defs: dict) -> Any:
+    """The schema with every ``$ref`` replaced by its definition (one self-contained
+    document per channel, as Foxglove reads it)."""
+    if isinstance(node, dict):
+        if "$ref" in node:
+            return _inline_refs(defs[node["$ref"].rsplit("/", 1)[1]], defs)
+        # unknown fields are accepted (see decode): no additionalProperties: false
+        out = {k: _inline_refs(v, defs) for k, v in node.items()
+               if k != "$defs" and not (k == "additionalProperties" and v is False)}
+        if "enum" in out and all(isinstance(v, str) for v in out["enum"]):
+            out.setdefault("type", "string")   # msgspec leaves it implicit
+        return out
+    if isinstance(node, list):
+        return [_inline_refs(v, defs) for v in node]
+    return node
+
+
 @dataclass(frozen=True)
 class Topic:
     key: str            # after the prefix, e.g. "sim/state"
     schema_name: str
-    schema: dict
+    type: type
+    decoder: msgspec.json.Decoder = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "decoder", msgspec.json.Decoder(self.type))
 
     def full_key(self, prefix: str = DEFAULT_PREFIX) -> str:
         return f"{prefix}/{self.key}"
 
-
-NUM = {"type": "number"}
-NUM_OR_NULL = {"type": ["number", "null"]}
-BOOL = {"type": "boolean"}
-STR = {"type": "string"}
-NUM_ARRAY = {"type": "array", "items": NUM}
-NUM_ARRAY_NULLS = {"type": "array", "items": NUM_OR_NULL}
-
-
-def _obj(props: dict, required: list[str] | None = None, title: str | None = None) -> dict:
-    schema = {"type": "object", "properties": props,
-              "required": list(props) if required is None else required}
-    if title:
-        schema = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, **schema}
-    return schema
+    @cached_property
+    def schema(self) -> dict:
+        """JSON Schema (draft 2020-12) generated from the type, titled ``schema_name``."""
+        raw = msgspec.json.schema(self.type)
+        body = _inline_refs(raw, raw.get("$defs", {}))
+        body.pop("title", None)
+        return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+                "title": self.schema_name, **body}
 
 
-_STATE_FIELDS = ["x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw",
-                 "roll_rate", "pitch_rate", "yaw_rate"]
-_SERIES = _obj({"t": NUM_ARRAY_NULLS, "u": NUM_ARRAY_NULLS, "v": NUM_ARRAY_NULLS})
-_CHECK = _obj({"name": STR, "ok": BOOL, "detail": STR, "t": NUM_OR_NULL, "value": NUM_OR_NULL,
-               "limit": NUM_OR_NULL, "unit": STR, "level": STR}, ["name", "ok", "detail"])
-_DERIVS = {"type": "array", "items": NUM_ARRAY_NULLS}
-
-SIM_STATE = Topic("sim/state", "flatnav.SimState", _obj(
-    {"t": NUM, **{k: NUM for k in _STATE_FIELDS}}, title="flatnav.SimState"))
-
-SIM_CAMERA = Topic("sim/camera", "foxglove.RawImage", _obj({
-    "timestamp": _obj({"sec": {"type": "integer"}, "nsec": {"type": "integer"}}),
-    "frame_id": STR,
-    "width": {"type": "integer"}, "height": {"type": "integer"},
-    "encoding": STR, "step": {"type": "integer"},
-    "data": {"type": "string", "contentEncoding": "base64"},
-}, title="foxglove.RawImage"))
-
-SIM_TARGET_TRUTH = Topic("sim/target_truth", "flatnav.TargetTruth", _obj(
-    {"t": NUM, "u": NUM_OR_NULL, "v": NUM_OR_NULL, "visible": BOOL}, title="flatnav.TargetTruth"))
-
-# Not in SPEC section 4: the altimeter, sampled with each frame (same ``t``), so that
-# vision needs no control-rate state stream. ``z`` m above the ground.
-SIM_ALTIMETER = Topic("sim/altimeter", "flatnav.Altimeter", _obj(
-    {"t": NUM, "z": NUM}, title="flatnav.Altimeter"))
-
-VISION_TARGET = Topic("vision/target", "flatnav.VisionTarget", _obj({
-    "t": NUM, "detected": BOOL, "u": NUM_OR_NULL, "v": NUM_OR_NULL, "area": NUM_OR_NULL,
-    "est_u": NUM_OR_NULL, "est_v": NUM_OR_NULL, "est_area": NUM_OR_NULL,
-}, title="flatnav.VisionTarget"))
-
-PLANNER_PLAN = Topic("planner/plan", "flatnav.Plan", _obj({
-    "t": NUM, "feasible": BOOL,
-    "checks": {"type": "array", "items": _CHECK},
-    "virtual_robot": {"type": "object"},
-    "image_path": _SERIES,
-    "robot_image_path": _SERIES,
-    "reference": _obj({"t": NUM_ARRAY_NULLS, "x": NUM_ARRAY_NULLS, "y": NUM_ARRAY_NULLS,
-                       "z": NUM_ARRAY_NULLS, "yaw": NUM_ARRAY_NULLS,
-                       "derivatives": _obj({"x": _DERIVS, "y": _DERIVS, "z": _DERIVS,
-                                            "yaw": _DERIVS})},
-                      ["t", "x", "y", "z", "yaw"]),
-}, title="flatnav.Plan"))
-
-_REF = _obj({"x": NUM, "y": NUM, "z": NUM, "yaw": NUM})
-CONTROL_COMMAND = Topic("control/command", "flatnav.ControlCommand", _obj({
-    "t": NUM, "u": {"type": "array", "items": NUM}, "thrust": {"type": "array", "items": NUM},
-    "ref": _REF, "mode": {"type": "string", "enum": ["hover", "track", "failsafe"]},
-    "saturated": BOOL,
-}, title="flatnav.ControlCommand"))
-
-RADIO_STATUS = Topic("radio/status", "flatnav.RadioStatus", _obj({
-    "t": NUM, "connected": BOOL, "frames_sent": {"type": "integer"},
-    "errors": {"type": "integer"}, "failsafe": BOOL}, title="flatnav.RadioStatus"))
-
-MISSION_PHASES = ("climb", "search", "plan", "track", "descend", "done", "abort")
-MISSION_STATUS = Topic("mission/status", "flatnav.MissionStatus", _obj({
-    "t": NUM, "phase": {"type": "string", "enum": list(MISSION_PHASES)}, "detail": STR,
-}, title="flatnav.MissionStatus"))
-
-# Not in SPEC section 4: the lockstep handshake (services/sim/node.py). The planner
-# acknowledges a message it has processed (``input`` key, ``input_t`` its time; ``t``
-# the latest time it has seen) and says from which state time it must be waited
-# for again (``next_t``, null: never), so a lockstep sim never runs ahead of the
-# mission logic: the same flight on every transport.
-LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", _obj({
-    "t": NUM, "service": STR, "input": STR, "input_t": NUM, "next_t": NUM_OR_NULL},
-    title="flatnav.LockstepAck"))
+SIM_STATE = Topic("sim/state", "flatnav.SimState", VehicleState)
+SIM_CAMERA = Topic("sim/camera", "foxglove.RawImage", RawImage)
+SIM_TARGET_TRUTH = Topic("sim/target_truth", "flatnav.TargetTruth", TargetTruth)
+SIM_ALTIMETER = Topic("sim/altimeter", "flatnav.Altimeter", Altimeter)
+VISION_TARGET = Topic("vision/target", "flatnav.VisionTarget", VisionTarget)
+PLANNER_PLAN = Topic("planner/plan", "flatnav.Plan", Plan)
+CONTROL_COMMAND = Topic("control/command", "flatnav.ControlCommand", ControlCommand)
+RADIO_STATUS = Topic("radio/status", "flatnav.RadioStatus", RadioStatus)
+MISSION_STATUS = Topic("mission/status", "flatnav.MissionStatus", MissionStatus)
+LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck)
 
 TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TARGET,
                              PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS,
                              SIM_ALTIMETER, LOCKSTEP_ACK)
 BY_KEY = {t.key: t for t in TOPICS}
 
-SERVICES = ("sim", "vision", "planner", "control", "recorder")
+
+def topic(key: str) -> Topic:
+    """The topic of a key (after the prefix); KeyError names the known ones."""
+    try:
+        return BY_KEY[key]
+    except KeyError:
+        raise KeyError(f"unknown topic {key!r} (known: {', '.join(BY_KEY)})") from None
 
 
 def liveliness_key(service: str, prefix: str = DEFAULT_PREFIX) -> str:
@@ -140,23 +283,43 @@ def topic_for_key(full_key: str, prefix: str = DEFAULT_PREFIX) -> Topic | None:
     return BY_KEY.get(full_key[len(prefix) + 1:])
 
 
-# --------------------------------------------------------------------------------------
+# -- time ------------------------------------------------------------------------------
 
-def message_time(topic: Topic, msg: dict) -> float:
+def message_time(msg: Message) -> float:
     """Sim time of a message (RawImage carries it as timestamp sec/nsec)."""
-    if topic is SIM_CAMERA:
-        return stamp_time(msg["timestamp"])
-    return float(msg["t"])
+    return msg.time_s()
 
 
-def stamp_time(s: dict) -> float:
-    return s["sec"] + s["nsec"] * 1e-9
+def stamp_time(s: Time) -> float:
+    return s.sec + s.nsec * 1e-9
 
 
-def stamp(t: float) -> dict:
+def stamp(t: float) -> Time:
     """foxglove Time of a sim time."""
     ns = int(round(t * 1e9))
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    return Time(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+class _Timed(msgspec.Struct):
+    t: float
+
+
+class _Stamped(msgspec.Struct):
+    timestamp: Time
+
+
+_TIME_DECODERS = {True: msgspec.json.Decoder(_Stamped), False: msgspec.json.Decoder(_Timed)}
+
+
+def payload_time(topic: Topic, payload: bytes) -> float | None:
+    """The time of a payload read without validating the rest (the recorder); None when
+    it has no readable, finite time."""
+    try:
+        m = _TIME_DECODERS[topic.type is RawImage].decode(payload)
+    except (msgspec.DecodeError, OverflowError):
+        return None
+    t = stamp_time(m.timestamp) if topic.type is RawImage else m.t
+    return t if math.isfinite(t) else None
 
 
 def finite_or_none(values) -> list:
@@ -164,87 +327,82 @@ def finite_or_none(values) -> list:
     return [float(v) if math.isfinite(v) else None for v in (float(x) for x in values)]
 
 
-def encode(topic: Topic, msg: dict) -> bytes:
-    """Compact JSON; NaN or infinity is a programming error here, not a payload."""
-    return json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+# -- encoding and decoding -------------------------------------------------------------
+
+def _numpy_scalar(obj: Any) -> Any:
+    """numpy scalars (a float64 from an array, a bool_ from a comparison) as Python ones."""
+    if hasattr(obj, "item") and getattr(obj, "shape", None) == ():
+        return obj.item()
+    raise NotImplementedError(f"cannot encode {type(obj).__name__}")
 
 
-_JSON_TYPES = {"number": (int, float), "integer": (int,), "string": (str,), "boolean": (bool,),
-               "object": (dict,), "array": (list,), "null": (type(None),)}
+_ENCODER = msgspec.json.Encoder(enc_hook=_numpy_scalar)
+_UNTYPED = msgspec.json.Decoder()
 
 
-def _type_ok(value, name: str) -> bool:
-    if isinstance(value, bool) and name in ("number", "integer"):
-        return False
-    if isinstance(value, float) and not math.isfinite(value):  # e.g. 1e400 parses as inf
-        return False
-    return isinstance(value, _JSON_TYPES[name])
+def encode(msg: Message) -> bytes:
+    """Compact JSON of a message."""
+    return _ENCODER.encode(msg)
 
 
-def _validate(value, schema: dict, where: str) -> None:
-    types = schema.get("type")
-    if types is not None:
-        names = types if isinstance(types, list) else [types]
-        if not any(_type_ok(value, n) for n in names):
-            raise DecodeError(f"{where}: expected {'/'.join(names)}, got {type(value).__name__}")
-    if "enum" in schema and value not in schema["enum"]:
-        raise DecodeError(f"{where}: {value!r} not in {schema['enum']}")
-    if isinstance(value, dict):
-        for key in schema.get("required", ()):
-            if key not in value:
-                raise DecodeError(f"{where}: missing field {key!r}")
-        for key, sub in schema.get("properties", {}).items():
-            if key not in value:
-                continue
-            v = value[key]
-            if sub is NUM:  # fast path: most fields are plain numbers
-                if type(v) is int or (type(v) is float and math.isfinite(v)):
-                    continue
-                raise DecodeError(f"{where}.{key}: expected a finite number, got {v!r}")
-            _validate(v, sub, f"{where}.{key}")
-    elif isinstance(value, list) and "items" in schema:
-        items = schema["items"]
-        if items in (NUM, NUM_OR_NULL):  # fast path for the long arrays of a plan
-            allowed = (int, float) if items is NUM else (int, float, type(None))
-            if not all(isinstance(v, allowed) and not isinstance(v, bool)
-                       and (not isinstance(v, float) or math.isfinite(v)) for v in value):
-                raise DecodeError(f"{where}: expected an array of finite numbers")
-        else:
-            for i, v in enumerate(value):
-                _validate(v, items, f"{where}[{i}]")
+def to_builtins(msg: Message) -> Any:
+    """The message as plain dicts and lists (for files and tests)."""
+    return msgspec.to_builtins(msg)
 
 
-def _reject_constant(token: str):
-    raise DecodeError(f"non-finite number {token} in payload")
+def _check_numbers(value: Any, where: str) -> None:
+    """Non-finite floats and integers beyond int64, anywhere in a parsed document."""
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise DecodeError(f"{where}: non-finite number in payload")
+    elif isinstance(value, int) and not isinstance(value, bool):
+        if not INT64_MIN <= value <= INT64_MAX:
+            raise DecodeError(f"{where}: integer out of the int64 range")
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            _check_numbers(v, f"{where}.{k}")
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_numbers(v, f"{where}[{i}]")
 
 
-def _finite_float(token: str) -> float:
-    v = float(token)
-    if not math.isfinite(v):   # 1e999 parses as inf: refused wherever it is, not only in typed fields
-        raise DecodeError(f"non-finite number {token[:20]} in payload")
-    return v
+def _known_fields(value: Any, info: msgspec.inspect.Type) -> Any:
+    """``value`` with the fields its type does not know removed, recursively."""
+    if isinstance(info, msgspec.inspect.StructType) and isinstance(value, dict):
+        fields = {f.encode_name: f.type for f in info.fields}
+        return {k: _known_fields(v, fields[k]) for k, v in value.items() if k in fields}
+    if isinstance(info, msgspec.inspect.UnionType):
+        structs = [t for t in info.types if isinstance(t, msgspec.inspect.StructType)]
+        return _known_fields(value, structs[0]) if structs and isinstance(value, dict) else value
+    if isinstance(info, (msgspec.inspect.ListType, msgspec.inspect.VarTupleType)) \
+            and isinstance(value, list):
+        return [_known_fields(v, info.item_type) for v in value]
+    if isinstance(info, msgspec.inspect.DictType) and isinstance(value, dict):
+        return {k: _known_fields(v, info.value_type) for k, v in value.items()}
+    return value
 
 
-_INT_LIMIT = 2 ** 63
+def _decode_with_unknown_fields(topic: Topic, payload: bytes | str) -> Message:
+    try:
+        doc = _UNTYPED.decode(payload)
+        _check_numbers(doc, topic.key)
+        return msgspec.convert(_known_fields(doc, msgspec.inspect.type_info(topic.type)),
+                               topic.type)
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        raise DecodeError(f"{topic.key}: {exc}"[:200]) from None
+    except RecursionError:
+        raise DecodeError(f"{topic.key}: nested too deeply") from None
 
 
-def _bounded_int(token: str) -> int:
-    v = int(token)
-    if not -_INT_LIMIT <= v < _INT_LIMIT:   # no field needs more; a float() of it could overflow
-        raise DecodeError(f"integer {token[:20]}... out of range")
-    return v
-
-
-def decode(topic: Topic, payload: bytes | str) -> dict:
+def decode(topic: Topic, payload: bytes | str) -> Message:
     """Parse and validate a payload of ``topic``; DecodeError on anything wrong."""
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise DecodeError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
     try:
-        msg = json.loads(payload, parse_constant=_reject_constant, parse_float=_finite_float,
-                         parse_int=_bounded_int)
-    except DecodeError:
-        raise
-    except (ValueError, UnicodeDecodeError, RecursionError) as exc:
-        raise DecodeError(f"malformed JSON: {type(exc).__name__}: {exc}"[:200]) from None
-    _validate(msg, topic.schema, topic.key)
-    return msg
+        return topic.decoder.decode(payload)
+    except msgspec.ValidationError as exc:
+        if str(exc).startswith("Object contains unknown field"):
+            return _decode_with_unknown_fields(topic, payload)
+        raise DecodeError(f"{topic.key}: {exc}") from None
+    except msgspec.DecodeError as exc:
+        raise DecodeError(f"{topic.key}: malformed JSON: {exc}"[:200]) from None

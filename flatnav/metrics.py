@@ -1,4 +1,4 @@
-"""Flight metrics from recorded messages (SPEC section 5, ``metrics.json``).
+"""Flight metrics from recorded messages (docs/conventions.md, the command line: ``metrics.json``).
 
 Pure: takes the decoded messages per topic (as read back from ``flight.mcap``)
 and returns numbers. Windows:
@@ -7,7 +7,7 @@ and returns numbers. Windows:
   the controller published for the same instant, from the plan's t_i to the end.
 - Image-plane tracking (``rms_image_px``, ``max_image_px``): the Kalman estimate
   against the desired image path at frame times between t_i and t_f, and only
-  while the altitude reference is constant (SPEC errata 6).
+  while the altitude reference is constant (docs/errata.md #6).
 - Vision (``vision_rms_px``): the Kalman estimate against ``sim/target_truth``.
 """
 
@@ -18,7 +18,8 @@ import math
 import numpy as np
 
 from flatnav.config import Config
-from flatnav.messages import stamp_time
+from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, PLANNER_PLAN, SIM_CAMERA,
+                              SIM_STATE, SIM_TARGET_TRUTH, VISION_TARGET)
 
 
 def _rms(a) -> float | None:
@@ -39,90 +40,90 @@ def _longest_run(flags) -> int:
     return best
 
 
-def altitude_settle_s(states: list[dict], altitude: float, until: float, tol: float = 0.1):
+def altitude_settle_s(states: list, altitude: float, until: float, tol: float = 0.1):
     """First time after which |z - altitude| <= tol holds up to ``until``."""
     settle = None
     for s in states:
-        if s["t"] > until:
+        if s.t > until:
             break
-        if abs(s["z"] - altitude) <= tol:
-            settle = s["t"] if settle is None else settle
+        if abs(s.z - altitude) <= tol:
+            settle = s.t if settle is None else settle
         else:
             settle = None
     return settle
 
 
-def compute_metrics(cfg: Config, msgs: dict[str, list[dict]], wall_s: float) -> dict:
-    states, commands = msgs.get("sim/state", []), msgs.get("control/command", [])
-    targets, truth = msgs.get("vision/target", []), msgs.get("sim/target_truth", [])
-    plans, statuses = msgs.get("planner/plan", []), msgs.get("mission/status", [])
-    frames = msgs.get("sim/camera", [])
+def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
+    """``msgs``: decoded messages per topic key (after the prefix), in recorded order."""
+    states, commands = msgs.get(SIM_STATE.key, []), msgs.get(CONTROL_COMMAND.key, [])
+    targets, truth = msgs.get(VISION_TARGET.key, []), msgs.get(SIM_TARGET_TRUTH.key, [])
+    plans, statuses = msgs.get(PLANNER_PLAN.key, []), msgs.get(MISSION_STATUS.key, [])
+    frames = msgs.get(SIM_CAMERA.key, [])
     plan = plans[0] if plans else None
-    out: dict = {"sim_s": states[-1]["t"] if states else 0.0, "wall_s": round(wall_s, 3)}
+    out: dict = {"sim_s": states[-1].t if states else 0.0, "wall_s": round(wall_s, 3)}
     out["realtime_factor"] = round(out["sim_s"] / wall_s, 1) if wall_s > 0 else None
-    out["phase"] = statuses[-1]["phase"] if statuses else None
-    out["phase_detail"] = statuses[-1]["detail"] if statuses else None
-    out["feasible"] = plan["feasible"] if plan else None
+    out["phase"] = statuses[-1].phase if statuses else None
+    out["phase_detail"] = statuses[-1].detail if statuses else None
+    out["feasible"] = plan.feasible if plan else None
 
-    ref_at = {c["t"]: c["ref"] for c in commands}
-    track_start = plan["virtual_robot"]["path_window"][0] if plan and plan["feasible"] else math.inf
-    track_end = plan["virtual_robot"]["path_window"][1] if plan and plan["feasible"] else math.inf
-    errs = [math.hypot(s["x"] - ref_at[s["t"]]["x"], s["y"] - ref_at[s["t"]]["y"])
-            for s in states if s["t"] >= track_start and s["t"] in ref_at]
+    ref_at = {c.t: c.ref for c in commands}
+    feasible = plan is not None and plan.feasible
+    track_start, track_end = plan.virtual_robot.path_window if feasible else (math.inf, math.inf)
+    errs = [math.hypot(s.x - ref_at[s.t].x, s.y - ref_at[s.t].y)
+            for s in states if s.t >= track_start and s.t in ref_at]
     out["rms_xy_m"], out["max_xy_m"] = _rms(errs), _max(errs)
     out["final_xy_m"] = errs[-1] if errs else None
-    z_errs = [abs(s["z"] - ref_at[s["t"]]["z"]) for s in states
-              if s["t"] >= track_start and s["t"] in ref_at]
+    z_errs = [abs(s.z - ref_at[s.t].z) for s in states if s.t >= track_start and s.t in ref_at]
     out["rms_z_m"] = _rms(z_errs)
 
     img_errs = []
-    if plan and plan["feasible"]:
-        ref = plan["reference"]
-        t_ref, z_ref = np.array(ref["t"]), np.array(ref["z"])
-        ip = plan["image_path"]
-        t_img, u_img, v_img = (np.array(ip[k], float) for k in ("t", "u", "v"))
+    if feasible:
+        ref = plan.reference
+        t_ref, z_ref = np.array(ref.t, float), np.array(ref.z, float)
+        ip = plan.image_path
+        t_img, u_img, v_img = (np.array(a, float) for a in (ip.t, ip.u, ip.v))
         for m in targets:
-            t = m["t"]
-            if not (track_start <= t <= track_end) or m["est_u"] is None:
+            t = m.t
+            if not (track_start <= t <= track_end) or m.est_u is None:
                 continue
             if abs(np.interp(t, t_ref, z_ref) - z_ref[0]) > 1e-6:
                 continue  # descending: the image path is not kept (errata 6)
-            img_errs.append(math.hypot(m["est_u"] - np.interp(t, t_img, u_img),
-                                       m["est_v"] - np.interp(t, t_img, v_img)))
+            img_errs.append(math.hypot(m.est_u - np.interp(t, t_img, u_img),
+                                       m.est_v - np.interp(t, t_img, v_img)))
     out["rms_image_px"], out["max_image_px"] = _rms(img_errs), _max(img_errs)
 
     until = track_start if math.isfinite(track_start) else out["sim_s"]
     out["altitude_settle_s"] = altitude_settle_s(states, cfg.mission.altitude_m, until)
-    out["max_abs_u1"] = _max([abs(c["u"][0]) for c in commands])
-    out["min_thrust_n"] = float(min(min(c["thrust"]) for c in commands)) if commands else None
-    out["saturated_commands"] = sum(1 for c in commands if c["saturated"])
-    out["failsafe_commands"] = sum(1 for c in commands if c["mode"] == "failsafe")
-    out["max_tilt_deg"] = _max([math.degrees(math.acos(min(1.0, math.cos(s["roll"]) *
-                                                        math.cos(s["pitch"])))) for s in states])
+    out["max_abs_u1"] = _max([abs(c.u[0]) for c in commands])
+    out["min_thrust_n"] = float(min(min(c.thrust) for c in commands)) if commands else None
+    out["saturated_commands"] = sum(1 for c in commands if c.saturated)
+    out["failsafe_commands"] = sum(1 for c in commands if c.mode == "failsafe")
+    out["max_tilt_deg"] = _max([math.degrees(math.acos(min(1.0, math.cos(s.roll) *
+                                                        math.cos(s.pitch)))) for s in states])
 
-    truth_at = {m["t"]: m for m in truth}
-    vis_errs = [math.hypot(m["est_u"] - truth_at[m["t"]]["u"], m["est_v"] - truth_at[m["t"]]["v"])
-                for m in targets if m["est_u"] is not None and m["t"] in truth_at
-                and truth_at[m["t"]]["visible"]]
+    truth_at = {m.t: m for m in truth}
+    vis_errs = [math.hypot(m.est_u - truth_at[m.t].u, m.est_v - truth_at[m.t].v)
+                for m in targets if m.est_u is not None and m.t in truth_at
+                and truth_at[m.t].visible]
     out["vision_rms_px"], out["vision_max_px"] = _rms(vis_errs), _max(vis_errs)
     out["frames"] = len(frames)
-    out["detections"] = sum(1 for m in targets if m["detected"])
-    detected_at = {m["t"]: m["detected"] for m in targets}
-    frame_times = [stamp_time(f["timestamp"]) for f in frames]
-    in_view = [t for t in frame_times if t in truth_at and truth_at[t]["visible"]]
+    out["detections"] = sum(1 for m in targets if m.detected)
+    detected_at = {m.t: m.detected for m in targets}
+    frame_times = [f.time_s() for f in frames]
+    in_view = [t for t in frame_times if t in truth_at and truth_at[t].visible]
     out["frames_in_view"] = len(in_view)
     out["detection_rate_in_view"] = (sum(1 for t in in_view if detected_at.get(t)) / len(in_view)
                                      if in_view else None)
     # consecutive frames (delivered or not) without a detection, once tracking has started
-    first = next((m["t"] for m in targets if m["detected"]), None)
-    flags = [not detected_at.get(m["t"], False) for m in truth if first is not None
-             and m["t"] >= first and m["visible"]]
+    first = next((m.t for m in targets if m.detected), None)
+    flags = [not detected_at.get(m.t, False) for m in truth if first is not None
+             and m.t >= first and m.visible]
     out["max_missed_run_frames"] = _longest_run(flags)
-    out["out_of_view_frames_after_plan"] = sum(1 for m in truth if m["t"] >= track_start
-                                               and not m["visible"])
+    out["out_of_view_frames_after_plan"] = sum(1 for m in truth if m.t >= track_start
+                                               and not m.visible)
 
     if states:
         s = states[-1]
-        out["final_altitude_m"] = s["z"]
-        out["final_target_xy_m"] = math.hypot(s["x"] - cfg.target.xy[0], s["y"] - cfg.target.xy[1])
+        out["final_altitude_m"] = s.z
+        out["final_target_xy_m"] = math.hypot(s.x - cfg.target.xy[0], s.y - cfg.target.xy[1])
     return out

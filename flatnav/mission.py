@@ -1,4 +1,4 @@
-"""Mission phases (SPEC section 4, ``mission/status``): pure logic for the planner service.
+"""Mission phases (docs/conventions.md, topics: ``mission/status``): pure logic for the planner service.
 
 climb -> search -> plan -> track [-> descend] -> done, or abort. Time comes
 from messages. The logic says *when* to plan and which phase it is; the

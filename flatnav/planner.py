@@ -1,7 +1,7 @@
 """Step 1 of the method (paper §3.1, §4.1): offline plan from a detection.
 
 Builds the desired image path (eqs. 35-40), runs the virtual robot (eqs. 3,
-9-14, or the holonomic robot of SPEC errata 1) to get the Cartesian reference
+9-14, or the holonomic robot of errata 1 (docs/errata.md)) to get the Cartesian reference
 (x_d, y_d, psi_d) with its derivatives, adds the altitude profile z_d(t), and
 checks feasibility (flatnav.feasibility). Pure: the caller gives the plan time,
 the drone's pose and the detection; the result reports, the caller decides.
@@ -21,7 +21,8 @@ from flatnav.feasibility import (Check, attitude_from_acceleration, check_descen
                                  check_finite, check_frame, check_max, check_singularity,
                                  check_thrust)
 from flatnav.image_path import ImagePath, make_curve
-from flatnav.messages import finite_or_none
+from flatnav.messages import (Derivatives, ImageSeries, Plan as PlanMessage, ReferenceSeries,
+                              VirtualRobot, finite_or_none)
 from flatnav.virtual_robot import RobotStart, plan_virtual_robot
 
 
@@ -132,22 +133,20 @@ def plan(cfg: Config, req: PlanRequest) -> Plan:
                 robot_u, robot_v, vr.target_xy, (t_i, t_f))
 
 
-def plan_message(p: Plan) -> dict:
-    """The ``planner/plan`` message (SPEC section 4) of a plan."""
+def plan_message(p: Plan) -> PlanMessage:
+    """The ``planner/plan`` message (docs/conventions.md, topics) of a plan."""
     f = finite_or_none
-    deriv = {name: [f(row) for row in arr[1:]] for name, arr in
-             (("x", p.x), ("y", p.y), ("z", p.z), ("yaw", p.yaw))}
-    robot = dict(p.robot)
-    robot["inputs"] = {k: f(v) for k, v in robot["inputs"].items()}
-    robot["target_xy"] = list(p.target_xy)
-    robot["path_window"] = list(p.path_window)
-    return {
-        "t": p.t0,
-        "feasible": p.feasible,
-        "checks": [c.to_dict() for c in p.checks],
-        "virtual_robot": robot,
-        "image_path": {"t": f(p.t), "u": f(p.image_u), "v": f(p.image_v)},
-        "robot_image_path": {"t": f(p.t), "u": f(p.robot_u), "v": f(p.robot_v)},
-        "reference": {"t": f(p.t), "x": f(p.x[0]), "y": f(p.y[0]), "z": f(p.z[0]),
-                      "yaw": f(p.yaw[0]), "derivatives": deriv},
-    }
+    robot = VirtualRobot(
+        kind=p.robot["kind"], k1=float(p.robot["k1"]), k2=float(p.robot["k2"]),
+        yaw_mode=p.robot["yaw_mode"], inputs={k: f(v) for k, v in p.robot["inputs"].items()},
+        target_xy=tuple(float(v) for v in p.target_xy),
+        path_window=tuple(float(v) for v in p.path_window))
+    t = f(p.t)
+    return PlanMessage(
+        t=float(p.t0), feasible=bool(p.feasible), checks=list(p.checks), virtual_robot=robot,
+        image_path=ImageSeries(t=t, u=f(p.image_u), v=f(p.image_v)),
+        robot_image_path=ImageSeries(t=t, u=f(p.robot_u), v=f(p.robot_v)),
+        reference=ReferenceSeries(
+            t=t, x=f(p.x[0]), y=f(p.y[0]), z=f(p.z[0]), yaw=f(p.yaw[0]),
+            derivatives=Derivatives(**{name: [f(row) for row in arr[1:]] for name, arr in
+                                       (("x", p.x), ("y", p.y), ("z", p.z), ("yaw", p.yaw))})))

@@ -15,6 +15,7 @@ import numpy as np
 
 from flatnav.altitude import AltitudeProfile, climb
 from flatnav.config import MissionConfig
+from flatnav.messages import Plan
 from flatnav.state import ReferenceSample
 
 
@@ -52,14 +53,16 @@ class ReferenceTrajectory:
     yaw: np.ndarray   # (3, N)
 
     @classmethod
-    def from_plan_message(cls, msg: dict) -> "ReferenceTrajectory":
-        ref = msg["reference"]
-        der = ref["derivatives"]
+    def from_plan_message(cls, msg: Plan) -> "ReferenceTrajectory":
+        ref = msg.reference
+        der = ref.derivatives
+        if der is None:
+            raise ValueError("the plan's reference has no derivatives: it cannot be tracked")
 
         def stack(name):
-            return np.array([ref[name]] + der[name], dtype=float)
+            return np.array([getattr(ref, name)] + getattr(der, name), dtype=float)
 
-        return cls(np.array(ref["t"], float), stack("x"), stack("y"), stack("z"), stack("yaw"))
+        return cls(np.array(ref.t, float), stack("x"), stack("y"), stack("z"), stack("yaw"))
 
     @property
     def start(self) -> float:

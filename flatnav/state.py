@@ -8,13 +8,15 @@ eq. 1 drives the Euler angles' second derivatives directly).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 
-@dataclass(frozen=True)
-class VehicleState:
+class VehicleState(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Also the ``sim/state`` message (flatnav/messages.py): one field list, no conversion.
+    SI units: m, m/s, rad, rad/s; ``t`` sim seconds."""
     t: float
     x: float
     y: float
@@ -28,6 +30,9 @@ class VehicleState:
     roll_rate: float
     pitch_rate: float
     yaw_rate: float
+
+    def time_s(self) -> float:
+        return self.t
 
     def values(self) -> tuple[float, ...]:
         """(x, y, z, vx, vy, vz, roll, pitch, yaw, roll_rate, pitch_rate, yaw_rate)."""
@@ -47,7 +52,7 @@ class VehicleState:
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
+        return cls.__struct_fields__
 
 
 @dataclass(frozen=True)

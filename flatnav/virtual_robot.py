@@ -18,9 +18,9 @@ The target P is fixed, so the camera position follows from the geometry:
 
 which is the integral of eq. 3 (its velocity is v_r along the heading). Only
 psi needs a quadrature; every derivative comes from jets, exactly. The division
-by x_m is the singularity of SPEC errata 1: the planner checks |x_m|.
+by x_m is the singularity of errata 1 (docs/errata.md): the planner checks |x_m|.
 
-Holonomic robot (SPEC errata 1): [x'; y'] = [[-1/z, 0, y], [0, -1/z, -x]] [v_x; v_y; omega].
+Holonomic robot (errata 1 (docs/errata.md)): [x'; y'] = [[-1/z, 0, y], [0, -1/z, -x]] [v_x; v_y; omega].
 Yaw is free; ``yaw_mode = "path"`` turns the heading with the image path's
 tangent (eq. 4 applied to the path direction: psi' = -d/dt atan2(dy/ds, dx/ds),
 starting from the current yaw), ``"hold"`` keeps it. No division by x_m.

@@ -1,5 +1,5 @@
 """Per-frame vision processing of section 5: detection in the zone of interest, Kalman
-tracking, and the fields of the ``vision/target`` message (SPEC section 4).
+tracking, and the fields of the ``vision/target`` message (docs/conventions.md, topics).
 
 While a track exists the detector searches the zone of interest predicted for
 the frame's time (Fig. 10, red rectangle); otherwise the whole frame.
@@ -13,6 +13,7 @@ import numbers
 import numpy as np
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
+from flatnav.messages import VisionTarget
 from flatnav.tracker import TargetTracker, TrackEstimate
 from flatnav.vision import Detection, detect
 
@@ -24,7 +25,7 @@ class VisionPipeline:
         self._vision, self._camera, self._target = vision_cfg, camera_cfg, target_cfg
         self.tracker = TargetTracker(vision_cfg, camera_cfg, target_cfg)
 
-    def process(self, frame: np.ndarray, t: float, altitude_m: float) -> dict | None:
+    def process(self, frame: np.ndarray, t: float, altitude_m: float) -> VisionTarget | None:
         """``vision/target`` fields for the frame taken at ``t`` (s) from ``altitude_m`` (m).
 
         None when ``t`` is not after the previous frame's (out of order, or not a
@@ -39,7 +40,7 @@ class VisionPipeline:
         estimate = self.tracker.step(t, detection)
         return _message(t, detection, estimate) if estimate.valid else None
 
-    def predict_only(self, t: float) -> dict | None:
+    def predict_only(self, t: float) -> VisionTarget | None:
         """Fields for a frame known to be lost at ``t``: no detection, the Kalman prediction."""
         if not isinstance(t, numbers.Real) or not math.isfinite(t):
             return None
@@ -47,14 +48,7 @@ class VisionPipeline:
         return _message(t, Detection(False), estimate) if estimate.valid else None
 
 
-def _message(t: float, detection: Detection, estimate: TrackEstimate) -> dict:
-    return {
-        "t": float(t),
-        "detected": detection.detected,
-        "u": detection.u,
-        "v": detection.v,
-        "area": detection.area,
-        "est_u": estimate.est_u,
-        "est_v": estimate.est_v,
-        "est_area": estimate.est_area,
-    }
+def _message(t: float, detection: Detection, estimate: TrackEstimate) -> VisionTarget:
+    return VisionTarget(t=float(t), detected=detection.detected, u=detection.u, v=detection.v,
+                        area=detection.area, est_u=estimate.est_u, est_v=estimate.est_v,
+                        est_area=estimate.est_area)

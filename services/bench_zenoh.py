@@ -20,40 +20,40 @@ import queue
 import signal
 import statistics
 import subprocess
-import sys
 import threading
 import time
 
 from flatnav.config import Config
 from flatnav.messages import CONTROL_COMMAND, SIM_STATE, encode
-from services.launcher import free_port, stop_process
-from services.zenoh_bus import ZenohBus, ZenohSettings, open_router, open_session
+from flatnav.state import VehicleState
+from services.processes import Harness, clean_env, service_argv, stop_process
+from services.zenoh_bus import ZenohSettings, open_session
 
 READY_TIMEOUT_S = 60.0
 REPLY_TIMEOUT_S = 5.0
 
 
-def _hover_state(t: float, cfg: Config) -> dict:
-    return {"t": t, "x": 0.0, "y": 0.0, "z": cfg.mission.altitude_m, "vx": 0.0, "vy": 0.0,
-            "vz": 0.0, "roll": 0.0, "pitch": 0.0, "yaw": 0.0, "roll_rate": 0.0,
-            "pitch_rate": 0.0, "yaw_rate": 0.0}
+def _hover_state(t: float, cfg: Config) -> VehicleState:
+    return VehicleState(t, 0.0, 0.0, cfg.mission.altitude_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                        0.0, 0.0, 0.0)
 
 
 def _median_us(samples: list[float]) -> float:
     return statistics.median(samples) * 1e6
 
 
-def bare_ping_pong(endpoint: str, prefix: str, n: int, payload: bytes) -> float:
+def bare_ping_pong(harness: Harness, prefix: str, n: int, payload: bytes) -> float:
     """Median round trip (us) of zenoh-python alone, through the router."""
-    env = {**os.environ, "ZENOH_CONNECT": endpoint}
-    child = subprocess.Popen([sys.executable, "-m", "services.bench_zenoh", "echo", prefix],
-                             env=env, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    env = harness.env
+    child = harness.spawn(service_argv("services.bench_zenoh", "echo", prefix),
+                          stdout=subprocess.PIPE)
+    child_out = child.stdout
     session = open_session(ZenohSettings.from_env(env))
     pongs: queue.SimpleQueue = queue.SimpleQueue()
     sub = session.declare_subscriber(f"{prefix}/pong", lambda s: pongs.put(s.payload.to_bytes()))
     pub = session.declare_publisher(f"{prefix}/ping")
     try:
-        if child.stdout.readline().strip() != b"ready":
+        if child_out.readline().strip() != b"ready":
             raise RuntimeError("the echo process did not start")
         samples = []
         deadline = time.monotonic() + READY_TIMEOUT_S
@@ -78,21 +78,18 @@ def bare_ping_pong(endpoint: str, prefix: str, n: int, payload: bytes) -> float:
         stop_process(child)
 
 
-def control_round_trip(endpoint: str, prefix: str, n: int, cfg: Config) -> float:
+def control_round_trip(harness: Harness, n: int, cfg: Config) -> float:
     """Median state -> command round trip (us) through the control service."""
-    env = {**os.environ, "ZENOH_CONNECT": endpoint}
-    child = subprocess.Popen([sys.executable, "-m", "services.control", "--prefix", prefix,
-                              "--log-level", "WARNING"], env=env, stdin=subprocess.DEVNULL)
-    bus = ZenohBus(open_session(ZenohSettings.from_env(env)), prefix, "bench")
-    alive = bus.watch_alive()
+    child = harness.spawn(service_argv("services.control", "--prefix", harness.bus.prefix,
+                                       "--log-level", "WARNING"))
+    bus = harness.bus
     replies: list[float] = []
-    bus.subscribe(CONTROL_COMMAND, lambda m: replies.append(m["t"]))
+    bus.subscribe(CONTROL_COMMAND, lambda m: replies.append(m.t))
     try:
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while "control" not in alive:
-            if time.monotonic() > deadline or child.poll() is not None:
-                raise RuntimeError("the control service did not come up")
-            time.sleep(0.05)
+        def exited() -> None:
+            if child.poll() is not None:
+                raise RuntimeError("the control service exited before it came up")
+        harness.wait_alive(["control"], READY_TIMEOUT_S, exited)
         samples, t = [], 0.0
         for i in range(n + 20):   # the first 20 warm the route and the caches
             t = (i + 1) / cfg.control.rate_hz
@@ -105,21 +102,19 @@ def control_round_trip(endpoint: str, prefix: str, n: int, cfg: Config) -> float
                 samples.append(time.perf_counter() - t0)
         return _median_us(samples)
     finally:
-        bus.close()
         stop_process(child)
 
 
 def round_trips(n: int = 2000) -> dict:
     cfg = Config()
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
     prefix = f"bench{os.getpid()}"
-    router = open_router(endpoint)
+    harness = Harness(clean_env(os.environ), prefix, "bench")
     try:
-        payload = encode(SIM_STATE, _hover_state(12.345678901234, cfg))
-        bare = bare_ping_pong(endpoint, prefix, n, payload)
-        control = control_round_trip(endpoint, prefix, n, cfg)
+        payload = encode(_hover_state(12.345678901234, cfg))
+        bare = bare_ping_pong(harness, prefix, n, payload)
+        control = control_round_trip(harness, n, cfg)
     finally:
-        router.close()
+        harness.close()
     return {"bare_us": bare, "control_us": control, "ratio": control / bare,
             "payload_bytes": len(payload), "n": n}
 

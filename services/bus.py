@@ -1,7 +1,7 @@
 """The Bus: one interface, two transports (in-process here, Zenoh in services/zenoh_bus.py).
 
-Nodes publish dicts and receive dicts; the bus encodes and decodes them with
-:mod:`flatnav.messages` exactly as on the wire, so a node cannot tell the
+Nodes publish message structs and receive them; the bus encodes and decodes them
+with :mod:`flatnav.messages` exactly as on the wire, so a node cannot tell the
 transports apart. A payload that does not decode (malformed JSON, wrong schema,
 NaN, oversized) or whose time goes backwards on its topic is dropped and
 counted, and logged at most once a second per topic; the node never sees it.
@@ -16,11 +16,11 @@ import time
 from collections import defaultdict, deque
 from typing import Callable
 
-from flatnav.messages import DEFAULT_PREFIX, DecodeError, Topic, decode, encode, message_time
+from flatnav.messages import DEFAULT_PREFIX, DecodeError, Message, Topic, decode, encode
 
 log = logging.getLogger("flatnav.bus")
 
-Handler = Callable[[dict], None]
+Handler = Callable[[Message], None]
 Subscription = tuple[Topic, Handler, "InvalidHandler | None"]
 InvalidHandler = Callable[[str], None]   # called with the reason a payload was dropped
 Tap = Callable[[str, bytes, float], None]   # full key, payload, publish (sim) time
@@ -53,8 +53,12 @@ class Bus:
     prefix: str = DEFAULT_PREFIX
     drops: DropCounter
     _last_t: dict[str, float]   # last accepted message time per key
+    _subs: dict[str, list[Subscription]]
 
-    def publish(self, topic: Topic, msg: dict) -> None:
+    def publish(self, topic: Topic, msg: Message) -> None:
+        self.publish_raw(topic.full_key(self.prefix), encode(msg), msg.time_s())
+
+    def publish_raw(self, key: str, payload: bytes, t: float = 0.0) -> None:
         raise NotImplementedError
 
     def subscribe(self, topic: Topic, handler: Handler,
@@ -64,6 +68,12 @@ class Bus:
     def close(self) -> None:
         pass
 
+    def deliver(self, topic: Topic, msg: Message) -> None:
+        """Hand a message to the handlers of ``topic`` as if it had arrived (a latched
+        message fetched on start)."""
+        for _, handler, _ in self._subs.get(topic.full_key(self.prefix), []):
+            handler(msg)
+
     def _dispatch(self, key: str, payload: bytes, subs: list[Subscription]) -> None:
         """Decode once, check time order, call every handler of ``key``."""
         if not subs:
@@ -71,7 +81,7 @@ class Bus:
         topic = subs[0][0]
         try:
             msg = decode(topic, payload)
-            t = message_time(topic, msg)
+            t = msg.time_s()
             last = self._last_t.get(key)
             if last is not None and t < last:
                 raise DecodeError(f"time went backwards: {t!r} after {last!r}")
@@ -96,9 +106,6 @@ class InprocBus(Bus):
         self._subs: dict[str, list[Subscription]] = defaultdict(list)
         self._queue: deque[tuple[str, bytes]] = deque()
         self._taps: list[Tap] = []
-
-    def publish(self, topic: Topic, msg: dict) -> None:
-        self.publish_raw(topic.full_key(self.prefix), encode(topic, msg), message_time(topic, msg))
 
     def publish_raw(self, key: str, payload: bytes, t: float = 0.0) -> None:
         """Put bytes on the bus as they are (tests inject malformed payloads this way)."""

@@ -1,7 +1,9 @@
-"""``flatnav run --inproc``: every node in one process on the in-process bus, lockstep.
+"""``flatnav run --inproc``: every node of the manifest in one process on the in-process
+bus, lockstep.
 
-The same node classes run as separate processes on Zenoh (services/<name>/).
-Deterministic: the queue delivers messages in publication order.
+The same node classes run as separate processes on Zenoh (services/<name>/); here
+the recorder is the bus's tap. Deterministic: the queue delivers messages in
+publication order.
 """
 
 from __future__ import annotations
@@ -12,14 +14,11 @@ import time
 from pathlib import Path
 
 from flatnav.config import Config, config_to_dict
-from flatnav.messages import MISSION_STATUS
+from flatnav.messages import MISSION_STATUS, MissionStatus
 from flatnav.metrics import compute_metrics
 from services.bus import InprocBus
-from services.control.node import ControlNode
+from services.manifest import Manifest, load_manifest
 from services.mcap_log import McapLog, load_messages
-from services.planner.node import PlannerNode
-from services.sim.node import SimNode
-from services.vision.node import VisionNode
 
 PROGRESS_EVERY_S = 1.0     # wall seconds between progress lines
 
@@ -42,24 +41,29 @@ class Progress:
         self.stream.flush()
 
 
-def run_inproc(cfg: Config, out: Path, progress: bool = True) -> dict:
+SPIN_BATCH = 200   # messages delivered between progress checks
+
+
+def run_inproc(cfg: Config, out: Path, progress: bool = True,
+               manifest: Manifest | None = None) -> dict:
+    manifest = manifest or load_manifest()
     out.mkdir(parents=True, exist_ok=True)
     bus = InprocBus()
     log = McapLog(out / "flight.mcap", bus.prefix, config=config_to_dict(cfg))
     bus.tap(log.write)
     phase = {"phase": "climb", "t": 0.0}
 
-    def on_status(msg: dict) -> None:
-        phase.update(phase=msg["phase"], t=msg["t"])
+    def on_status(msg: MissionStatus) -> None:
+        phase.update(phase=msg.phase, t=msg.t)
 
-    sim = SimNode(cfg, bus)
-    nodes = [sim, VisionNode(cfg, bus), PlannerNode(cfg, bus), ControlNode(cfg, bus)]
+    nodes = {name: manifest.build_node(name, cfg, bus) for name in manifest.in_process()}
+    sim = nodes[manifest.leader]
     bus.subscribe(MISSION_STATUS, on_status)
     bar = Progress(progress)
     wall0 = time.perf_counter()
     try:
         sim.start()
-        while bus.spin(max_messages=200):
+        while bus.spin(max_messages=SPIN_BATCH):
             bar.show(sim.state.t, phase["phase"], time.perf_counter() - wall0)
         if not sim.finished:
             raise RuntimeError(f"the mission stalled at t = {sim.state.t:.3f} s "
@@ -70,6 +74,6 @@ def run_inproc(cfg: Config, out: Path, progress: bool = True) -> dict:
     bar.show(sim.state.t, phase["phase"], wall, force=True)
     metrics = compute_metrics(cfg, load_messages(out / "flight.mcap"), wall)
     metrics["dropped_messages"] = bus.drops.total
-    metrics["nodes"] = [type(n).__name__ for n in nodes]
+    metrics["nodes"] = list(nodes)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics

@@ -24,7 +24,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from flatnav.messages import DEFAULT_PREFIX, decode, topic_for_key
+from flatnav.messages import DEFAULT_PREFIX, DecodeError, decode, topic_for_key
 
 ZSTD_LEVEL = 1   # mcap compresses chunks at zstd's default level 3; 1 is 4x faster, 15 % larger
 CONFIG_METADATA = "flatnav.config"   # {"json": the config as JSON, "prefix": the key prefix}
@@ -157,7 +157,7 @@ def filter_log(src: str | Path, dst: str | Path, keys: set[str], until_s: float 
     return out.messages
 
 
-def load_messages(path: str | Path, prefix: str = DEFAULT_PREFIX) -> dict[str, list[dict]]:
+def load_messages(path: str | Path, prefix: str = DEFAULT_PREFIX) -> dict[str, list]:
     """Decoded messages per topic key (after the prefix), in order; invalid payloads skipped."""
     out: dict[str, list[dict]] = defaultdict(list)
     for key, payload, _, _ in iter_payloads(path):
@@ -165,6 +165,6 @@ def load_messages(path: str | Path, prefix: str = DEFAULT_PREFIX) -> dict[str, l
         if topic is not None:
             try:
                 out[topic.key].append(decode(topic, payload))
-            except ValueError:
+            except DecodeError:
                 continue
     return out

@@ -1,4 +1,7 @@
-"""``flatnav replay LOG.mcap --service vision|planner|control [--transport inproc|zenoh]``.
+"""``flatnav replay LOG.mcap --service NAME [--transport inproc|zenoh]``.
+
+The replayable nodes, their inputs and outputs come from the manifest
+(services/dataflow.yml: ``replay: true``).
 
 A fresh instance of the service is given the config the flight was recorded
 with (MCAP metadata ``flatnav.config``, or ``--scenario``), and the recorded
@@ -27,23 +30,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flatnav.config import Config, config_from_dict
-from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS, PLANNER_PLAN,
-                              SIM_ALTIMETER, SIM_CAMERA, SIM_STATE, VISION_TARGET, Topic)
+from flatnav.messages import DEFAULT_PREFIX, payload_time, topic, topic_for_key
 from services.bus import InprocBus
-from services.control.node import ControlNode
+from services.manifest import Manifest, load_manifest
 from services.mcap_log import read_log, recorded_config
-from services.planner.node import PlannerNode
-from services.vision.node import VisionNode
+from services.replay_zenoh import ReplayProcessError, replay_process
 
 DEFAULT_TOL = 1e-9
-
-# service -> (node class, input topics, output topics)
-REPLAYABLE: dict[str, tuple[type, tuple[Topic, ...], tuple[Topic, ...]]] = {
-    "vision": (VisionNode, (SIM_ALTIMETER, SIM_CAMERA), (VISION_TARGET,)),
-    "planner": (PlannerNode, (SIM_STATE, VISION_TARGET),
-                (PLANNER_PLAN, MISSION_STATUS, LOCKSTEP_ACK)),
-    "control": (ControlNode, (SIM_STATE, PLANNER_PLAN), (CONTROL_COMMAND,)),
-}
 
 
 class ReplayError(ValueError):
@@ -147,9 +140,12 @@ TRANSPORTS = ("inproc", "zenoh")
 
 
 def replay(path: str | Path, service: str, cfg: Config | None = None,
-           tol: float = DEFAULT_TOL, transport: str = "inproc") -> ReplayResult:
-    if service not in REPLAYABLE:
-        raise ReplayError(f"cannot replay {service!r}: one of {', '.join(REPLAYABLE)}")
+           tol: float = DEFAULT_TOL, transport: str = "inproc",
+           manifest: Manifest | None = None) -> ReplayResult:
+    manifest = manifest or load_manifest()
+    if service not in manifest.replayable():
+        raise ReplayError(f"cannot replay {service!r}: one of "
+                          f"{', '.join(manifest.replayable())}")
     if transport not in TRANSPORTS:
         raise ReplayError(f"unknown transport {transport!r}: one of {', '.join(TRANSPORTS)}")
     log = read_log(path)
@@ -158,11 +154,14 @@ def replay(path: str | Path, service: str, cfg: Config | None = None,
         if meta is None:
             raise ReplayError(f"{path}: no {'flatnav.config'} metadata: give --scenario")
         cfg = config_from_dict(meta[0])
-    prefix = meta[1] if meta else "flatnav"
-    node_cls, inputs, outputs = REPLAYABLE[service]
-    in_keys = {t.full_key(prefix) for t in inputs}
-    out_keys = [t.full_key(prefix) for t in outputs]
+    prefix = meta[1] if meta else DEFAULT_PREFIX
+    entry = manifest.nodes[service]
+    in_keys = {topic(k).full_key(prefix) for k in entry.inputs}
+    out_keys = [topic(k).full_key(prefix) for k in entry.outputs]
     feed = [(key, payload, t) for key, payload, t, _ in log.records if key in in_keys]
+    if entry.replay_order == "time":
+        feed = _in_message_time_order(feed, [topic(k).full_key(prefix) for k in entry.inputs],
+                                      prefix)
     if not feed:
         raise ReplayError(f"{path}: no inputs of {service} recorded "
                           f"({', '.join(sorted(in_keys))})")
@@ -171,20 +170,41 @@ def replay(path: str | Path, service: str, cfg: Config | None = None,
         if key in recorded:
             recorded[key].append(payload)
     if transport == "inproc":
-        replayed = _replay_inproc(node_cls, cfg, prefix, feed, out_keys)
+        replayed = _replay_inproc(manifest, service, cfg, prefix, feed, out_keys)
     else:
-        from services.replay_zenoh import replay_process
-        replayed = replay_process(service, cfg, prefix, feed, out_keys,
-                                  {k: len(v) for k, v in recorded.items()})
+        try:
+            replayed = replay_process(manifest.module(service), service, cfg, prefix, feed,
+                                      out_keys, {k: len(v) for k, v in recorded.items()})
+        except ReplayProcessError as exc:
+            raise ReplayError(str(exc)) from None
     result = ReplayResult(service, len(feed), truncated=log.truncated)
     result.topics = [_compare(k, recorded[k], replayed[k], tol) for k in out_keys]
     return result
 
 
-def _replay_inproc(node_cls, cfg: Config, prefix: str, feed, out_keys) -> dict[str, list[bytes]]:
+def _in_message_time_order(feed, input_keys: list[str], prefix: str):
+    """The feed sorted by message time, ties in the order of the node's inputs.
+
+    The recording holds arrival order at the recorder, and messages from two publishers
+    can reach it out of causal order (the router forwards to each subscriber on its own).
+    For a node whose inputs come from several publishers under the lockstep barrier, the
+    order it really processed them in is message time, ties as its manifest lists them
+    (the planner: a frame's target before the state of the same instant).
+    """
+    rank = {k: i for i, k in enumerate(input_keys)}
+
+    def key(item):
+        k, payload, t = item
+        mt = payload_time(topic_for_key(k, prefix), payload)
+        return (t if mt is None else mt, rank[k])
+    return sorted(feed, key=key)
+
+
+def _replay_inproc(manifest: Manifest, service: str, cfg: Config, prefix: str, feed,
+                   out_keys) -> dict[str, list[bytes]]:
     bus = InprocBus(prefix)
     replayed: dict[str, list[bytes]] = {k: [] for k in out_keys}
-    node_cls(cfg, bus)
+    manifest.build_node(service, cfg, bus)
     bus.tap(lambda key, payload, t: replayed[key].append(payload) if key in replayed else None)
     for key, payload, t in feed:
         bus.publish_raw(key, payload, t)

@@ -1,12 +1,21 @@
-"""What every ``python -m services.<name>`` shares: arguments, config, bus, signals, loop.
+"""What every ``python -m services.<name>`` runs: its manifest entry on a Zenoh session.
 
-A service is a *driver* object built from (config, bus, arguments). The loop
-delivers bus messages on the main thread and calls ``driver.poll(now)``
+:func:`main` reads the node's entry in the dataflow manifest (services/manifest.py)
+and builds, from (config, bus, entry):
+
+- the node (``node``), on a bus that delivers as the entry says (``direct``,
+  ``queued`` or ``batched``);
+- the latched outputs it serves and the latched inputs it fetches when it starts
+  (a restarted control gets the planner's plan);
+- its driver (``driver``), or a :class:`NodeDriver` for a node that only reacts.
+
+The loop delivers bus messages on the main thread and calls ``driver.poll(now)``
 (monotonic wall seconds; returns how long it may sleep, or None) between
 deliveries, until SIGTERM or SIGINT; then ``driver.finish()`` (a node first
-handles the messages already received, so the log is complete) and the
-session is closed. Configuration: ``--scenario`` (name or TOML path, default ``paper``)
-and the environment, read here once (``FLATNAV_PREFIX``, ``ZENOH_*``, see
+handles the messages already received, so the log is complete) and the session
+is closed. Configuration: ``--scenario`` (name, TOML or JSON path, default
+``paper``), ``--manifest``, one ``--<arg>`` per manifest arg, and the environment,
+read here once (``FLATNAV_PREFIX``, ``FLATNAV_MANIFEST``, ``ZENOH_*``, see
 services/zenoh_bus.py).
 
 Exit codes: 0 stopped by a signal (or the driver finished), 1 the service
@@ -23,28 +32,39 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, Mapping, Protocol
+from dataclasses import dataclass
+from typing import Mapping, Protocol
 
 from flatnav.config import Config, ConfigError
-from flatnav.messages import DEFAULT_PREFIX
-from flatnav.scenarios import load_scenario
+from flatnav.messages import BY_KEY, DEFAULT_PREFIX
+from services.manifest import Manifest, ManifestError, NodeEntry, load_class, load_manifest
+from services.scenarios import load_scenario
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_BUS = 0, 1, 2, 4
-SPIN_S = 0.05   # longest wait for a message, so a signal is seen promptly
+SPIN_S = 0.05    # longest wait for a message, so a signal is seen promptly
+BATCH_S = 0.02   # batched delivery: one wake-up per batch, not one per message
 
 
 class Driver(Protocol):
-    # batch_s (optional attribute): handle messages in batches this often instead of
-    # as each arrives (a recorder is not on anyone's critical path)
     def poll(self, now: float) -> float | None: ...
     def finish(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class ServiceContext:
+    """What a driver is built from."""
+    name: str
+    cfg: Config
+    entry: NodeEntry
+    manifest: Manifest
+    args: dict          # the node's manifest args, as given on the command line
 
 
 class NodeDriver:
     """A node that only reacts to messages; on stop it first handles what has arrived."""
 
-    def __init__(self, node, bus: ZenohBus):
+    def __init__(self, ctx: ServiceContext, bus: ZenohBus, node):
         self.node, self.bus = node, bus
 
     def poll(self, now: float) -> float | None:
@@ -55,24 +75,51 @@ class NodeDriver:
             pass
 
 
-def base_parser(name: str) -> argparse.ArgumentParser:
+def _arg_type(default):
+    if isinstance(default, bool):
+        return lambda s: s.lower() in ("1", "true", "yes", "on")
+    return type(default)
+
+
+def build_parser(name: str, entry: NodeEntry) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=f"python -m services.{name}",
                                 description=f"flatnav {name} service on Zenoh")
-    p.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
+    p.add_argument("--scenario", default=None,
+                   help="scenario name, TOML or JSON path (default: paper)")
     p.add_argument("--prefix", default=None,
                    help=f"key prefix (default: $FLATNAV_PREFIX or {DEFAULT_PREFIX})")
+    p.add_argument("--manifest", default=None,
+                   help="dataflow manifest (default: $FLATNAV_MANIFEST or services/dataflow.yml)")
     p.add_argument("--log-level", default="INFO", help="logging level (default: INFO)")
+    for key, default in entry.args.items():
+        p.add_argument(f"--{key.replace('_', '-')}", dest=key, type=_arg_type(default),
+                       default=default, help=f"default: {default}")
     return p
 
 
-def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace], Driver],
-                argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None,
-                env: Mapping[str, str] = os.environ, direct: bool = False) -> int:
-    """``direct``: messages are handled on zenoh's thread (services/zenoh_bus.py)."""
-    args = (parser or base_parser(name)).parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
+def _manifest_for(argv: list[str], env: Mapping[str, str]) -> Manifest:
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--manifest", default=None)
+    known, _ = pre.parse_known_args(argv)
+    return load_manifest(known.manifest or env.get("FLATNAV_MANIFEST"))
+
+
+def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.environ) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format=f"%(asctime)s {name} %(levelname)s %(message)s")
     log = logging.getLogger(f"flatnav.{name}")
+    try:
+        manifest = _manifest_for(argv, env)
+        entry = manifest.nodes[name]
+    except ManifestError as exc:
+        log.error("%s", exc)
+        return EXIT_CONFIG
+    except KeyError:
+        log.error("no node %r in the manifest (nodes: %s)", name, ", ".join(manifest.names))
+        return EXIT_CONFIG
+    args = build_parser(name, entry).parse_args(argv)
+    logging.getLogger().setLevel(args.log_level.upper())
     try:
         _, cfg = load_scenario(args.scenario)
         settings = ZenohSettings.from_env(env)
@@ -94,19 +141,34 @@ def run_service(name: str, build: Callable[[Config, ZenohBus, argparse.Namespace
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
-    bus = ZenohBus(session, prefix, name, direct=direct)
+    bus = ZenohBus(session, prefix, name, direct=entry.delivery == "direct")
     try:
-        driver = build(cfg, bus, args)
+        node_args = {k: getattr(args, k) for k in entry.args}
+        ctx = ServiceContext(name, cfg, entry, manifest, node_args)
+        try:
+            node = manifest.build_node(name, cfg, bus, node_args)
+        except (ValueError, ManifestError) as exc:
+            log.error("%s", exc)
+            return EXIT_CONFIG
+        for key in entry.latched:
+            bus.serve_latest(BY_KEY[key])
+        for topic in manifest.latched_inputs(name):
+            msg = bus.fetch_latest(topic)
+            if msg is not None:
+                log.info("took over the latest %s (t = %.3f s)", topic.key, msg.time_s())
+                with bus.lock:
+                    bus.deliver(topic, msg)
+        driver = (load_class(entry.driver) if entry.driver else NodeDriver)(ctx, bus, node)
         gc.collect()
         gc.freeze()   # start-up objects (modules, textures, tables) leave the GC's scans
         bus.declare_alive(name)
         log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
-        batch_s = getattr(driver, "batch_s", None)
+        batched = entry.delivery == "batched"
         while not stop.is_set():
             with bus.lock:   # a direct bus delivers under it: the node is never entered twice
                 wait = driver.poll(time.monotonic())
-            if batch_s:   # not on the critical path: wake once per batch, not per message
-                stop.wait(batch_s)
+            if batched:   # not on the critical path: wake once per batch, not per message
+                stop.wait(BATCH_S)
                 bus.spin()
             else:
                 bus.spin(timeout=SPIN_S if wait is None else max(0.0, min(SPIN_S, wait)))

@@ -36,8 +36,8 @@ from typing import Callable, Mapping
 
 import zenoh
 
-from flatnav.messages import (DEFAULT_PREFIX, DecodeError, Topic, all_keys, decode, encode,
-                              liveliness_key, message_time)
+from flatnav.messages import (DEFAULT_PREFIX, DecodeError, Message, Topic, all_keys, decode,
+                              liveliness_key)
 from services.bus import Bus, DropCounter, Handler, InvalidHandler, Subscription
 
 RawHandler = Callable[[str, bytes], None]   # full key, payload
@@ -126,9 +126,6 @@ class ZenohBus(Bus):
         self._closed = False
 
     # -- publishing -----------------------------------------------------------------
-    def publish(self, topic: Topic, msg: dict) -> None:
-        self.publish_raw(topic.full_key(self.prefix), encode(topic, msg), message_time(topic, msg))
-
     def publish_raw(self, key: str, payload: bytes, t: float = 0.0) -> None:
         if key in self._served:
             self._served[key] = payload
@@ -223,7 +220,7 @@ class ZenohBus(Bus):
 
         self._declared.append(self._session.declare_queryable(key, _on_zenoh_thread(on_query)))
 
-    def fetch_latest(self, topic: Topic, timeout_s: float = 2.0) -> dict | None:
+    def fetch_latest(self, topic: Topic, timeout_s: float = 2.0) -> Message | None:
         """The message a ``serve_latest`` peer holds for ``topic`` (None: none, or invalid)."""
         for reply in self._session.get(topic.full_key(self.prefix), timeout=timeout_s):
             if reply.ok is None:

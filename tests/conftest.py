@@ -51,10 +51,11 @@ def wait_until(predicate, timeout_s: float, poll_s: float = 0.05) -> bool:
     return predicate()
 
 
-def hover_state(t: float, z: float = 15.0) -> dict:
+def hover_state(t: float, z: float = 15.0):
     """A ``sim/state`` message at rest at altitude ``z``."""
-    return {"t": t, "x": 0.0, "y": 0.0, "z": z, "vx": 0.0, "vy": 0.0, "vz": 0.0, "roll": 0.0,
-            "pitch": 0.0, "yaw": 0.0, "roll_rate": 0.0, "pitch_rate": 0.0, "yaw_rate": 0.0}
+    from flatnav.state import VehicleState
+
+    return VehicleState(t, 0.0, 0.0, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def spin_until(bus, predicate, timeout_s: float = 10.0) -> bool:
@@ -66,28 +67,32 @@ def spin_until(bus, predicate, timeout_s: float = 10.0) -> bool:
 
 
 def stop_process(proc: subprocess.Popen) -> int:
-    """The launcher's SIGTERM-then-SIGKILL stop; the exit code."""
-    from services.launcher import stop_process as stop
+    """SIGTERM, then SIGKILL (services/processes.py); the exit code."""
+    from services.processes import stop_process as stop
 
-    stop(proc)
-    return proc.returncode
+    return stop(proc)
 
 
 @pytest.fixture
-def router():
-    """(endpoint, prefix, env) of a fresh embedded router on a free loopback port."""
-    from services.launcher import free_port
-    from services.zenoh_bus import open_router
+def harness():
+    """A fresh embedded router on a free loopback port with a watching session, and the
+    processes spawned on it (services/processes.py); all stopped at teardown."""
+    from services.processes import Harness, clean_env
 
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    session = open_router(endpoint)
     prefix = unique_prefix()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
-    env.update(ZENOH_CONNECT=endpoint, FLATNAV_PREFIX=prefix)
+    env = clean_env(os.environ)
+    env["FLATNAV_PREFIX"] = prefix
+    h = Harness(env, prefix, "test")
     try:
-        yield endpoint, prefix, env
+        yield h
     finally:
-        session.close()
+        h.close()
+
+
+@pytest.fixture
+def router(harness):
+    """(endpoint, prefix, env) of the test's router."""
+    return harness.endpoint, harness.bus.prefix, harness.env
 
 
 @pytest.fixture
@@ -132,4 +137,4 @@ def service_argv(name: str, *extra: str) -> list[str]:
 
 
 def flatnav_argv(*args: str) -> list[str]:
-    return [sys.executable, "-m", "flatnav.cli", *args]
+    return [sys.executable, "-m", "flatnav_app.cli", *args]

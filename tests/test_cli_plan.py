@@ -7,7 +7,7 @@ import pytest
 
 
 def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "flatnav.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "flatnav_app.cli", *args], capture_output=True,
                           text=True, timeout=120, cwd=cwd)
 
 

@@ -3,7 +3,7 @@ import pytest
 
 from flatnav.config import Config, ConfigError, config_from_dict, config_to_dict, describe
 from flatnav.mixer import mixer_matrix
-from flatnav.scenarios import available, load_scenario, scenario_path
+from services.scenarios import available, load_scenario, scenario_path
 
 import numpy as np
 
@@ -29,9 +29,108 @@ def test_mixer_reproduces_eq41():
 
 
 def test_every_value_documents_its_unit():
+    """Every leaf has a one-line doc; every non-string, non-boolean leaf (numbers, tuples of
+    numbers, optional numbers) has a unit ("-" when dimensionless)."""
     rows = describe()
     assert len(rows) > 60
-    assert all(isinstance(key, str) for key, *_ in rows)
+    assert len({key for key, *_ in rows}) == len(rows)
+    for key, default, unit, doc in rows:
+        assert isinstance(key, str) and key
+        assert isinstance(doc, str) and doc.strip() and "\n" not in doc, f"{key}: no doc"
+        assert isinstance(unit, str)
+        if not isinstance(default, (str, bool)):
+            assert unit.strip(), f"{key}: no unit"
+    keys = {key for key, *_ in rows}
+    assert {"camera.width", "camera.height", "sim.gust.start_s", "sim.gust.duration_s",
+            "sim.seed", "control.lead_s", "mission.descent_to_m"} <= keys
+
+
+def test_describe_gives_the_defaults_and_units():
+    rows = {key: (default, unit) for key, default, unit, _ in describe()}
+    assert rows["control.k11"] == (10.0, "1/s")
+    assert rows["control.k2"] == ((4.0, 6.0, 4.0, 1.0), "1/s^n")
+    assert rows["camera.width"] == (320, "px")
+    assert rows["sim.gust.start_s"] == (0.0, "s")
+    assert rows["mission.descent_to_m"] == (None, "m")
+    assert rows["camera.mount"][0] == "nadir"
+
+
+def test_sections_are_frozen_values():
+    from flatnav.config import ControlConfig
+
+    a, b = ControlConfig(variant="paper"), ControlConfig(variant="paper")
+    assert a == b and hash(a) == hash(b) and a != ControlConfig()
+    assert a.variant == "paper" and a.k2 == (4.0, 6.0, 4.0, 1.0)
+    with pytest.raises(AttributeError):
+        a.k11 = 1.0  # type: ignore[misc]
+    assert Config() == config_from_dict({})
+
+
+def test_types_are_kept():
+    cfg = config_from_dict({"camera": {"rate_hz": 30, "width": 640, "cu": 320},
+                            "control": {"k4": [3, 2]}, "sim": {"gust": {"force_n": [1, 0, 0]}}})
+    assert type(cfg.camera.rate_hz) is float and cfg.camera.rate_hz == 30.0
+    assert type(cfg.camera.width) is int and cfg.camera.width == 640
+    assert cfg.control.k4 == (3.0, 2.0) and all(type(k) is float for k in cfg.control.k4)
+    assert isinstance(cfg.sim.gust.force_n, tuple)
+    assert config_from_dict({"mission": {"descent_to_m": 2}}).mission.descent_to_m == 2.0
+    assert config_from_dict({"control": {"lead_s": None}}).control.lead_s is None
+    as_dict = config_to_dict(cfg)
+    assert as_dict["control"]["k4"] == [3.0, 2.0] and as_dict["path"]["via_px"] is None
+    assert isinstance(as_dict["sim"]["gust"], dict)
+
+
+@pytest.mark.parametrize("data, message", [
+    # an unknown key in a section, in a nested section, an unknown section
+    ({"mission": {"bogus": 1}}, "mission.bogus: unknown key (known: altitude_m, climb_s, "),
+    ({"sim": {"gust": {"strength": 1}}},
+     "sim.gust.strength: unknown key (known: duration_s, force_n, start_s)"),
+    ({"bogus": {}}, "bogus: unknown key (known: camera, control, limits, mission, path, "),
+    # wrong types
+    ({"path": {"t_f": "x"}}, "path.t_f: expected a number, got 'x'"),
+    ({"camera": {"width": 320.5}}, "camera.width: expected an integer, got 320.5"),
+    ({"sim": {"shadow": 1}}, "sim.shadow: expected true or false, got 1"),
+    ({"planner": {"k1": True}}, "planner.k1: expected a number, got True"),
+    ({"planner": 3}, "planner: expected a table, got 3"),
+    ({"mission": {"descent_to_m": "low"}}, "mission.descent_to_m: expected a number or none"),
+    ({"planner": {"robot": "tank"}}, "planner.robot: 'tank' is not one of unicycle, holonomic"),
+    # out-of-range values, with the unit
+    ({"control": {"k11": 0.0}}, "control.k11: 0.0 must be > 0 1/s"),
+    ({"limits": {"tilt_max_deg": 95}}, "limits.tilt_max_deg: 95 must be <= 90 deg"),
+    ({"camera": {"height": 0}}, "camera.height: 0 must be >= 1 px"),
+    ({"control": {"k2": [4.0, 6.0, -4.0, 1.0]}}, "control.k2[2]: -4.0 must be >= 0 1/s^n"),
+    ({"sim": {"gust": {"start_s": -1.0}}}, "sim.gust.start_s: -1.0 must be >= 0 s"),
+    ({"mission": {"descent_to_m": 0.0}}, "mission.descent_to_m: 0.0 must be > 0 m"),
+    # non-finite values, bounded or not, alone or in a tuple
+    ({"control": {"k11": float("inf")}}, "control.k11: expected a finite number, got inf"),
+    ({"limits": {"tilt_max_deg": float("inf")}},
+     "limits.tilt_max_deg: expected a finite number, got inf"),
+    ({"mission": {"start_yaw": float("nan")}},
+     "mission.start_yaw: expected a finite number, got nan"),
+    ({"target": {"xy": [1.0, float("-inf")]}}, "target.xy[1]: expected a finite number, got -inf"),
+    ({"control": {"lead_s": float("nan")}}, "control.lead_s: expected a finite number, got nan"),
+    # tuples of the wrong length
+    ({"control": {"k2": [4.0, 6.0]}}, "control.k2: expected a list of 4 numbers, got [4.0, 6.0]"),
+    ({"sim": {"gust": {"force_n": [1.0, 2.0, 3.0, 4.0]}}},
+     "sim.gust.force_n: expected a list of 3 numbers, got [1.0, 2.0, 3.0, 4.0]"),
+    ({"path": {"via_px": [1.0]}}, "path.via_px: expected a list of 2 numbers, got [1.0]"),
+])
+def test_errors_name_the_key_path(data, message):
+    with pytest.raises(ConfigError) as err:
+        config_from_dict(data)
+    assert str(err.value).startswith(message)
+    assert "\n" not in str(err.value) and "$" not in str(err.value)
+
+
+def test_a_toml_error_names_the_file_and_the_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "paper"\n[control]\nk11 = nan\n')
+    with pytest.raises(ConfigError) as err:
+        load_scenario(str(bad))
+    assert str(err.value) == "bad.toml: control.k11: expected a finite number, got nan"
+    bad.write_text('[sim.gust]\nstart_s = 1.0\nduration = 2.0\n')
+    with pytest.raises(ConfigError, match=r"^bad.toml: sim.gust.duration: unknown key"):
+        load_scenario(str(bad))
 
 
 @pytest.mark.parametrize("data, fragment", [

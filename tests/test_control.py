@@ -7,9 +7,9 @@ Closed loops use flatnav.dynamics (eq. 1, RK4 at 1 kHz) with the command held fo
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from functools import lru_cache
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -78,7 +78,7 @@ def fly(cfg, state, ref_fn, duration, command=None):
 @lru_cache(maxsize=None)
 def path_errors(variant: str, yaw_turn_deg: float, lead_s: float | None) -> tuple[float, float]:
     """(RMS, max) horizontal error over the path and 2 s after it, sampled at 1 kHz."""
-    cfg = replace(CFG, variant=variant, lead_s=lead_s)
+    cfg = msgspec.structs.replace(CFG, variant=variant, lead_s=lead_s)
     yaw_turn = math.radians(yaw_turn_deg)
     errors = []
     for st, out in fly(cfg, _state(z=PATH_Z), lambda t: path_ref(t, yaw_turn), PATH_S + 2.0):
@@ -104,7 +104,7 @@ def test_command_thrusts_are_eq41_of_u():
 
 @pytest.mark.parametrize("variant", ["exact", "paper"])
 def test_hover_gives_g_and_no_moments(variant):
-    cfg = replace(CFG, variant=variant)
+    cfg = msgspec.structs.replace(CFG, variant=variant)
     out = compute_command(cfg, VEHICLE, _state(x=2.0, y=-1.0, yaw=0.7),
                           ReferenceSample.hover(0.0, 2.0, -1.0, 15.0, 0.7))
     assert out.valid and not out.saturated and out.reason == ""
@@ -208,7 +208,7 @@ def test_no_saturation_flag_in_hover():
 
 @pytest.mark.parametrize("variant", ["exact", "paper"])
 def test_nan_state_is_invalid_with_a_finite_levelling_command(variant):
-    cfg = replace(CFG, variant=variant)
+    cfg = msgspec.structs.replace(CFG, variant=variant)
     out = compute_command(cfg, VEHICLE, _state(x=math.nan, roll=0.2),
                           ReferenceSample.hover(0.0, 0.0, 0.0, 15.0, 0.0))
     assert not out.valid and "x" in out.reason
@@ -234,7 +234,8 @@ def test_free_fall_reference_makes_the_exact_map_singular():
     ref = ReferenceSample(0.0, (0.0,) * 5, (0.0,) * 5, (15.0, 0.0, -VEHICLE.g, 0.0, 0.0),
                           (0.0,) * 3)
     assert not compute_command(CFG, VEHICLE, _state(), ref).valid
-    assert compute_command(replace(CFG, variant="paper"), VEHICLE, _state(), ref).valid
+    paper = msgspec.structs.replace(CFG, variant="paper")
+    assert compute_command(paper, VEHICLE, _state(), ref).valid
 
 
 def test_reference_far_from_the_state_time_is_invalid():
@@ -245,7 +246,7 @@ def test_reference_far_from_the_state_time_is_invalid():
 
 def test_reference_time_is_half_the_hold_by_default():
     assert reference_time(CFG, 2.0) == pytest.approx(2.0 + 0.5 / CFG.rate_hz)
-    assert reference_time(replace(CFG, lead_s=0.0), 2.0) == 2.0
+    assert reference_time(msgspec.structs.replace(CFG, lead_s=0.0), 2.0) == 2.0
 
 
 # ---- yaw --------------------------------------------------------------------------
@@ -267,9 +268,10 @@ def test_failsafe_levels_a_tilted_vehicle_and_descends_slowly():
     assert failsafe_command(CFG, VEHICLE, start).valid
     # Positions are NaN in the state given to the law; the sim needs finite ones.
     trace = []
-    s = replace(start, x=0.0, y=0.0)
+    s = msgspec.structs.replace(start, x=0.0, y=0.0)
     for st, out in fly(CFG, s, None, 4.0,
-                       command=lambda c, v, st: failsafe_command(c, v, replace(st, x=math.nan))):
+                       command=lambda c, v, st: failsafe_command(
+                           c, v, msgspec.structs.replace(st, x=math.nan))):
         assert out.valid
         trace.append(st)
     end = trace[-1]

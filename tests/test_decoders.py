@@ -1,16 +1,24 @@
-"""Property tests of every message decoder, and of bad input on the in-process bus."""
+"""Property tests of every message decoder, and of bad input on the in-process bus.
+
+Valid messages are drawn from each topic's generated JSON Schema (the subset msgspec
+writes: objects, arrays, tuples as prefixItems, anyOf, enums, integer bounds, base64
+strings), so the schema a recording carries and the decoder are checked together.
+"""
+import base64
 import json
 
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from flatnav.messages import (MAX_PAYLOAD_BYTES, PLANNER_PLAN, SIM_CAMERA, SIM_STATE, TOPICS,
-                              DecodeError, decode, encode)
+                              DecodeError, decode, encode, to_builtins)
+from flatnav.state import VehicleState
 from services.bus import InprocBus
 
 FLOATS = st.floats(allow_nan=False, allow_infinity=False)
 INTS = st.integers(-2 ** 63, 2 ** 63 - 1)   # the decoder's integer range
-SCALARS = {"number": FLOATS | INTS, "integer": INTS,
+SCALARS = {"number": FLOATS | st.integers(-2 ** 53, 2 ** 53),  # exact in a float field
+           "integer": INTS,
            "string": st.text(max_size=8), "boolean": st.booleans(), "null": st.none()}
 NON_FINITE = ["NaN", "Infinity", "-Infinity", "1e999", "-1e999"]
 ANY_VALUE = (st.text(max_size=3) | st.integers() | FLOATS | st.booleans() | st.none()
@@ -21,23 +29,36 @@ quick = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def from_schema(schema):
-    """Strategy of values valid under ``schema`` (the JSON Schema subset of messages.py)."""
+    """Strategy of values valid under ``schema`` (the JSON Schema subset msgspec writes)."""
     if "enum" in schema:
         return st.sampled_from(schema["enum"])
+    if "anyOf" in schema:
+        return st.one_of([from_schema(s) for s in schema["anyOf"]])
     kind = schema["type"]
-    if isinstance(kind, list):
-        return st.one_of([from_schema({**schema, "type": k}) for k in kind])
     if kind == "object":
         props = schema.get("properties")
-        if props is None:  # free-form object (virtual_robot)
-            return st.dictionaries(st.text(max_size=5), FLOATS, max_size=3)
+        if props is None:  # a map (the virtual robot's inputs)
+            return st.dictionaries(st.text(max_size=5), from_schema(schema["additionalProperties"]),
+                                   max_size=3)
         required = schema.get("required", [])
         return st.fixed_dictionaries(
             {k: from_schema(s) for k, s in props.items() if k in required},
             optional={k: from_schema(s) for k, s in props.items() if k not in required})
     if kind == "array":
+        if "prefixItems" in schema:
+            return st.tuples(*map(from_schema, schema["prefixItems"])).map(list)
         return st.lists(from_schema(schema["items"]), max_size=5)
+    if kind == "integer":
+        return st.integers(schema.get("minimum"), schema.get("maximum"))
+    if schema.get("contentEncoding") == "base64":
+        return st.binary(max_size=12).map(lambda b: base64.b64encode(b).decode())
     return SCALARS[kind]
+
+
+def _kinds(schema) -> set[str]:
+    if "anyOf" in schema:
+        return set().union(*map(_kinds, schema["anyOf"]))
+    return {schema["type"]}
 
 
 def _fits(value, schema):
@@ -45,24 +66,51 @@ def _fits(value, schema):
     ok = {"number": type(value) in (int, float), "integer": type(value) is int,
           "string": type(value) is str, "boolean": type(value) is bool, "null": value is None,
           "object": type(value) is dict, "array": type(value) is list}
-    kinds = schema["type"] if isinstance(schema["type"], list) else [schema["type"]]
-    return any(ok[k] for k in kinds) and value in schema.get("enum", [value])
+    return any(ok[k] for k in _kinds(schema)) and value in schema.get("enum", [value])
 
 
 def _fields(topic, *kinds):
-    return [k for k, s in topic.schema["properties"].items()
-            if set(kinds) & set(s["type"] if isinstance(s["type"], list) else [s["type"]])]
+    return [k for k, s in topic.schema["properties"].items() if set(kinds) & _kinds(s)]
 
 
-def _with_token(topic, msg, field, token):
-    """``msg`` encoded with ``field`` set to a raw JSON token (NaN is not valid JSON to dump)."""
+def _dump(msg) -> bytes:
+    return json.dumps(msg, separators=(",", ":")).encode()
+
+
+def _with_token(msg, field, token):
+    """``msg`` as JSON with ``field`` set to a raw JSON token (NaN is not valid JSON to dump)."""
     rest = {k: v for k, v in msg.items() if k != field}
-    return encode(topic, rest)[:-1] + f',"{field}":{token}}}'.encode()
+    return _dump(rest)[:-1] + f',"{field}":{token}}}'.encode()
 
 
 def _state(t):
-    keys = ["x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate"]
-    return {"t": t, **{k: 0.5 for k in keys}}
+    return VehicleState(t, *([0.5] * 12))
+
+
+def _assert_same(sent, got, schema, where="$"):
+    """``got`` holds what was ``sent`` (ints in float fields compare equal), and the schema's
+    default for every optional field that was not sent."""
+    if "anyOf" in schema and sent is not None:
+        schema = next(s for s in schema["anyOf"] if s.get("type") != "null")
+    if isinstance(sent, dict) and "properties" in schema:
+        assert set(got) == set(schema["properties"]), where
+        for k, sub in schema["properties"].items():
+            if k in sent:
+                _assert_same(sent[k], got[k], sub, f"{where}.{k}")
+            else:
+                assert got[k] == sub["default"], f"{where}.{k}"
+    elif isinstance(sent, list):
+        assert len(got) == len(sent), where
+        items = schema.get("prefixItems") or [schema.get("items", {})] * len(sent)
+        for i, (a, b, sub) in enumerate(zip(sent, got, items)):
+            _assert_same(a, b, sub, f"{where}[{i}]")
+    elif isinstance(sent, dict):   # a map
+        assert set(got) == set(sent), where
+        for k in sent:
+            _assert_same(sent[k], got[k], schema["additionalProperties"], f"{where}.{k}")
+    else:
+        assert got == sent and type(got) in ((float, int) if type(sent) in (int, float)
+                                              else (type(sent),)), where
 
 
 @by_key
@@ -70,8 +118,11 @@ def _state(t):
 @given(data=st.data())
 def test_valid_messages_round_trip(topic, data):
     msg = data.draw(from_schema(topic.schema))
-    out = decode(topic, encode(topic, msg))
-    assert out == msg and repr(out) == repr(msg)  # repr: ints stay ints, floats exact, -0.0 kept
+    out = decode(topic, _dump(msg))
+    assert isinstance(out, topic.type)
+    _assert_same(msg, to_builtins(out), topic.schema)   # every field, nested, as sent
+    again = decode(topic, encode(out))      # what we send decodes to the same message
+    assert again == out and encode(again) == encode(out)
 
 
 @by_key
@@ -87,7 +138,7 @@ def test_decode_returns_a_dict_or_raises_decode_error(topic, data):
         msg = decode(topic, payload)
     except DecodeError:
         return
-    assert isinstance(msg, dict)
+    assert isinstance(msg, topic.type)
 
 
 @by_key
@@ -98,7 +149,7 @@ def test_non_finite_top_level_number_is_rejected(topic, data):
     msg = data.draw(from_schema(topic.schema))
     field = data.draw(st.sampled_from(fields))
     with pytest.raises(DecodeError):
-        decode(topic, _with_token(topic, msg, field, data.draw(st.sampled_from(NON_FINITE))))
+        decode(topic, _with_token(msg, field, data.draw(st.sampled_from(NON_FINITE))))
 
 
 @by_key
@@ -108,7 +159,7 @@ def test_missing_required_field_is_rejected(topic, data):
     msg = data.draw(from_schema(topic.schema))
     del msg[data.draw(st.sampled_from(topic.schema["required"]))]
     with pytest.raises(DecodeError):
-        decode(topic, encode(topic, msg))
+        decode(topic, _dump(msg))
 
 
 @by_key
@@ -120,29 +171,45 @@ def test_wrong_type_or_enum_value_is_rejected(topic, data):
     schema = topic.schema["properties"][field]
     msg[field] = data.draw(ANY_VALUE.filter(lambda v: not _fits(v, schema)))
     with pytest.raises(DecodeError):
-        decode(topic, encode(topic, msg))
+        decode(topic, _dump(msg))
 
 
 @by_key
 def test_oversized_and_deeply_nested_payloads_are_rejected(topic):
-    padded = b" " * MAX_PAYLOAD_BYTES + encode(SIM_STATE, _state(1.0))  # valid JSON, too big
+    padded = b" " * MAX_PAYLOAD_BYTES + encode(_state(1.0))  # valid JSON, too big
     for payload in (padded, padded.decode(), "[" * 100000, b"[" * 100000 + b"]" * 100000,
                     '{"t":' * 100000):
         with pytest.raises(DecodeError):
             decode(topic, payload)
 
 
+_ROBOT = ('{"kind":"unicycle","k1":10,"k2":10,"yaw_mode":"eq4","inputs":{"v":[1.0,null]},'
+          '"target_xy":[9,-6],"path_window":[0,15]')
+_PLAN = ('{"t":1,"feasible":true,"checks":[],"virtual_robot":' + _ROBOT + '%s},'
+         + ",".join(f'"{k}":{{"t":[],"u":[],"v":[]}}' for k in ("image_path", "robot_image_path"))
+         + ',"reference":{"t":[],"x":[],"y":[],"z":[],"yaw":[]}}')
+_BIG_INT = "1" + "0" * 400
+
+
 @pytest.mark.parametrize("topic, payload", [
-    (PLANNER_PLAN, '{"t":1,"feasible":true,"checks":[],"virtual_robot":{"v":1e999},'
-                   + ",".join(f'"{k}":{{"t":[],"u":[],"v":[]}}' for k in ("image_path", "robot_image_path"))
-                   + ',"reference":{"t":[],"x":[],"y":[],"z":[],"yaw":[]}}'),
-    (SIM_STATE, encode(SIM_STATE, _state(1.0))[:-1].decode() + ',"extra":-1e999}'),
-], ids=["free-form-object", "extra-field"])
+    (PLANNER_PLAN, _PLAN % ',"note":{"v":[1e999]}'),
+    (PLANNER_PLAN, _PLAN % (',"note":' + _BIG_INT)),
+    (SIM_STATE, encode(_state(1.0))[:-1].decode() + ',"extra":-1e999}'),
+    (SIM_STATE, encode(_state(1.0))[:-1].decode() + f',"extra":[{_BIG_INT}]}}'),
+], ids=["nested-unknown-field", "nested-huge-integer", "extra-field", "extra-huge-integer"])
 def test_non_finite_number_anywhere_is_rejected(topic, payload):
-    decode(topic, payload.replace("1e999", "1.0"))  # the payload is otherwise valid
+    valid = payload.replace("1e999", "1.0").replace(_BIG_INT, "1")
+    assert isinstance(decode(topic, valid), topic.type)  # the payload is otherwise valid
     with pytest.raises(DecodeError):
         msg = decode(topic, payload)
         raise AssertionError(f"decode accepted a non-finite number: {msg}")
+
+
+def test_unknown_fields_are_ignored_but_known_ones_still_checked():
+    base = encode(_state(1.0))[:-1].decode()
+    assert decode(SIM_STATE, base + ',"extra":{"a":[1,2]}}') == _state(1.0)
+    with pytest.raises(DecodeError, match="x"):
+        decode(SIM_STATE, base.replace('"x":0.5', '"x":"a"') + ',"extra":1}')
 
 
 def test_bus_drops_counts_and_keeps_working():
@@ -150,11 +217,11 @@ def test_bus_drops_counts_and_keeps_working():
     got, invalid = [], []
     bus.subscribe(SIM_STATE, got.append, invalid.append)
     key = SIM_STATE.full_key("dec")
-    for payload in (b"{not json", json.dumps({**_state(1.0), "x": "a"}).encode(),
-                    _with_token(SIM_STATE, _state(1.0), "x", "NaN"),
-                    b" " * MAX_PAYLOAD_BYTES + encode(SIM_STATE, _state(1.5)),
-                    encode(SIM_STATE, _state(2.0)), encode(SIM_STATE, _state(1.0)),
-                    encode(SIM_STATE, _state(3.0))):
+    state = to_builtins(_state(1.0))
+    for payload in (b"{not json", _dump({**state, "x": "a"}),
+                    _with_token(state, "x", "NaN"),
+                    b" " * MAX_PAYLOAD_BYTES + encode(_state(1.5)),
+                    encode(_state(2.0)), encode(_state(1.0)), encode(_state(3.0))):
         bus.publish_raw(key, payload)
     assert bus.spin() == 7
     assert got == [_state(2.0), _state(3.0)]
@@ -165,7 +232,7 @@ def test_bus_drops_counts_and_keeps_working():
 
 
 @pytest.mark.parametrize("topic, msg", [
-    (SIM_STATE, {**_state(1.0), "t": 10 ** 400}),
+    (SIM_STATE, {**to_builtins(_state(1.0)), "t": 10 ** 400}),
     (SIM_CAMERA, {"timestamp": {"sec": 10 ** 400, "nsec": 0}, "frame_id": "cam", "width": 1,
                   "height": 1, "encoding": "mono8", "step": 1, "data": "AA=="}),
 ], ids=["state-t", "camera-sec"])
@@ -182,8 +249,8 @@ def test_bus_survives_a_time_too_large_for_a_float(topic, msg):
 
 
 @quick
-@given(st.lists(st.binary(max_size=64) | from_schema(SIM_STATE.schema).map(lambda m: encode(SIM_STATE, m))
-                | st.floats(0, 10).map(lambda t: encode(SIM_STATE, _state(t))), max_size=12))
+@given(st.lists(st.binary(max_size=64) | from_schema(SIM_STATE.schema).map(_dump)
+                | st.floats(0, 10).map(lambda t: encode(_state(t))), max_size=12))
 def test_bus_delivers_or_counts_every_payload(payloads):
     bus = InprocBus("prop")
     got, invalid = [], []
@@ -192,4 +259,4 @@ def test_bus_delivers_or_counts_every_payload(payloads):
         bus.publish_raw(SIM_STATE.full_key("prop"), payload)
     assert bus.spin() == len(payloads)
     assert len(got) + bus.drops.total == len(payloads) and len(invalid) == bus.drops.total
-    assert [m["t"] for m in got] == sorted(m["t"] for m in got)
+    assert [m.t for m in got] == sorted(m.t for m in got)

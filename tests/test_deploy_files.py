@@ -1,9 +1,9 @@
-"""Dockerfile and docker-compose.yml, checked without Docker (no engine here, no PyYAML).
+"""Dockerfile and docker-compose.yml, checked without running Docker.
 
-docker-compose.yml is read by a small parser of the block-YAML subset it uses
-(mappings, ``- item`` lists, JSON flow lists and quoted strings, comments); it
-rejects anything else, so a malformed or unexpectedly written file fails here
-rather than silently passing. The Dockerfile is read instruction by instruction.
+docker-compose.yml is generated from the dataflow manifest (services/dataflow.yml):
+the committed file must be what ``python -m services.manifest compose`` prints, and
+it is read back with PyYAML to check what a deployment relies on. The Dockerfile
+is read instruction by instruction.
 """
 import json
 import shlex
@@ -11,96 +11,29 @@ import tomllib
 from pathlib import PurePosixPath
 
 import pytest
+import yaml
 
 from conftest import ROOT
+from services.manifest import compose_file, load_manifest
 
-SERVICES = ("router", "sim", "vision", "planner", "control", "recorder")
+MANIFEST = load_manifest()
+SERVICES = ("router", *MANIFEST.names)
 IMAGE = "flatnav:latest"
-
-
-# -- a block-YAML subset ----------------------------------------------------------------
-def _strip_comment(line: str) -> str:
-    quoted = False
-    for i, c in enumerate(line):
-        if c == '"' and (i == 0 or line[i - 1] != "\\"):
-            quoted = not quoted
-        elif c == "#" and not quoted and (i == 0 or line[i - 1] in " \t"):
-            return line[:i]
-    return line
-
-
-def _scalar(text: str, n: int):
-    if text[0] in '["':
-        return json.loads(text)   # JSON flow lists and double-quoted strings
-    if text[0] in "{'&*|>!%@`" or ": " in text or text.endswith(":"):
-        raise ValueError(f"line {n}: unsupported YAML: {text!r}")
-    return text
-
-
-def _block(lines, i: int, indent: int):
-    if lines[i][2].startswith("-"):
-        items = []
-        while i < len(lines) and lines[i][1] == indent and lines[i][2].startswith("-"):
-            n, _, text = lines[i]
-            if not text.startswith("- ") or not text[2:].strip():
-                raise ValueError(f"line {n}: list items must be '- scalar'")
-            items.append(_scalar(text[2:].strip(), n))
-            i += 1
-        return items, i
-    out = {}
-    while i < len(lines) and lines[i][1] == indent:
-        n, _, text = lines[i]
-        key, sep, rest = text.partition(":")
-        if not sep or not key or key.startswith("-") or (rest and not rest.startswith(" ")):
-            raise ValueError(f"line {n}: expected 'key: value' or 'key:', got {text!r}")
-        if key in out:
-            raise ValueError(f"line {n}: duplicate key {key!r}")
-        i += 1
-        if rest.strip():
-            out[key] = _scalar(rest.strip(), n)
-        elif i < len(lines) and lines[i][1] > indent:
-            out[key], i = _block(lines, i, lines[i][1])
-        else:
-            out[key] = None
-    return out, i
-
-
-def parse_yaml(text: str) -> dict:
-    lines = []
-    for n, raw in enumerate(text.splitlines(), 1):
-        if "\t" in raw[: len(raw) - len(raw.lstrip())]:
-            raise ValueError(f"line {n}: tab in indentation")
-        line = _strip_comment(raw).rstrip()
-        if line.strip():
-            lines.append((n, len(line) - len(line.lstrip(" ")), line.strip()))
-    if not lines:
-        raise ValueError("empty document")
-    doc, i = _block(lines, 0, lines[0][1])
-    if lines[0][1] != 0 or i != len(lines) or not isinstance(doc, dict):
-        raise ValueError(f"line {lines[min(i, len(lines) - 1)][0]}: bad indentation")
-    return doc
-
-
-def test_the_parser_rejects_what_it_does_not_understand():
-    assert parse_yaml("a:\n  b: [1, \"x # y\"]  # c\n  c:\n    - d\n") == \
-        {"a": {"b": [1, "x # y"], "c": ["d"]}}
-    for bad in ("a:\n  b: 1\n   c: 2\n", "a:\n  b: 1\n c: 2\n", "a: 1\na: 2\n", "a\n",
-                "a:\n  - b: 1\n", "a: [1, 2\n", "a:\n\tb: 1\n", "a: {b: 1}\n", "  a: 1\n"):
-        with pytest.raises(ValueError):
-            parse_yaml(bad)
 
 
 # -- docker-compose.yml ------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def compose() -> dict:
-    return parse_yaml((ROOT / "docker-compose.yml").read_text())
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+def test_compose_file_is_generated_from_the_manifest():
+    assert (ROOT / "docker-compose.yml").read_text() == compose_file(MANIFEST), \
+        "docker-compose.yml is stale: python -m services.manifest compose > docker-compose.yml"
 
 
 def _env(service: dict) -> dict:
-    env = service.get("environment") or {}
-    if isinstance(env, list):   # the "- KEY=value" form
-        env = dict(item.split("=", 1) for item in env)
-    return env
+    return service.get("environment") or {}
 
 
 def _port(endpoint: str) -> str:
@@ -109,54 +42,43 @@ def _port(endpoint: str) -> str:
     return address.rsplit(":", 1)[1]
 
 
-def _depends(service: dict) -> set:
-    dep = service.get("depends_on") or []
-    return set(dep) if isinstance(dep, (list, dict)) else {dep}
-
-
-def test_compose_declares_the_six_services(compose):
+def test_compose_declares_the_router_and_every_node(compose):
     assert set(compose) <= {"services", "volumes", "networks"}
     assert set(compose["services"]) == set(SERVICES)
 
 
 @pytest.mark.parametrize("name", SERVICES)
-def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name, monkeypatch):
-    import importlib
+def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name):
+    from services.runtime import build_parser
 
     command = compose["services"][name]["command"]
-    assert isinstance(command, list), "use the exec form: a JSON list"
-    assert command[:3] == ["python", "-m", f"services.{name}"]
-    assert (ROOT / "services" / name / "__main__.py").is_file()
+    assert isinstance(command, list), "use the exec form: a list"
+    module = "services.router" if name == "router" else MANIFEST.module(name)
+    assert command[:3] == ["python", "-m", module]
+    assert (ROOT.joinpath(*module.split(".")) / "__main__.py").is_file()
     args = command[3:]
     if name == "router":
         assert args == [], "the router takes no arguments (its environment configures it)"
         return
-    # parse the arguments with the service's own parser (run_service is replaced, nothing starts)
-    module = importlib.import_module(f"services.{name}.__main__")
-    from services.runtime import base_parser
-    monkeypatch.setattr(module, "run_service", lambda n, build, argv, parser=None, **_:
-                        (parser or base_parser(n)).parse_args(argv))
-    parsed = module.main(args)
+    parsed = build_parser(name, MANIFEST.nodes[name]).parse_args(args)   # exits 2 if refused
     assert parsed.scenario == "paper" and (ROOT / "scenarios" / "paper.toml").is_file()
-    if name == "sim":
-        assert parsed.mode == "lockstep"
+    for key, default in MANIFEST.nodes[name].args.items():
+        assert getattr(parsed, key) == default
 
 
 def test_every_client_joins_the_router(compose):
     services = compose["services"]
     router_env = _env(services["router"])
     assert "ZENOH_CONNECT" not in router_env and "ZENOH_CONFIG" not in router_env
-    listen = router_env["ZENOH_LISTEN"]
-    port = _port(listen)
-    health = services["router"].get("healthcheck")
-    if health:
-        assert port in " ".join(health["test"]), "the healthcheck probes another port"
-    for name in SERVICES[1:]:
+    port = _port(router_env["ZENOH_LISTEN"])
+    assert port in " ".join(services["router"]["healthcheck"]["test"]), \
+        "the healthcheck probes another port"
+    for name in MANIFEST.names:
         env = _env(services[name])
         assert env.get("ZENOH_CONNECT") == f"tcp/router:{port}", name
         assert env.get("FLATNAV_PREFIX") == "flatnav", name
         assert "ZENOH_LISTEN" not in env and "ZENOH_CONFIG" not in env, name
-        assert "router" in _depends(services[name]), name
+        assert services[name]["depends_on"]["router"]["condition"] == "service_healthy", name
 
 
 def test_the_recording_lands_in_the_named_volume(compose):
@@ -168,7 +90,7 @@ def test_the_recording_lands_in_the_named_volume(compose):
 
 
 def test_one_image_built_once_and_stopped_gently(compose):
-    from services.recorder.__main__ import DRAIN_MAX_S
+    from services.recorder.driver import DRAIN_MAX_S
 
     services = compose["services"].values()
     assert [s.get("build") for s in services if "build" in s] == ["."]
@@ -254,12 +176,12 @@ def test_dockerfile_copies_what_exists_and_what_the_install_needs(dockerfile):
 
 
 def test_the_installed_package_finds_the_scenarios(dockerfile):
-    # flatnav/scenarios.py: SCENARIO_DIR = <flatnav package>/../scenarios. A regular install
-    # would move flatnav/ into site-packages, away from scenarios/: it must be editable, with
-    # scenarios/ beside flatnav/ in the image.
+    # services/scenarios.py: SCENARIO_DIR = <services package>/../scenarios. A regular install
+    # would move the packages into site-packages, away from scenarios/: it must be editable,
+    # with scenarios/ beside them in the image.
     from pathlib import Path
 
-    from flatnav import scenarios
+    from services import scenarios
 
     assert scenarios.SCENARIO_DIR == Path(scenarios.__file__).resolve().parent.parent / "scenarios"
     dest = {src.rstrip("/"): target for src, target in _copies(dockerfile)}

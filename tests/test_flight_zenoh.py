@@ -10,7 +10,7 @@ import threading
 import pytest
 
 from conftest import FIXTURES, flatnav_argv, processes_with, unique_prefix, wait_until
-from flatnav.cli import main as flatnav_main
+from flatnav_app.cli import main as flatnav_main
 from flatnav.messages import CONTROL_COMMAND, SIM_CAMERA, SIM_STATE, TOPICS
 from services.mcap_log import McapLog, read_log, recorded_config
 
@@ -159,7 +159,7 @@ def test_realtime_vision_killed_mid_track_is_restarted(tmp_path, spawn):
 def _fly_paper_killing(service, at_t, prefix, tmp_path, monkeypatch, **launcher_constants):
     """Fly ``paper`` under ``prefix`` with the launcher in this process; SIGKILL ``service``
     once, when the sim reaches ``at_t``. The run's metrics."""
-    from flatnav.scenarios import load_scenario, scenario_path
+    from services.scenarios import load_scenario, scenario_path
     from services import launcher
 
     monkeypatch.setenv("FLATNAV_PREFIX", prefix)
@@ -170,7 +170,7 @@ def _fly_paper_killing(service, at_t, prefix, tmp_path, monkeypatch, **launcher_
     def kill_once(self, msg):
         original(self, msg)
         child = self.children[service]
-        if msg["t"] >= at_t and child.restarts == 0 and child.proc.poll() is None:
+        if msg.t >= at_t and child.restarts == 0 and child.proc.poll() is None:
             child.proc.kill()
 
     monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_once)
@@ -214,5 +214,5 @@ def test_lockstep_flies_on_through_a_control_crash(paper_flights, tmp_path, monk
     flown = [p for i, p in enumerate(states) if i == 0 or p != states[i - 1]]
     assert len(flown) == len(states) - 1   # the waiting state, sent once more
     assert flown == _payloads(paper_flights["inproc"] / "flight.mcap", SIM_STATE.full_key())
-    assert "took over the plan" in (tmp_path / "control.log").read_text()
+    assert "took over the latest planner/plan" in (tmp_path / "control.log").read_text()
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from flatnav.messages import SIM_STATE, TOPICS
-from flatnav.scenarios import load_scenario
+from services.scenarios import load_scenario
 from services.inproc import run_inproc
 from services.mcap_log import iter_payloads
 

@@ -1,15 +1,18 @@
 """Node tests on the in-process bus: bad input never crashes a node."""
 import json
 
+import msgspec
 import numpy as np
 
 from flatnav.config import Config
 from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, PLANNER_PLAN, SIM_CAMERA, SIM_STATE,
-                              VISION_TARGET,
-                              stamp)
+                              VISION_TARGET, ControlCommand, LockstepAck, RawImage, RefPoint,
+                              encode, stamp, to_builtins)
+from flatnav.simulation import image_message
+from flatnav.state import VehicleState
 from services.bus import InprocBus
 from services.control.node import ControlNode
-from services.sim.node import SimNode, camera_message
+from services.sim.node import SimNode
 from services.vision.node import VisionNode
 
 
@@ -20,16 +23,17 @@ def _collect(bus, topic):
 
 
 def _hover_state(t=10.0, z=15.0):
-    return {"t": t, "x": 0.0, "y": 0.0, "z": z, "vx": 0.0, "vy": 0.0, "vz": 0.0, "roll": 0.0,
-            "pitch": 0.0, "yaw": 0.0, "roll_rate": 0.0, "pitch_rate": 0.0, "yaw_rate": 0.0}
+    return VehicleState(t=t, x=0.0, y=0.0, z=z, vx=0.0, vy=0.0, vz=0.0, roll=0.0, pitch=0.0,
+                        yaw=0.0, roll_rate=0.0, pitch_rate=0.0, yaw_rate=0.0)
 
 
 def test_bus_drops_and_counts_bad_payloads():
     bus = InprocBus("t1")
     got = _collect(bus, SIM_STATE)
     key = SIM_STATE.full_key("t1")
-    for payload in (b"{not json", b'{"t": 1.0}', json.dumps({**_hover_state(), "x": "a"}).encode(),
-                    b'{"t": NaN}', json.dumps(_hover_state()).replace("0.0", "1e400", 1).encode(),
+    state = to_builtins(_hover_state())
+    for payload in (b"{not json", b'{"t": 1.0}', json.dumps({**state, "x": "a"}).encode(),
+                    b'{"t": NaN}', json.dumps(state).replace("0.0", "1e400", 1).encode(),
                     b"[" * 100000):
         bus.publish_raw(key, payload)
     bus.publish(SIM_STATE, _hover_state())
@@ -43,18 +47,19 @@ def test_control_goes_to_failsafe_on_an_invalid_state():
     cmds = _collect(bus, CONTROL_COMMAND)
     bus.publish(SIM_STATE, _hover_state())
     bus.spin()
-    assert cmds[-1]["mode"] == "hover"
-    bad = json.dumps(_hover_state(t=10.01)).replace('"x":0.0', '"x":NaN').replace('"x": 0.0', '"x": NaN')
-    bus.publish_raw(SIM_STATE.full_key("t2"), bad.encode())
+    assert cmds[-1].mode == "hover"
+    bad = encode(_hover_state(t=10.01)).replace(b'"x":0.0', b'"x":NaN')
+    assert b'"x":NaN' in bad
+    bus.publish_raw(SIM_STATE.full_key("t2"), bad)
     bus.spin()
-    assert cmds[-1]["mode"] == "failsafe"
-    assert all(np.isfinite(cmds[-1]["thrust"]))
+    assert cmds[-1].mode == "failsafe"
+    assert all(np.isfinite(cmds[-1].thrust))
 
 
 def test_control_ignores_an_infeasible_plan_and_tracks_a_feasible_one():
-    from flatnav.cli import plan_from_scenario
+    from flatnav_app.cli import plan_from_scenario
     from flatnav.planner import plan_message
-    from flatnav.scenarios import load_scenario
+    from services.scenarios import load_scenario
 
     bus = InprocBus("t3")
     node = ControlNode(Config(), bus)
@@ -67,11 +72,11 @@ def test_control_ignores_an_infeasible_plan_and_tracks_a_feasible_one():
     cmds = _collect(bus, CONTROL_COMMAND)
     bus.publish(SIM_STATE, _hover_state(t=7.0))
     bus.spin()
-    assert cmds[-1]["mode"] == "track"
+    assert cmds[-1].mode == "track"
 
 
 def _frame_msg(t, img):
-    return camera_message(t, img)
+    return image_message(t, img)
 
 
 def test_vision_reports_no_detection_on_degenerate_frames():
@@ -83,19 +88,24 @@ def test_vision_reports_no_detection_on_degenerate_frames():
     frames = [np.zeros((h, w), np.uint8), np.full((h, w), 255, np.uint8)]
     for i, img in enumerate(frames):
         bus.publish(SIM_CAMERA, _frame_msg(0.1 * (i + 1), img))
-    empty = {"timestamp": stamp(0.3), "frame_id": "camera", "width": 0, "height": 0,
-             "encoding": "mono8", "step": 0, "data": ""}
-    wrong = {**_frame_msg(0.4, frames[0]), "width": 10}
-    garbage = {**_frame_msg(0.5, frames[0]), "data": "!!not base64!!"}
+    empty = RawImage(timestamp=stamp(0.3), frame_id="camera", width=0, height=0,
+                     encoding="mono8", step=0, data=b"")
+    wrong = msgspec.structs.replace(_frame_msg(0.4, frames[0]), width=10)
+    garbage = msgspec.structs.replace(_frame_msg(0.5, frames[0]), data=b"!!not an image!!")
     for msg in (empty, wrong, garbage):
         bus.publish(SIM_CAMERA, msg)
+    # data that is not base64 on the wire: the bus drops it, the node never sees it
+    not_base64 = to_builtins(_frame_msg(0.6, frames[0]))
+    not_base64["data"] = "!!not base64!!"
+    bus.publish_raw(SIM_CAMERA.full_key("t4"), json.dumps(not_base64).encode())
     bus.spin()
-    assert len(out) == 5 and not any(m["detected"] for m in out)
+    assert len(out) == 5 and not any(m.detected for m in out)
+    assert bus.drops.counts["sim/camera"] == 1
 
 
 def _ack(bus, topic, t):
-    bus.publish(LOCKSTEP_ACK, {"t": t, "service": "planner", "input": topic.key, "input_t": t,
-                               "next_t": 0.0})
+    bus.publish(LOCKSTEP_ACK, LockstepAck(t=t, service="planner", input=topic.key, input_t=t,
+                                          next_t=0.0))
     bus.spin()
 
 
@@ -109,7 +119,7 @@ def test_sim_holds_a_state_after_a_frame_until_the_target_is_acknowledged():
     bus.spin()
     assert len(frames) == 1 and states == []   # frame 0 is out, state 0 waits for its target
     _ack(bus, VISION_TARGET, 0.0)
-    assert [s["t"] for s in states] == [0.0]
+    assert [s.t for s in states] == [0.0]
 
 
 def test_sim_waits_for_the_command_of_its_last_state_and_the_planner_acks():
@@ -121,17 +131,18 @@ def test_sim_waits_for_the_command_of_its_last_state_and_the_planner_acks():
     bus.spin()
     _ack(bus, VISION_TARGET, 0.0)
     hover = [cfg.vehicle.m * cfg.vehicle.g / 4] * 4
-    cmd = {"t": -1.0, "u": [9.81, 0, 0, 0], "thrust": hover,
-           "ref": {"x": 0, "y": 0, "z": 0, "yaw": 0}, "mode": "hover", "saturated": False}
+    cmd = ControlCommand(t=-1.0, u=[9.81, 0.0, 0.0, 0.0], thrust=hover,
+                         ref=RefPoint(x=0.0, y=0.0, z=0.0, yaw=0.0), mode="hover",
+                         saturated=False)
     bus.publish(CONTROL_COMMAND, cmd)  # not for the last state: ignored
     bus.spin()
     assert len(states) == 1 and sim.stale_commands == 1
-    bus.publish(CONTROL_COMMAND, {**cmd, "t": 0.0})
+    bus.publish(CONTROL_COMMAND, msgspec.structs.replace(cmd, t=0.0))
     bus.spin()
     assert len(states) == 1  # the planner has not acknowledged state 0 yet
     _ack(bus, SIM_STATE, 0.0)
-    assert len(states) == 2 and np.isclose(states[-1]["t"], 1.0 / cfg.control.rate_hz)
-    assert states[-1]["z"] == 0.0  # hover thrust does not lift it off the ground
+    assert len(states) == 2 and np.isclose(states[-1].t, 1.0 / cfg.control.rate_hz)
+    assert states[-1].z == 0.0  # hover thrust does not lift it off the ground
 
 
 def test_drops_are_counted_each_time_and_logged_at_most_once_a_second(caplog):

@@ -1,11 +1,11 @@
 """Step 1 end to end on the scenarios (issue: planner)."""
 import numpy as np
 
-from flatnav.cli import plan_from_scenario
+from flatnav_app.cli import plan_from_scenario
 from flatnav.feasibility import attitude_from_acceleration
 from flatnav.messages import PLANNER_PLAN, decode, encode
 from flatnav.planner import plan_message
-from flatnav.scenarios import load_scenario
+from services.scenarios import load_scenario
 
 
 def _plan(name):
@@ -70,9 +70,9 @@ def test_tilt_of_eq28_against_a_forward_simulation_of_eq27():
 
 def test_plan_message_round_trips_through_its_schema():
     msg = plan_message(_plan("paper"))
-    back = decode(PLANNER_PLAN, encode(PLANNER_PLAN, msg))
-    assert back["feasible"] is True and len(back["reference"]["t"]) == len(back["reference"]["x"])
-    assert len(back["reference"]["derivatives"]["x"]) == 4
+    back = decode(PLANNER_PLAN, encode(msg))
+    assert back.feasible is True and len(back.reference.t) == len(back.reference.x)
+    assert len(back.reference.derivatives.x) == 4
     # an infeasible plan still encodes (non-finite values become null)
     bad = plan_message(_plan("paper-experiment"))
-    assert decode(PLANNER_PLAN, encode(PLANNER_PLAN, bad))["feasible"] is False
+    assert decode(PLANNER_PLAN, encode(bad)).feasible is False

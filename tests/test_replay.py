@@ -9,21 +9,49 @@ from services.mcap_log import McapLog, read_log, recorded_config
 from services.replay import ReplayError, _differences, replay
 
 
-@pytest.mark.parametrize("service", ["vision", "planner", "control"])
-def test_fixture_replays_exactly(service):
-    result = replay(FIXTURES / f"{service}.mcap", service)
+def _replay_capturing(monkeypatch, *args, **kw):
+    """replay(), and the (recorded, replayed) payloads it compared, per output key."""
+    import services.replay as replay_module
+
+    compared = {}
+    compare = replay_module._compare
+
+    def capture(key, recorded, replayed, tol):
+        compared[key] = (list(recorded), list(replayed))
+        return compare(key, recorded, replayed, tol)
+
+    monkeypatch.setattr(replay_module, "_compare", capture)
+    return replay(*args, **kw), compared
+
+
+def _assert_matches_the_fixture(result, compared):
+    """Every output matches with no mismatch, and every replayed payload decodes to the
+    value recorded: the committed fixtures were written before msgspec formatted the
+    floats (``1e-05`` is now ``0.00001``), so they are equal in value, not always in bytes."""
     assert result.ok, result.summary()
+    assert all(d.recorded > 0 and d.mismatched == 0 and d.replayed == d.recorded
+               and d.identical + d.within_tol == d.recorded for d in result.topics), result.summary()
+    assert set(compared) == {d.key for d in result.topics}
+    for key, (recorded, replayed) in compared.items():
+        assert len(recorded) == len(replayed) > 0, key
+        for i, (a, b) in enumerate(zip(recorded, replayed)):
+            assert json.loads(a) == json.loads(b), f"{key} message {i}"
+
+
+@pytest.mark.parametrize("service", ["vision", "planner", "control"])
+def test_fixture_replays_exactly(service, monkeypatch):
+    result, compared = _replay_capturing(monkeypatch, FIXTURES / f"{service}.mcap", service)
     assert result.inputs > 50
-    assert all(d.recorded > 0 and d.identical == d.recorded for d in result.topics), result.summary()
+    _assert_matches_the_fixture(result, compared)
 
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("service", ["vision", "planner", "control"])
-def test_fixture_replays_exactly_through_the_service_process(service):
+def test_fixture_replays_exactly_through_the_service_process(service, monkeypatch):
     """python -m services.<name> on a private loopback router, fed over Zenoh."""
-    result = replay(FIXTURES / f"{service}.mcap", service, transport="zenoh")
-    assert result.ok, result.summary()
-    assert all(d.recorded > 0 and d.identical == d.recorded for d in result.topics), result.summary()
+    result, compared = _replay_capturing(monkeypatch, FIXTURES / f"{service}.mcap", service,
+                                         transport="zenoh")
+    _assert_matches_the_fixture(result, compared)
 
 
 def _altered(src, dst, key, index, change):

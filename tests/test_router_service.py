@@ -8,7 +8,7 @@ import pytest
 
 from conftest import hover_state, service_argv, spin_until, unique_prefix
 from flatnav.messages import SIM_STATE
-from services.launcher import free_port
+from services.processes import free_port
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
 
 pytestmark = pytest.mark.timeout(120)
@@ -49,7 +49,7 @@ def test_clients_meet_through_the_router_and_it_stops_on_sigterm(spawn):
             if spin_until(b, lambda: got, 0.1):
                 break
         assert got, "no sim/state went through the router"
-        assert got[0]["z"] == 15.0 and got[0]["t"] >= 1.0
+        assert got[0].z == 15.0 and got[0].t >= 1.0
     finally:
         for bus in buses:
             bus.close()

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -75,7 +75,7 @@ def test_bridges_missed_frames():
 
 def test_dropped_frames_count_as_misses_and_grow_the_roi():
     rng = np.random.default_rng(3)
-    tracker = TargetTracker(dataclasses.replace(VISION, roi_half_px=4), CAM)
+    tracker = TargetTracker(msgspec.structs.replace(VISION, roi_half_px=4), CAM)
     run(tracker, rng, np.arange(30) * DT)
     steady = tracker.roi()
     # the next 5 frames never arrive; the 6th has no detection
@@ -121,7 +121,7 @@ def test_time_going_backwards_or_standing_still_is_refused():
 
 
 def test_track_is_lost_after_lost_after_frames_misses_and_restarts():
-    cfg = dataclasses.replace(VISION, lost_after_frames=10)
+    cfg = msgspec.structs.replace(VISION, lost_after_frames=10)
     rng = np.random.default_rng(6)
     tracker = TargetTracker(cfg, CAM)
     run(tracker, rng, np.arange(20) * DT)

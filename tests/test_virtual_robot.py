@@ -1,4 +1,4 @@
-"""Virtual robots of section 3.1 (eqs. 3, 9-14) and SPEC errata 1."""
+"""Virtual robots of section 3.1 (eqs. 3, 9-14) and errata 1 (docs/errata.md)."""
 import numpy as np
 
 from flatnav.camera import pixel_to_normalized, project

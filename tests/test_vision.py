@@ -9,10 +9,10 @@ robot's, so only the opening (which cuts the arms) makes it four small blobs.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import cv2
+import msgspec
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -21,6 +21,7 @@ from hypothesis.extra.numpy import arrays
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
 from flatnav.vision import Detection, Roi, detect, expected_area_px, opening_kernel_px
+from flatnav.messages import VisionTarget
 from flatnav.vision_pipeline import VisionPipeline
 
 CAM, TARGET, VISION = CameraConfig(), TargetConfig(), VisionConfig()
@@ -95,7 +96,7 @@ def test_shadow_alone_is_not_detected(altitude):
 def test_without_the_opening_the_shadow_passes_the_size_criterion():
     # the test above is meaningful: the opening is what rejects the shadow at 1 m
     frame = scene(np.random.default_rng(3), 1.0, None, shadow_uv=(170, 125))
-    no_opening = dataclasses.replace(VISION, opening_px=1, opening_m=0.0)
+    no_opening = msgspec.structs.replace(VISION, opening_px=1, opening_m=0.0)
     assert detect(frame, 1.0, no_opening, CAM, TARGET).detected
 
 
@@ -201,21 +202,21 @@ def test_pipeline_tracks_and_searches_the_roi():
     rng = np.random.default_rng(12)
     pipeline = VisionPipeline(VISION, CAM, TARGET)
     first = pipeline.process(scene(rng, 15.0, (100.0, 100.0)), 0.0, 15.0)
-    assert first["detected"] and first["est_u"] == pytest.approx(first["u"])
-    assert set(first) == {"t", "detected", "u", "v", "area", "est_u", "est_v", "est_area"}
+    assert first.detected and first.est_u == pytest.approx(first.u)
+    assert isinstance(first, VisionTarget)
     # a second target far away is outside the zone of interest: the track stays on the first
     frame = np.minimum(scene(rng, 15.0, (101.0, 100.0)), scene(rng, 15.0, (250.0, 50.0)))
     msg = pipeline.process(frame, 1 / 15, 15.0)
-    assert msg["detected"] and abs(msg["u"] - 101.0) < 0.5
+    assert msg.detected and abs(msg.u - 101.0) < 0.5
     lost = pipeline.process(np.full((240, 320), 150, np.uint8), 2 / 15, 15.0)
-    assert not lost["detected"] and lost["u"] is None and lost["est_u"] is not None
-    assert pipeline.predict_only(3 / 15)["est_u"] is not None
+    assert not lost.detected and lost.u is None and lost.est_u is not None
+    assert pipeline.predict_only(3 / 15).est_u is not None
     assert pipeline.process(frame, 1 / 15, 15.0) is None  # out of order: ignored
 
 
 def test_pipeline_before_any_detection_has_no_estimate():
     pipeline = VisionPipeline(VISION, CAM, TARGET)
     msg = pipeline.process(np.full((240, 320), 150, np.uint8), 0.0, 15.0)
-    assert msg == {"t": 0.0, "detected": False, "u": None, "v": None, "area": None,
-                   "est_u": None, "est_v": None, "est_area": None}
+    assert msg == VisionTarget(t=0.0, detected=False, u=None, v=None, area=None,
+                               est_u=None, est_v=None, est_area=None)
     assert pipeline.process(np.zeros((0, 0), np.uint8), math.nan, 15.0) is None

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import hover_state, service_argv, spin_until, stop_process, wait_until
 from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MAX_PAYLOAD_BYTES, MISSION_STATUS,
-                              SIM_STATE, encode)
+                              SIM_STATE, LockstepAck, MissionStatus, encode)
 from services.mcap_log import read_log
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
 
@@ -46,13 +46,15 @@ def test_bus_delivers_in_order_and_drops_bad_input(bus_factory):
     a.publish(SIM_STATE, hover_state(1.0))
     a.publish_raw(key, b"{not json")
     a.publish_raw(key, b'{"t": 1.5}')                                    # wrong schema
-    a.publish_raw(key, encode(SIM_STATE, hover_state(1.6)).replace(b'"z":15.0', b'"z":NaN'))
+    nan_z = encode(hover_state(1.6)).replace(b'"z":15.0', b'"z":NaN')
+    assert b'"z":NaN' in nan_z
+    a.publish_raw(key, nan_z)
     a.publish_raw(key, b" " * (MAX_PAYLOAD_BYTES + 1))                   # oversized
     a.publish(SIM_STATE, hover_state(0.5))                              # time went backwards
     for t in (2.0, 3.0):
         a.publish(SIM_STATE, hover_state(t))
     assert spin_until(b, lambda: len(got) + len(invalid) >= 8)
-    assert [m["t"] for m in got] == [1.0, 2.0, 3.0]
+    assert [m.t for m in got] == [1.0, 2.0, 3.0]
     assert len(invalid) == 5 and b.drops.counts["sim/state"] == 5
 
 
@@ -61,11 +63,11 @@ def test_messages_on_different_keys_arrive_in_publication_order(bus_factory):
     a, b = bus_factory("a"), bus_factory("b")
     got = []
     makers = ((SIM_STATE, hover_state),
-              (MISSION_STATUS, lambda t: {"t": t, "phase": "track", "detail": ""}),
-              (LOCKSTEP_ACK, lambda t: {"t": t, "service": "planner", "input": "sim/state",
-                                        "input_t": t, "next_t": None}))
+              (MISSION_STATUS, lambda t: MissionStatus(t=t, phase="track", detail="")),
+              (LOCKSTEP_ACK, lambda t: LockstepAck(t=t, service="planner", input="sim/state",
+                                                   input_t=t, next_t=None)))
     for topic, _ in makers:
-        b.subscribe(topic, lambda m, k=topic.key: got.append((k, m["t"])))
+        b.subscribe(topic, lambda m, k=topic.key: got.append((k, m.t)))
     time.sleep(0.3)
     sent = []
     for i in range(3000):
@@ -81,16 +83,16 @@ def test_direct_delivery_keeps_order_and_reraises_a_handler_error(bus_factory):
     got = []
 
     def handler(msg):
-        if msg["t"] == 13.0:
+        if msg.t == 13.0:
             raise RuntimeError("handler bug at t = 13")
-        got.append(msg["t"])
+        got.append(msg.t)
 
     b.subscribe(SIM_STATE, handler)
-    b.subscribe(MISSION_STATUS, lambda m: got.append(("status", m["t"])))
+    b.subscribe(MISSION_STATUS, lambda m: got.append(("status", m.t)))
     time.sleep(0.3)
     for t in range(10):
         a.publish(SIM_STATE, hover_state(float(t)))
-        a.publish(MISSION_STATUS, {"t": float(t), "phase": "track", "detail": ""})
+        a.publish(MISSION_STATUS, MissionStatus(t=float(t), phase="track", detail=""))
     assert wait_until(lambda: len(got) == 20, 10.0)
     assert got == [x for t in range(10) for x in (float(t), ("status", float(t)))]
     assert b.spin(timeout=0.01) == 0   # nothing queued: handled on zenoh's thread
@@ -123,7 +125,7 @@ def test_a_service_answers_survives_bad_input_and_stops_on_sigterm(router, bus_f
     bus.publish_raw(key, b'{"t": NaN}')
     bus.publish(SIM_STATE, hover_state(5.0))
     assert spin_until(bus, lambda: commands, 10.0), "no command for a valid state"
-    assert commands[-1]["t"] == 5.0 and commands[-1]["mode"] in ("hover", "failsafe")
+    assert commands[-1].t == 5.0 and commands[-1].mode in ("hover", "failsafe")
     assert proc.poll() is None
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=10) == 0
@@ -136,7 +138,7 @@ def test_service_exit_codes(tmp_path, spawn):
     env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
     no_router = spawn(service_argv("vision"), env, stderr=subprocess.DEVNULL)
     assert no_router.wait(timeout=60) == 4
-    from services.launcher import free_port
+    from services.processes import free_port
     unreachable = spawn(service_argv("control"),
                         {**env, "ZENOH_CONNECT": f"tcp/127.0.0.1:{free_port()}"},
                         stderr=subprocess.DEVNULL)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from flatnav.config import Config
 from flatnav.control import compute_command, failsafe_command, reference_time
-from flatnav.messages import CONTROL_COMMAND, PLANNER_PLAN, SIM_STATE
+from flatnav.messages import CONTROL_COMMAND, PLANNER_PLAN, SIM_STATE, ControlCommand, Plan, RefPoint
 from flatnav.reference import ReferenceTrajectory, climb_profile, climb_reference
 from flatnav.state import VehicleState
 from services.bus import Bus
@@ -25,8 +25,8 @@ class ControlNode:
         bus.subscribe(SIM_STATE, self.on_state, on_invalid=self.on_invalid_state)
         bus.subscribe(PLANNER_PLAN, self.on_plan)
 
-    def on_plan(self, msg: dict) -> None:
-        if msg["feasible"]:
+    def on_plan(self, msg: Plan) -> None:
+        if msg.feasible:
             self.trajectory = ReferenceTrajectory.from_plan_message(msg)
 
     def reference(self, t: float):
@@ -35,8 +35,7 @@ class ControlNode:
             return tr.sample(t), ("track" if t <= tr.end else "hover")
         return climb_reference(self.cfg.mission, self.climb, t), "hover"
 
-    def on_state(self, msg: dict) -> None:
-        state = VehicleState(**{k: msg[k] for k in VehicleState.field_names()})
+    def on_state(self, state: VehicleState) -> None:
         ref_now, mode = self.reference(state.t)
         ref_lead, _ = self.reference(reference_time(self.cfg.control, state.t))
         out = compute_command(self.cfg.control, self.cfg.vehicle, state, ref_lead)
@@ -55,7 +54,7 @@ class ControlNode:
         self._publish(self.last_state.t, out, ref, "failsafe")
 
     def _publish(self, t: float, out, ref, mode: str) -> None:
-        self.bus.publish(CONTROL_COMMAND, {
-            "t": t, "u": list(out.u), "thrust": list(out.thrust),
-            "ref": {"x": ref.x[0], "y": ref.y[0], "z": ref.z[0], "yaw": ref.yaw[0]},
-            "mode": mode, "saturated": out.saturated})
+        self.bus.publish(CONTROL_COMMAND, ControlCommand(
+            t=t, u=list(out.u), thrust=list(out.thrust),
+            ref=RefPoint(x=ref.x[0], y=ref.y[0], z=ref.z[0], yaw=ref.yaw[0]),
+            mode=mode, saturated=out.saturated))

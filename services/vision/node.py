@@ -7,27 +7,20 @@ arrives).
 
 from __future__ import annotations
 
-import base64
-import binascii
-
 import numpy as np
 
 from flatnav.config import Config
-from flatnav.messages import SIM_ALTIMETER, SIM_CAMERA, VISION_TARGET, message_time
+from flatnav.messages import SIM_ALTIMETER, SIM_CAMERA, VISION_TARGET, Altimeter, RawImage
 from flatnav.vision_pipeline import VisionPipeline
 from services.bus import Bus
 
 
-def frame_from_message(msg: dict) -> np.ndarray:
+def frame_from_message(msg: RawImage) -> np.ndarray:
     """The mono8 image of a RawImage message; an empty array when it is not one."""
-    try:
-        data = base64.b64decode(msg["data"], validate=True)
-    except (binascii.Error, ValueError):
+    w, h = msg.width, msg.height
+    if msg.encoding != "mono8" or w <= 0 or h <= 0 or msg.step != w or len(msg.data) != w * h:
         return np.zeros((0, 0), np.uint8)
-    w, h = msg["width"], msg["height"]
-    if msg["encoding"] != "mono8" or w <= 0 or h <= 0 or msg["step"] != w or len(data) != w * h:
-        return np.zeros((0, 0), np.uint8)
-    return np.frombuffer(data, np.uint8).reshape(h, w)
+    return np.frombuffer(msg.data, np.uint8).reshape(h, w)
 
 
 class VisionNode:
@@ -38,11 +31,10 @@ class VisionNode:
         bus.subscribe(SIM_ALTIMETER, self.on_altimeter)
         bus.subscribe(SIM_CAMERA, self.on_camera)
 
-    def on_altimeter(self, msg: dict) -> None:
-        self.altitude = msg["z"]
+    def on_altimeter(self, msg: Altimeter) -> None:
+        self.altitude = msg.z
 
-    def on_camera(self, msg: dict) -> None:
-        out = self.pipeline.process(frame_from_message(msg), message_time(SIM_CAMERA, msg),
-                                    self.altitude)
+    def on_camera(self, msg: RawImage) -> None:
+        out = self.pipeline.process(frame_from_message(msg), msg.time_s(), self.altitude)
         if out is not None:
             self.bus.publish(VISION_TARGET, out)

@@ -1,19 +1,29 @@
 """``flatnav bench``: the benchmark suite (entry-point layer: it reads the clock).
 
-Figures go to a JSON file and a Markdown table beside it (docs/benchmarks.md).
-Targets are reported, not asserted: a busy machine must not fail a test.
+Figures go to a JSON file and a Markdown table beside it (docs/benchmarks.md);
+whatever follows the ``NOTES_MARKER`` line in that file is kept. Targets are
+reported, not asserted: a busy machine must not fail a test.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import platform
 import statistics
 import time
-from dataclasses import replace
+import timeit
 from pathlib import Path
 
+from msgspec.structs import replace
+
 from flatnav.config import Config
+from flatnav.messages import (CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint, decode,
+                              encode)
+from flatnav.state import VehicleState
+
+NOTES_MARKER = "<!-- notes: kept by flatnav bench -->"
+CODEC_CALLS = 20000   # calls per timing of one codec operation
 
 
 def _median_ms(fn, repeat: int) -> float:
@@ -41,7 +51,7 @@ def bench_planner(repeat: int) -> dict:
 def bench_mission_inproc(repeat: int) -> dict:
     import tempfile
 
-    from flatnav.scenarios import load_scenario
+    from services.scenarios import load_scenario
     from services.inproc import run_inproc
 
     _, cfg = load_scenario("paper")
@@ -58,14 +68,14 @@ def bench_mission_inproc(repeat: int) -> dict:
 
 
 def bench_mission_zenoh(repeat: int) -> dict:
-    import os
     import tempfile
 
-    from flatnav.scenarios import load_scenario, scenario_path
     from services.launcher import run_zenoh
+    from services.processes import clean_env
+    from services.scenarios import load_scenario, scenario_path
 
     _, cfg = load_scenario("paper")
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
+    env = clean_env(os.environ)
     factors = []
     for _ in range(max(1, repeat // 5)):
         with tempfile.TemporaryDirectory() as tmp:
@@ -89,17 +99,43 @@ def bench_round_trip(repeat: int) -> dict:
                       f"{r['bare_us']:.0f} us ({r['payload_bytes']} B), same router, same run"}
 
 
-BENCHMARKS = (bench_planner, bench_mission_inproc, bench_mission_zenoh, bench_round_trip)
+def _codec_us(fn) -> float:
+    return min(timeit.repeat(fn, number=CODEC_CALLS, repeat=5)) / CODEC_CALLS * 1e6
+
+
+def bench_codec(repeat: int) -> list[dict]:
+    """Encode and decode (typed, validated) of the two messages on the lockstep round trip."""
+    state = VehicleState(12.345678901234, 1.2345678, -2.3456789, 14.99999, 0.123, -0.456,
+                         0.001, 0.01, -0.02, 0.3, 0.001, -0.002, 0.0003)
+    command = ControlCommand(t=12.34, u=[9.81, 0.01, -0.02, 0.003],
+                             thrust=[1.64, 1.65, 1.63, 1.66],
+                             ref=RefPoint(x=1.0, y=2.0, z=15.0, yaw=0.3), mode="track",
+                             saturated=False)
+    out = []
+    for topic, msg in ((SIM_STATE, state), (CONTROL_COMMAND, command)):
+        payload = encode(msg)
+        for op, fn in (("encode", lambda: encode(msg)), ("decode", lambda: decode(topic, payload))):
+            us = _codec_us(fn)
+            out.append({"name": f"{op}_{topic.key.replace('/', '_')}", "value": round(us, 2),
+                        "unit": "us", "target": "-", "ok": True, "runs": CODEC_CALLS,
+                        "detail": f"{op} of one {topic.key} message ({len(payload)} B), msgspec "
+                                  "typed codec, best of 5"})
+    return out
+
+
+BENCHMARKS = (bench_codec, bench_planner, bench_mission_inproc, bench_mission_zenoh,
+              bench_round_trip)
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> int:
     repeat = 3 if quick else 15
     results = []
     for bench in BENCHMARKS:
-        r = bench(repeat)
-        results.append(r)
-        print(f"{r['name']:<28} {r['value']:>10} {r['unit']:<4} target {r['target']:<8} "
-              f"{'ok' if r['ok'] else 'MISSED'}  {r['detail']}")
+        got = bench(repeat)
+        for r in got if isinstance(got, list) else [got]:
+            results.append(r)
+            print(f"{r['name']:<28} {r['value']:>10} {r['unit']:<4} target {r['target']:<8} "
+                  f"{'ok' if r['ok'] else 'MISSED'}  {r['detail']}", flush=True)
     report = {"machine": f"{platform.machine()}, {platform.python_implementation()} "
                          f"{platform.python_version()}", "date": time.strftime("%Y-%m-%d"),
               "results": results}
@@ -111,6 +147,7 @@ def run_benchmarks(out: Path, quick: bool = False) -> int:
              "| benchmark | value | target | met | runs | what |", "|---|---|---|---|---|---|"]
     lines += [f"| {r['name']} | {r['value']} {r['unit']} | {r['target']} {r['unit']} | "
               f"{'yes' if r['ok'] else 'no'} | {r['runs']} | {r['detail']} |" for r in results]
-    md.write_text("\n".join(lines) + "\n")
+    notes = md.read_text().partition(NOTES_MARKER)[2] if md.exists() else ""
+    md.write_text("\n".join(lines) + "\n\n" + NOTES_MARKER + (notes or "\n"))
     print(f"wrote {out} and {md}")
     return 0

@@ -1,4 +1,4 @@
-"""The ``flatnav`` command (SPEC section 5).
+"""The ``flatnav`` command (docs/conventions.md, the command line): the entry-point layer.
 
 Exit codes: 0 success, 1 replay mismatch or a flight that failed (a service
 crashed for good, lockstep stalled), 2 bad usage or config, 3 infeasible plan
@@ -8,12 +8,12 @@ or a mission that aborted. Errors are one line on stderr, never a traceback.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from flatnav.config import Config, ConfigError
-from flatnav.messages import SERVICES
+from flatnav.messages import PlanCheck, encode
+from services.manifest import ManifestError, load_manifest
 
 EXIT_OK, EXIT_MISMATCH, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
 EXIT_FAILED = EXIT_MISMATCH
@@ -24,15 +24,14 @@ def _fail(message: str, code: int = EXIT_USAGE) -> int:
     return code
 
 
-def _checks_table(checks: list[dict]) -> str:
+def _checks_table(checks: list[PlanCheck]) -> str:
     rows = [("check", "result", "worst t [s]", "value", "limit", "detail")]
     for c in checks:
-        result = "ok" if c["ok"] else ("WARN" if c.get("level") == "warning" else "FAIL")
-        t = "" if c.get("t") is None else f"{c['t']:.2f}"
-        unit = c.get("unit", "")
-        value = "" if c.get("value") is None else f"{c['value']:.4g} {unit}".strip()
-        limit = "" if c.get("limit") is None else f"{c['limit']:g} {unit}".strip()
-        rows.append((c["name"], result, t, value, limit, c["detail"]))
+        result = "ok" if c.ok else ("WARN" if c.level == "warning" else "FAIL")
+        t = "" if c.t is None else f"{c.t:.2f}"
+        value = "" if c.value is None else f"{c.value:.4g} {c.unit}".strip()
+        limit = "" if c.limit is None else f"{c.limit:g} {c.unit}".strip()
+        rows.append((c.name, result, t, value, limit, c.detail))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     return "\n".join("  ".join(r[i].ljust(widths[i]) for i in range(5)) + "  " + r[5] for r in rows)
 
@@ -48,20 +47,20 @@ def plan_from_scenario(cfg: Config):
 
 def cmd_plan(args) -> int:
     from flatnav.planner import plan_message
-    from flatnav.plots import plot_plan
-    from flatnav.scenarios import load_scenario
+    from flatnav_app.plots import plot_plan
+    from services.scenarios import load_scenario
 
     name, cfg = load_scenario(args.scenario)
     result = plan_from_scenario(cfg)
     msg = plan_message(result)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "plan.json").write_text(json.dumps(msg, separators=(",", ":"), allow_nan=False))
+    (out / "plan.json").write_bytes(encode(msg))
     plot_plan(msg, out / "plan.png", cfg.camera.width, cfg.camera.height)
     print(f"scenario {name}: {cfg.planner.robot} virtual robot, path {cfg.path.shape} "
           f"{tuple(cfg.path.start_px)} -> {tuple(cfg.path.end_px)} px over "
           f"[{cfg.path.t_i:g}, {cfg.path.t_f:g}] s at {cfg.mission.altitude_m:g} m")
-    print(_checks_table(msg["checks"]))
+    print(_checks_table(msg.checks))
     print(f"wrote {out / 'plan.json'} and {out / 'plan.png'}")
     if not result.feasible:
         reasons = "; ".join(f"{c.name}: {c.detail}" for c in result.failed())
@@ -93,7 +92,7 @@ def _summary(name: str, metrics: dict) -> str:
 
 
 def cmd_run(args) -> int:
-    from flatnav.scenarios import load_scenario, scenario_path
+    from services.scenarios import load_scenario, scenario_path
 
     name, cfg = load_scenario(args.scenario)
     if args.endpoint != "sim":
@@ -111,7 +110,7 @@ def cmd_run(args) -> int:
         from services.launcher import LaunchError, run_zenoh
 
         mode = "real time" if args.realtime else "lockstep"
-        print(f"scenario {name}: flying {len(SERVICES)} services on Zenoh, {mode} "
+        print(f"scenario {name}: flying {len(load_manifest().names)} services on Zenoh, {mode} "
               f"(logs in {out}/<service>.log)", file=sys.stderr)
         try:
             metrics = run_zenoh(cfg, str(scenario_path(args.scenario)), out, args.realtime,
@@ -131,7 +130,7 @@ def cmd_replay(args) -> int:
         return _fail(f"{args.log}: no such recording")
     cfg = None
     if args.scenario:
-        from flatnav.scenarios import load_scenario
+        from services.scenarios import load_scenario
         _, cfg = load_scenario(args.scenario)
     try:
         result = replay(args.log, args.service, cfg, args.tol, args.transport)
@@ -142,7 +141,7 @@ def cmd_replay(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from flatnav.bench import run_benchmarks
+    from flatnav_app.bench import run_benchmarks
 
     return run_benchmarks(Path(args.out), args.quick)
 
@@ -165,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
     rp = sub.add_parser("replay", help="feed a recording to a fresh service, compare its outputs")
     rp.add_argument("log", help="the MCAP recording")
-    rp.add_argument("--service", required=True, choices=("vision", "planner", "control"))
+    rp.add_argument("--service", required=True, choices=load_manifest().replayable())
     rp.add_argument("--scenario", default=None,
                     help="config to use (default: the one stored in the recording)")
     rp.add_argument("--transport", choices=("inproc", "zenoh"), default="inproc",
@@ -185,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ConfigError as exc:
+    except (ConfigError, ManifestError) as exc:
         return _fail(str(exc))
     except (ValueError, OSError) as exc:
         return _fail(str(exc))

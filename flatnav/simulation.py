@@ -1,0 +1,119 @@
+"""The simulated vehicle and camera: eq. 1 at ``sim.dt_s`` (RK4, 1 kHz) under zero-order-hold
+thrusts for one control period, and the camera frames (15 Hz) the step reaches.
+
+Pure: time is the integer step count (times are exact multiples of dt); the
+terrain, noise and link faults come from the config's seed. A frame falls due at
+the first physics step at or after its slot (``frame_index / rate_hz``) and is
+taken from the state of that step; :meth:`Simulation.frame` renders it, decides
+whether the link drops or corrupts it, and returns the messages it makes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flatnav.camera import project
+from flatnav.config import Config
+from flatnav.dynamics import gust_force, step
+from flatnav.link_faults import LinkFaults
+from flatnav.messages import Altimeter, RawImage, TargetTruth, stamp, stamp_time
+from flatnav.render import Renderer
+from flatnav.state import VehicleState
+
+FRAME_SLOT_EPS_S = 1e-9   # a slot at t counts as reached by a step ending at t
+
+
+@dataclass(frozen=True)
+class FrameSlot:
+    index: int
+    state: VehicleState   # the state the frame is taken from
+
+
+@dataclass(frozen=True)
+class Frame:
+    truth: TargetTruth              # published for every slot, delivered or not
+    altimeter: Altimeter | None     # None when the link lost the frame
+    image: RawImage | None
+
+
+def start_state(cfg: Config) -> VehicleState:
+    """On the ground at the take-off point, at rest."""
+    m = cfg.mission
+    return VehicleState(0.0, m.start_xy[0], m.start_xy[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                        m.start_yaw, 0.0, 0.0, 0.0)
+
+
+def image_message(t: float, frame: np.ndarray) -> RawImage:
+    h, w = frame.shape
+    return RawImage(timestamp=stamp(t), frame_id="camera", width=int(w), height=int(h),
+                    encoding="mono8", step=int(w), data=frame.tobytes())
+
+
+class Simulation:
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+        self.state = start_state(cfg)
+        self.renderer = Renderer(cfg.camera, cfg.target, cfg.sim, cfg.vehicle)
+        self.faults = LinkFaults(cfg.sim, cfg.camera.rate_hz)
+        self.rng = np.random.default_rng([cfg.sim.seed, 0x5E45])
+        self.substeps = max(1, round(1.0 / (cfg.control.rate_hz * cfg.sim.dt_s)))
+        self.frame_index = 0
+        self.diverged_at: float | None = None
+        self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
+
+    @property
+    def diverged(self) -> bool:
+        return self.diverged_at is not None
+
+    def _slot_reached(self, t: float) -> bool:
+        return self.frame_index / self.cfg.camera.rate_hz <= t + FRAME_SLOT_EPS_S
+
+    def frames_due(self) -> list[FrameSlot]:
+        """The frame slots the current state reaches (at the start: frame 0)."""
+        slots = []
+        while self._slot_reached(self.state.t):
+            slots.append(FrameSlot(self.frame_index, self.state))
+            self.frame_index += 1
+        return slots
+
+    def advance(self, thrust) -> list[FrameSlot]:
+        """One control period with the thrusts held; the frame slots it reached, in order.
+
+        On a non-finite state the step stops, :attr:`diverged_at` is set and the state
+        stays the last finite one.
+        """
+        thrusts = tuple(float(v) for v in thrust)
+        dt, gust = self.cfg.sim.dt_s, self.cfg.sim.gust
+        s, t0 = self.state.values(), self.state.t
+        n0 = round(t0 / dt)   # integer step count keeps the times exact multiples of dt
+        slots: list[FrameSlot] = []
+        for k in range(self.substeps):
+            s = step(self.cfg.vehicle, s, thrusts, dt, gust_force(gust, t0 + (k + 0.5) * dt))
+            t = (n0 + k + 1) * dt
+            if not math.isfinite(sum(s)):   # NaN or inf anywhere (an overflow is divergence too)
+                self.diverged_at = t
+                return slots
+            if self._slot_reached(t) or k == self.substeps - 1:
+                self.state = VehicleState.from_vector(t, s)
+                slots += self.frames_due()
+        return slots
+
+    def frame(self, slot: FrameSlot) -> Frame:
+        """Render the frame of ``slot`` through the link model (consumes the noise stream in
+        slot order: call it once per slot, in order)."""
+        s = slot.state
+        p = project(self.cfg.camera, self._target_w, [s.x, s.y, s.z], s.roll, s.pitch, s.yaw)
+        # the frame's time as the RawImage stamp carries it, so truth and vision agree
+        t_frame = stamp_time(stamp(s.t))
+        truth = TargetTruth(t=t_frame, u=p.u if p.visible else None,
+                            v=p.v if p.visible else None, visible=p.visible)
+        dropped, corrupted = self.faults.decide(slot.index)
+        if dropped:
+            return Frame(truth, None, None)
+        image = self.renderer.render(s, self.rng)
+        if corrupted:
+            image = self.faults.corrupt(image, self.rng)
+        return Frame(truth, Altimeter(t=t_frame, z=s.z), image_message(t_frame, image))

@@ -1,0 +1,69 @@
+# The dataflow manifest: every node of a flight, declared once (services/manifest.py reads it).
+# The launcher (`flatnav run`), the in-process run (`--inproc`), replay, the sim's wait
+# list, the CLI's choices and docker-compose.yml all derive from it. A new service is a
+# folder services/<name>/ (node.py, and a __main__.py that calls services.runtime.main)
+# and one entry here.
+#
+# Per node:
+#   node       module:Class built as Class(cfg, bus, **args) on any transport (omit for a
+#              node that only runs as a process, such as the recorder)
+#   driver     module:Class that runs it as a process instead of a plain node (optional):
+#              Class(cfg, bus, node_or_none, entry, args)
+#   inputs     topic keys it subscribes to ("**": every key under the prefix)
+#   outputs    topic keys it publishes
+#   latched    outputs a newcomer can ask for (a restarted node gets the latest one)
+#   delivery   direct (on zenoh's thread, no hand-off: the lockstep round trip),
+#              queued (handled on the service's thread, in arrival order), or
+#              batched (woken once per batch: nobody waits for it)
+#   restart    how often the launcher restarts it after a crash (0: never)
+#   lockstep   member: the sim's barrier waits for its acks (flatnav/lockstep.py);
+#              leader: it holds the barrier and starts once every other node is alive
+#   replay     flatnav replay can feed it its recorded inputs
+#   replay_order  recorded (default): as the recorder received them; time: by message time,
+#              ties in the order of `inputs` (for inputs from several publishers, which can
+#              reach the recorder out of causal order; services/replay.py says why)
+#   stop       order of stopping, low first (the recorder last, so it records the end)
+#   args       keyword arguments of the node (strings, numbers, booleans)
+#   volumes    docker compose volumes (name:/path), for nodes that write files
+
+nodes:
+  sim:
+    node: services.sim.node:SimNode
+    driver: services.sim.driver:SimDriver
+    inputs: [control/command, mission/status, lockstep/ack]
+    outputs: [sim/state, sim/camera, sim/target_truth, sim/altimeter]
+    delivery: direct
+    lockstep: leader
+    args: {mode: lockstep}
+
+  vision:
+    node: services.vision.node:VisionNode
+    inputs: [sim/altimeter, sim/camera]
+    outputs: [vision/target]
+    delivery: queued
+    replay: true
+
+  planner:
+    node: services.planner.node:PlannerNode
+    inputs: [vision/target, sim/state]
+    outputs: [planner/plan, mission/status, lockstep/ack]
+    latched: [planner/plan]
+    delivery: direct
+    lockstep: member
+    replay: true
+    replay_order: time
+
+  control:
+    node: services.control.node:ControlNode
+    inputs: [sim/state, planner/plan]
+    outputs: [control/command]
+    delivery: direct
+    replay: true
+
+  recorder:
+    driver: services.recorder.driver:RecorderDriver
+    inputs: ["**"]
+    delivery: batched
+    stop: 1
+    args: {out: /data/flight.mcap}
+    volumes: ["flight-data:/data"]

@@ -1,0 +1,211 @@
+"""The dataflow manifest (services/dataflow.yml): every node declared once, typed.
+
+Everything that needs to know the nodes derives from :class:`Manifest`: the
+launcher (what to spawn, restart and stop, in which order), the in-process run,
+replay (each node's inputs and outputs), the sim's wait list, the CLI's choices
+and docker-compose.yml (:func:`compose_file`; ``python -m services.manifest
+compose`` prints it, and a test checks the committed file against it).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+from typing import Literal
+
+import msgspec
+import yaml
+
+from flatnav.messages import BY_KEY, Topic
+
+DEFAULT_MANIFEST = Path(__file__).resolve().parent / "dataflow.yml"
+ALL_TOPICS = "**"
+ROUTER_PORT = 7447   # the deployment router's port inside the compose network
+Arg = str | int | float | bool
+
+
+class ManifestError(ValueError):
+    """A manifest that cannot be used (one line naming the node and the field)."""
+
+
+class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    inputs: list[str]
+    outputs: list[str] = []
+    node: str | None = None            # module:Class, built as Class(cfg, bus, **args)
+    driver: str | None = None          # module:Class that runs it as a process
+    module: str | None = None          # what `python -m` runs (default services.<name>)
+    latched: list[str] = []
+    delivery: Literal["direct", "queued", "batched"] = "queued"
+    restart: int = 3
+    lockstep: Literal["leader", "member"] | None = None
+    replay: bool = False
+    replay_order: Literal["recorded", "time"] = "recorded"
+    stop: int = 0
+    args: dict[str, Arg] = {}
+    volumes: list[str] = []
+
+
+def load_class(path: str) -> type:
+    """The class named ``module:Class``."""
+    module, _, name = path.partition(":")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise ManifestError(f"cannot load {path}: {exc}") from None
+
+
+class Manifest:
+    def __init__(self, nodes: dict[str, NodeEntry], path: Path | None = None):
+        self.nodes = nodes
+        self.path = path
+        self._check()
+
+    def _check(self) -> None:
+        for name, e in self.nodes.items():
+            for field in ("inputs", "outputs", "latched"):
+                for key in getattr(e, field):
+                    if key != ALL_TOPICS and key not in BY_KEY:
+                        raise ManifestError(f"{name}.{field}: unknown topic {key!r} (known: "
+                                            f"{', '.join(BY_KEY)}; new topics go in "
+                                            f"flatnav/messages.py)")
+            if not set(e.latched) <= set(e.outputs):
+                raise ManifestError(f"{name}.latched: only outputs can be latched")
+            if e.node is None and e.driver is None:
+                raise ManifestError(f"{name}: needs a node or a driver")
+            for field in ("node", "driver"):
+                value = getattr(e, field)
+                if value is not None and ":" not in value:
+                    raise ManifestError(f"{name}.{field}: expected module:Class, got {value!r}")
+        leaders = [n for n, e in self.nodes.items() if e.lockstep == "leader"]
+        if len(leaders) != 1:
+            raise ManifestError(f"exactly one node must be the lockstep leader, got {leaders}")
+
+    # -- derived views ---------------------------------------------------------------
+    @property
+    def names(self) -> list[str]:
+        return list(self.nodes)
+
+    def module(self, name: str) -> str:
+        return self.nodes[name].module or f"services.{name}"
+
+    @property
+    def leader(self) -> str:
+        return next(n for n, e in self.nodes.items() if e.lockstep == "leader")
+
+    def lockstep_members(self) -> tuple[str, ...]:
+        return tuple(n for n, e in self.nodes.items() if e.lockstep == "member")
+
+    def others(self, name: str) -> set[str]:
+        return set(self.nodes) - {name}
+
+    def replayable(self) -> list[str]:
+        return [n for n, e in self.nodes.items() if e.replay and e.node]
+
+    def in_process(self) -> list[str]:
+        """Nodes that run on the in-process bus (the recorder is the bus's tap there)."""
+        return [n for n, e in self.nodes.items() if e.node]
+
+    def stop_groups(self) -> list[list[str]]:
+        """Node names grouped by stop order, first group first."""
+        orders = sorted({e.stop for e in self.nodes.values()})
+        return [[n for n, e in self.nodes.items() if e.stop == o] for o in orders]
+
+    def consumers(self, key: str) -> set[str]:
+        return {n for n, e in self.nodes.items() if key in e.inputs}
+
+    def latched_inputs(self, name: str) -> list[Topic]:
+        """Inputs of ``name`` that another node latches (fetched when it starts)."""
+        latched = {k for n, e in self.nodes.items() if n != name for k in e.latched}
+        return [BY_KEY[k] for k in self.nodes[name].inputs if k in latched]
+
+    def node_kwargs(self, name: str, args: dict[str, Arg] | None = None) -> dict:
+        """Keyword arguments of the node class: its args, and its lockstep role."""
+        e = self.nodes[name]
+        kwargs = dict(e.args if args is None else args)
+        if e.lockstep == "leader":
+            kwargs["lockstep_members"] = self.lockstep_members()
+        elif e.lockstep == "member":
+            kwargs["service"] = name
+        return kwargs
+
+    def build_node(self, name: str, cfg, bus, args: dict[str, Arg] | None = None):
+        e = self.nodes[name]
+        if e.node is None:
+            return None
+        return load_class(e.node)(cfg, bus, **self.node_kwargs(name, args))
+
+
+def load_manifest(path: str | Path | None = None) -> Manifest:
+    p = Path(path) if path else DEFAULT_MANIFEST
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise ManifestError(f"{p}: cannot read the manifest: {exc}") from None
+    if not isinstance(data, dict) or set(data) != {"nodes"} or not isinstance(data["nodes"], dict):
+        raise ManifestError(f"{p}: expected one mapping, 'nodes', of node names to entries")
+    nodes = {}
+    for name, raw in data["nodes"].items():
+        try:
+            nodes[str(name)] = msgspec.convert(raw, NodeEntry)
+        except msgspec.ValidationError as exc:
+            raise ManifestError(f"{p}: node {name}: {exc}") from None
+    try:
+        return Manifest(nodes, p)
+    except ManifestError as exc:
+        raise ManifestError(f"{p}: {exc}") from None
+
+
+# -- docker compose --------------------------------------------------------------------
+
+def _service_command(manifest: Manifest, name: str, scenario: str) -> list[str]:
+    cmd = ["python", "-m", manifest.module(name), "--scenario", scenario]
+    for key, value in manifest.nodes[name].args.items():
+        cmd += [f"--{key.replace('_', '-')}", str(value)]
+    return cmd
+
+
+def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
+    """docker-compose.yml for the manifest: the router and one container per node."""
+    common = {"init": True, "stop_signal": "SIGTERM", "stop_grace_period": "15s"}
+    services = {"router": {
+        "build": ".", "image": "flatnav:latest", "pull_policy": "build",
+        "command": ["python", "-m", "services.router"],
+        "environment": {"ZENOH_LISTEN": f"tcp/0.0.0.0:{ROUTER_PORT}"},
+        "healthcheck": {"test": ["CMD", "python", "-c", "import socket; socket.create_connection"
+                                 f"(('127.0.0.1', {ROUTER_PORT}), 1)"],
+                        "interval": "1s", "timeout": "2s", "retries": 30},
+        **common}}
+    volumes = {}
+    for name, e in manifest.nodes.items():
+        svc = {"image": "flatnav:latest", "pull_policy": "never",
+               "command": _service_command(manifest, name, scenario),
+               "environment": {"ZENOH_CONNECT": f"tcp/router:{ROUTER_PORT}",
+                               "FLATNAV_PREFIX": "flatnav"},
+               "depends_on": {"router": {"condition": "service_healthy"}}, **common}
+        if e.volumes:
+            svc["volumes"] = list(e.volumes)
+            volumes.update({v.split(":", 1)[0]: None for v in e.volumes})
+        services[name] = svc
+    header = ("# Generated from services/dataflow.yml by `python -m services.manifest compose`;\n"
+              "# tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.\n"
+              "#   docker compose build && docker compose up   # flies the `paper` mission\n"
+              "#   docker compose down   # SIGTERM to all; the recorder finishes its file\n"
+              "# One image, built once by the router service, shared by every service\n"
+              "# (pull_policy: never on the others: nothing is pulled from a registry). The\n"
+              "# router listens on 0.0.0.0 inside its container, on the compose network only.\n")
+    body = yaml.safe_dump({"services": services, "volumes": volumes}, sort_keys=False,
+                          default_flow_style=None, width=100)
+    return header + body.replace("null\n", "{}\n")
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] != ["compose"]:
+        print("usage: python -m services.manifest compose [MANIFEST]", file=sys.stderr)
+        return 2
+    sys.stdout.write(compose_file(load_manifest(argv[1] if len(argv) > 1 else None)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

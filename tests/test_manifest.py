@@ -1,0 +1,149 @@
+"""The dataflow manifest: its checks, what derives from it, and a new node added by one entry.
+
+The new node (``heartbeat``: a package written to a temporary folder, one manifest entry
+and nothing else) must run in process and over Zenoh as its own process, be waited for by
+the sim, be recorded, and get a docker compose service.
+"""
+import os
+import textwrap
+
+import pytest
+import yaml
+
+from conftest import FIXTURES, ROOT, unique_prefix
+from flatnav.messages import RADIO_STATUS, SIM_STATE
+from services.manifest import DEFAULT_MANIFEST, ManifestError, compose_file, load_manifest
+from services.mcap_log import load_messages
+from services.scenarios import load_scenario
+
+HEARTBEAT_NODE = '''
+"""A stand-in for a new service: radio/status once every ``every_s`` of sim/state time."""
+from flatnav.messages import RADIO_STATUS, SIM_STATE, RadioStatus
+
+
+class Heartbeat:
+    def __init__(self, cfg, bus, every_s=1.0):
+        self.bus, self.every_s, self.next_t, self.sent = bus, every_s, 0.0, 0
+        bus.subscribe(SIM_STATE, self.on_state)
+
+    def on_state(self, state):
+        if state.t >= self.next_t:
+            self.sent += 1
+            self.next_t += self.every_s
+            self.bus.publish(RADIO_STATUS, RadioStatus(t=state.t, connected=True,
+                                                       frames_sent=self.sent, errors=0,
+                                                       failsafe=False))
+'''
+HEARTBEAT_MAIN = '''
+import sys
+
+from services.runtime import main
+
+sys.exit(main("heartbeat"))
+'''
+HEARTBEAT_ENTRY = {"node": "heartbeat_svc.node:Heartbeat", "module": "heartbeat_svc",
+                   "inputs": ["sim/state"], "outputs": ["radio/status"],
+                   "args": {"every_s": 1.0}}
+
+
+def _write_manifest(path, **extra_nodes):
+    data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
+    data["nodes"].update(extra_nodes)
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.fixture
+def heartbeat(tmp_path, monkeypatch):
+    """(manifest path, PYTHONPATH) with the heartbeat package in a temporary folder."""
+    pkg = tmp_path / "pkgs" / "heartbeat_svc"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "node.py").write_text(textwrap.dedent(HEARTBEAT_NODE))
+    (pkg / "__main__.py").write_text(textwrap.dedent(HEARTBEAT_MAIN))
+    monkeypatch.syspath_prepend(str(tmp_path / "pkgs"))
+    pythonpath = os.pathsep.join([str(tmp_path / "pkgs"), str(ROOT)])
+    return _write_manifest(tmp_path / "dataflow.yml", heartbeat=HEARTBEAT_ENTRY), pythonpath
+
+
+def test_the_default_manifest_derives_the_flight():
+    m = load_manifest()
+    assert m.names == ["sim", "vision", "planner", "control", "recorder"]
+    assert m.leader == "sim" and m.lockstep_members() == ("planner",)
+    assert m.others("sim") == {"vision", "planner", "control", "recorder"}
+    assert m.replayable() == ["vision", "planner", "control"]
+    assert m.in_process() == ["sim", "vision", "planner", "control"]
+    assert m.stop_groups() == [["sim", "vision", "planner", "control"], ["recorder"]]
+    assert [t.key for t in m.latched_inputs("control")] == ["planner/plan"]
+    assert m.latched_inputs("planner") == []
+    assert m.consumers(SIM_STATE.key) == {"planner", "control"}
+
+
+@pytest.mark.parametrize("change, error", [
+    ({"planner": {"inputs": ["sim/nope"]}}, "planner.inputs: unknown topic 'sim/nope'"),
+    ({"control": {"latched": ["sim/state"]}}, "control.latched: only outputs can be latched"),
+    ({"vision": {"lockstep": "leader"}}, "exactly one node must be the lockstep leader"),
+    ({"vision": {"node": None}}, "vision: needs a node or a driver"),
+    ({"vision": {"node": "services.vision.node.VisionNode"}}, "vision.node: expected module:Class"),
+    ({"vision": {"delivery": "sometimes"}}, "node vision: Invalid enum value 'sometimes'"),
+    ({"vision": {"colour": "red"}}, "node vision: Object contains unknown field `colour`"),
+], ids=["unknown-topic", "latched-input", "two-leaders", "no-node", "bad-class-path",
+        "bad-delivery", "unknown-field"])
+def test_a_wrong_manifest_is_refused_with_its_reason(tmp_path, change, error):
+    data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
+    for node, fields in change.items():
+        data["nodes"][node].update(fields)
+    path = tmp_path / "bad.yml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ManifestError, match=error.replace("(", r"\(").replace("`", ".")):
+        load_manifest(path)
+
+
+def test_a_new_node_runs_in_process_from_its_entry_alone(heartbeat, tmp_path):
+    from services.inproc import run_inproc
+
+    manifest_path, _ = heartbeat
+    _, cfg = load_scenario(str(FIXTURES / "short.toml"))
+    metrics = run_inproc(cfg, tmp_path / "inproc", progress=False,
+                         manifest=load_manifest(manifest_path))
+    assert metrics["phase"] == "done" and "heartbeat" in metrics["nodes"]
+    beats = load_messages(tmp_path / "inproc" / "flight.mcap")[RADIO_STATUS.key]
+    assert [b.frames_sent for b in beats] == list(range(1, len(beats) + 1))
+    assert len(beats) == int(metrics["sim_s"]) + 1   # one at t = 0, then every simulated second
+
+
+@pytest.mark.integration
+def test_a_new_node_runs_over_zenoh_is_waited_for_and_recorded(heartbeat, tmp_path):
+    from services.launcher import run_zenoh
+    from services.processes import clean_env
+
+    manifest_path, pythonpath = heartbeat
+    manifest = load_manifest(manifest_path)
+    scenario = str(FIXTURES / "short.toml")
+    _, cfg = load_scenario(scenario)
+    env = {**clean_env(os.environ), "PYTHONPATH": pythonpath, "FLATNAV_PREFIX": unique_prefix()}
+    out = tmp_path / "zenoh"
+    metrics = run_zenoh(cfg, scenario, out, progress=False, env=env, manifest=manifest)
+    assert metrics["phase"] == "done"
+    assert "heartbeat" in (out / "sim.log").read_text().split("alive: starting")[0]
+    assert "heartbeat INFO running on" in (out / "heartbeat.log").read_text()
+    beats = load_messages(out / "flight.mcap", env["FLATNAV_PREFIX"])[RADIO_STATUS.key]
+    assert [b.frames_sent for b in beats] == list(range(1, len(beats) + 1))
+    assert len(beats) == int(metrics["sim_s"]) + 1
+    inproc = load_messages(_inproc_flight(manifest, cfg, tmp_path))[RADIO_STATUS.key]
+    assert beats == inproc   # the same node, the same messages on both transports
+
+
+def _inproc_flight(manifest, cfg, tmp_path):
+    from services.inproc import run_inproc
+
+    run_inproc(cfg, tmp_path / "inproc", progress=False, manifest=manifest)
+    return tmp_path / "inproc" / "flight.mcap"
+
+
+def test_a_new_node_gets_a_compose_service(heartbeat):
+    manifest_path, _ = heartbeat
+    services = yaml.safe_load(compose_file(load_manifest(manifest_path)))["services"]
+    assert services["heartbeat"]["command"] == ["python", "-m", "heartbeat_svc", "--scenario",
+                                                "paper", "--every-s", "1.0"]
+    assert services["heartbeat"]["depends_on"] == {"router": {"condition": "service_healthy"}}
