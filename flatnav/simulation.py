@@ -42,8 +42,7 @@ class Frame:
 def start_state(cfg: Config) -> VehicleState:
     """On the ground at the take-off point, at rest."""
     m = cfg.mission
-    return VehicleState(0.0, m.start_xy[0], m.start_xy[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                        m.start_yaw, 0.0, 0.0, 0.0)
+    return VehicleState.at_rest(0.0, m.start_xy[0], m.start_xy[1], 0.0, m.start_yaw)
 
 
 def image_message(t: float, frame: np.ndarray) -> RawImage:

@@ -47,6 +47,11 @@ class VehicleState(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         return np.array(self.values(), float)
 
     @classmethod
+    def at_rest(cls, t: float, x: float, y: float, z: float, yaw: float = 0.0) -> "VehicleState":
+        """Level, still, at (x, y, z) heading ``yaw``."""
+        return cls(t, x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, yaw, 0.0, 0.0, 0.0)
+
+    @classmethod
     def from_vector(cls, t: float, s) -> "VehicleState":
         return cls(float(t), *(float(v) for v in s))
 

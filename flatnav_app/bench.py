@@ -117,10 +117,14 @@ def bench_codec(repeat: int) -> list[dict]:
         for op, fn in (("encode", lambda: encode(msg)), ("decode", lambda: decode(topic, payload))):
             us = _codec_us(fn)
             out.append({"name": f"{op}_{topic.key.replace('/', '_')}", "value": round(us, 2),
-                        "unit": "us", "target": "-", "ok": True, "runs": CODEC_CALLS,
+                        "unit": "us", "target": None, "ok": None, "runs": CODEC_CALLS,
                         "detail": f"{op} of one {topic.key} message ({len(payload)} B), msgspec "
                                   "typed codec, best of 5"})
     return out
+
+
+def _met(r: dict) -> str:
+    return {True: "ok", False: "MISSED", None: "-"}[r["ok"]]
 
 
 BENCHMARKS = (bench_codec, bench_planner, bench_mission_inproc, bench_mission_zenoh,
@@ -134,8 +138,8 @@ def run_benchmarks(out: Path, quick: bool = False) -> int:
         got = bench(repeat)
         for r in got if isinstance(got, list) else [got]:
             results.append(r)
-            print(f"{r['name']:<28} {r['value']:>10} {r['unit']:<4} target {r['target']:<8} "
-                  f"{'ok' if r['ok'] else 'MISSED'}  {r['detail']}", flush=True)
+            print(f"{r['name']:<28} {r['value']:>10} {r['unit']:<4} target {r['target'] or '-':<8} "
+                  f"{_met(r)}  {r['detail']}", flush=True)
     report = {"machine": f"{platform.machine()}, {platform.python_implementation()} "
                          f"{platform.python_version()}", "date": time.strftime("%Y-%m-%d"),
               "results": results}
@@ -145,8 +149,10 @@ def run_benchmarks(out: Path, quick: bool = False) -> int:
     lines = ["# Benchmarks", "", f"Measured by `flatnav bench` on {report['machine']}, "
              f"{report['date']}: medians over the runs (or round trips) shown.", "",
              "| benchmark | value | target | met | runs | what |", "|---|---|---|---|---|---|"]
-    lines += [f"| {r['name']} | {r['value']} {r['unit']} | {r['target']} {r['unit']} | "
-              f"{'yes' if r['ok'] else 'no'} | {r['runs']} | {r['detail']} |" for r in results]
+    lines += [f"| {r['name']} | {r['value']} {r['unit']} | "
+              f"{r['target'] + ' ' + r['unit'] if r['target'] else '-'} | "
+              f"{ {True: 'yes', False: 'no', None: '-'}[r['ok']]} | {r['runs']} | {r['detail']} |"
+              for r in results]
     notes = md.read_text().partition(NOTES_MARKER)[2] if md.exists() else ""
     md.write_text("\n".join(lines) + "\n\n" + NOTES_MARKER + (notes or "\n"))
     print(f"wrote {out} and {md}")

@@ -20,6 +20,7 @@ import queue
 import signal
 import statistics
 import subprocess
+import sys
 import threading
 import time
 
@@ -34,8 +35,7 @@ REPLY_TIMEOUT_S = 5.0
 
 
 def _hover_state(t: float, cfg: Config) -> VehicleState:
-    return VehicleState(t, 0.0, 0.0, cfg.mission.altitude_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                        0.0, 0.0, 0.0)
+    return VehicleState.at_rest(t, 0.0, 0.0, cfg.mission.altitude_m)
 
 
 def _median_us(samples: list[float]) -> float:

@@ -55,7 +55,7 @@ def hover_state(t: float, z: float = 15.0):
     """A ``sim/state`` message at rest at altitude ``z``."""
     from flatnav.state import VehicleState
 
-    return VehicleState(t, 0.0, 0.0, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    return VehicleState.at_rest(t, 0.0, 0.0, z)
 
 
 def spin_until(bus, predicate, timeout_s: float = 10.0) -> bool:

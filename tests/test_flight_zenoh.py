@@ -14,7 +14,7 @@ from flatnav_app.cli import main as flatnav_main
 from flatnav.messages import CONTROL_COMMAND, SIM_CAMERA, SIM_STATE, TOPICS
 from services.mcap_log import McapLog, read_log, recorded_config
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.integration]
 
 
 def _env(prefix):

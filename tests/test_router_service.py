@@ -70,3 +70,12 @@ def test_an_unusable_endpoint_is_a_bus_error(spawn):
     proc = spawn(service_argv("router"), _env(ZENOH_LISTEN="nosuchproto/127.0.0.1:1"),
                  stderr=subprocess.DEVNULL)
     assert proc.wait(timeout=60) == 4
+
+
+@pytest.mark.integration
+def test_the_round_trip_benchmark_runs_both_sides():
+    from services.bench_zenoh import round_trips
+
+    r = round_trips(n=20)
+    assert r["n"] == 20 and r["bare_us"] > 0 and r["control_us"] > 0
+    assert r["ratio"] == r["control_us"] / r["bare_us"]
