@@ -1,6 +1,7 @@
 # Generated from services/dataflow.yml by `python -m services.manifest compose`;
 # tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.
 #   docker compose build && docker compose up   # flies the `paper` mission
+#   docker compose --profile hardware up radio   # the radio to the real card
 #   docker compose down   # SIGTERM to all; the recorder finishes its file
 # One image, built once by the router service, shared by every service
 # (pull_policy: never on the others: nothing is pulled from a registry). The
@@ -23,7 +24,7 @@ services:
   sim:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.sim, --scenario, paper, --mode, lockstep]
+    command: [python, -m, services.sim, --scenario, paper, --mode, lockstep, --thrust-from, control/command]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
     depends_on:
       router: {condition: service_healthy}
@@ -60,6 +61,18 @@ services:
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+  radio:
+    image: flatnav:latest
+    pull_policy: never
+    command: [python, -m, services.radio, --scenario, paper, --profile, hardware, --port, /dev/rfcomm0]
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+    profiles: [hardware]
+    devices: ['/dev/rfcomm0:/dev/rfcomm0']
   recorder:
     image: flatnav:latest
     pull_policy: never

@@ -183,6 +183,9 @@ class GustConfig(msgspec.Struct, **_STRUCT):
 class SimConfig(msgspec.Struct, **_STRUCT):
     """Simulation: integration step, rendering, sensor noise and video-link faults."""
     dt_s: Annotated[float, _meta("s", "RK4 step (1 kHz)", gt=0, le=0.1)] = 0.001
+    link_loss_s: Annotated[float, _meta("s", "real time: no fresh command for this long and the "
+                                             "vehicle levels and descends on its own (as "
+                                             "the Phantom's autopilot does)", gt=0)] = 0.25
     seed: Annotated[int, _meta("-", "seed of the terrain, noise and link faults")] = 1
     image_noise_std: Annotated[float, _meta("grey levels", "sensor noise", ge=0)] = 2.0
     drop_rate: Annotated[float, _meta("-", "probability a frame is lost", ge=0, le=1)] = 0.0
@@ -242,6 +245,42 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                             ge=1)] = 45
 
 
+_Volts4 = tuple[_NonNeg, _NonNeg, _NonNeg, _NonNeg]
+
+
+class RadioConfig(msgspec.Struct, **_STRUCT):
+    """The link to the Phantom's joystick card (docs/radio-protocol.md): RN42 Bluetooth serial,
+    the PIC18F2520 and its DAC8564, and the calibration from rotor thrust to DAC code.
+
+    Per channel i: volts = volts_min[i] + (T - thrust_min_n) / (thrust_max_n - thrust_min_n)
+    * (volts_max[i] - volts_min[i]), clamped to [volts_min[i], volts_max[i]]; code =
+    round(volts / vref_v * 65535). Neutral (failsafe, card watchdog) is neutral_thrust_n on
+    every channel: a little under hover, so a lost link levels and sinks slowly."""
+    port: Annotated[str, _meta("", "pyserial URL of the link: /dev/rfcomm0, /dev/ttyUSB0, "
+                                   "socket://host:port, loop://")] = "loop://"
+    baud: Annotated[int, _meta("baud", "serial speed (8N1)", ge=1200)] = 115200
+    rn42_setup: Annotated[bool, _meta("", "configure the RN42 in command mode ($$$ ... ---) "
+                                          "when the port opens")] = False
+    command_timeout_s: Annotated[float, _meta("s", "no valid command for this long: the "
+                                                   "radio sends failsafe frames", gt=0)] = 0.25
+    card_timeout_s: Annotated[float, _meta("s", "no valid frame for this long: the card goes "
+                                                "to neutral on its own", gt=0)] = 0.5
+    status_rate_hz: Annotated[float, _meta("Hz", "radio/status rate", ge=1)] = 2.0
+    reconnect_max_s: Annotated[float, _meta("s", "longest wait between two attempts to reopen "
+                                                 "a vanished port (back-off)", gt=0)] = 0.5
+    key_hex: Annotated[str | None, _meta("hex", "shared signing key, 32 hex digits (16 bytes); "
+                                             "none: unsigned frames")] = None
+    vref_v: Annotated[float, _meta("V", "DAC8564 reference voltage", gt=0)] = 2.5
+    thrust_min_n: Annotated[float, _meta("N", "rotor thrust at volts_min", ge=0)] = 0.0
+    thrust_max_n: Annotated[float, _meta("N", "rotor thrust at volts_max", gt=0)] = 3.0
+    neutral_thrust_n: Annotated[float, _meta("N", "rotor thrust of the neutral (failsafe) "
+                                                  "codes: 0.95 x hover", ge=0)] = 1.56
+    volts_min: Annotated[_Volts4, _meta("V", "joystick voltage at thrust_min_n, channels "
+                                             "A..D (rotors 1..4)")] = (0.5, 0.5, 0.5, 0.5)
+    volts_max: Annotated[_Volts4, _meta("V", "joystick voltage at thrust_max_n, channels "
+                                             "A..D")] = (2.0, 2.0, 2.0, 2.0)
+
+
 class Config(msgspec.Struct, **_STRUCT):
     """The whole configuration: one section per subsystem."""
     vehicle: VehicleConfig = msgspec.field(default_factory=VehicleConfig)
@@ -254,6 +293,7 @@ class Config(msgspec.Struct, **_STRUCT):
     target: TargetConfig = msgspec.field(default_factory=TargetConfig)
     sim: SimConfig = msgspec.field(default_factory=SimConfig)
     vision: VisionConfig = msgspec.field(default_factory=VisionConfig)
+    radio: RadioConfig = msgspec.field(default_factory=RadioConfig)
 
 
 # --------------------------------------------------------------------------------------
@@ -431,9 +471,33 @@ def _validate(cfg: Config) -> None:
             raise ConfigError(f"path.{name}: {pt} is outside the {cam.width}x{cam.height} image")
     if p.shape == "via" and p.via_px is None:
         raise ConfigError("path.via_px: required when path.shape = 'via'")
+    _validate_radio(cfg.radio, cfg.vehicle)
     if cfg.mission.descent_to_m is not None and cfg.mission.descent_to_m >= cfg.mission.altitude_m:
         raise ConfigError(f"mission.descent_to_m: {cfg.mission.descent_to_m} m must be below "
                           f"mission.altitude_m = {cfg.mission.altitude_m} m")
+
+
+def _validate_radio(r: RadioConfig, vehicle: VehicleConfig) -> None:
+    if r.thrust_min_n > 0.0 or r.thrust_max_n < vehicle.thrust_max_n:
+        raise ConfigError(f"radio.thrust_max_n: the calibration [{r.thrust_min_n}, "
+                          f"{r.thrust_max_n}] N must cover the rotors' [0, "
+                          f"vehicle.thrust_max_n = {vehicle.thrust_max_n}] N, or the radio "
+                          f"refuses commands in flight")
+    if r.thrust_min_n >= r.thrust_max_n:
+        raise ConfigError(f"radio.thrust_min_n: {r.thrust_min_n} N must be below "
+                          f"radio.thrust_max_n = {r.thrust_max_n} N")
+    if not r.thrust_min_n <= r.neutral_thrust_n <= r.thrust_max_n:
+        raise ConfigError(f"radio.neutral_thrust_n: {r.neutral_thrust_n} N is outside "
+                          f"[{r.thrust_min_n}, {r.thrust_max_n}] N")
+    for i, (lo, hi) in enumerate(zip(r.volts_min, r.volts_max)):
+        if lo >= hi:
+            raise ConfigError(f"radio.volts_min[{i}]: {lo} V must be below "
+                              f"radio.volts_max[{i}] = {hi} V")
+        if hi > r.vref_v:
+            raise ConfigError(f"radio.volts_max[{i}]: {hi} V is above the DAC reference "
+                              f"radio.vref_v = {r.vref_v} V")
+    if r.key_hex is not None and not re.fullmatch(r"[0-9a-fA-F]{32}", r.key_hex):
+        raise ConfigError("radio.key_hex: expected 32 hex digits (a 16-byte key)")
 
 
 def config_from_dict(data: dict) -> Config:

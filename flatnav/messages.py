@@ -174,7 +174,22 @@ class RadioStatus(Message, frozen=True):
     t: float
     connected: bool
     frames_sent: Int64
-    errors: Int64
+    errors: Int64                  # write failures, port losses and failed opens
+    failsafe: bool                 # the frames now going out are failsafe frames
+    port: str = ""
+    latency_ms: float | None = None   # command received -> its frame written, last one
+    rejected: Int64 = 0            # commands not forwarded (not finite, out of range, stale)
+    reconnects: Int64 = 0
+
+
+class CardOutput(Message, frozen=True):
+    """What the joystick card drives: one accepted frame, or its own watchdog's neutral."""
+    t: float                       # sim time when the card applied it (the card's clock)
+    seq: Int64                     # sequence number of the frame (-1: watchdog neutral)
+    codes: list[Int64]             # DAC8564 codes, channels A..D (rotors 1..4)
+    words: list[Int64]             # the four 24-bit DAC8564 words shifted out
+    thrust: list[float]            # N, the thrusts the codes stand for (calibration)
+    armed: bool
     failsafe: bool
 
 
@@ -251,11 +266,12 @@ PLANNER_PLAN = Topic("planner/plan", "flatnav.Plan", Plan)
 CONTROL_COMMAND = Topic("control/command", "flatnav.ControlCommand", ControlCommand)
 RADIO_STATUS = Topic("radio/status", "flatnav.RadioStatus", RadioStatus)
 MISSION_STATUS = Topic("mission/status", "flatnav.MissionStatus", MissionStatus)
+CARD_OUTPUT = Topic("card/output", "flatnav.CardOutput", CardOutput)
 LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck)
 
 TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TARGET,
                              PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS,
-                             SIM_ALTIMETER, LOCKSTEP_ACK)
+                             SIM_ALTIMETER, LOCKSTEP_ACK, CARD_OUTPUT)
 BY_KEY = {t.key: t for t in TOPICS}
 
 

@@ -18,8 +18,9 @@ import math
 import numpy as np
 
 from flatnav.config import Config
-from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, PLANNER_PLAN, SIM_CAMERA,
-                              SIM_STATE, SIM_TARGET_TRUTH, VISION_TARGET)
+from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, MISSION_STATUS, PLANNER_PLAN,
+                              RADIO_STATUS, SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH,
+                              VISION_TARGET)
 
 
 def _rms(a) -> float | None:
@@ -51,6 +52,21 @@ def altitude_settle_s(states: list, altitude: float, until: float, tol: float = 
         else:
             settle = None
     return settle
+
+
+def _link_metrics(radio: list, cards: list) -> dict:
+    """The radio link of a hardware-in-the-loop flight (empty on the sim endpoint)."""
+    if not radio and not cards:
+        return {}
+    last = radio[-1] if radio else None
+    latencies = [r.latency_ms for r in radio if r.latency_ms is not None]
+    return {"radio_frames_sent": last.frames_sent if last else None,
+            "radio_errors": last.errors if last else None,
+            "radio_rejected_commands": last.rejected if last else None,
+            "radio_reconnects": last.reconnects if last else None,
+            "radio_latency_ms_max": _max(latencies),
+            "card_outputs": len(cards),
+            "card_failsafe_outputs": sum(1 for c in cards if c.failsafe)}
 
 
 def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
@@ -106,6 +122,12 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
                 for m in targets if m.est_u is not None and m.t in truth_at
                 and truth_at[m.t].visible]
     out["vision_rms_px"], out["vision_max_px"] = _rms(vis_errs), _max(vis_errs)
+    # the Kalman estimate alone: frames delivered without a detection (corrupted, missed)
+    bridged = [math.hypot(m.est_u - truth_at[m.t].u, m.est_v - truth_at[m.t].v)
+               for m in targets if not m.detected and m.est_u is not None
+               and m.t in truth_at and truth_at[m.t].visible]
+    out["vision_undetected_frames"] = len(bridged)
+    out["vision_undetected_max_px"] = _max(bridged)
     out["frames"] = len(frames)
     out["detections"] = sum(1 for m in targets if m.detected)
     detected_at = {m.t: m.detected for m in targets}
@@ -122,6 +144,7 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     out["out_of_view_frames_after_plan"] = sum(1 for m in truth if m.t >= track_start
                                                and not m.visible)
 
+    out.update(_link_metrics(msgs.get(RADIO_STATUS.key, []), msgs.get(CARD_OUTPUT.key, [])))
     if states:
         s = states[-1]
         out["final_altitude_m"] = s.z

@@ -79,12 +79,17 @@ SUMMARY_KEYS = (("rms_xy_m", "m", "horizontal tracking error, RMS"),
                 ("frames", "", "camera frames delivered"),
                 ("sim_s", "s", "simulated time"),
                 ("wall_s", "s", "wall time"),
-                ("realtime_factor", "x", "faster than real time"))
+                ("realtime_factor", "x", "faster than real time"),
+                ("radio_frames_sent", "", "frames the radio wrote (hil)"),
+                ("radio_errors", "", "radio write errors and port losses (hil)"),
+                ("card_outputs", "", "frames the card applied, and its own neutrals (hil)"))
 
 
 def _summary(name: str, metrics: dict) -> str:
     lines = [f"scenario {name}: mission {metrics['phase']} ({metrics['phase_detail']})"]
     for key, unit, what in SUMMARY_KEYS:
+        if key.startswith(("radio_", "card_")) and key not in metrics:
+            continue
         v = metrics.get(key)
         text = "n/a" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
         lines.append(f"  {key:<24} {text:>12} {unit:<6} {what}")
@@ -95,8 +100,11 @@ def cmd_run(args) -> int:
     from services.scenarios import load_scenario, scenario_path
 
     name, cfg = load_scenario(args.scenario)
-    if args.endpoint != "sim":
-        return _fail(f"--endpoint {args.endpoint} is not available yet: only 'sim'")
+    if args.endpoint == "radio":
+        return _fail("--endpoint radio flies the real Phantom: it needs the camera and the "
+                     "state estimator services, which are not built yet (only 'sim' and 'hil')")
+    if args.endpoint == "hil" and args.inproc:
+        return _fail("--endpoint hil runs a real serial link between processes: drop --inproc")
     out = Path(args.out)
     if args.inproc:
         if args.realtime:
@@ -109,12 +117,15 @@ def cmd_run(args) -> int:
     else:
         from services.launcher import LaunchError, run_zenoh
 
-        mode = "real time" if args.realtime else "lockstep"
-        print(f"scenario {name}: flying {len(load_manifest().names)} services on Zenoh, {mode} "
+        mode = "real time" if args.realtime or args.endpoint == "hil" else "lockstep"
+        from services.launcher import PROFILES
+
+        services = load_manifest(profile=PROFILES[args.endpoint]).names
+        print(f"scenario {name}: flying {len(services)} services on Zenoh, {mode} "
               f"(logs in {out}/<service>.log)", file=sys.stderr)
         try:
             metrics = run_zenoh(cfg, str(scenario_path(args.scenario)), out, args.realtime,
-                                progress=not args.quiet)
+                                progress=not args.quiet, endpoint=args.endpoint)
         except LaunchError as exc:
             return _fail(f"the flight failed: {exc}", EXIT_FAILED)
     print(_summary(name, metrics))
@@ -159,7 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--inproc", action="store_true", help="all nodes in one process, in-process bus")
     r.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
     r.add_argument("--endpoint", choices=("sim", "radio", "hil"), default="sim",
-                   help="where the thrust commands go (default: sim)")
+                   help="where the thrust commands go: sim (default), hil (radio -> a "
+                        "pseudo-terminal -> the card emulator -> the sim, real time), radio "
+                        "(the real Phantom: not available yet)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.set_defaults(func=cmd_run)
     rp = sub.add_parser("replay", help="feed a recording to a fresh service, compare its outputs")

@@ -8,7 +8,7 @@
 #   node       module:Class built as Class(cfg, bus, **args) on any transport (omit for a
 #              node that only runs as a process, such as the recorder)
 #   driver     module:Class that runs it as a process instead of a plain node (optional):
-#              Class(cfg, bus, node_or_none, entry, args)
+#              Class(ctx, bus, node_or_none), ctx a services.runtime.ServiceContext
 #   inputs     topic keys it subscribes to ("**": every key under the prefix)
 #   outputs    topic keys it publishes
 #   latched    outputs a newcomer can ask for (a restarted node gets the latest one)
@@ -25,16 +25,22 @@
 #   stop       order of stopping, low first (the recorder last, so it records the end)
 #   args       keyword arguments of the node (strings, numbers, booleans)
 #   volumes    docker compose volumes (name:/path), for nodes that write files
+#   devices    docker compose devices (host:container), for nodes that drive hardware
+#   profiles   endpoints the node flies with (flatnav run --endpoint hil|radio: profiles
+#              hil|hardware); without: every flight. docker compose offers hardware.
+#   profile_args  args an endpoint overrides
 
 nodes:
   sim:
     node: services.sim.node:SimNode
     driver: services.sim.driver:SimDriver
-    inputs: [control/command, mission/status, lockstep/ack]
+    inputs: [control/command, card/output, mission/status, lockstep/ack]
     outputs: [sim/state, sim/camera, sim/target_truth, sim/altimeter]
     delivery: direct
     lockstep: leader
-    args: {mode: lockstep}
+    args: {mode: lockstep, thrust_from: control/command}
+    # hardware in the loop: the thrusts are what the card drives, on wall time
+    profile_args: {hil: {mode: realtime, thrust_from: card/output}}
 
   vision:
     node: services.vision.node:VisionNode
@@ -59,6 +65,26 @@ nodes:
     outputs: [control/command]
     delivery: direct
     replay: true
+
+  radio:
+    driver: services.radio.driver:RadioDriver
+    inputs: [control/command]
+    outputs: [radio/status]
+    delivery: queued
+    profiles: [hil, hardware]
+    args: {port: ""}   # "": radio.port of the scenario
+    profile_args: {hardware: {port: /dev/rfcomm0}}
+    devices: ["/dev/rfcomm0:/dev/rfcomm0"]
+
+  card:
+    # the joystick card's emulator (the reference for the PIC18F2520 firmware)
+    driver: services.card.driver:CardDriver
+    inputs: [sim/state]
+    outputs: [card/output]
+    delivery: queued
+    profiles: [hil]
+    # clock sim: off until the first sim/state, then on sim time; wall: on the bench
+    args: {port: "loop://", clock: sim}
 
   recorder:
     driver: services.recorder.driver:RecorderDriver

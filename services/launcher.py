@@ -12,6 +12,11 @@
    Nothing new from the sim for ``LOCKSTEP_TIMEOUT_S`` is an error naming the
    last time reached. A node that exits unexpectedly is restarted up to its
    manifest ``restart`` count; a restarted recorder writes the next part.
+With ``--endpoint hil`` the manifest's ``hil`` profile flies: the radio and the card
+emulator join, linked by a real pseudo-terminal pair the launcher opens (the card reads
+the master side, handed over as ``--port fd:N``; the radio writes to the slave device),
+and the sim takes its thrusts from ``card/output`` in real time.
+
 5. Stop on every path (done, error, Ctrl-C, SIGTERM): by the manifest's stop
    groups (the flight nodes, then the recorder, which drains and finishes the
    file), SIGKILL after ``STOP_TIMEOUT_S``; the router last.
@@ -26,6 +31,7 @@ import signal
 import subprocess
 import sys
 import time
+import tty
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +41,7 @@ from flatnav.messages import DEFAULT_PREFIX, MISSION_STATUS, SIM_TARGET_TRUTH, M
 from flatnav.metrics import compute_metrics
 from services.inproc import Progress
 from services.manifest import Manifest, load_manifest
-from services.mcap_log import load_messages
+from services.mcap_log import load_messages, read_log
 from services.processes import STOP_TIMEOUT_S, Harness, StartupError, service_argv, stop_all
 from services.sim.node import ABORT_HOVER_S
 
@@ -45,6 +51,7 @@ LOCKSTEP_TIMEOUT_S = 20.0   # nothing new from the sim for this long in lockstep
 REALTIME_TIMEOUT_S = 5.0    # the same in real time (the sim steps by itself)
 WATCH_S = 0.1               # launcher loop period
 RECORDER = "recorder"
+PROFILES = {"sim": None, "hil": "hil", "radio": "hardware"}   # endpoint -> manifest profile
 
 
 class LaunchError(RuntimeError):
@@ -58,12 +65,29 @@ class Child:
     restarts: int = 0
 
 
+class SerialPair:
+    """A pseudo-terminal pair, raw: the link between the radio and the card emulator."""
+
+    def __init__(self):
+        self.master, self.slave = os.openpty()
+        for fd in (self.master, self.slave):
+            tty.setraw(fd)
+        self.device = os.ttyname(self.slave)   # kept open here, so the master never sees EIO
+
+    def close(self) -> None:
+        for fd in (self.master, self.slave):
+            os.close(fd)
+
+
 class Launcher:
     def __init__(self, cfg: Config, scenario: str, out: Path, realtime: bool,
                  env: dict[str, str], manifest: Manifest | None = None,
-                 prefix: str | None = None, progress: bool = True):
-        self.out, self.realtime, self.progress = out, realtime, progress
-        self.manifest = manifest or load_manifest(env.get("FLATNAV_MANIFEST"))
+                 prefix: str | None = None, progress: bool = True, endpoint: str = "sim"):
+        self.profile = PROFILES[endpoint]
+        self.out, self.progress = out, progress
+        self.realtime = realtime or endpoint == "hil"   # a serial link runs on wall time
+        self.manifest = manifest or load_manifest(env.get("FLATNAV_MANIFEST"), self.profile)
+        self.serial: SerialPair | None = None
         self.frame_period = 1.0 / cfg.camera.rate_hz
         self.prefix = prefix or env.get("FLATNAV_PREFIX") or DEFAULT_PREFIX
         self.env = dict(env)
@@ -87,15 +111,22 @@ class Launcher:
                                else f"flight.part{len(self.recorder_parts)}.mcap")
             self.recorder_parts.append(part)
             args["out"] = str(part)
+        if self.serial is not None and name in ("radio", "card"):
+            args["port"] = (self.serial.device if name == "radio"
+                            else f"fd:{self.serial.master}")
         argv = service_argv(self.manifest.module(name), "--scenario", self.scenario,
                             "--prefix", self.prefix)
+        if self.profile:
+            argv += ["--profile", self.profile]
         for key, value in args.items():
             argv += [f"--{key.replace('_', '-')}", str(value)]
         return argv
 
     def _spawn(self, name: str) -> None:
         child = self.children.setdefault(name, Child(name))
-        child.proc = self.harness.spawn(self._argv(name), self.out / f"{name}.log")
+        fds = (self.serial.master,) if self.serial is not None and name == "card" else ()
+        child.proc = self.harness.spawn(self._argv(name), self.out / f"{name}.log",
+                                        pass_fds=fds)
 
     def _check_children(self) -> None:
         for child in self.children.values():
@@ -136,6 +167,8 @@ class Launcher:
     def run(self) -> float:
         """Fly the mission; returns the wall time of the flight (start to end)."""
         self.out.mkdir(parents=True, exist_ok=True)
+        if self.profile == "hil":
+            self.serial = SerialPair()
         self.harness = Harness(self.env, self.prefix, "launcher")
         bus = self.harness.bus
         bus.subscribe(SIM_TARGET_TRUTH, self._on_truth)
@@ -168,6 +201,8 @@ class Launcher:
         finally:
             if self.harness is not None:
                 self.harness.close()
+            if self.serial is not None:
+                self.serial.close()
 
 
 def _raise_interrupt(signum, frame):
@@ -176,9 +211,9 @@ def _raise_interrupt(signum, frame):
 
 def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
               progress: bool = True, env: dict[str, str] | None = None,
-              manifest: Manifest | None = None) -> dict:
+              manifest: Manifest | None = None, endpoint: str = "sim") -> dict:
     launcher = Launcher(cfg, scenario, out, realtime, dict(os.environ if env is None else env),
-                        manifest=manifest, progress=progress)
+                        manifest=manifest, progress=progress, endpoint=endpoint)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         wall = launcher.run()
@@ -190,8 +225,13 @@ def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
         for key, items in load_messages(part, launcher.prefix).items():
             msgs[key].extend(items)
     metrics = compute_metrics(cfg, msgs, wall)
+    # the end as the launcher saw it on the bus (a recording may stop early: a full disk)
+    metrics["phase"], metrics["phase_detail"] = launcher.phase.phase, launcher.phase.detail
+    metrics["recording_truncated"] = [p.name for p in launcher.recorder_parts
+                                      if read_log(p).truncated]
     metrics["transport"] = "zenoh"
-    metrics["mode"] = "realtime" if realtime else "lockstep"
+    metrics["mode"] = "realtime" if launcher.realtime else "lockstep"
+    metrics["endpoint"] = endpoint
     metrics["restarts"] = {n: c.restarts for n, c in launcher.children.items() if c.restarts}
     metrics["recording_parts"] = [p.name for p in launcher.recorder_parts]
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -44,6 +44,9 @@ class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     stop: int = 0
     args: dict[str, Arg] = {}
     volumes: list[str] = []
+    devices: list[str] = []            # docker compose devices (host:container), hardware
+    profiles: list[str] = []           # runs only with one of these endpoints (none: always)
+    profile_args: dict[str, dict[str, Arg]] = {}   # args that an endpoint overrides
 
 
 def load_class(path: str) -> type:
@@ -80,6 +83,17 @@ class Manifest:
         leaders = [n for n, e in self.nodes.items() if e.lockstep == "leader"]
         if len(leaders) != 1:
             raise ManifestError(f"exactly one node must be the lockstep leader, got {leaders}")
+
+    def select(self, profile: str | None) -> "Manifest":
+        """The nodes that fly with endpoint ``profile`` (None: the simulator alone), with
+        that endpoint's args."""
+        nodes = {}
+        for name, e in self.nodes.items():
+            if e.profiles and profile not in e.profiles:
+                continue
+            args = {**e.args, **e.profile_args.get(profile, {})} if profile else e.args
+            nodes[name] = msgspec.structs.replace(e, args=args)
+        return Manifest(nodes, self.path)
 
     # -- derived views ---------------------------------------------------------------
     @property
@@ -136,8 +150,18 @@ class Manifest:
         return load_class(e.node)(cfg, bus, **self.node_kwargs(name, args))
 
 
-def load_manifest(path: str | Path | None = None) -> Manifest:
-    p = Path(path) if path else DEFAULT_MANIFEST
+COMPOSE_PROFILES = ("hardware",)        # endpoints docker compose offers as profiles
+
+
+def load_manifest(path: str | Path | None = None, profile: str | None = None,
+                  everything: bool = False) -> Manifest:
+    """The manifest's nodes for endpoint ``profile`` (see :meth:`Manifest.select`), or
+    ``everything`` declared (docker compose)."""
+    manifest = _read_manifest(Path(path) if path else DEFAULT_MANIFEST)
+    return manifest if everything else manifest.select(profile)
+
+
+def _read_manifest(p: Path) -> Manifest:
     try:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
     except (OSError, yaml.YAMLError) as exc:
@@ -158,9 +182,12 @@ def load_manifest(path: str | Path | None = None) -> Manifest:
 
 # -- docker compose --------------------------------------------------------------------
 
-def _service_command(manifest: Manifest, name: str, scenario: str) -> list[str]:
+def _service_command(manifest: Manifest, name: str, scenario: str, args: dict,
+                     profiles: list[str]) -> list[str]:
     cmd = ["python", "-m", manifest.module(name), "--scenario", scenario]
-    for key, value in manifest.nodes[name].args.items():
+    if profiles:
+        cmd += ["--profile", profiles[0]]
+    for key, value in args.items():
         cmd += [f"--{key.replace('_', '-')}", str(value)]
     return cmd
 
@@ -178,18 +205,27 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
         **common}}
     volumes = {}
     for name, e in manifest.nodes.items():
+        profiles = [p for p in e.profiles if p in COMPOSE_PROFILES]
+        if e.profiles and not profiles:
+            continue   # hardware in the loop: the launcher wires it (a pseudo-terminal)
+        args = {**e.args, **e.profile_args.get(profiles[0], {})} if profiles else e.args
         svc = {"image": "flatnav:latest", "pull_policy": "never",
-               "command": _service_command(manifest, name, scenario),
+               "command": _service_command(manifest, name, scenario, args, profiles),
                "environment": {"ZENOH_CONNECT": f"tcp/router:{ROUTER_PORT}",
                                "FLATNAV_PREFIX": "flatnav"},
                "depends_on": {"router": {"condition": "service_healthy"}}, **common}
         if e.volumes:
             svc["volumes"] = list(e.volumes)
             volumes.update({v.split(":", 1)[0]: None for v in e.volumes})
+        if profiles:
+            svc["profiles"] = profiles
+        if e.devices:
+            svc["devices"] = list(e.devices)
         services[name] = svc
     header = ("# Generated from services/dataflow.yml by `python -m services.manifest compose`;\n"
               "# tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.\n"
               "#   docker compose build && docker compose up   # flies the `paper` mission\n"
+              "#   docker compose --profile hardware up radio   # the radio to the real card\n"
               "#   docker compose down   # SIGTERM to all; the recorder finishes its file\n"
               "# One image, built once by the router service, shared by every service\n"
               "# (pull_policy: never on the others: nothing is pulled from a registry). The\n"
@@ -203,7 +239,8 @@ def main(argv: list[str]) -> int:
     if argv[:1] != ["compose"]:
         print("usage: python -m services.manifest compose [MANIFEST]", file=sys.stderr)
         return 2
-    sys.stdout.write(compose_file(load_manifest(argv[1] if len(argv) > 1 else None)))
+    sys.stdout.write(compose_file(load_manifest(argv[1] if len(argv) > 1 else None,
+                                                everything=True)))
     return 0
 
 

@@ -66,6 +66,7 @@ class McapLog:
         self.messages = 0
         self.unrecorded = 0
         self.closed = False
+        self.failed: str | None = None   # why writing stopped (a full disk): the rest is counted
 
     def _channel(self, key: str) -> int:
         if key not in self._channels:
@@ -80,23 +81,43 @@ class McapLog:
         return self._channels[key]
 
     def write(self, key: str, payload: bytes, t: float) -> None:
-        if self.closed:
+        """OSError once, when the file cannot take more (then every later message is only
+        counted in ``unrecorded``: what is on disk stays readable up to its last chunk)."""
+        if self.closed or self.failed:
             self.unrecorded += 1
             return
         self._sequence += 1
-        self._writer.add_message(self._channel(key), _ns(t), payload, _ns(t), self._sequence)
+        self._guarded(self._writer.add_message, self._channel(key), _ns(t), payload, _ns(t),
+                      self._sequence)
         self.messages += 1
+
+    def _guarded(self, op, *args) -> None:
+        try:
+            op(*args)
+        except OSError as exc:
+            self.failed = f"{type(exc).__name__}: {exc}"
+            self.unrecorded += 1
+            raise
 
     def flush(self) -> None:
         """End the chunk in progress and hand it to the OS: it survives a SIGKILL."""
-        if not self.closed:
-            self._writer.flush()
+        if not (self.closed or self.failed):
+            self._guarded(self._writer.flush)
 
     def close(self) -> None:
-        if not self.closed:
-            self._writer.finish()
-            self._file.close()
-            self.closed = True
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            if not self.failed:
+                self._guarded(self._writer.finish)
+        finally:
+            try:
+                self._file.close()   # flushes Python's buffer: fails again on a full disk
+            except OSError as exc:
+                if not self.failed:
+                    self.failed = f"{type(exc).__name__}: {exc}"
+                    raise
 
 
 @dataclass

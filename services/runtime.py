@@ -90,6 +90,8 @@ def build_parser(name: str, entry: NodeEntry) -> argparse.ArgumentParser:
                    help=f"key prefix (default: $FLATNAV_PREFIX or {DEFAULT_PREFIX})")
     p.add_argument("--manifest", default=None,
                    help="dataflow manifest (default: $FLATNAV_MANIFEST or services/dataflow.yml)")
+    p.add_argument("--profile", default=None,
+                   help="the endpoint flown (hil, hardware; default: the simulator alone)")
     p.add_argument("--log-level", default="INFO", help="logging level (default: INFO)")
     for key, default in entry.args.items():
         p.add_argument(f"--{key.replace('_', '-')}", dest=key, type=_arg_type(default),
@@ -100,8 +102,9 @@ def build_parser(name: str, entry: NodeEntry) -> argparse.ArgumentParser:
 def _manifest_for(argv: list[str], env: Mapping[str, str]) -> Manifest:
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--manifest", default=None)
+    pre.add_argument("--profile", default=None)
     known, _ = pre.parse_known_args(argv)
-    return load_manifest(known.manifest or env.get("FLATNAV_MANIFEST"))
+    return load_manifest(known.manifest or env.get("FLATNAV_MANIFEST"), known.profile)
 
 
 def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.environ) -> int:
@@ -116,7 +119,8 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         log.error("%s", exc)
         return EXIT_CONFIG
     except KeyError:
-        log.error("no node %r in the manifest (nodes: %s)", name, ", ".join(manifest.names))
+        log.error("no node %r in the manifest for this endpoint (nodes: %s; a node with "
+                  "profiles needs --profile)", name, ", ".join(manifest.names))
         return EXIT_CONFIG
     args = build_parser(name, entry).parse_args(argv)
     logging.getLogger().setLevel(args.log_level.upper())

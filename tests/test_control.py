@@ -211,7 +211,7 @@ def test_nan_state_is_invalid_with_a_finite_levelling_command(variant):
     cfg = msgspec.structs.replace(CFG, variant=variant)
     out = compute_command(cfg, VEHICLE, _state(x=math.nan, roll=0.2),
                           ReferenceSample.hover(0.0, 0.0, 0.0, 15.0, 0.0))
-    assert not out.valid and "x" in out.reason
+    assert not out.valid and out.reason == "state not finite: x"
     assert all(math.isfinite(v) for v in (*out.u, *out.thrust))
     assert out.u[2] < 0.0  # levels the roll
 
@@ -220,20 +220,22 @@ def test_nan_or_inf_reference_is_invalid():
     ref = ReferenceSample(0.0, (0.0, 0.0, math.inf, 0.0, 0.0), (0.0,) * 5,
                           (15.0, 0.0, 0.0, 0.0, 0.0), (0.0,) * 3)
     out = compute_command(CFG, VEHICLE, _state(), ref)
-    assert not out.valid and "reference" in out.reason
+    assert not out.valid and out.reason == "reference not finite"
     assert all(math.isfinite(v) for v in out.thrust)
 
 
 def test_tilt_near_90_degrees_is_invalid():
     out = compute_command(CFG, VEHICLE, _state(roll=1.45),
                           ReferenceSample.hover(0.0, 0.0, 0.0, 15.0, 0.0))
-    assert not out.valid and "tilt" in out.reason
+    assert not out.valid and out.reason.startswith("tilt too large: cos(theta) cos(phi)")
 
 
 def test_free_fall_reference_makes_the_exact_map_singular():
     ref = ReferenceSample(0.0, (0.0,) * 5, (0.0,) * 5, (15.0, 0.0, -VEHICLE.g, 0.0, 0.0),
                           (0.0,) * 3)
-    assert not compute_command(CFG, VEHICLE, _state(), ref).valid
+    out = compute_command(CFG, VEHICLE, _state(), ref)
+    assert not out.valid and out.reason.startswith("thrust acceleration ")
+    assert out.reason.endswith("below thrust_accel_min: eq. 27 not invertible")
     paper = msgspec.structs.replace(CFG, variant="paper")
     assert compute_command(paper, VEHICLE, _state(), ref).valid
 
@@ -242,6 +244,7 @@ def test_reference_far_from_the_state_time_is_invalid():
     out = compute_command(CFG, VEHICLE, _state(t=10.0),
                           ReferenceSample.hover(10.0 + 2 * CFG.state_timeout_s, 0, 0, 15, 0))
     assert not out.valid
+    assert out.reason == "reference is +0.200 s from the state (> state_timeout_s)"
 
 
 def test_reference_time_is_half_the_hold_by_default():
@@ -282,6 +285,7 @@ def test_failsafe_levels_a_tilted_vehicle_and_descends_slowly():
 
 def test_failsafe_without_attitude_is_plain_hover_thrust():
     out = failsafe_command(CFG, VEHICLE, _state(roll=math.nan, vz=math.nan))
-    assert not out.valid and out.reason
+    assert not out.valid
+    assert out.reason == "attitude or vertical speed not finite: open-loop hover thrust"
     assert out.u == (VEHICLE.g, 0.0, 0.0, 0.0)
     assert out.thrust == pytest.approx((VEHICLE.m * VEHICLE.g / 4,) * 4)

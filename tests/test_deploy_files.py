@@ -14,10 +14,12 @@ import pytest
 import yaml
 
 from conftest import ROOT
-from services.manifest import compose_file, load_manifest
+from services.manifest import COMPOSE_PROFILES, compose_file, load_manifest
 
-MANIFEST = load_manifest()
-SERVICES = ("router", *MANIFEST.names)
+MANIFEST = load_manifest(everything=True)
+IN_COMPOSE = [n for n, e in MANIFEST.nodes.items()
+              if not e.profiles or set(e.profiles) & set(COMPOSE_PROFILES)]
+SERVICES = ("router", *IN_COMPOSE)
 IMAGE = "flatnav:latest"
 
 
@@ -60,10 +62,13 @@ def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name):
     if name == "router":
         assert args == [], "the router takes no arguments (its environment configures it)"
         return
-    parsed = build_parser(name, MANIFEST.nodes[name]).parse_args(args)   # exits 2 if refused
+    entry = MANIFEST.nodes[name]
+    parsed = build_parser(name, entry).parse_args(args)   # exits 2 if refused
     assert parsed.scenario == "paper" and (ROOT / "scenarios" / "paper.toml").is_file()
-    for key, default in MANIFEST.nodes[name].args.items():
-        assert getattr(parsed, key) == default
+    assert parsed.profile == compose["services"][name].get("profiles", [None])[0]
+    expected = {**entry.args, **entry.profile_args.get(parsed.profile, {})}
+    for key, value in expected.items():
+        assert getattr(parsed, key) == value
 
 
 def test_every_client_joins_the_router(compose):
@@ -73,7 +78,7 @@ def test_every_client_joins_the_router(compose):
     port = _port(router_env["ZENOH_LISTEN"])
     assert port in " ".join(services["router"]["healthcheck"]["test"]), \
         "the healthcheck probes another port"
-    for name in MANIFEST.names:
+    for name in IN_COMPOSE:
         env = _env(services[name])
         assert env.get("ZENOH_CONNECT") == f"tcp/router:{port}", name
         assert env.get("FLATNAV_PREFIX") == "flatnav", name
@@ -87,6 +92,14 @@ def test_the_recording_lands_in_the_named_volume(compose):
     mounts = [m.split(":") for m in recorder["volumes"]]
     assert any(out.is_relative_to(target) and source in (compose.get("volumes") or {})
                for source, target, *_ in mounts), f"{out} is not under a named volume"
+
+
+def test_the_radio_is_a_hardware_profile_with_the_serial_device(compose):
+    radio = compose["services"]["radio"]
+    assert radio["profiles"] == ["hardware"]
+    port = radio["command"][radio["command"].index("--port") + 1]
+    assert [d.split(":")[1] for d in radio["devices"]] == [port]
+    assert "card" not in compose["services"]   # the emulator is wired by flatnav run (hil)
 
 
 def test_one_image_built_once_and_stopped_gently(compose):

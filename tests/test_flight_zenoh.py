@@ -9,6 +9,7 @@ import threading
 
 import pytest
 
+from services.manifest import load_manifest
 from conftest import FIXTURES, flatnav_argv, processes_with, unique_prefix, wait_until
 from flatnav_app.cli import main as flatnav_main
 from flatnav.messages import CONTROL_COMMAND, SIM_CAMERA, SIM_STATE, TOPICS
@@ -65,8 +66,10 @@ def test_every_topic_is_recorded_with_its_schema(paper_flights):
     assert log.truncated is None
     schemas = {k: s for k, _, _, s in log.records}
     prefix = paper_flights["prefix"]
-    expected = {t.full_key(prefix): t.schema_name for t in TOPICS if t.key != "radio/status"}
-    assert schemas == expected
+    manifest = load_manifest()   # what the nodes of the sim endpoint publish, and nothing else
+    keys = {k for e in manifest.nodes.values() for k in e.outputs}
+    expected = {t.full_key(prefix): t.schema_name for t in TOPICS if t.key in keys}
+    assert schemas == expected and len(expected) == 9
     assert schemas[SIM_CAMERA.full_key(prefix)] == "foxglove.RawImage"
     assert recorded_config(log)[1] == prefix
 

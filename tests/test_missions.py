@@ -1,18 +1,30 @@
 """Whole missions in one process (issue: flight): the figures the issue asks for,
-measured from the recorded flight.mcap."""
+measured from the recorded flight.mcap.
+
+Where the issue's bound sits far above what is achieved, a regression bound near the
+measured value is asserted too, its margin stated beside it (measured 2026-12-15).
+"""
 import math
 
 import pytest
 
 from flatnav.messages import SIM_STATE, TOPICS
 from services.scenarios import load_scenario
+from services.manifest import load_manifest
 from services.inproc import run_inproc
 from services.mcap_log import iter_payloads
 
 
+SCENARIOS = ("paper", "gust", "landing", "paper-descent", "paper-experiment")
+_flown: dict = {}
+
+
 def _fly(tmp_path_factory, name):
-    out = tmp_path_factory.mktemp(name)
-    return out, run_inproc(load_scenario(name)[1], out, progress=False)
+    """Each scenario flown once per test session, shared by the tests below."""
+    if name not in _flown:
+        out = tmp_path_factory.mktemp(name)
+        _flown[name] = out, run_inproc(load_scenario(name)[1], out, progress=False)
+    return _flown[name]
 
 
 @pytest.fixture(scope="module")
@@ -20,17 +32,28 @@ def paper(tmp_path_factory):
     return _fly(tmp_path_factory, "paper")
 
 
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_no_saturation_no_failsafe_no_dropped_message(tmp_path_factory, name):
+    _, m = _fly(tmp_path_factory, name)
+    assert (m["saturated_commands"], m["failsafe_commands"], m["dropped_messages"]) == (0, 0, 0)
+
+
 def test_paper_tracking(paper):
     _, m = paper
     assert m["phase"] == "done"
     assert m["rms_xy_m"] <= 0.005 and m["max_xy_m"] <= 0.015
+    # regression: measured 0.010 mm RMS, 0.024 mm max (the issue's bounds are 500x above)
+    assert m["rms_xy_m"] <= 3e-5 and m["max_xy_m"] <= 6e-5
     assert m["rms_image_px"] <= 1.0
 
 
 def test_paper_climb_and_thrust(paper):
     _, m = paper
     assert m["altitude_settle_s"] is not None and m["altitude_settle_s"] <= 4.0
-    assert m["max_abs_u1"] < 15.0 and m["min_thrust_n"] >= 0.0
+    assert m["max_abs_u1"] < 15.0
+    # the mixer clips at 0 N, so ">= 0" could not fail: measured 0.82 N in the climb's
+    # deceleration; 0.7 N leaves 15 %
+    assert m["min_thrust_n"] >= 0.7
 
 
 def test_paper_detections(paper):
@@ -43,7 +66,10 @@ def test_recording_has_every_topic_with_its_schema(paper):
     seen = {}
     for key, _, _, schema in iter_payloads(out / "flight.mcap"):
         seen[key] = schema
-    expected = {t.full_key(): t.schema_name for t in TOPICS if t.key != "radio/status"}
+    manifest = load_manifest()   # every output of the nodes that fly on the sim endpoint
+    keys = {k for n in manifest.in_process() for k in manifest.nodes[n].outputs}
+    expected = {t.full_key(): t.schema_name for t in TOPICS if t.key in keys}
+    assert len(expected) == 9
     assert {k: seen.get(k) for k in expected} == expected
     assert seen["flatnav/sim/camera"] == "foxglove.RawImage"
 
@@ -63,8 +89,20 @@ def test_runs_are_deterministic(paper, tmp_path):
 def test_gust_bridges_lost_frames(tmp_path_factory):
     _, m = _fly(tmp_path_factory, "gust")
     assert m["phase"] == "done"
-    assert m["max_missed_run_frames"] >= 5
-    assert m["vision_rms_px"] <= 3.0
+    assert m["max_missed_run_frames"] >= 5   # the scenario's forced runs of 6 lost frames
+    assert m["vision_rms_px"] <= 3.0         # the issue's bound
+    assert m["vision_rms_px"] <= 0.8         # regression: measured 0.57 px, 40 % margin
+    # the estimate alone, on the delivered frames without a detection (corrupted, missed):
+    # measured 12 frames, worst 2.34 px
+    assert m["vision_undetected_frames"] >= 10 and m["vision_undetected_max_px"] <= 3.0
+
+
+def test_gust_tracking_is_bounded(tmp_path_factory):
+    # a 0.3 N, 3 s gust against Table 1's slow (s+1)^4 poles: measured 0.82 m RMS, 1.95 m
+    # max, 11.9 px RMS in the image; bounds with 20-25 % margin
+    _, m = _fly(tmp_path_factory, "gust")
+    assert m["rms_xy_m"] <= 1.0 and m["max_xy_m"] <= 2.4
+    assert m["rms_image_px"] <= 14.5
 
 
 def test_landing_ends_over_the_target(tmp_path_factory):
@@ -72,12 +110,14 @@ def test_landing_ends_over_the_target(tmp_path_factory):
     assert m["phase"] == "done"
     assert math.isclose(m["final_altitude_m"], 1.0, abs_tol=0.01)
     assert m["final_target_xy_m"] <= 0.05
+    assert m["final_target_xy_m"] <= 0.002   # regression: measured 0.49 mm, 4x margin
     assert m["out_of_view_frames_after_plan"] == 0
 
 
 def test_paper_descent_keeps_the_cartesian_reference(tmp_path_factory):
     _, m = _fly(tmp_path_factory, "paper-descent")
     assert m["phase"] == "done" and m["rms_xy_m"] <= 0.05
+    assert m["rms_xy_m"] <= 2e-4   # regression: measured 0.076 mm, 2.6x margin
     assert math.isclose(m["final_altitude_m"], 1.0, abs_tol=0.01)
 
 

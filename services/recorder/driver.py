@@ -10,11 +10,17 @@ are closed and handed to the OS at least every ``FLUSH_EVERY_S``, so after a
 SIGKILL the file reads back up to its last chunk. On SIGTERM/SIGINT the
 recorder drains what has arrived until the bus has been quiet for
 ``DRAIN_QUIET_S``, then finishes the file.
+
+A file that cannot grow (a full disk, a file-size limit: SIGXFSZ is ignored so that
+the write fails instead of killing the process) is reported once in the log; every
+later message is counted as not recorded, the file stays readable up to its last
+chunk, and the flight goes on.
 """
 
 from __future__ import annotations
 
 import logging
+import signal
 import time
 
 from flatnav.config import config_to_dict
@@ -36,6 +42,7 @@ class RecorderDriver:
         self.unknown = 0
         self.t = 0.0
         self._last_flush = time.monotonic()
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # a size limit fails the write instead
         bus.subscribe_raw(self.on_payload)
 
     def on_payload(self, key: str, payload: bytes) -> None:
@@ -50,13 +57,20 @@ class RecorderDriver:
                 self.t = max(self.t, t)
         try:
             self.log.write(key, payload, self.t)
-        except Exception as exc:   # a full disk must not stop the bus: count and go on
-            self.log.unrecorded += 1
-            log.error("could not record a message on %s: %s", key, exc)
+        except OSError:   # a full disk must not stop the bus: report once, count the rest
+            self._report_failure()
+
+    def _report_failure(self) -> None:
+        log.error("%s cannot grow (%s): recording stopped at t = %.3f s, the file reads back "
+                  "up to its last chunk; the flight goes on", self.log.path, self.log.failed,
+                  self.t)
 
     def poll(self, now: float) -> float:
         if now - self._last_flush >= FLUSH_EVERY_S:
-            self.log.flush()
+            try:
+                self.log.flush()
+            except OSError:
+                self._report_failure()
             self._last_flush = now
         return self._last_flush + FLUSH_EVERY_S - now
 
@@ -66,6 +80,9 @@ class RecorderDriver:
                and time.monotonic() - start < DRAIN_MAX_S):
             if self.bus.spin(timeout=DRAIN_QUIET_S / 3):
                 quiet_since = time.monotonic()
-        self.log.close()
+        try:
+            self.log.close()
+        except OSError:
+            self._report_failure()
         log.info("%s: %d messages (%d invalid, %d on unknown keys), %d not recorded",
                  self.log.path, self.log.messages, self.invalid, self.unknown, self.log.unrecorded)

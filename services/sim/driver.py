@@ -57,5 +57,6 @@ class SimDriver:
 
     def finish(self) -> None:
         log.info("stopped at t = %.3f s (finished %s, stale commands %d, real time: %d steps "
-                 "on an older command, %d slips)", self.node.state.t, self.node.finished,
-                 self.node.stale_commands, self.node.late_commands, self.slips)
+                 "on an older command, %d slips, %d steps levelling on a lost link)",
+                 self.node.state.t, self.node.finished, self.node.stale_commands,
+                 self.node.late_commands, self.slips, self.node.link_lost_steps)

@@ -11,7 +11,15 @@ Two ways to advance one control period (ZOH thrusts):
   before the states after it. The sim never runs ahead of the mission logic:
   the same flight on every transport and at every speed.
 - ``realtime``: the service calls :meth:`SimNode.tick` every control period of
-  wall time, with the latest command received.
+  wall time, with the latest command received. The vehicle-side rule of a lost link:
+  once commands have started, a step whose latest command is older than
+  ``sim.link_loss_s`` levels and descends on its own (flatnav.control.failsafe_command on
+  the true state, as the Phantom's autopilot would), so a dead link is never a frozen
+  stick.
+
+The thrusts come from ``control/command`` (endpoint ``sim``) or, in hardware in the loop,
+from the joystick card's ``card/output`` (``thrust_from``): what the card drives, after
+the radio, the serial link and the DAC's 16-bit codes.
 
 The sim stops advancing when the mission is done, or ``ABORT_HOVER_S`` after
 an abort (so the log shows the hover).
@@ -23,10 +31,12 @@ import logging
 from typing import Iterable
 
 from flatnav.config import Config
+from flatnav.control import failsafe_command
 from flatnav.lockstep import Barrier
-from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS, SIM_ALTIMETER,
-                              SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH, VISION_TARGET,
-                              ControlCommand, LockstepAck, MissionStatus)
+from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS,
+                              SIM_ALTIMETER, SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH,
+                              VISION_TARGET, CardOutput, ControlCommand, LockstepAck,
+                              MissionStatus)
 from flatnav.mission import TARGET_PHASES
 from flatnav.simulation import FrameSlot, Simulation
 from services.bus import Bus
@@ -36,25 +46,37 @@ log = logging.getLogger("flatnav.sim")
 MODES = ("lockstep", "realtime")
 ABORT_HOVER_S = 1.0   # keep flying this long after an abort
 NO_THRUST = (0.0, 0.0, 0.0, 0.0)
+THRUST_SOURCES = (CONTROL_COMMAND.key, CARD_OUTPUT.key)
 
 
 class SimNode:
     def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep",
-                 lockstep_members: Iterable[str] = ("planner",)):
+                 lockstep_members: Iterable[str] = ("planner",),
+                 thrust_from: str = CONTROL_COMMAND.key):
         if mode not in MODES:
             raise ValueError(f"sim mode {mode!r} is not one of {MODES}")
+        if thrust_from not in THRUST_SOURCES:
+            raise ValueError(f"thrust_from {thrust_from!r} is not one of {THRUST_SOURCES}")
+        if thrust_from == CARD_OUTPUT.key and mode != "realtime":
+            raise ValueError("thrusts from card/output (hardware in the loop) need mode "
+                             "realtime: the serial link runs on wall time")
         self.cfg, self.bus, self.mode = cfg, bus, mode
         self.sim = Simulation(cfg)
         self.barrier = Barrier(lockstep_members)
         self.stale_commands = 0
         self.late_commands = 0
+        self.link_lost_steps = 0
         self.finished = False
         self._abort_t: float | None = None
         self._phase = "climb"
-        self._command: ControlCommand | None = None   # lockstep: for the state; realtime: latest
+        # lockstep: the command for the state; realtime: the latest command or card output
+        self._command: ControlCommand | CardOutput | None = None
         self._state_published = False
         self._due: list[FrameSlot] = []   # frame slots reached, not yet rendered
-        bus.subscribe(CONTROL_COMMAND, self.on_command)
+        if thrust_from == CARD_OUTPUT.key:
+            bus.subscribe(CARD_OUTPUT, self.on_command)
+        else:
+            bus.subscribe(CONTROL_COMMAND, self.on_command)
         bus.subscribe(MISSION_STATUS, self.on_status)
         if mode == "lockstep":
             bus.subscribe(LOCKSTEP_ACK, self.on_ack)
@@ -113,7 +135,7 @@ class SimNode:
             self._publish_state()
         self._try_lockstep()
 
-    def on_command(self, cmd: ControlCommand) -> None:
+    def on_command(self, cmd: ControlCommand | CardOutput) -> None:
         if self.mode == "realtime":
             if cmd.t <= self.state.t:
                 self._command = cmd
@@ -134,9 +156,16 @@ class SimNode:
         """Realtime: one control period with the latest command (no thrust before the first)."""
         if not self.can_step:
             return
-        if self._command is not None and self._command.t != self.state.t:
-            self.late_commands += 1   # the command for this state has not arrived in time
-        self._advance(self._command.thrust if self._command else NO_THRUST)
+        cmd, state = self._command, self.state
+        if cmd is None:
+            self._advance(NO_THRUST)   # on the ground, not armed yet
+        elif state.t - cmd.t > self.cfg.sim.link_loss_s:
+            self.link_lost_steps += 1
+            self._advance(failsafe_command(self.cfg.control, self.cfg.vehicle, state).thrust)
+        else:
+            if cmd.t != state.t:
+                self.late_commands += 1   # the command for this state has not arrived in time
+            self._advance(cmd.thrust)
 
     def _emit_frames(self) -> None:
         gate = self._frames_gate

@@ -1,0 +1,147 @@
+"""The card emulator as its own process: the link's bytes in, ``card/output`` out.
+
+``--port`` is a pyserial URL (``/dev/ttyUSB0``, ``socket://host:port``, ``loop://``) or
+``fd:N``, a file descriptor already open in this process (the master side of the
+pseudo-terminal pair the launcher made for hardware-in-the-loop; it is set raw, so
+that no line discipline rewrites a byte). A reader thread reads the port and queues
+what it reads; ``poll`` hands it to the card on the service's thread and runs the
+card's watchdog. A lost port (EIO on a pseudo-terminal whose other side is closed,
+end of file, a vanished serial device) is retried every ``RETRY_S``, reopened when it
+is a URL; the card's watchdog meanwhile goes to neutral. The arg ``clock`` (``sim``
+when the manifest gives none) picks the card's clock (services/card/node.py). On stop,
+the card's counts are logged.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import select
+import threading
+import time
+import tty
+
+import serial
+
+from services.card.node import DEFAULT_CLOCK, CardNode
+
+log = logging.getLogger("flatnav.card")
+
+READ_TIMEOUT_S = 0.05   # a read waits this long at most, so the thread sees a stop promptly
+READ_SIZE = 4096
+RETRY_S = 0.05          # between two attempts on a lost port
+POLL_S = 0.002          # bytes wait this long at most before the card sees them (~ one
+                        # frame's time on the wire at 115200 baud)
+
+
+class FdPort:
+    """An open file descriptor, read with select and os.read."""
+
+    def __init__(self, fd: int):
+        self.fd = fd
+        if os.isatty(fd):
+            tty.setraw(fd)
+
+    def read(self) -> bytes:
+        ready, _, _ = select.select([self.fd], [], [], READ_TIMEOUT_S)
+        if not ready:
+            return b""
+        data = os.read(self.fd, READ_SIZE)   # EIO while nobody holds the other side
+        if not data:
+            raise EOFError("end of file")
+        return data
+
+    def lost(self) -> None:
+        """The descriptor stays: the other side may open again."""
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+class SerialPort:
+    """A pyserial URL, reopened after it is lost."""
+
+    def __init__(self, url: str, baud: int):
+        self.url, self.baud = url, baud
+        self.ser = self._open()
+
+    def _open(self) -> serial.SerialBase:
+        return serial.serial_for_url(self.url, baudrate=self.baud, timeout=READ_TIMEOUT_S)
+
+    def read(self) -> bytes:
+        if self.ser is None:
+            self.ser = self._open()
+        return self.ser.read(max(1, self.ser.in_waiting))
+
+    def lost(self) -> None:
+        if self.ser is not None:
+            self.ser.close()
+            self.ser = None
+
+    def close(self) -> None:
+        self.lost()
+
+
+def open_port(spec: str, baud: int) -> FdPort | SerialPort:
+    if spec.startswith("fd:"):
+        return FdPort(int(spec[3:]))
+    return SerialPort(spec, baud)
+
+
+class CardDriver:
+    def __init__(self, ctx, bus, node=None):   # the entry has no node: built here, with its clock
+        self.node = CardNode(ctx.cfg, bus, ctx.args.get("clock", DEFAULT_CLOCK))
+        self.port = open_port(ctx.args["port"], ctx.cfg.radio.baud)
+        self.port_name = ctx.args["port"]
+        self.start = time.monotonic()
+        self.inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self.port_errors = 0
+        self.bytes_read = 0
+        self._stop = threading.Event()
+        self._reader = threading.Thread(target=self._read_loop, name="card-reader", daemon=True)
+        self._reader.start()
+        log.info("reading %s, on the %s clock", self.port_name, self.node.clock)
+
+    def _read_loop(self) -> None:
+        down = False
+        while not self._stop.is_set():
+            try:
+                data = self.port.read()
+            except (OSError, EOFError) as exc:   # serial.SerialException is an OSError
+                self.port_errors += 1
+                if not down:
+                    log.warning("%s lost (%s): retrying every %g s", self.port_name, exc, RETRY_S)
+                down = True
+                self.port.lost()
+                self._stop.wait(RETRY_S)
+                continue
+            if data:
+                if down:
+                    log.info("%s back", self.port_name)
+                down = False
+                self.inbox.put(data)
+
+    def _drain(self, wall_s: float) -> None:
+        while True:
+            try:
+                data = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            self.bytes_read += len(data)
+            self.node.feed(data, wall_s)
+
+    def poll(self, now: float) -> float:
+        wall_s = now - self.start
+        self._drain(wall_s)
+        self.node.tick(wall_s)
+        return POLL_S
+
+    def finish(self) -> None:
+        self._stop.set()
+        self._reader.join(timeout=1.0)
+        self._drain(time.monotonic() - self.start)
+        self.port.close()
+        log.info("%s: %d bytes read (%d before the card was on), %d port errors; card %s",
+                 self.port_name, self.bytes_read, self.node.unpowered_bytes, self.port_errors,
+                 self.node.card.summary())
