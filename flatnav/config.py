@@ -478,14 +478,14 @@ def _validate(cfg: Config) -> None:
 
 
 def _validate_radio(r: RadioConfig, vehicle: VehicleConfig) -> None:
+    if r.thrust_min_n >= r.thrust_max_n:
+        raise ConfigError(f"radio.thrust_min_n: {r.thrust_min_n} N must be below "
+                          f"radio.thrust_max_n = {r.thrust_max_n} N")
     if r.thrust_min_n > 0.0 or r.thrust_max_n < vehicle.thrust_max_n:
         raise ConfigError(f"radio.thrust_max_n: the calibration [{r.thrust_min_n}, "
                           f"{r.thrust_max_n}] N must cover the rotors' [0, "
                           f"vehicle.thrust_max_n = {vehicle.thrust_max_n}] N, or the radio "
                           f"refuses commands in flight")
-    if r.thrust_min_n >= r.thrust_max_n:
-        raise ConfigError(f"radio.thrust_min_n: {r.thrust_min_n} N must be below "
-                          f"radio.thrust_max_n = {r.thrust_max_n} N")
     if not r.thrust_min_n <= r.neutral_thrust_n <= r.thrust_max_n:
         raise ConfigError(f"radio.neutral_thrust_n: {r.neutral_thrust_n} N is outside "
                           f"[{r.thrust_min_n}, {r.thrust_max_n}] N")

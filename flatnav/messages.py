@@ -182,6 +182,29 @@ class RadioStatus(Message, frozen=True):
     reconnects: Int64 = 0
 
 
+class PlannerState(Message, frozen=True):
+    """The planner's checkpoint (flatnav/mission.py, flatnav/lockstep.py): everything a
+    restarted planner needs to go on exactly where the dead one stopped."""
+    t: float                          # the latest message time it had seen
+    phase: Phase
+    detail: str
+    streak: Int64                     # consecutive detections while searching
+    window: list[float] | None        # [t_i, t_f, end] of the accepted plan, absolute s
+    next_state_t: float | None        # its lockstep member's next awaited state time
+    acked: dict[str, float]           # input key -> the latest input time it acknowledged
+    announced: bool
+
+
+class VisionTrack(Message, frozen=True):
+    """The tracker's checkpoint (flatnav/tracker.py): the Kalman state after the frame at
+    ``t``, so a restarted vision goes on with the same filter."""
+    t: float
+    x: list[float] | None             # [u, v, area, u', v', area'] (None: no track)
+    p: list[list[float]] | None       # its 6 x 6 covariance
+    t_measured: float | None          # time of the last accepted measurement
+    gated_total: Int64
+
+
 class CardOutput(Message, frozen=True):
     """What the joystick card drives: one accepted frame, or its own watchdog's neutral."""
     t: float                       # sim time when the card applied it (the card's clock)
@@ -267,11 +290,14 @@ CONTROL_COMMAND = Topic("control/command", "flatnav.ControlCommand", ControlComm
 RADIO_STATUS = Topic("radio/status", "flatnav.RadioStatus", RadioStatus)
 MISSION_STATUS = Topic("mission/status", "flatnav.MissionStatus", MissionStatus)
 CARD_OUTPUT = Topic("card/output", "flatnav.CardOutput", CardOutput)
+PLANNER_STATE = Topic("planner/state", "flatnav.PlannerState", PlannerState)
+VISION_TRACK = Topic("vision/track", "flatnav.VisionTrack", VisionTrack)
 LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck)
 
 TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TARGET,
                              PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS,
-                             SIM_ALTIMETER, LOCKSTEP_ACK, CARD_OUTPUT)
+                             SIM_ALTIMETER, LOCKSTEP_ACK, CARD_OUTPUT, PLANNER_STATE,
+                             VISION_TRACK)
 BY_KEY = {t.key: t for t in TOPICS}
 
 

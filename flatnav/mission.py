@@ -81,6 +81,13 @@ class Mission:
         self._streak = self._streak + 1 if detected else 0
         return self._streak >= self.cfg.detect_frames
 
+    def snapshot(self) -> tuple[str, str, int, PlanWindow | None]:
+        """(phase, detail, streak, window): with :meth:`restore`, the whole mission state."""
+        return self.phase, self.detail, self._streak, self.window
+
+    def restore(self, phase: str, detail: str, streak: int, window: PlanWindow | None) -> None:
+        self.phase, self.detail, self._streak, self.window = phase, detail, streak, window
+
     def planned(self, feasible: bool, window: PlanWindow | None, reasons: str) -> bool:
         if not feasible:
             return self._set("abort", f"plan infeasible, hovering: {reasons}")

@@ -2,7 +2,9 @@
 thrusts for one control period, and the camera frames (15 Hz) the step reaches.
 
 Pure: time is the integer step count (times are exact multiples of dt); the
-terrain, noise and link faults come from the config's seed. A frame falls due at
+terrain, noise and link faults come from the config's seed, and each frame's noise from
+(seed, frame index), so a simulation resumed from a state (:meth:`Simulation.resume`)
+renders the frames that follow exactly as the uninterrupted one would. A frame falls due at
 the first physics step at or after its slot (``frame_index / rate_hz``) and is
 taken from the state of that step; :meth:`Simulation.frame` renders it, decides
 whether the link drops or corrupts it, and returns the messages it makes.
@@ -24,6 +26,7 @@ from flatnav.render import Renderer
 from flatnav.state import VehicleState
 
 FRAME_SLOT_EPS_S = 1e-9   # a slot at t counts as reached by a step ending at t
+_NOISE_TAG = 0x5E45       # the sensor noise's stream, apart from the terrain's and the link's
 
 
 @dataclass(frozen=True)
@@ -57,11 +60,16 @@ class Simulation:
         self.state = start_state(cfg)
         self.renderer = Renderer(cfg.camera, cfg.target, cfg.sim, cfg.vehicle)
         self.faults = LinkFaults(cfg.sim, cfg.camera.rate_hz)
-        self.rng = np.random.default_rng([cfg.sim.seed, 0x5E45])
         self.substeps = max(1, round(1.0 / (cfg.control.rate_hz * cfg.sim.dt_s)))
         self.frame_index = 0
         self.diverged_at: float | None = None
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
+
+    def resume(self, state: VehicleState) -> None:
+        """Go on from ``state``, a state this simulation published: the frames of slots up
+        to its time are taken (they went out with it or before it)."""
+        self.state = state
+        self.frame_index = math.floor((state.t + FRAME_SLOT_EPS_S) * self.cfg.camera.rate_hz) + 1
 
     @property
     def diverged(self) -> bool:
@@ -101,8 +109,7 @@ class Simulation:
         return slots
 
     def frame(self, slot: FrameSlot) -> Frame:
-        """Render the frame of ``slot`` through the link model (consumes the noise stream in
-        slot order: call it once per slot, in order)."""
+        """Render the frame of ``slot`` through the link model."""
         s = slot.state
         p = project(self.cfg.camera, self._target_w, [s.x, s.y, s.z], s.roll, s.pitch, s.yaw)
         # the frame's time as the RawImage stamp carries it, so truth and vision agree
@@ -112,7 +119,8 @@ class Simulation:
         dropped, corrupted = self.faults.decide(slot.index)
         if dropped:
             return Frame(truth, None, None)
-        image = self.renderer.render(s, self.rng)
+        rng = np.random.default_rng([self.cfg.sim.seed, _NOISE_TAG, slot.index])
+        image = self.renderer.render(s, rng)
         if corrupted:
-            image = self.faults.corrupt(image, self.rng)
+            image = self.faults.corrupt(image, rng)
         return Frame(truth, Altimeter(t=t_frame, z=s.z), image_message(t_frame, image))

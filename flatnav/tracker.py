@@ -152,6 +152,23 @@ class TargetTracker:
             return TrackEstimate(t, True, False, gated=gated, misses=misses)
         return self._estimate(t, gated, misses)
 
+    def checkpoint(self) -> tuple:
+        """(t, x, P, t_measured, gated_total): with :meth:`restore`, the whole tracker state
+        (x and P as lists; None without a track)."""
+        kf = self._kf
+        return (self._t, None if kf is None else kf.x[:, 0].tolist(),
+                None if kf is None else kf.P.tolist(), self._t_measured, self.gated_total)
+
+    def restore(self, t, x, p, t_measured, gated_total) -> None:
+        self._t, self._t_measured, self.gated_total = t, t_measured, gated_total
+        self._kf = None
+        if x is not None:
+            kf = KalmanFilter(dim_x=6, dim_z=3)
+            kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+            kf.x = np.array(x, float).reshape(6, 1)
+            kf.P = np.array(p, float)
+            self._kf = kf
+
     def roi(self, t: float | None = None) -> Roi | None:
         """Zone of interest for the frame at ``t`` (default: one frame period after the last
         step); None when not tracking (search the whole frame) or ``t`` is not after it."""

@@ -12,6 +12,8 @@
 #   inputs     topic keys it subscribes to ("**": every key under the prefix)
 #   outputs    topic keys it publishes
 #   latched    outputs a newcomer can ask for (a restarted node gets the latest one)
+#   checkpoint the latched output a restarted node is rebuilt from (its whole state); the
+#              recorder remembers it when the node that published it is the one that died
 #   delivery   direct (on zenoh's thread, no hand-off: the lockstep round trip),
 #              queued (handled on the service's thread, in arrival order), or
 #              batched (woken once per batch: nobody waits for it)
@@ -45,15 +47,18 @@ nodes:
   vision:
     node: services.vision.node:VisionNode
     inputs: [sim/altimeter, sim/camera]
-    outputs: [vision/target]
+    outputs: [vision/target, vision/track]
+    latched: [vision/track]
+    checkpoint: vision/track
     delivery: queued
     replay: true
 
   planner:
     node: services.planner.node:PlannerNode
     inputs: [vision/target, sim/state]
-    outputs: [planner/plan, mission/status, lockstep/ack]
-    latched: [planner/plan]
+    outputs: [planner/plan, mission/status, lockstep/ack, planner/state]
+    latched: [planner/plan, mission/status, lockstep/ack, planner/state]
+    checkpoint: planner/state
     delivery: direct
     lockstep: member
     replay: true

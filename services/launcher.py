@@ -1,7 +1,9 @@
 """``flatnav run``: every node of the manifest as its own process on Zenoh.
 
 1. A :class:`services.processes.Harness`: the router of ``ZENOH_CONNECT`` /
-   ``ZENOH_CONFIG``, or an embedded one on ``tcp/127.0.0.1:<free port>``.
+   ``ZENOH_CONFIG``, or ``python -m services.router`` on ``tcp/127.0.0.1:<free port>``
+   (restarted on the same port if it dies: every session reconnects by itself, and
+   the lockstep sim sends again what its barrier waits on).
 2. ``python -m services.<name>`` for every node of the manifest
    (services/dataflow.yml), with its args; the leader's ``--mode`` is
    ``realtime`` or ``lockstep``, the recorder's ``--out`` the next part.
@@ -51,6 +53,7 @@ LOCKSTEP_TIMEOUT_S = 20.0   # nothing new from the sim for this long in lockstep
 REALTIME_TIMEOUT_S = 5.0    # the same in real time (the sim steps by itself)
 WATCH_S = 0.1               # launcher loop period
 RECORDER = "recorder"
+ROUTER_RESTARTS = 3         # the router process (started here unless ZENOH_* names one)
 PROFILES = {"sim": None, "hil": "hil", "radio": "hardware"}   # endpoint -> manifest profile
 
 
@@ -100,6 +103,7 @@ class Launcher:
         self.phase = MissionStatus(t=0.0, phase="climb", detail="")
         self.sim_t = -1.0
         self._last_sim_wall = 0.0
+        self.router_restarts = 0
 
     # -- processes ------------------------------------------------------------------
     def _argv(self, name: str) -> list[str]:
@@ -128,7 +132,24 @@ class Launcher:
         child.proc = self.harness.spawn(self._argv(name), self.out / f"{name}.log",
                                         pass_fds=fds)
 
+    def _check_router(self) -> None:
+        proc = self.harness.router_proc
+        if proc is None or proc.poll() is None:
+            return
+        if self.router_restarts >= ROUTER_RESTARTS:
+            raise LaunchError(f"the router exited with code {proc.returncode} and was restarted "
+                              f"{ROUTER_RESTARTS} times already; see {self.out}/router.log")
+        self.router_restarts += 1
+        log.warning("the router exited with code %s: restarting it (%d/%d)", proc.returncode,
+                    self.router_restarts, ROUTER_RESTARTS)
+        print(f"  router exited with code {proc.returncode}: restarted", file=sys.stderr)
+        try:
+            self.harness.restart_router()
+        except StartupError as exc:
+            raise LaunchError(str(exc)) from None
+
     def _check_children(self) -> None:
+        self._check_router()
         for child in self.children.values():
             code = child.proc.poll()
             if code is None:
@@ -169,7 +190,8 @@ class Launcher:
         self.out.mkdir(parents=True, exist_ok=True)
         if self.profile == "hil":
             self.serial = SerialPair()
-        self.harness = Harness(self.env, self.prefix, "launcher")
+        self.harness = Harness(self.env, self.prefix, "launcher", self.out / "router.log",
+                               router_process=True)
         bus = self.harness.bus
         bus.subscribe(SIM_TARGET_TRUTH, self._on_truth)
         bus.subscribe(MISSION_STATUS, self._on_status)
@@ -233,6 +255,8 @@ def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
     metrics["mode"] = "realtime" if launcher.realtime else "lockstep"
     metrics["endpoint"] = endpoint
     metrics["restarts"] = {n: c.restarts for n, c in launcher.children.items() if c.restarts}
+    if launcher.router_restarts:
+        metrics["restarts"]["router"] = launcher.router_restarts
     metrics["recording_parts"] = [p.name for p in launcher.recorder_parts]
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics

@@ -36,6 +36,7 @@ class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     driver: str | None = None          # module:Class that runs it as a process
     module: str | None = None          # what `python -m` runs (default services.<name>)
     latched: list[str] = []
+    checkpoint: str | None = None      # an output it restores from when restarted
     delivery: Literal["direct", "queued", "batched"] = "queued"
     restart: int = 3
     lockstep: Literal["leader", "member"] | None = None
@@ -74,6 +75,8 @@ class Manifest:
                                             f"flatnav/messages.py)")
             if not set(e.latched) <= set(e.outputs):
                 raise ManifestError(f"{name}.latched: only outputs can be latched")
+            if e.checkpoint is not None and e.checkpoint not in e.latched:
+                raise ManifestError(f"{name}.checkpoint: must be one of its latched outputs")
             if e.node is None and e.driver is None:
                 raise ManifestError(f"{name}: needs a node or a driver")
             for field in ("node", "driver"):
@@ -143,11 +146,16 @@ class Manifest:
             kwargs["service"] = name
         return kwargs
 
-    def build_node(self, name: str, cfg, bus, args: dict[str, Arg] | None = None):
+    def build_node(self, name: str, cfg, bus, args: dict[str, Arg] | None = None,
+                   restore=None):
+        """The node; ``restore``: its checkpoint, for a node restarted mid-flight."""
         e = self.nodes[name]
         if e.node is None:
             return None
-        return load_class(e.node)(cfg, bus, **self.node_kwargs(name, args))
+        kwargs = self.node_kwargs(name, args)
+        if restore is not None:
+            kwargs["restore"] = restore
+        return load_class(e.node)(cfg, bus, **kwargs)
 
 
 COMPOSE_PROFILES = ("hardware",)        # endpoints docker compose offers as profiles

@@ -24,10 +24,11 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from flatnav.messages import DEFAULT_PREFIX, DecodeError, decode, topic_for_key
+from flatnav.messages import BY_KEY, DEFAULT_PREFIX, DecodeError, decode, topic_for_key
 
 ZSTD_LEVEL = 1   # mcap compresses chunks at zstd's default level 3; 1 is 4x faster, 15 % larger
 CONFIG_METADATA = "flatnav.config"   # {"json": the config as JSON, "prefix": the key prefix}
+TOPICS_METADATA = "flatnav.topics"   # {"keys": JSON list of the topic keys flatnav had}
 
 
 class _ChunkCompressor:
@@ -60,6 +61,8 @@ class McapLog:
         if config is not None:
             self._writer.add_metadata(CONFIG_METADATA, {"json": json.dumps(config),
                                                         "prefix": prefix})
+        # what could have been recorded: a topic missing from the file was never published
+        self._writer.add_metadata(TOPICS_METADATA, {"keys": json.dumps(list(BY_KEY))})
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence = 0
@@ -154,6 +157,13 @@ def read_log(path: str | Path) -> LogContents:
 def iter_payloads(path: str | Path) -> Iterator[tuple[str, bytes, float, str | None]]:
     """(topic, payload, log time in s, schema name) of every message, in file order."""
     yield from read_log(path).records
+
+
+def known_topics(log: LogContents) -> set[str] | None:
+    """The topic keys (after the prefix) flatnav had when it made the recording; None for a
+    recording older than that metadata."""
+    meta = log.metadata.get(TOPICS_METADATA)
+    return set(json.loads(meta["keys"])) if meta else None
 
 
 def recorded_config(log: LogContents) -> tuple[dict, str] | None:

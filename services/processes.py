@@ -4,8 +4,10 @@ One helper for everything that runs ``python -m services.<name>`` processes: the
 launcher (``flatnav run``), replay over Zenoh, the benchmarks and the tests.
 
 - :class:`Harness` joins the router named by ``ZENOH_CONNECT`` / ``ZENOH_CONFIG``
-  in its environment, or starts an embedded one on a free loopback port
-  (multicast off) and points its children at it; it holds a bus session that
+  in its environment, or starts one on a free loopback port (multicast off) and
+  points its children at it: embedded in this process, or as its own process
+  (``python -m services.router``, which :meth:`Harness.restart_router` starts again on
+  the same port; the sessions reconnect by themselves); it holds a bus session that
   watches the liveliness tokens of the services.
 - Children run in their own session group and get SIGTERM if the parent dies,
   even by SIGKILL (Linux ``PR_SET_PDEATHSIG``).
@@ -27,6 +29,7 @@ from services.zenoh_bus import ZenohBus, ZenohSettings, open_router, open_sessio
 
 STARTUP_TIMEOUT_S = 60.0   # all services alive (imports, sessions) on a busy machine
 STOP_TIMEOUT_S = 10.0      # SIGTERM to exit, then SIGKILL
+ROUTER_UP_TIMEOUT_S = 20.0   # a router process listening
 POLL_S = 0.05
 
 
@@ -69,12 +72,18 @@ def stop_all(procs: Iterable[subprocess.Popen], timeout_s: float = STOP_TIMEOUT_
             p.wait()
 
 
-def _die_with_parent() -> None:
-    """preexec: SIGTERM this child when its parent dies, even by SIGKILL (Linux)."""
+def _die_with_parent(sig: int = signal.SIGTERM) -> None:
+    """preexec: ``sig`` to this child when its parent dies, even by SIGKILL (Linux)."""
     try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, sig)  # PR_SET_PDEATHSIG
     except OSError:
         pass
+
+
+def _router_dies_with_parent() -> None:
+    """The router has no file to finish: SIGKILL, so that it never outlives the launcher
+    (a closing router session can wait on clients that are going away too)."""
+    _die_with_parent(signal.SIGKILL)
 
 
 def service_argv(module: str, *args: str) -> list[str]:
@@ -89,13 +98,20 @@ def clean_env(env: Mapping[str, str]) -> dict[str, str]:
 class Harness:
     """A router (joined or embedded), a watching session, and the processes spawned on it."""
 
-    def __init__(self, env: Mapping[str, str], prefix: str, name: str = "harness"):
+    def __init__(self, env: Mapping[str, str], prefix: str, name: str = "harness",
+                 router_log: Path | None = None, router_process: bool = False):
         self.env = dict(env)
         self.router = None
+        self.router_proc: subprocess.Popen | None = None
+        self._router_log = router_log
+        self.bus_prefix = prefix
         settings = ZenohSettings.from_env(self.env)
         if not (settings.connect or settings.config_file):
             self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-            self.router = open_router(self.endpoint)
+            if router_process:
+                self.restart_router()
+            else:
+                self.router = open_router(self.endpoint)
             self.env["ZENOH_CONNECT"] = self.endpoint
             settings = ZenohSettings.from_env(self.env)
         else:
@@ -107,6 +123,33 @@ class Harness:
             raise
         self.alive = self.bus.watch_alive()
         self.procs: list[subprocess.Popen] = []
+
+    def restart_router(self) -> None:
+        """(Re)start the router process on this harness's endpoint; back once it listens."""
+        env = clean_env(self.env)
+        env["ZENOH_LISTEN"] = self.endpoint
+        logf = open(self._router_log, "ab") if self._router_log else None
+        try:
+            self.router_proc = subprocess.Popen(
+                service_argv("services.router", "--label", self.bus_prefix), env=env,
+                stdin=subprocess.DEVNULL, stdout=logf,
+                stderr=logf, start_new_session=True, preexec_fn=_router_dies_with_parent)
+        finally:
+            if logf:
+                logf.close()
+        host, port = self.endpoint.split("/", 1)[1].rsplit(":", 1)
+        deadline = time.monotonic() + ROUTER_UP_TIMEOUT_S
+        while True:
+            if self.router_proc.poll() is not None:
+                raise StartupError(f"the router exited with code {self.router_proc.returncode}")
+            try:
+                socket.create_connection((host, int(port)), 0.2).close()
+                return
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise StartupError(f"the router is not listening on {self.endpoint} after "
+                                       f"{ROUTER_UP_TIMEOUT_S:g} s") from None
+                time.sleep(POLL_S)
 
     def spawn(self, argv: list[str], log_path: Path | None = None, **kw) -> subprocess.Popen:
         """Start a child on this router; its output goes to ``log_path`` (appended) if given."""
@@ -140,6 +183,9 @@ class Harness:
         if self.router is not None:
             self.router.close()
             self.router = None
+        if self.router_proc is not None:
+            stop_process(self.router_proc)
+            self.router_proc = None
 
     def close(self) -> None:
         """Stop every child still running (SIGTERM, then SIGKILL), the session, the router."""

@@ -33,7 +33,7 @@ from flatnav.config import Config, config_from_dict
 from flatnav.messages import DEFAULT_PREFIX, payload_time, topic, topic_for_key
 from services.bus import InprocBus
 from services.manifest import Manifest, load_manifest
-from services.mcap_log import read_log, recorded_config
+from services.mcap_log import known_topics, read_log, recorded_config
 from services.replay_zenoh import ReplayProcessError, replay_process
 
 DEFAULT_TOL = 1e-9
@@ -64,6 +64,7 @@ class ReplayResult:
     inputs: int
     topics: list[TopicDiff] = field(default_factory=list)
     truncated: str | None = None
+    not_recorded: list[str] = field(default_factory=list)   # outputs newer than the recording
 
     @property
     def ok(self) -> bool:
@@ -73,6 +74,9 @@ class ReplayResult:
         lines = [f"replay of {self.service}: {self.inputs} recorded inputs fed"]
         if self.truncated:
             lines.append(f"  note: the recording ends early ({self.truncated})")
+        for key in self.not_recorded:
+            lines.append(f"  note: {key} is not a topic of the flatnav that made the "
+                         "recording: not compared")
         for d in self.topics:
             state = "match" if d.ok else "MISMATCH"
             lines.append(f"  {d.key:<28} recorded {d.recorded:>6}  replayed {d.replayed:>6}  "
@@ -178,7 +182,12 @@ def replay(path: str | Path, service: str, cfg: Config | None = None,
         except ReplayProcessError as exc:
             raise ReplayError(str(exc)) from None
     result = ReplayResult(service, len(feed), truncated=log.truncated)
-    result.topics = [_compare(k, recorded[k], replayed[k], tol) for k in out_keys]
+    known = known_topics(log)
+    if known is None:   # older than the topics metadata: what it has is what it knew
+        known = {key[len(prefix) + 1:] for key, *_ in log.records}
+    result.not_recorded = [k for k in out_keys if k[len(prefix) + 1:] not in known]
+    result.topics = [_compare(k, recorded[k], replayed[k], tol) for k in out_keys
+                     if k not in result.not_recorded]
     return result
 
 
@@ -196,7 +205,9 @@ def _in_message_time_order(feed, input_keys: list[str], prefix: str):
     def key(item):
         k, payload, t = item
         mt = payload_time(topic_for_key(k, prefix), payload)
-        return (t if mt is None else mt, rank[k])
+        # to the nanosecond: a frame's stamp (sec, nsec) and its state's float time differ
+        # in the last bit (0.6000000000000001 and 0.6)
+        return (round((t if mt is None else mt) * 1e9), rank[k])
     return sorted(feed, key=key)
 
 

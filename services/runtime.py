@@ -7,6 +7,9 @@ and builds, from (config, bus, entry):
   ``queued`` or ``batched``);
 - the latched outputs it serves and the latched inputs it fetches when it starts
   (a restarted control gets the planner's plan);
+- for a node with a ``checkpoint``: the latest one on the bus (the recorder remembers it
+  when the node that published it died), the node built from it, then its
+  ``catch_up`` with the latest message of each input;
 - its driver (``driver``), or a :class:`NodeDriver` for a node that only reacts.
 
 The loop delivers bus messages on the main thread and calls ``driver.poll(now)``
@@ -149,8 +152,11 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
     try:
         node_args = {k: getattr(args, k) for k in entry.args}
         ctx = ServiceContext(name, cfg, entry, manifest, node_args)
+        checkpoint = bus.fetch_latest(BY_KEY[entry.checkpoint]) if entry.checkpoint else None
+        if checkpoint is not None:
+            log.info("restarted: going on from the checkpoint of t = %.3f s", checkpoint.t)
         try:
-            node = manifest.build_node(name, cfg, bus, node_args)
+            node = manifest.build_node(name, cfg, bus, node_args, restore=checkpoint)
         except (ValueError, ManifestError) as exc:
             log.error("%s", exc)
             return EXIT_CONFIG
@@ -162,6 +168,10 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
                 log.info("took over the latest %s (t = %.3f s)", topic.key, msg.time_s())
                 with bus.lock:
                     bus.deliver(topic, msg)
+        if checkpoint is not None and hasattr(node, "catch_up"):
+            latest = {k: bus.fetch_latest(BY_KEY[k]) for k in entry.inputs}
+            with bus.lock:
+                node.catch_up(latest)
         driver = (load_class(entry.driver) if entry.driver else NodeDriver)(ctx, bus, node)
         gc.collect()
         gc.freeze()   # start-up objects (modules, textures, tables) leave the GC's scans

@@ -41,6 +41,7 @@ from flatnav.messages import (DEFAULT_PREFIX, DecodeError, Message, Topic, all_k
 from services.bus import Bus, DropCounter, Handler, InvalidHandler, Subscription
 
 RawHandler = Callable[[str, bytes], None]   # full key, payload
+RECONNECT_MAX_MS = 200        # longest wait between two attempts to reach a lost router
 RAW_QUEUE_CAPACITY = 100_000   # raw samples zenoh may hold before it pushes back on the router
 
 
@@ -78,6 +79,9 @@ class ZenohSettings:
         conf.insert_json5("mode", f'"{self.mode}"')
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("connect/endpoints", _json_list(self.connect))
+        # a restarted router is found again within RECONNECT_MAX_MS, not zenoh's 1-4 s
+        conf.insert_json5("connect/retry", '{"period_init_ms": 50, "period_max_ms": %d, '
+                          '"period_increase_factor": 2}' % RECONNECT_MAX_MS)
         conf.insert_json5("listen/endpoints", _json_list(self.listen))
         return conf
 
@@ -220,16 +224,36 @@ class ZenohBus(Bus):
 
         self._declared.append(self._session.declare_queryable(key, _on_zenoh_thread(on_query)))
 
+    def serve_store(self, latest: Mapping[str, bytes]) -> None:
+        """Answer queries on any key under the prefix with ``latest[key]`` (the recorder's
+        memory of the last payload of every key: a restarted node catches up from it even
+        when the node that published it is the one that died)."""
+        def on_query(query: zenoh.Query) -> None:
+            key = str(query.key_expr)
+            payload = latest.get(key)
+            if payload is not None:
+                query.reply(key, payload)
+
+        self._declared.append(self._session.declare_queryable(all_keys(self.prefix),
+                                                              _on_zenoh_thread(on_query)))
+
     def fetch_latest(self, topic: Topic, timeout_s: float = 2.0) -> Message | None:
-        """The message a ``serve_latest`` peer holds for ``topic`` (None: none, or invalid)."""
-        for reply in self._session.get(topic.full_key(self.prefix), timeout=timeout_s):
+        """The latest message any ``serve_latest`` or ``serve_store`` peer holds for ``topic``
+        (the one with the greatest time; None: none, or none valid)."""
+        best = None
+        for reply in self._session.get(topic.full_key(self.prefix), timeout=timeout_s,
+                                       target=zenoh.QueryTarget.ALL,
+                                       consolidation=zenoh.ConsolidationMode.NONE):
             if reply.ok is None:
                 continue
             try:
-                return decode(topic, reply.ok.payload.to_bytes())
+                msg = decode(topic, reply.ok.payload.to_bytes())
             except DecodeError as exc:
                 self.drops.drop(topic.key, str(exc))
-        return None
+                continue
+            if best is None or msg.time_s() > best.time_s():
+                best = msg
+        return best
 
     # -- liveliness -----------------------------------------------------------------
     def declare_alive(self, service: str) -> None:

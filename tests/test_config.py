@@ -145,6 +145,14 @@ def test_a_toml_error_names_the_file_and_the_key(tmp_path):
     ({"mission": {"altitude_m": -2.0}}, "mission.altitude_m"),
     ({"path": {"start_px": [1.0]}}, "expected a list of 2"),
     ({"path": {"shape": "via"}}, "via_px"),
+    ({"radio": {"volts_min": [0.5, 2.1, 0.5, 0.5]}},
+     "radio.volts_min[1]: 2.1 V must be below radio.volts_max[1] = 2.0 V"),
+    ({"radio": {"volts_max": [2.0, 2.0, 2.6, 2.0]}}, "radio.volts_max[2]: 2.6 V is above the DAC"),
+    ({"radio": {"thrust_min_n": 3.0}}, "radio.thrust_min_n: 3.0 N must be below"),
+    ({"radio": {"thrust_max_n": 2.0}}, "radio.thrust_max_n: the calibration [0.0, 2.0] N must "
+                                       "cover the rotors' [0, vehicle.thrust_max_n = 3.0] N"),
+    ({"radio": {"neutral_thrust_n": 3.5}}, "radio.neutral_thrust_n: 3.5 N is outside"),
+    ({"radio": {"key_hex": "abc"}}, "radio.key_hex: expected 32 hex digits"),
 ])
 def test_bad_values_are_named(data, fragment):
     with pytest.raises(ConfigError) as err:

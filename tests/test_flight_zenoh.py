@@ -69,7 +69,7 @@ def test_every_topic_is_recorded_with_its_schema(paper_flights):
     manifest = load_manifest()   # what the nodes of the sim endpoint publish, and nothing else
     keys = {k for e in manifest.nodes.values() for k in e.outputs}
     expected = {t.full_key(prefix): t.schema_name for t in TOPICS if t.key in keys}
-    assert schemas == expected and len(expected) == 9
+    assert schemas == expected and len(expected) == 11
     assert schemas[SIM_CAMERA.full_key(prefix)] == "foxglove.RawImage"
     assert recorded_config(log)[1] == prefix
 
@@ -182,12 +182,31 @@ def _fly_paper_killing(service, at_t, prefix, tmp_path, monkeypatch, **launcher_
 
 
 def test_lockstep_stall_is_a_clear_error_and_stops_everything(tmp_path, monkeypatch):
-    """A planner killed in lockstep loses the handshake: the launcher says so and cleans up."""
+    """A planner that hangs (SIGSTOP: alive, never answering) stalls the lockstep barrier:
+    the launcher says so and cleans up (a killed one is restarted: tests/test_kill_matrix.py)."""
+    import signal
+
+    from services import launcher
     from services.launcher import LaunchError
+    from services.scenarios import load_scenario, scenario_path
 
     prefix = unique_prefix()
+    monkeypatch.setenv("FLATNAV_PREFIX", prefix)
+    monkeypatch.setattr(launcher, "LOCKSTEP_TIMEOUT_S", 3.0)
+    monkeypatch.setattr(launcher, "STOP_TIMEOUT_S", 2.0)
+    original = launcher.Launcher._on_truth
+
+    def hang_once(self, msg):
+        original(self, msg)
+        child = self.children["planner"]
+        if msg.t >= 2.0 and not getattr(self, "hung", False):
+            self.hung = True
+            child.proc.send_signal(signal.SIGSTOP)
+
+    monkeypatch.setattr(launcher.Launcher, "_on_truth", hang_once)
+    _, cfg = load_scenario("paper")
     with pytest.raises(LaunchError, match="stalled at t = "):
-        _fly_paper_killing("planner", 2.0, prefix, tmp_path, monkeypatch, LOCKSTEP_TIMEOUT_S=3.0)
+        launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
     assert read_log(tmp_path / "flight.mcap").truncated is None
 

@@ -69,7 +69,7 @@ def test_recording_has_every_topic_with_its_schema(paper):
     manifest = load_manifest()   # every output of the nodes that fly on the sim endpoint
     keys = {k for n in manifest.in_process() for k in manifest.nodes[n].outputs}
     expected = {t.full_key(): t.schema_name for t in TOPICS if t.key in keys}
-    assert len(expected) == 9
+    assert len(expected) == 11
     assert {k: seen.get(k) for k in expected} == expected
     assert seen["flatnav/sim/camera"] == "foxglove.RawImage"
 

@@ -23,6 +23,7 @@ def _command(t, thrust):
 def _tilted_sim(bus, **kw):
     node = SimNode(CFG, bus, mode="realtime", **kw)
     node.sim.state = msgspec.structs.replace(VehicleState.at_rest(0.0, 0.0, 0.0, 15.0), roll=0.3)
+    node.start()
     return node
 
 

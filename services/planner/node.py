@@ -6,14 +6,25 @@ every state at or after the instant the mission may next change phase by time
 acknowledged on ``lockstep/ack``: the lockstep sim waits for exactly these
 (services/sim/node.py). Status and ack times are the latest time the node has
 seen, so they never go backwards on their topics.
+
+After every message that changed it, the node publishes its checkpoint on
+``planner/state`` (mission phase, detection streak, plan window, lockstep progress). A
+restarted planner is built from the latest checkpoint on the bus (the manifest's
+``checkpoint``, services/runtime.py) and catches up with the latest state and target it has not acknowledged:
+the mission goes on as if nothing had happened, instead of starting over. An input it
+has already acknowledged (sent again after a lost ack: a router restart) is acknowledged
+again, not handled twice.
 """
 
 from __future__ import annotations
 
+import msgspec
+
 from flatnav.config import Config
 from flatnav.lockstep import Member
-from flatnav.messages import (LOCKSTEP_ACK, MISSION_STATUS, PLANNER_PLAN, SIM_STATE,
-                              VISION_TARGET, MissionStatus, Topic, VisionTarget)
+from flatnav.messages import (LOCKSTEP_ACK, MISSION_STATUS, PLANNER_PLAN, PLANNER_STATE,
+                              SIM_STATE, VISION_TARGET, MissionStatus, PlannerState, Topic,
+                              VisionTarget)
 from flatnav.mission import TARGET_PHASES, Mission, PlanWindow
 from flatnav.planner import PlanRequest, plan, plan_message
 from flatnav.state import VehicleState
@@ -21,15 +32,52 @@ from services.bus import Bus
 
 
 class PlannerNode:
-    def __init__(self, cfg: Config, bus: Bus, service: str = "planner"):
+    def __init__(self, cfg: Config, bus: Bus, service: str = "planner",
+                 restore: PlannerState | None = None):
         self.cfg, self.bus = cfg, bus
         self.mission = Mission(cfg.mission)
         self.lockstep = Member(service)
         self.state: VehicleState | None = None
         self.now = 0.0   # latest message time seen
         self._announced = False
+        self._checkpoint: PlannerState | None = None
+        if restore is not None:
+            self._restore(restore)
         bus.subscribe(SIM_STATE, self.on_state)
         bus.subscribe(VISION_TARGET, self.on_target)
+
+    def checkpoint(self) -> PlannerState:
+        phase, detail, streak, w = self.mission.snapshot()
+        return PlannerState(t=self.now, phase=phase, detail=detail, streak=streak,
+                            window=None if w is None else [w.track_start, w.track_end, w.end],
+                            next_state_t=self.lockstep.next_state_t,
+                            acked=dict(self.lockstep.acked), announced=self._announced)
+
+    def _restore(self, st: PlannerState) -> None:
+        """Go on from a checkpoint this node published before it was restarted."""
+        self.mission.restore(st.phase, st.detail, st.streak,
+                             None if st.window is None else PlanWindow(*st.window))
+        self.lockstep.next_state_t = st.next_state_t
+        self.lockstep.acked = dict(st.acked)
+        self.now, self._announced = st.t, st.announced
+        self._checkpoint = st
+
+    def catch_up(self, latest: dict) -> None:
+        """After a restore: the latest state and target on the bus (by key), which the dead
+        node may not have handled; in lockstep the sim is waiting for exactly these."""
+        state, target = latest.get(SIM_STATE.key), latest.get(VISION_TARGET.key)
+        if state is not None and (self.state is None or state.t > self.state.t):
+            self.on_state(state)
+        if target is not None and not self.lockstep.acknowledged(VISION_TARGET.key, target.t):
+            self.on_target(target)
+
+    def _save(self) -> None:
+        """Publish the checkpoint when more than ``t`` changed (a stale ``t`` is harmless: the
+        next status or ack takes the time of the message that causes it)."""
+        st = self.checkpoint()
+        if self._checkpoint is None or msgspec.structs.replace(self._checkpoint, t=st.t) != st:
+            self._checkpoint = st
+            self.bus.publish(PLANNER_STATE, st)
 
     def _status(self) -> None:
         self.bus.publish(MISSION_STATUS, MissionStatus(t=self.now, phase=self.mission.phase,
@@ -40,6 +88,9 @@ class PlannerNode:
                                                          self.mission.next_change_t()))
 
     def on_state(self, msg: VehicleState) -> None:
+        if msg.t == self.lockstep.acked.get(SIM_STATE.key):
+            self._ack(SIM_STATE, msg.t)   # sent again (its ack was lost): acknowledge again
+            return
         self.state = msg
         self.now = max(self.now, msg.t)
         awaited = self.lockstep.state_awaited(msg.t)
@@ -48,14 +99,19 @@ class PlannerNode:
             self._status()
         if awaited:
             self._ack(SIM_STATE, msg.t)
+        self._save()
 
     def on_target(self, msg: VisionTarget) -> None:
         if self.mission.phase not in TARGET_PHASES:
+            return
+        if self.lockstep.acknowledged(VISION_TARGET.key, msg.t):
+            self._ack(VISION_TARGET, msg.t)   # handled already: its ack was lost, send it again
             return
         self.now = max(self.now, msg.t)
         if self.state is not None and self.mission.on_target(msg.detected):
             self._plan(msg)
         self._ack(VISION_TARGET, msg.t)
+        self._save()
 
     def _plan(self, target: VisionTarget) -> None:
         if target.est_u is not None:

@@ -11,8 +11,13 @@ SIGKILL the file reads back up to its last chunk. On SIGTERM/SIGINT the
 recorder drains what has arrived until the bus has been quiet for
 ``DRAIN_QUIET_S``, then finishes the file.
 
-A file that cannot grow (a full disk, a file-size limit: SIGXFSZ is ignored so that
-the write fails instead of killing the process) is reported once in the log; every
+A restarted recorder writes the next part, which starts with the latest message of every
+latched topic (the plan, the mission status). The recorder is also the flight's memory: it answers a query on any key with the last
+payload it recorded there, so a restarted node (the sim, the planner) catches up from
+the bus even when the one that published it is the one that died.
+
+A file that cannot grow (a full disk, a file-size limit: CPython ignores SIGXFSZ, so
+the write fails with EFBIG instead of killing the process) is reported once in the log; every
 later message is counted as not recorded, the file stays readable up to its last
 chunk, and the flight goes on.
 """
@@ -20,11 +25,10 @@ chunk, and the flight goes on.
 from __future__ import annotations
 
 import logging
-import signal
 import time
 
 from flatnav.config import config_to_dict
-from flatnav.messages import payload_time, topic_for_key
+from flatnav.messages import BY_KEY, encode, payload_time, topic_for_key
 from services.mcap_log import McapLog
 
 log = logging.getLogger("flatnav.recorder")
@@ -42,10 +46,17 @@ class RecorderDriver:
         self.unknown = 0
         self.t = 0.0
         self._last_flush = time.monotonic()
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # a size limit fails the write instead
+        self.latest: dict[str, bytes] = {}   # the last payload of every key, for catching up
+        bus.serve_store(self.latest)
         bus.subscribe_raw(self.on_payload)
+        # a restarted recorder (a new part) starts with what the nodes latch: the plan
+        for key in sorted({k for e in ctx.manifest.nodes.values() for k in e.latched}):
+            msg = bus.fetch_latest(BY_KEY[key])
+            if msg is not None:
+                self.on_payload(BY_KEY[key].full_key(bus.prefix), encode(msg))
 
     def on_payload(self, key: str, payload: bytes) -> None:
+        self.latest[key] = payload
         topic = topic_for_key(key, self.bus.prefix)
         if topic is None:
             self.unknown += 1

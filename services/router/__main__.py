@@ -11,6 +11,7 @@ listen on, 4 the router session could not be opened.
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import signal
@@ -23,7 +24,12 @@ from services.zenoh_bus import ZenohConfigError, ZenohSettings, open_session
 log = logging.getLogger("flatnav.router")
 
 
-def main(env=os.environ) -> int:
+def main(argv: list[str] | None = None, env=os.environ) -> int:
+    parser = argparse.ArgumentParser(prog="python -m services.router",
+                                     description="a standalone Zenoh router for flatnav")
+    parser.add_argument("--label", default="",
+                        help="a tag shown in the process list (the launcher gives its key prefix)")
+    parser.parse_args(argv)
     logging.basicConfig(level="INFO", stream=sys.stderr,
                         format="%(asctime)s router %(levelname)s %(message)s")
     settings = ZenohSettings.from_env(env, mode="router")

@@ -1,11 +1,14 @@
 """The sim as its own process: start once every other node is alive, then step.
 
 It waits until every other node of the manifest holds its liveliness token (so
-nothing it publishes is lost), then starts: in ``lockstep`` it advances on the
+nothing it publishes is lost), then starts (a restarted sim from the last state it
+published, which the bus remembers: the recorder answers for it): in ``lockstep`` it advances on the
 command and the barrier (services/sim/node.py), in ``realtime`` it steps every
-control period of wall time (``CONTROL_RATE_HZ`` of the config). When a node that
-consumes ``sim/state`` comes back after a restart, a lockstep sim sends it the
-state still waiting for a command, and the flight goes on where it stopped.
+control period of wall time (``CONTROL_RATE_HZ`` of the config). When a node comes
+back after a restart (or every node, after the router's), a lockstep sim sends again
+what its barrier waits on, and the flight goes on where it stopped. While a node of the
+flight is not alive, a lockstep sim holds (and says so): nothing goes by that the node
+should have seen or recorded.
 """
 
 from __future__ import annotations
@@ -24,10 +27,13 @@ class SimDriver:
         self.period = 1.0 / ctx.cfg.control.rate_hz
         self.alive = bus.watch_alive()
         self.wait_for = ctx.manifest.others(ctx.name)
-        self.state_consumers = ctx.manifest.consumers(SIM_STATE.key)
+        last = bus.fetch_latest(SIM_STATE)   # a restarted sim: the bus remembers where it was
+        if last is not None:
+            node.resume(last)
         self.started = False
         self.next_tick = 0.0
         self._missing: set[str] = set()   # nodes whose token went away after the start
+        self._reported_missing: set[str] = set()
         self.slips = 0
 
     def poll(self, now: float) -> float | None:
@@ -39,10 +45,21 @@ class SimDriver:
             self.node.start()
         missing = self.wait_for - self.alive
         back, self._missing = self._missing - missing, missing
-        if back & self.state_consumers:
-            log.info("%s back: sending the state at t = %.3f s again",
-                     ", ".join(sorted(back & self.state_consumers)), self.node.state.t)
-            self.node.republish_state()
+        if self.mode == "lockstep" and bool(missing) != self.node.held:
+            if missing:
+                log.warning("%s not alive: holding the simulation at t = %.3f s",
+                            ", ".join(sorted(missing)), self.node.state.t)
+            self.node.hold(bool(missing))
+        if back:
+            log.info("%s back: sending what the barrier waits on again (state of t = %.3f s)",
+                     ", ".join(sorted(back)), self.node.state.t)
+            self.node.resend_waiting()
+        if missing != self._reported_missing:
+            self._reported_missing = missing
+            waiting = set(self.node.barrier.waiting_on()) & missing
+            if waiting:
+                log.warning("the lockstep barrier waits for %s, which is not alive: it goes "
+                            "on when it is back", ", ".join(sorted(waiting)))
         if self.mode != "realtime":
             return None
         if now >= self.next_tick:

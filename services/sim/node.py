@@ -38,7 +38,7 @@ from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, MISSIO
                               VISION_TARGET, CardOutput, ControlCommand, LockstepAck,
                               MissionStatus)
 from flatnav.mission import TARGET_PHASES
-from flatnav.simulation import FrameSlot, Simulation
+from flatnav.simulation import Frame, FrameSlot, Simulation
 from services.bus import Bus
 
 log = logging.getLogger("flatnav.sim")
@@ -67,12 +67,15 @@ class SimNode:
         self.late_commands = 0
         self.link_lost_steps = 0
         self.finished = False
+        self.started = False
+        self.held = False   # lockstep: a node of the flight is missing, the world waits
         self._abort_t: float | None = None
         self._phase = "climb"
         # lockstep: the command for the state; realtime: the latest command or card output
         self._command: ControlCommand | CardOutput | None = None
         self._state_published = False
         self._due: list[FrameSlot] = []   # frame slots reached, not yet rendered
+        self._unacked: dict[float, Frame] = {}   # lockstep: frames whose targets are awaited
         if thrust_from == CARD_OUTPUT.key:
             bus.subscribe(CARD_OUTPUT, self.on_command)
         else:
@@ -97,7 +100,15 @@ class SimNode:
     def _frames_gate(self) -> bool:
         return self.mode == "lockstep" and self._phase in TARGET_PHASES
 
+    def resume(self, state) -> None:
+        """Before :meth:`start`: go on from ``state``, the last state the sim published
+        before it was restarted (the mission status and the latest ack are delivered too,
+        from the bus's memory), instead of from the ground at t = 0."""
+        self.sim.resume(state)
+        log.info("resuming from the state at t = %.3f s", state.t)
+
     def start(self) -> None:
+        self.started = True
         self._due = self.sim.frames_due()
         self._publish_step()
 
@@ -111,31 +122,47 @@ class SimNode:
         self._state_published = True
         self.bus.publish(SIM_STATE, self.state)
 
-    def republish_state(self) -> None:
-        """Lockstep: send the state waiting for its command again (control was restarted)."""
-        if self.mode == "lockstep" and self._state_published and self.can_step:
+    def resend_waiting(self) -> None:
+        """Lockstep: send again what the barrier waits on (a node was restarted, or the router
+        was, and what was in flight is lost): the frames whose targets are awaited and the
+        state waiting for its command."""
+        if self.mode != "lockstep" or not self.can_step:
+            return
+        for frame in self._unacked.values():
+            self.bus.publish(SIM_ALTIMETER, frame.altimeter)
+            self.bus.publish(SIM_CAMERA, frame.image)
+        if self._state_published:
             self.bus.publish(SIM_STATE, self.state)
 
     def on_status(self, msg: MissionStatus) -> None:
         self._phase = msg.phase
+        if msg.phase == "abort" and self._abort_t is None:
+            self._abort_t = msg.t
+        if not self.started:
+            return
         if self.mode == "lockstep" and self._phase not in TARGET_PHASES:
             self.barrier.release(VISION_TARGET.key)   # frames are no longer waited for
+            self._unacked.clear()
             if not self._state_published:
                 self._publish_state()
         if msg.phase == "done":
             self.finished = True
-        elif msg.phase == "abort" and self._abort_t is None:
-            self._abort_t = msg.t
         if self.mode == "lockstep":
             self._try_lockstep()
 
     def on_ack(self, msg: LockstepAck) -> None:
         self.barrier.on_ack(msg)
+        self._unacked = {t: f for t, f in self._unacked.items()
+                         if self.barrier.awaits(VISION_TARGET.key, t)}
+        if not self.started:
+            return
         if not self._state_published:
             self._publish_state()
         self._try_lockstep()
 
     def on_command(self, cmd: ControlCommand | CardOutput) -> None:
+        if not self.started:
+            return
         if self.mode == "realtime":
             if cmd.t <= self.state.t:
                 self._command = cmd
@@ -146,9 +173,16 @@ class SimNode:
         self._command = cmd
         self._try_lockstep()
 
+    def hold(self, held: bool) -> None:
+        """Lockstep: do not step while ``held`` (a node of the flight is not alive), so that
+        nothing it should see or record goes by meanwhile."""
+        self.held = held
+        if not held and self.mode == "lockstep" and self.started:
+            self._try_lockstep()
+
     def _try_lockstep(self) -> None:
         if (self._command is not None and self._state_published and self.barrier.open
-                and self.can_step):
+                and self.can_step and not self.held):
             cmd, self._command = self._command, None
             self._advance(cmd.thrust)
 
@@ -175,6 +209,8 @@ class SimNode:
             if frame.image is not None:
                 if gate:
                     self.barrier.expect(VISION_TARGET.key, frame.truth.t)
+                    if self.barrier.awaits(VISION_TARGET.key, frame.truth.t):
+                        self._unacked[frame.truth.t] = frame
                 self.bus.publish(SIM_ALTIMETER, frame.altimeter)
                 self.bus.publish(SIM_CAMERA, frame.image)
         self._due = []

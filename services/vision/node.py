@@ -2,7 +2,9 @@
 
 The altitude that sizes the opening and the area criterion comes from
 ``sim/altimeter``, sampled with each frame (the mission altitude until one
-arrives).
+arrives). After each frame the tracker's checkpoint goes out on ``vision/track``: a
+restarted vision is built from the latest one and catches up with the latest frame it
+had not seen, so the Kalman filter goes on as if nothing had happened.
 """
 
 from __future__ import annotations
@@ -10,9 +12,15 @@ from __future__ import annotations
 import numpy as np
 
 from flatnav.config import Config
-from flatnav.messages import SIM_ALTIMETER, SIM_CAMERA, VISION_TARGET, Altimeter, RawImage
+from flatnav.messages import (SIM_ALTIMETER, SIM_CAMERA, VISION_TARGET, VISION_TRACK, Altimeter,
+                              RawImage, VisionTrack)
 from flatnav.vision_pipeline import VisionPipeline
 from services.bus import Bus
+
+# A checkpoint older than this at the first frame after a restart is stale (real time: the
+# frames went on meanwhile): a fresh track, since the zone of interest around a long
+# prediction can miss the target where a whole-frame search finds it.
+STALE_TRACK_FRAMES = 2
 
 
 def frame_from_message(msg: RawImage) -> np.ndarray:
@@ -24,10 +32,18 @@ def frame_from_message(msg: RawImage) -> np.ndarray:
 
 
 class VisionNode:
-    def __init__(self, cfg: Config, bus: Bus):
+    def __init__(self, cfg: Config, bus: Bus, restore: VisionTrack | None = None):
         self.cfg, self.bus = cfg, bus
         self.pipeline = VisionPipeline(cfg.vision, cfg.camera, cfg.target)
         self.altitude = cfg.mission.altitude_m
+        self.last_frame_t: float | None = None
+        self._last_target = None
+        self._restored: float | None = None   # the checkpoint's time, until the next frame
+        if restore is not None:
+            self._restored = restore.t
+            self.pipeline.tracker.restore(restore.t, restore.x, restore.p, restore.t_measured,
+                                          restore.gated_total)
+            self.last_frame_t = restore.t
         bus.subscribe(SIM_ALTIMETER, self.on_altimeter)
         bus.subscribe(SIM_CAMERA, self.on_camera)
 
@@ -35,6 +51,28 @@ class VisionNode:
         self.altitude = msg.z
 
     def on_camera(self, msg: RawImage) -> None:
-        out = self.pipeline.process(frame_from_message(msg), msg.time_s(), self.altitude)
+        t = msg.time_s()
+        if self._restored is not None:
+            if t - self._restored > STALE_TRACK_FRAMES / self.cfg.camera.rate_hz:
+                self.pipeline = VisionPipeline(self.cfg.vision, self.cfg.camera, self.cfg.target)
+            self._restored = None
+        if t == self.last_frame_t and self._last_target is not None:
+            self.bus.publish(VISION_TARGET, self._last_target)   # sent again: its target was lost
+            return
+        out = self.pipeline.process(frame_from_message(msg), t, self.altitude)
         if out is not None:
             self.bus.publish(VISION_TARGET, out)
+            self.last_frame_t, self._last_target = t, out
+            t_step, x, p, t_measured, gated = self.pipeline.tracker.checkpoint()
+            self.bus.publish(VISION_TRACK, VisionTrack(t=t, x=x, p=p, t_measured=t_measured,
+                                                       gated_total=gated))
+
+    def catch_up(self, latest: dict) -> None:
+        """After a restore: the latest frame (and its altitude) if the dead node had not
+        handled it; in lockstep the sim is waiting for its target."""
+        frame, alt = latest.get(SIM_CAMERA.key), latest.get(SIM_ALTIMETER.key)
+        if frame is None or (self.last_frame_t is not None and frame.time_s() <= self.last_frame_t):
+            return
+        if alt is not None and alt.t == frame.time_s():
+            self.on_altimeter(alt)
+        self.on_camera(frame)

@@ -1,0 +1,114 @@
+"""The kill matrix: SIGKILL each service once in each phase (climb, search, track), in
+lockstep and in real time. Lockstep: the flight is the one flown without a crash, state
+for state. Real time: the mission completes within the bounds below.
+
+One flight per service and mode (its three kills in the same flight, each waiting until
+the service is back), so the 36 cases take 12 flights. The table of outcomes is in
+docs/services.md ("The kill matrix").
+"""
+import os
+
+import pytest
+
+from conftest import FIXTURES, processes_with, unique_prefix, wait_until
+from flatnav.messages import SIM_STATE
+from services.mcap_log import read_log
+from services.scenarios import load_scenario, scenario_path
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+
+SERVICES = ("sim", "vision", "planner", "control", "recorder", "router")
+KILL_AT_S = {"climb": 2.0, "search": 5.1, "track": 10.0}   # sim time of each kill
+# Real time, per service: (RMS, max) horizontal error bounds, m. A dead control or router
+# stops the commands for about a second (the restart), the vehicle levels and sinks on its
+# own meanwhile (sim.link_loss_s) and drifts; measured up to 0.41 m RMS, 1.3 m max with one
+# kill in track; the others stay within 0.3 mm as without a kill.
+REALTIME_BOUNDS = {"control": (1.5, 3.5), "router": (1.5, 3.5)}
+QUIET_BOUNDS = (0.01, 0.02)
+
+
+def _fly_killing(service, scenario, tmp_path, monkeypatch, realtime):
+    """Fly ``scenario`` with the launcher in this process; SIGKILL ``service`` once at each
+    time of KILL_AT_S, when it is up. (metrics, prefix, phases seen at the kills)."""
+    from services import launcher
+    from services.processes import clean_env
+
+    prefix = unique_prefix()
+    pending = sorted(KILL_AT_S.values())
+    phases = []
+    original = launcher.Launcher._on_truth
+
+    def kill(self, msg):
+        original(self, msg)
+        if not pending or msg.t < pending[0]:
+            return
+        if service == "router":
+            proc = self.harness.router_proc
+        elif service in self.harness.alive:
+            proc = self.children[service].proc
+        else:
+            return   # still coming back from the last kill: at the next frame
+        if proc.poll() is None:
+            pending.pop(0)
+            phases.append(self.phase.phase)
+            proc.kill()
+
+    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill)
+    env = {**clean_env(os.environ), "FLATNAV_PREFIX": prefix}
+    _, cfg = load_scenario(scenario)
+    metrics = launcher.run_zenoh(cfg, str(scenario_path(scenario)), tmp_path, realtime=realtime,
+                                 progress=False, env=env)
+    assert wait_until(lambda: processes_with(prefix) == [], 10.0)
+    return metrics, prefix, phases
+
+
+def _states(out, prefix):
+    """Every recorded sim/state payload, parts in order, consecutive repeats dropped (a
+    resumed sim, or one that resends after a restart, sends its waiting state again)."""
+    key = SIM_STATE.full_key(prefix)
+    payloads = []
+    for part in sorted(out.glob("flight*.mcap")):
+        payloads += [p for k, p, _, _ in read_log(part).records if k == key]
+    return [p for i, p in enumerate(payloads) if i == 0 or p != payloads[i - 1]]
+
+
+@pytest.fixture(scope="module")
+def undisturbed(tmp_path_factory):
+    from services.inproc import run_inproc
+
+    out = tmp_path_factory.mktemp("undisturbed")
+    run_inproc(load_scenario("paper")[1], out, progress=False)
+    return _states(out, "flatnav")
+
+
+@pytest.mark.parametrize("service", SERVICES)
+def test_lockstep_flight_is_unchanged_by_a_kill_in_each_phase(service, undisturbed, tmp_path,
+                                                             monkeypatch):
+    metrics, prefix, phases = _fly_killing(service, "paper", tmp_path, monkeypatch, False)
+    print(f"lockstep {service}: wall {metrics['wall_s']:.1f} s, restarts {metrics['restarts']}")
+    assert phases == ["climb", "search", "track"]
+    assert metrics["phase"] == "done" and metrics["restarts"] == {service: 3}
+    flown = _states(tmp_path, prefix)
+    if service == "recorder":
+        # the flight is the same (the sim holds while the recorder is away); the files miss
+        # the last chunk each dead recorder had not flushed (at most FLUSH_EVERY_S of wall time)
+        kept = set(flown)
+        assert flown == [p for p in undisturbed if p in kept] and flown[-1] == undisturbed[-1]
+        assert len(flown) > len(undisturbed) / 2
+        assert metrics["recording_parts"] == ["flight.mcap"] + [f"flight.part{i}.mcap"
+                                                                 for i in (1, 2, 3)]
+    else:
+        assert flown == undisturbed
+
+
+@pytest.mark.parametrize("service", SERVICES)
+def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_path,
+                                                                 monkeypatch):
+    metrics, _, phases = _fly_killing(service, str(FIXTURES / "short.toml"), tmp_path,
+                                      monkeypatch, True)
+    assert phases == ["climb", "search", "track"]
+    assert metrics["phase"] == "done" and metrics["restarts"] == {service: 3}
+    rms, worst = REALTIME_BOUNDS.get(service, QUIET_BOUNDS)
+    print(f"realtime {service}: rms {metrics['rms_xy_m']:.4g} m, max {metrics['max_xy_m']:.4g} m, "
+          f"image {metrics['rms_image_px']:.3g} px, wall {metrics['wall_s']:.1f} s")
+    assert metrics["rms_xy_m"] <= rms and metrics["max_xy_m"] <= worst, metrics
