@@ -8,6 +8,7 @@ or a mission that aborted. Errors are one line on stderr, never a traceback.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -96,6 +97,19 @@ def _summary(name: str, metrics: dict) -> str:
     return "\n".join(lines)
 
 
+def _report(out: Path, metrics: dict) -> None:
+    """The figures and index.html of a flight, in DIR/report (a note when there is no plan)."""
+    from flatnav_app.flight_plots import PlotError, plot_flight, write_report
+
+    print("writing the report (figures from the recording) ...", file=sys.stderr, flush=True)
+    try:
+        figures = plot_flight(out / "flight.mcap", out / "report")
+    except PlotError as exc:
+        print(f"no report: {exc}", file=sys.stderr)
+        return
+    print(f"wrote {write_report(out / 'flight.mcap', out / 'report', figures, metrics)}")
+
+
 def cmd_run(args) -> int:
     from services.scenarios import load_scenario, scenario_path
 
@@ -130,6 +144,8 @@ def cmd_run(args) -> int:
             return _fail(f"the flight failed: {exc}", EXIT_FAILED)
     print(_summary(name, metrics))
     print(f"wrote {out / 'flight.mcap'} and {out / 'metrics.json'}")
+    if not args.no_report:
+        _report(out, metrics)
     return EXIT_OK if metrics["phase"] == "done" else _fail(
         f"mission ended in phase {metrics['phase']}: {metrics['phase_detail']}", EXIT_INFEASIBLE)
 
@@ -149,6 +165,25 @@ def cmd_replay(args) -> int:
         return _fail(str(exc))
     print(result.summary())
     return EXIT_OK if result.ok else EXIT_MISMATCH
+
+
+def cmd_plot(args) -> int:
+    from flatnav_app.flight_plots import PlotError, plot_flight, write_report
+
+    log = Path(args.log)
+    if not log.is_file():
+        return _fail(f"{args.log}: no such recording")
+    out = Path(args.out) if args.out else log.parent / "plots"
+    try:
+        paths = plot_flight(log, out)
+    except PlotError as exc:
+        return _fail(str(exc))
+    metrics_file = log.parent / "metrics.json"
+    metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else None
+    paths.append(write_report(log, out, paths, metrics))
+    for p in paths:
+        print(f"wrote {p}")
+    return EXIT_OK
 
 
 def cmd_bench(args) -> int:
@@ -174,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "pseudo-terminal -> the card emulator -> the sim, real time), radio "
                         "(the real Phantom: not available yet)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
+    r.add_argument("--no-report", action="store_true",
+                   help="do not draw the figures and DIR/report/index.html at the end")
     r.set_defaults(func=cmd_run)
     rp = sub.add_parser("replay", help="feed a recording to a fresh service, compare its outputs")
     rp.add_argument("log", help="the MCAP recording")
@@ -186,6 +223,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--tol", type=float, default=1e-9,
                     help="absolute and relative tolerance on numbers (default 1e-9; 0: equal)")
     rp.set_defaults(func=cmd_replay)
+    pl = sub.add_parser("plot", help="the paper's figures from a recording")
+    pl.add_argument("log", help="the MCAP recording")
+    pl.add_argument("--out", default=None, help="output folder (default: plots/ beside LOG)")
+    pl.set_defaults(func=cmd_plot)
     b = sub.add_parser("bench", help="benchmark suite")
     b.add_argument("--out", default="docs/benchmarks.json", help="JSON file for the figures")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
