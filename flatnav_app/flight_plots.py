@@ -243,10 +243,21 @@ def write_report(log_path: str | Path, out: str | Path, figures: list[Path],
             f"solid #ccc;padding:2px 8px}}</style></head><body>"
             f"<h1>Flight {html.escape(str(log_path))}</h1><h2>Phases</h2><table>"
             f"<tr><td>t [s]</td><td>phase</td><td>detail</td></tr>{phases}</table>"
-            f"<h2>Metrics</h2><table>{rows}</table><h2>Figures</h2>{images}</body></html>\n")
+            f"<h2>Metrics</h2><table>{rows}</table><h2>Figures</h2>{images}"
+            f"<script>{_IMAGE_CHECK}</script></body></html>\n")
     path = out / "index.html"
     path.write_text(page, encoding="utf-8")
     return path
+
+
+# After loading, the page counts its figures that loaded and warns about any that did not
+# (a report copied without its PNGs); the counts are attributes of <body> for the tests.
+_IMAGE_CHECK = ("window.addEventListener('load',function(){var i=Array.from(document.images),"
+                "b=i.filter(function(x){return !x.complete||x.naturalWidth===0;});"
+                "document.body.dataset.imagesLoaded=i.length-b.length;"
+                "document.body.dataset.imagesBroken=b.length;if(b.length){var p="
+                "document.createElement('p');p.style.color='red';p.textContent=b.length+"
+                "' figure(s) did not load';document.body.prepend(p);}});")
 
 
 def _fmt(v) -> str:

@@ -60,3 +60,37 @@ def test_the_report_links_every_figure_and_shows_metrics_and_phases(plotted):
     assert sorted(images) == sorted(FIGURES)
     assert all((plotted / src).is_file() for src in images)
     assert "rms_xy_m" in page and "<td>track</td>" in page and "<td>done</td>" in page
+
+
+@pytest.mark.integration
+def test_the_report_opens_in_a_real_browser(plotted, tmp_path):
+    """Headless Chromium (Debian's package; `make test` installs it): every image loads,
+    no console error, and the screenshot is not blank."""
+    import shutil
+    import subprocess
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    assert browser, "no chromium on PATH: `make test` installs it (apt-get install chromium)"
+    shot = tmp_path / "report.png"
+
+    def chromium(*args):
+        run = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu",
+                              "--hide-scrollbars", "--enable-logging=stderr", "--v=0",
+                              "--window-size=1400,7000", "--virtual-time-budget=5000",
+                              f"--user-data-dir={tmp_path / 'profile'}", *args,
+                              (plotted / "index.html").as_uri()],
+                             capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr[-2000:]
+        return run
+
+    dom = chromium("--dump-dom")
+    console = [line for line in dom.stderr.splitlines() if ":CONSOLE" in line]
+    assert console == []                                    # no console message at all
+    assert f'data-images-loaded="{len(FIGURES)}"' in dom.stdout
+    assert 'data-images-broken="0"' in dom.stdout
+    chromium(f"--screenshot={shot}")
+    img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    assert img.std() > 20
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    assert ((r > 200) & (g < 60) & (b < 60)).sum() > 500    # the camera strip's red zones
+    assert ((b > 150) & (r < 80) & (g < 140)).sum() > 500   # the plotted blue lines
