@@ -327,11 +327,6 @@ def topic_for_key(full_key: str, prefix: str = DEFAULT_PREFIX) -> Topic | None:
 
 # -- time ------------------------------------------------------------------------------
 
-def message_time(msg: Message) -> float:
-    """Sim time of a message (RawImage carries it as timestamp sec/nsec)."""
-    return msg.time_s()
-
-
 def stamp_time(s: Time) -> float:
     return s.sec + s.nsec * 1e-9
 

@@ -42,9 +42,9 @@ def _median_us(samples: list[float]) -> float:
     return statistics.median(samples) * 1e6
 
 
-def bare_ping_pong(harness: Harness, prefix: str, n: int, payload: bytes) -> float:
+def bare_ping_pong(harness: Harness, n: int, payload: bytes) -> float:
     """Median round trip (us) of zenoh-python alone, through the router."""
-    env = harness.env
+    env, prefix = harness.env, harness.bus.prefix
     child = harness.spawn(service_argv("services.bench_zenoh", "echo", prefix),
                           stdout=subprocess.PIPE)
     child_out = child.stdout
@@ -111,7 +111,7 @@ def round_trips(n: int = 2000) -> dict:
     harness = Harness(clean_env(os.environ), prefix, "bench")
     try:
         payload = encode(_hover_state(12.345678901234, cfg))
-        bare = bare_ping_pong(harness, prefix, n, payload)
+        bare = bare_ping_pong(harness, n, payload)
         control = control_round_trip(harness, n, cfg)
     finally:
         harness.close()

@@ -42,7 +42,7 @@ from flatnav.config import Config
 from flatnav.messages import DEFAULT_PREFIX, MISSION_STATUS, SIM_TARGET_TRUTH, MissionStatus
 from flatnav.metrics import compute_metrics
 from services.inproc import Progress
-from services.manifest import Manifest, load_manifest
+from services.manifest import Manifest, arg_flags, load_manifest
 from services.mcap_log import load_messages, read_log
 from services.processes import STOP_TIMEOUT_S, Harness, StartupError, service_argv, stop_all
 from services.sim.node import ABORT_HOVER_S
@@ -122,9 +122,7 @@ class Launcher:
                             "--prefix", self.prefix)
         if self.profile:
             argv += ["--profile", self.profile]
-        for key, value in args.items():
-            argv += [f"--{key.replace('_', '-')}", str(value)]
-        return argv
+        return argv + arg_flags(args)
 
     def _spawn(self, name: str) -> None:
         child = self.children.setdefault(name, Child(name))

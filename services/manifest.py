@@ -128,9 +128,6 @@ class Manifest:
         orders = sorted({e.stop for e in self.nodes.values()})
         return [[n for n, e in self.nodes.items() if e.stop == o] for o in orders]
 
-    def consumers(self, key: str) -> set[str]:
-        return {n for n, e in self.nodes.items() if key in e.inputs}
-
     def latched_inputs(self, name: str) -> list[Topic]:
         """Inputs of ``name`` that another node latches (fetched when it starts)."""
         latched = {k for n, e in self.nodes.items() if n != name for k in e.latched}
@@ -190,14 +187,22 @@ def _read_manifest(p: Path) -> Manifest:
 
 # -- docker compose --------------------------------------------------------------------
 
+def arg_flag(key: str) -> str:
+    """The command-line flag of a node arg (``every_s`` -> ``--every-s``)."""
+    return "--" + key.replace("_", "-")
+
+
+def arg_flags(args: dict[str, Arg]) -> list[str]:
+    """A node's args as ``python -m services.<name>`` takes them."""
+    return [x for key, value in args.items() for x in (arg_flag(key), str(value))]
+
+
 def _service_command(manifest: Manifest, name: str, scenario: str, args: dict,
                      profiles: list[str]) -> list[str]:
     cmd = ["python", "-m", manifest.module(name), "--scenario", scenario]
     if profiles:
         cmd += ["--profile", profiles[0]]
-    for key, value in args.items():
-        cmd += [f"--{key.replace('_', '-')}", str(value)]
-    return cmd
+    return cmd + arg_flags(args)
 
 
 def compose_file(manifest: Manifest, scenario: str = "paper") -> str:

@@ -40,7 +40,8 @@ from typing import Mapping, Protocol
 
 from flatnav.config import Config, ConfigError
 from flatnav.messages import BY_KEY, DEFAULT_PREFIX
-from services.manifest import Manifest, ManifestError, NodeEntry, load_class, load_manifest
+from services.manifest import (Manifest, ManifestError, NodeEntry, arg_flag, load_class,
+                               load_manifest)
 from services.scenarios import load_scenario
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
 
@@ -97,7 +98,7 @@ def build_parser(name: str, entry: NodeEntry) -> argparse.ArgumentParser:
                    help="the endpoint flown (hil, hardware; default: the simulator alone)")
     p.add_argument("--log-level", default="INFO", help="logging level (default: INFO)")
     for key, default in entry.args.items():
-        p.add_argument(f"--{key.replace('_', '-')}", dest=key, type=_arg_type(default),
+        p.add_argument(arg_flag(key), dest=key, type=_arg_type(default),
                        default=default, help=f"default: {default}")
     return p
 

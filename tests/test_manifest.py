@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from conftest import FIXTURES, ROOT, unique_prefix
-from flatnav.messages import RADIO_STATUS, SIM_STATE
+from flatnav.messages import RADIO_STATUS
 from services.manifest import DEFAULT_MANIFEST, ManifestError, compose_file, load_manifest
 from services.mcap_log import load_messages
 from services.scenarios import load_scenario
@@ -76,7 +76,6 @@ def test_the_default_manifest_derives_the_flight():
     assert m.stop_groups() == [["sim", "vision", "planner", "control"], ["recorder"]]
     assert [t.key for t in m.latched_inputs("control")] == ["planner/plan"]
     assert m.latched_inputs("planner") == []
-    assert m.consumers(SIM_STATE.key) == {"planner", "control"}
 
 
 @pytest.mark.parametrize("change, error", [

@@ -33,7 +33,6 @@ class SimDriver:
         self.started = False
         self.next_tick = 0.0
         self._missing: set[str] = set()   # nodes whose token went away after the start
-        self._reported_missing: set[str] = set()
         self.slips = 0
 
     def poll(self, now: float) -> float | None:
@@ -47,19 +46,14 @@ class SimDriver:
         back, self._missing = self._missing - missing, missing
         if self.mode == "lockstep" and bool(missing) != self.node.held:
             if missing:
-                log.warning("%s not alive: holding the simulation at t = %.3f s",
-                            ", ".join(sorted(missing)), self.node.state.t)
+                log.warning("%s not alive: holding the simulation at t = %.3f s (the barrier "
+                            "waits for: %s) until it is back", ", ".join(sorted(missing)),
+                            self.node.state.t, ", ".join(self.node.barrier.waiting_on()) or "-")
             self.node.hold(bool(missing))
         if back:
             log.info("%s back: sending what the barrier waits on again (state of t = %.3f s)",
                      ", ".join(sorted(back)), self.node.state.t)
             self.node.resend_waiting()
-        if missing != self._reported_missing:
-            self._reported_missing = missing
-            waiting = set(self.node.barrier.waiting_on()) & missing
-            if waiting:
-                log.warning("the lockstep barrier waits for %s, which is not alive: it goes "
-                            "on when it is back", ", ".join(sorted(waiting)))
         if self.mode != "realtime":
             return None
         if now >= self.next_tick:
