@@ -73,6 +73,18 @@ services:
     stop_grace_period: 15s
     profiles: [hardware]
     devices: ['/dev/rfcomm0:/dev/rfcomm0']
+  foxglove:
+    image: flatnav:latest
+    pull_policy: never
+    command: [python, -m, services.foxglove, --scenario, paper, --profile, live, --host, 127.0.0.1, --port,
+      '8765']
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+    profiles: [live]
   recorder:
     image: flatnav:latest
     pull_policy: never

@@ -301,6 +301,29 @@ TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TAR
 BY_KEY = {t.key: t for t in TOPICS}
 
 
+@dataclass(frozen=True)
+class ViewTopic:
+    """A Foxglove view of the flight: protobuf with the official foxglove-sdk schema
+    ``schema_name``, derived from the topics above (services/foxglove/convert.py). The
+    recorder writes them beside the flight's own topics and the live bridge serves them;
+    nothing subscribes to them on the bus."""
+    key: str
+    schema_name: str
+
+    def full_key(self, prefix: str = DEFAULT_PREFIX) -> str:
+        return f"{prefix}/{self.key}"
+
+
+VIEW_TRANSFORMS = ViewTopic("view/tf", "foxglove.FrameTransforms")
+VIEW_SCENE = ViewTopic("view/scene", "foxglove.SceneUpdate")
+VIEW_ANNOTATIONS = ViewTopic("view/annotations", "foxglove.ImageAnnotations")
+VIEW_CALIBRATION = ViewTopic("view/calibration", "foxglove.CameraCalibration")
+# a RawImage topic as Foxglove gets it: same key, PNG (lossless) in a foxglove.CompressedImage
+COMPRESSED_IMAGE = "foxglove.CompressedImage"
+VIEW_TOPICS: tuple[ViewTopic, ...] = (VIEW_TRANSFORMS, VIEW_SCENE, VIEW_ANNOTATIONS,
+                                      VIEW_CALIBRATION)
+
+
 def topic(key: str) -> Topic:
     """The topic of a key (after the prefix); KeyError names the known ones."""
     try:

@@ -18,6 +18,7 @@ from services.manifest import ManifestError, load_manifest
 
 EXIT_OK, EXIT_MISMATCH, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
 EXIT_FAILED = EXIT_MISMATCH
+LIVE_PORT = 8765          # the Foxglove WebSocket of flatnav run --live (Foxglove's default)
 
 
 def _fail(message: str, code: int = EXIT_USAGE) -> int:
@@ -117,6 +118,8 @@ def cmd_run(args) -> int:
     if args.endpoint == "radio":
         return _fail("--endpoint radio flies the real Phantom: it needs the camera and the "
                      "state estimator services, which are not built yet (only 'sim' and 'hil')")
+    if args.live is not None and args.inproc:
+        return _fail("--live serves the bus to Foxglove from a service: drop --inproc")
     if args.endpoint == "hil" and args.inproc:
         return _fail("--endpoint hil runs a real serial link between processes: drop --inproc")
     out = Path(args.out)
@@ -132,14 +135,15 @@ def cmd_run(args) -> int:
         from services.launcher import LaunchError, run_zenoh
 
         mode = "real time" if args.realtime or args.endpoint == "hil" else "lockstep"
-        from services.launcher import PROFILES
+        from services.launcher import flight_profile
 
-        services = load_manifest(profile=PROFILES[args.endpoint]).names
+        services = load_manifest(profile=flight_profile(args.endpoint, args.live is not None)).names
         print(f"scenario {name}: flying {len(services)} services on Zenoh, {mode} "
               f"(logs in {out}/<service>.log)", file=sys.stderr)
         try:
             metrics = run_zenoh(cfg, str(scenario_path(args.scenario)), out, args.realtime,
-                                progress=not args.quiet, endpoint=args.endpoint)
+                                progress=not args.quiet, endpoint=args.endpoint,
+                                live_port=args.live)
         except LaunchError as exc:
             return _fail(f"the flight failed: {exc}", EXIT_FAILED)
     print(_summary(name, metrics))
@@ -209,6 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "pseudo-terminal -> the card emulator -> the sim, real time), radio "
                         "(the real Phantom: not available yet)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
+    r.add_argument("--live", nargs="?", type=int, const=LIVE_PORT, default=None, metavar="PORT",
+                   help=f"serve the flight to Foxglove as it flies, on ws://127.0.0.1:PORT "
+                        f"(default {LIVE_PORT}; 0: a free port, named in foxglove.log)")
     r.add_argument("--no-report", action="store_true",
                    help="do not draw the figures and DIR/report/index.html at the end")
     r.set_defaults(func=cmd_run)

@@ -29,7 +29,8 @@
 #   volumes    docker compose volumes (name:/path), for nodes that write files
 #   devices    docker compose devices (host:container), for nodes that drive hardware
 #   profiles   endpoints the node flies with (flatnav run --endpoint hil|radio: profiles
-#              hil|hardware); without: every flight. docker compose offers hardware.
+#              hil|hardware; --live: live); without: every flight. docker compose offers
+#              hardware and live.
 #   profile_args  args an endpoint overrides
 
 nodes:
@@ -90,6 +91,14 @@ nodes:
     profiles: [hil]
     # clock sim: off until the first sim/state, then on sim time; wall: on the bench
     args: {port: "loop://", clock: sim}
+
+  foxglove:
+    # the live view: the flight on a Foxglove WebSocket (only reads; nobody waits for it)
+    driver: services.foxglove.driver:FoxgloveDriver
+    inputs: [sim/state, sim/camera, vision/target, vision/track, planner/plan, mission/status]
+    delivery: batched
+    profiles: [live]
+    args: {host: 127.0.0.1, port: 8765}
 
   recorder:
     driver: services.recorder.driver:RecorderDriver

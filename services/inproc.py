@@ -18,6 +18,7 @@ from flatnav.messages import MISSION_STATUS, MissionStatus
 from flatnav.metrics import compute_metrics
 from services.bus import InprocBus
 from services.manifest import Manifest, load_manifest
+from services.foxglove.convert import FoxgloveView
 from services.mcap_log import McapLog, load_messages
 
 PROGRESS_EVERY_S = 1.0     # wall seconds between progress lines
@@ -49,7 +50,8 @@ def run_inproc(cfg: Config, out: Path, progress: bool = True,
     manifest = manifest or load_manifest()
     out.mkdir(parents=True, exist_ok=True)
     bus = InprocBus()
-    log = McapLog(out / "flight.mcap", bus.prefix, config=config_to_dict(cfg))
+    log = McapLog(out / "flight.mcap", bus.prefix, config=config_to_dict(cfg),
+                  view=FoxgloveView(cfg))
     bus.tap(log.write)
     phase = {"phase": "climb", "t": 0.0}
 

@@ -55,6 +55,13 @@ WATCH_S = 0.1               # launcher loop period
 RECORDER = "recorder"
 ROUTER_RESTARTS = 3         # the router process (started here unless ZENOH_* names one)
 PROFILES = {"sim": None, "hil": "hil", "radio": "hardware"}   # endpoint -> manifest profile
+LIVE_PROFILE = "live"       # the Foxglove live view (flatnav run --live)
+
+
+def flight_profile(endpoint: str, live: bool = False) -> str | None:
+    """The manifest profile(s) of a flight: its endpoint's, and ``live`` for the live view."""
+    chosen = [p for p in (PROFILES[endpoint], LIVE_PROFILE if live else None) if p]
+    return ",".join(chosen) or None
 
 
 class LaunchError(RuntimeError):
@@ -85,8 +92,11 @@ class SerialPair:
 class Launcher:
     def __init__(self, cfg: Config, scenario: str, out: Path, realtime: bool,
                  env: dict[str, str], manifest: Manifest | None = None,
-                 prefix: str | None = None, progress: bool = True, endpoint: str = "sim"):
-        self.profile = PROFILES[endpoint]
+                 prefix: str | None = None, progress: bool = True, endpoint: str = "sim",
+                 live_port: int | None = None):
+        self.endpoint = endpoint
+        self.profile = flight_profile(endpoint, live=live_port is not None)
+        self.live_port = live_port
         self.out, self.progress = out, progress
         self.realtime = realtime or endpoint == "hil"   # a serial link runs on wall time
         self.manifest = manifest or load_manifest(env.get("FLATNAV_MANIFEST"), self.profile)
@@ -115,6 +125,8 @@ class Launcher:
                                else f"flight.part{len(self.recorder_parts)}.mcap")
             self.recorder_parts.append(part)
             args["out"] = str(part)
+        if name == "foxglove" and self.live_port is not None:
+            args["port"] = self.live_port
         if self.serial is not None and name in ("radio", "card"):
             args["port"] = (self.serial.device if name == "radio"
                             else f"fd:{self.serial.master}")
@@ -186,7 +198,7 @@ class Launcher:
     def run(self) -> float:
         """Fly the mission; returns the wall time of the flight (start to end)."""
         self.out.mkdir(parents=True, exist_ok=True)
-        if self.profile == "hil":
+        if self.endpoint == "hil":
             self.serial = SerialPair()
         self.harness = Harness(self.env, self.prefix, "launcher", self.out / "router.log",
                                router_process=True)
@@ -231,9 +243,12 @@ def _raise_interrupt(signum, frame):
 
 def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
               progress: bool = True, env: dict[str, str] | None = None,
-              manifest: Manifest | None = None, endpoint: str = "sim") -> dict:
+              manifest: Manifest | None = None, endpoint: str = "sim",
+              live_port: int | None = None) -> dict:
+    """``live_port``: also serve the Foxglove live view there (services/foxglove)."""
     launcher = Launcher(cfg, scenario, out, realtime, dict(os.environ if env is None else env),
-                        manifest=manifest, progress=progress, endpoint=endpoint)
+                        manifest=manifest, progress=progress, endpoint=endpoint,
+                        live_port=live_port)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         wall = launcher.run()

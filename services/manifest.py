@@ -88,13 +88,16 @@ class Manifest:
             raise ManifestError(f"exactly one node must be the lockstep leader, got {leaders}")
 
     def select(self, profile: str | None) -> "Manifest":
-        """The nodes that fly with endpoint ``profile`` (None: the simulator alone), with
-        that endpoint's args."""
+        """The nodes that fly with ``profile`` (None: the simulator alone; several joined
+        by commas, e.g. ``hil,live``: an endpoint and the live view), with their args."""
+        chosen = [p for p in (profile or "").split(",") if p]
         nodes = {}
         for name, e in self.nodes.items():
-            if e.profiles and profile not in e.profiles:
+            if e.profiles and not set(chosen) & set(e.profiles):
                 continue
-            args = {**e.args, **e.profile_args.get(profile, {})} if profile else e.args
+            args = dict(e.args)
+            for p in chosen:
+                args.update(e.profile_args.get(p, {}))
             nodes[name] = msgspec.structs.replace(e, args=args)
         return Manifest(nodes, self.path)
 
@@ -155,7 +158,7 @@ class Manifest:
         return load_class(e.node)(cfg, bus, **kwargs)
 
 
-COMPOSE_PROFILES = ("hardware",)        # endpoints docker compose offers as profiles
+COMPOSE_PROFILES = ("hardware", "live")   # profiles docker compose offers
 
 
 def load_manifest(path: str | Path | None = None, profile: str | None = None,

@@ -2,7 +2,14 @@
 
 Payloads are written byte for byte as they crossed the bus, in arrival order;
 log and publish times are the message's sim time (ns). The config the flight
-ran with is stored as metadata ``flatnav.config`` (replay uses it).
+ran with is stored as metadata ``flatnav.config`` (replay uses it). Two additions,
+both in the official foxglove-sdk schemas (``protobuf`` channels):
+
+- camera frames (``foxglove.RawImage`` topics) are stored as ``foxglove.CompressedImage``
+  PNGs, lossless: reading gives back the RawImage payload, byte for byte, at half the
+  size on disk (a frame PNG cannot hold, such as an empty one, is kept as sent);
+- with a :class:`~services.foxglove.convert.FoxgloveView`, the Foxglove views of the
+  flight (``view/*``: pose, scene, camera annotations and calibration) beside it.
 
 Reading is sequential (file order = arrival order) and tolerates a file that
 was never finished (a recorder killed with SIGKILL): every complete chunk is
@@ -24,7 +31,10 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from flatnav.messages import BY_KEY, DEFAULT_PREFIX, DecodeError, decode, topic_for_key
+from flatnav.messages import (BY_KEY, COMPRESSED_IMAGE, DEFAULT_PREFIX, DecodeError, RawImage,
+                              decode, encode, topic_for_key)
+from services.foxglove.convert import FoxgloveView, compress_image, restore_raw_image
+from services.foxglove.protobuf import message_class
 
 ZSTD_LEVEL = 1   # mcap compresses chunks at zstd's default level 3; 1 is 4x faster, 15 % larger
 CONFIG_METADATA = "flatnav.config"   # {"json": the config as JSON, "prefix": the key prefix}
@@ -51,7 +61,8 @@ class McapLog:
     """Writes payloads to ``path``; schemas come from the topics module."""
 
     def __init__(self, path: str | Path, prefix: str = DEFAULT_PREFIX,
-                 chunk_size: int = 512 * 1024, config: dict | None = None):
+                 chunk_size: int = 512 * 1024, config: dict | None = None,
+                 view: FoxgloveView | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.prefix = prefix
@@ -63,16 +74,18 @@ class McapLog:
                                                         "prefix": prefix})
         # what could have been recorded: a topic missing from the file was never published
         self._writer.add_metadata(TOPICS_METADATA, {"keys": json.dumps(list(BY_KEY))})
-        self._channels: dict[str, int] = {}
+        self._channels: dict[tuple[str, str], int] = {}   # (key, message encoding) -> id
         self._schemas: dict[str, int] = {}
         self._sequence = 0
+        self._view = view
         self.messages = 0
+        self.view_messages = 0
         self.unrecorded = 0
         self.closed = False
         self.failed: str | None = None   # why writing stopped (a full disk): the rest is counted
 
     def _channel(self, key: str) -> int:
-        if key not in self._channels:
+        if (key, "json") not in self._channels:
             topic = topic_for_key(key, self.prefix)
             schema_id = 0
             if topic is not None:
@@ -80,8 +93,18 @@ class McapLog:
                     self._schemas[topic.schema_name] = self._writer.register_schema(
                         topic.schema_name, "jsonschema", json.dumps(topic.schema).encode())
                 schema_id = self._schemas[topic.schema_name]
-            self._channels[key] = self._writer.register_channel(key, "json", schema_id)
-        return self._channels[key]
+            self._channels[(key, "json")] = self._writer.register_channel(key, "json", schema_id)
+        return self._channels[(key, "json")]
+
+    def _protobuf_channel(self, key: str, msg) -> int:
+        if (key, "protobuf") not in self._channels:
+            schema = type(msg).get_schema()
+            if schema.name not in self._schemas:
+                self._schemas[schema.name] = self._writer.register_schema(
+                    schema.name, schema.encoding, schema.data)
+            self._channels[(key, "protobuf")] = self._writer.register_channel(
+                key, "protobuf", self._schemas[schema.name])
+        return self._channels[(key, "protobuf")]
 
     def write(self, key: str, payload: bytes, t: float) -> None:
         """OSError once, when the file cannot take more (then every later message is only
@@ -89,10 +112,28 @@ class McapLog:
         if self.closed or self.failed:
             self.unrecorded += 1
             return
-        self._sequence += 1
-        self._guarded(self._writer.add_message, self._channel(key), _ns(t), payload, _ns(t),
-                      self._sequence)
+        topic = topic_for_key(key, self.prefix)
+        msg = None
+        if topic is not None and (topic.type is RawImage or self._view is not None):
+            try:
+                msg = decode(topic, payload)
+            except DecodeError:
+                pass   # recorded as it came
+        png = compress_image(msg) if isinstance(msg, RawImage) else None
+        if png is not None:
+            self._add(self._protobuf_channel(key, png), t, png.encode())
+        else:
+            self._add(self._channel(key), t, payload)
         self.messages += 1
+        if self._view is not None and msg is not None:
+            for view_key, view_msg, view_t in self._view.feed(topic.key, msg):
+                full = f"{self.prefix}/{view_key}"
+                self._add(self._protobuf_channel(full, view_msg), view_t, view_msg.encode())
+                self.view_messages += 1
+
+    def _add(self, channel: int, t: float, data: bytes) -> None:
+        self._sequence += 1
+        self._guarded(self._writer.add_message, channel, _ns(t), data, _ns(t), self._sequence)
 
     def _guarded(self, op, *args) -> None:
         try:
@@ -132,26 +173,37 @@ class LogContents:
 
 
 def read_log(path: str | Path) -> LogContents:
-    """Every message as (topic, payload, log time in s, schema name), in file order."""
+    """Every message as (topic, payload, log time in s, schema name), in file order; a
+    camera frame stored as PNG comes back as the RawImage JSON payload it was."""
     out = LogContents()
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, int]] = {}
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
     with open(path, "rb") as f:
         try:
             for record in StreamReader(f).records:
                 if isinstance(record, Schema):
-                    schemas[record.id] = record.name
+                    schemas[record.id] = record
                 elif isinstance(record, Channel):
-                    channels[record.id] = (record.topic, record.schema_id)
+                    channels[record.id] = record
                 elif isinstance(record, Message):
-                    topic, schema_id = channels[record.channel_id]
-                    out.records.append((topic, record.data, record.log_time * 1e-9,
-                                        schemas.get(schema_id)))
+                    channel = channels[record.channel_id]
+                    schema = schemas.get(channel.schema_id)
+                    name = schema.name if schema is not None else None
+                    data = record.data
+                    if name == COMPRESSED_IMAGE:   # only camera topics are stored so
+                        data, name = _raw_image_payload(schema, data), "foxglove.RawImage"
+                    out.records.append((channel.topic, data, record.log_time * 1e-9, name))
                 elif isinstance(record, Metadata):
                     out.metadata[record.name] = dict(record.metadata)
         except (McapError, EOFError, ValueError, KeyError) as exc:
             out.truncated = f"{type(exc).__name__}: {exc}"[:200]
     return out
+
+
+def _raw_image_payload(schema: Schema, data: bytes) -> bytes:
+    png = message_class(schema.name, schema.data).FromString(data)
+    return encode(restore_raw_image(png.timestamp.seconds, png.timestamp.nanos, png.frame_id,
+                                    png.data))
 
 
 def iter_payloads(path: str | Path) -> Iterator[tuple[str, bytes, float, str | None]]:

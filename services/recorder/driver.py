@@ -29,6 +29,7 @@ import time
 
 from flatnav.config import config_to_dict
 from flatnav.messages import BY_KEY, encode, payload_time, topic_for_key
+from services.foxglove.convert import FoxgloveView
 from services.mcap_log import McapLog
 
 log = logging.getLogger("flatnav.recorder")
@@ -41,7 +42,8 @@ DRAIN_MAX_S = 5.0       # but never longer than this
 class RecorderDriver:
     def __init__(self, ctx, bus, node=None):
         self.bus = bus
-        self.log = McapLog(ctx.args["out"], bus.prefix, config=config_to_dict(ctx.cfg))
+        self.log = McapLog(ctx.args["out"], bus.prefix, config=config_to_dict(ctx.cfg),
+                           view=FoxgloveView(ctx.cfg))
         self.invalid = 0
         self.unknown = 0
         self.t = 0.0
