@@ -1,11 +1,15 @@
 # Generated from services/dataflow.yml by `python -m services.manifest compose`;
 # tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.
-#   docker compose build && docker compose up   # flies the `paper` mission
-#   docker compose --profile hardware up radio   # the radio to the real card
-#   docker compose down   # SIGTERM to all; the recorder finishes its file
+#   docker compose build
+#   docker compose up --exit-code-from mission   # flies the `paper` mission,
+#       prints progress and the summary, ends with the mission's exit code
+#   docker compose --profile hardware up --exit-code-from mission   # + the radio
+#   docker compose run --rm replay [--service NAME]   # replay the recording
+#   docker compose down -v   # remove the containers and the recording's volume
 # One image, built once by the router service, shared by every service
 # (pull_policy: never on the others: nothing is pulled from a registry). The
 # router listens on 0.0.0.0 inside its container, on the compose network only.
+# docs/deploy.md: several hosts, routers per site, TLS.
 services:
   router:
     build: .
@@ -21,6 +25,16 @@ services:
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+  mission:
+    image: flatnav:latest
+    pull_policy: never
+    command: [python, -m, flatnav_app.cli, watch, --scenario, paper]
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
   sim:
     image: flatnav:latest
     pull_policy: never
@@ -28,6 +42,7 @@ services:
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
     depends_on:
       router: {condition: service_healthy}
+      mission: {condition: service_started}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
@@ -84,4 +99,14 @@ services:
     stop_signal: SIGTERM
     stop_grace_period: 15s
     volumes: ['flight-data:/data']
+  replay:
+    image: flatnav:latest
+    pull_policy: never
+    entrypoint: [python, -m, flatnav_app.cli, replay, /data/flight.mcap]
+    command: [--service, vision]
+    volumes: ['flight-data:/data:ro']
+    profiles: [replay]
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
 volumes: {flight-data: null}

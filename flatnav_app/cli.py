@@ -150,6 +150,34 @@ def cmd_run(args) -> int:
         f"mission ended in phase {metrics['phase']}: {metrics['phase_detail']}", EXIT_INFEASIBLE)
 
 
+def cmd_watch(args) -> int:
+    import os
+
+    from flatnav_app.watch import WatchError, watch
+    from services.launcher import PROFILES
+    from services.scenarios import load_scenario
+    from services.zenoh_bus import ZenohConfigError
+
+    name, cfg = load_scenario(args.scenario)
+    manifest = load_manifest(os.environ.get("FLATNAV_MANIFEST"), PROFILES[args.endpoint])
+    print(f"scenario {name}: watching the {len(manifest.names)} services on "
+          f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG') or '-'}",
+          file=sys.stderr, flush=True)
+    timeout = {} if args.startup_timeout is None else {"startup_timeout_s": args.startup_timeout}
+    try:
+        metrics = watch(cfg, manifest, os.environ, progress=not args.quiet, **timeout)
+    except ZenohConfigError as exc:
+        return _fail(str(exc))
+    except WatchError as exc:
+        return _fail(f"the flight failed: {exc}", EXIT_FAILED)
+    if metrics["watch_joined_at_s"] is not None:
+        print(f"flatnav: warning: joined the flight at t = {metrics['watch_joined_at_s']:.3f} s: "
+              "the summary covers what followed", file=sys.stderr)
+    print(_summary(name, metrics), flush=True)
+    return EXIT_OK if metrics["phase"] == "done" else _fail(
+        f"mission ended in phase {metrics['phase']}: {metrics['phase_detail']}", EXIT_INFEASIBLE)
+
+
 def cmd_replay(args) -> int:
     from services.replay import ReplayError, replay
 
@@ -212,6 +240,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-report", action="store_true",
                    help="do not draw the figures and DIR/report/index.html at the end")
     r.set_defaults(func=cmd_run)
+    w = sub.add_parser("watch", help="follow a flight run elsewhere (docker compose, several "
+                                     "hosts) on the router of ZENOH_CONNECT, to its end")
+    w.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
+    w.add_argument("--endpoint", choices=("sim", "hil", "radio"), default="sim",
+                   help="the endpoint flown: which nodes to wait for (default: sim)")
+    w.add_argument("--startup-timeout", type=float, default=None,
+                   help="seconds for every service to come up (default: 180)")
+    w.add_argument("--quiet", action="store_true", help="no progress lines")
+    w.set_defaults(func=cmd_watch)
     rp = sub.add_parser("replay", help="feed a recording to a fresh service, compare its outputs")
     rp.add_argument("log", help="the MCAP recording")
     rp.add_argument("--service", required=True, choices=load_manifest().replayable())

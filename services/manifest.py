@@ -205,28 +205,67 @@ def _service_command(manifest: Manifest, name: str, scenario: str, args: dict,
     return cmd + arg_flags(args)
 
 
+MISSION = "mission"   # the compose service that follows the flight and ends `up` with its code
+REPLAY = "replay"     # the compose profile (and service) that replays the recording
+
+
+def _compose_client(**depends_on: str) -> dict:
+    """What every client of the router shares (built anew each time: no YAML anchors)."""
+    return {"environment": {"ZENOH_CONNECT": f"tcp/router:{ROUTER_PORT}",
+                            "FLATNAV_PREFIX": "flatnav"},
+            "depends_on": {name: {"condition": c} for name, c in
+                           {"router": "service_healthy", **depends_on}.items()},
+            **_compose_stop()}
+
+
+def _compose_stop() -> dict:
+    return {"init": True, "stop_signal": "SIGTERM", "stop_grace_period": "15s"}
+
+
+def _compose_watch(scenario: str) -> dict:
+    """The one-shot service ``docker compose up --exit-code-from mission`` ends with:
+    ``flatnav watch`` prints progress and the summary, and exits with the mission's code;
+    compose then stops the others (the recorder finishes the file in the volume)."""
+    return {"image": IMAGE, "pull_policy": "never",
+            "command": ["python", "-m", "flatnav_app.cli", "watch", "--scenario", scenario],
+            **_compose_client()}
+
+
+def _compose_replay(manifest: Manifest, volumes: list[str], out: str) -> dict:
+    """``docker compose run --rm replay [--service NAME]``: a recorded flight fed again to a
+    fresh node (in its container, no router), its outputs compared with the recording."""
+    return {"image": IMAGE, "pull_policy": "never",
+            "entrypoint": ["python", "-m", "flatnav_app.cli", "replay", out],
+            "command": ["--service", manifest.replayable()[0]],
+            "volumes": [f"{v}:ro" for v in volumes], "profiles": [REPLAY], **_compose_stop()}
+
+
+IMAGE = "flatnav:latest"
+
+
 def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
-    """docker-compose.yml for the manifest: the router and one container per node."""
-    common = {"init": True, "stop_signal": "SIGTERM", "stop_grace_period": "15s"}
+    """docker-compose.yml for the manifest: the router, one container per node, the
+    mission watcher and the replay profile."""
     services = {"router": {
-        "build": ".", "image": "flatnav:latest", "pull_policy": "build",
+        "build": ".", "image": IMAGE, "pull_policy": "build",
         "command": ["python", "-m", "services.router"],
         "environment": {"ZENOH_LISTEN": f"tcp/0.0.0.0:{ROUTER_PORT}"},
         "healthcheck": {"test": ["CMD", "python", "-c", "import socket; socket.create_connection"
                                  f"(('127.0.0.1', {ROUTER_PORT}), 1)"],
                         "interval": "1s", "timeout": "2s", "retries": 30},
-        **common}}
+        **_compose_stop()},
+        MISSION: _compose_watch(scenario)}
     volumes = {}
     for name, e in manifest.nodes.items():
         profiles = [p for p in e.profiles if p in COMPOSE_PROFILES]
         if e.profiles and not profiles:
             continue   # hardware in the loop: the launcher wires it (a pseudo-terminal)
         args = {**e.args, **e.profile_args.get(profiles[0], {})} if profiles else e.args
-        svc = {"image": "flatnav:latest", "pull_policy": "never",
+        # the leader starts after the watcher: it is subscribed before the first state
+        after = {MISSION: "service_started"} if name == manifest.leader else {}
+        svc = {"image": IMAGE, "pull_policy": "never",
                "command": _service_command(manifest, name, scenario, args, profiles),
-               "environment": {"ZENOH_CONNECT": f"tcp/router:{ROUTER_PORT}",
-                               "FLATNAV_PREFIX": "flatnav"},
-               "depends_on": {"router": {"condition": "service_healthy"}}, **common}
+               **_compose_client(**after)}
         if e.volumes:
             svc["volumes"] = list(e.volumes)
             volumes.update({v.split(":", 1)[0]: None for v in e.volumes})
@@ -235,14 +274,21 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
         if e.devices:
             svc["devices"] = list(e.devices)
         services[name] = svc
+    recorder = manifest.nodes.get("recorder")
+    if recorder is not None and recorder.volumes and manifest.replayable():
+        services[REPLAY] = _compose_replay(manifest, recorder.volumes, str(recorder.args["out"]))
     header = ("# Generated from services/dataflow.yml by `python -m services.manifest compose`;\n"
               "# tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.\n"
-              "#   docker compose build && docker compose up   # flies the `paper` mission\n"
-              "#   docker compose --profile hardware up radio   # the radio to the real card\n"
-              "#   docker compose down   # SIGTERM to all; the recorder finishes its file\n"
+              "#   docker compose build\n"
+              "#   docker compose up --exit-code-from mission   # flies the `paper` mission,\n"
+              "#       prints progress and the summary, ends with the mission's exit code\n"
+              "#   docker compose --profile hardware up --exit-code-from mission   # + the radio\n"
+              "#   docker compose run --rm replay [--service NAME]   # replay the recording\n"
+              "#   docker compose down -v   # remove the containers and the recording's volume\n"
               "# One image, built once by the router service, shared by every service\n"
               "# (pull_policy: never on the others: nothing is pulled from a registry). The\n"
-              "# router listens on 0.0.0.0 inside its container, on the compose network only.\n")
+              "# router listens on 0.0.0.0 inside its container, on the compose network only.\n"
+              "# docs/deploy.md: several hosts, routers per site, TLS.\n")
     body = yaml.safe_dump({"services": services, "volumes": volumes}, sort_keys=False,
                           default_flow_style=None, width=100)
     return header + body.replace("null\n", "{}\n")

@@ -14,12 +14,12 @@ import pytest
 import yaml
 
 from conftest import ROOT
-from services.manifest import COMPOSE_PROFILES, compose_file, load_manifest
+from services.manifest import COMPOSE_PROFILES, MISSION, REPLAY, compose_file, load_manifest
 
 MANIFEST = load_manifest(everything=True)
 IN_COMPOSE = [n for n, e in MANIFEST.nodes.items()
               if not e.profiles or set(e.profiles) & set(COMPOSE_PROFILES)]
-SERVICES = ("router", *IN_COMPOSE)
+SERVICES = ("router", MISSION, *IN_COMPOSE, REPLAY)
 IMAGE = "flatnav:latest"
 
 
@@ -49,7 +49,7 @@ def test_compose_declares_the_router_and_every_node(compose):
     assert set(compose["services"]) == set(SERVICES)
 
 
-@pytest.mark.parametrize("name", SERVICES)
+@pytest.mark.parametrize("name", ("router", *IN_COMPOSE))
 def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name):
     from services.runtime import build_parser
 
@@ -78,12 +78,41 @@ def test_every_client_joins_the_router(compose):
     port = _port(router_env["ZENOH_LISTEN"])
     assert port in " ".join(services["router"]["healthcheck"]["test"]), \
         "the healthcheck probes another port"
-    for name in IN_COMPOSE:
+    for name in (MISSION, *IN_COMPOSE):
         env = _env(services[name])
         assert env.get("ZENOH_CONNECT") == f"tcp/router:{port}", name
         assert env.get("FLATNAV_PREFIX") == "flatnav", name
         assert "ZENOH_LISTEN" not in env and "ZENOH_CONFIG" not in env, name
         assert services[name]["depends_on"]["router"]["condition"] == "service_healthy", name
+
+
+def _cli_args(argv: list[str]):
+    from flatnav_app.cli import build_parser
+
+    assert argv[:3] == ["python", "-m", "flatnav_app.cli"]
+    return build_parser().parse_args(argv[3:])   # exits 2 if refused
+
+
+def test_the_mission_watcher_ends_up_and_starts_before_the_sim(compose):
+    services = compose["services"]
+    args = _cli_args(services[MISSION]["command"])
+    assert args.command == "watch" and args.scenario == "paper"
+    assert "restart" not in services[MISSION], "a one-shot service: up ends with its exit"
+    assert services[MANIFEST.leader]["depends_on"][MISSION] == {"condition": "service_started"}
+    assert "--exit-code-from mission" in (ROOT / "docker-compose.yml").read_text()
+    assert "--exit-code-from mission" in (ROOT / "README.md").read_text()
+
+
+def test_the_replay_profile_reads_the_recording_read_only(compose):
+    services = compose["services"]
+    replay = services[REPLAY]
+    assert replay["profiles"] == [REPLAY] and "depends_on" not in replay   # no router needed
+    args = _cli_args(replay["entrypoint"] + replay["command"])
+    assert args.command == "replay" and args.service in MANIFEST.replayable()
+    recorder = services["recorder"]
+    out = recorder["command"][recorder["command"].index("--out") + 1]
+    assert args.log == out
+    assert replay["volumes"] == [f"{v}:ro" for v in recorder["volumes"]]
 
 
 def test_the_recording_lands_in_the_named_volume(compose):
