@@ -6,7 +6,14 @@ point from the environment (deployment overrides):
 - ``ZENOH_CONFIG``: a JSON5 zenoh config file, used as it is;
 - ``ZENOH_CONNECT``: comma-separated endpoints to connect to (e.g. a ``zenohd``
   on another machine, ``tcp/10.0.0.2:7447``);
-- ``ZENOH_LISTEN``: comma-separated endpoints to listen on.
+- ``ZENOH_LISTEN``: comma-separated endpoints to listen on;
+- ``ZENOH_TLS_ROOT_CA``, ``ZENOH_TLS_CERT``, ``ZENOH_TLS_KEY``: PEM files for ``tls/``
+  endpoints (docs/deploy.md): the certificate authority both ends trust, and this
+  session's certificate and private key. A router listens with its certificate; a client
+  checks the router's certificate (its name or IP address) against the authority (zenoh's
+  built-in web roots without one). Given both the authority and a certificate, a session
+  is mutual TLS: the router asks every client for a certificate the authority signed, and
+  the client presents its own.
 
 Without them a service is a client of the launcher's embedded router on
 loopback. Multicast scouting is always off unless a config file says otherwise.
@@ -28,6 +35,8 @@ reliable and block on congestion: lockstep must not lose a message.
 
 from __future__ import annotations
 
+import json
+import os
 import queue
 import threading
 from collections import defaultdict
@@ -59,12 +68,18 @@ class ZenohSettings:
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     config_file: str | None = None
+    tls_root_ca: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
 
     @classmethod
     def from_env(cls, env: Mapping[str, str], mode: str = "client") -> "ZenohSettings":
         return cls(mode=mode, connect=_endpoints(env.get("ZENOH_CONNECT")),
                    listen=_endpoints(env.get("ZENOH_LISTEN")),
-                   config_file=env.get("ZENOH_CONFIG") or None)
+                   config_file=env.get("ZENOH_CONFIG") or None,
+                   tls_root_ca=env.get("ZENOH_TLS_ROOT_CA") or None,
+                   tls_cert=env.get("ZENOH_TLS_CERT") or None,
+                   tls_key=env.get("ZENOH_TLS_KEY") or None)
 
     def to_config(self) -> zenoh.Config:
         if self.config_file:
@@ -83,7 +98,32 @@ class ZenohSettings:
         conf.insert_json5("connect/retry", '{"period_init_ms": 50, "period_max_ms": %d, '
                           '"period_increase_factor": 2}' % RECONNECT_MAX_MS)
         conf.insert_json5("listen/endpoints", _json_list(self.listen))
+        self._insert_tls(conf)
         return conf
+
+    def _insert_tls(self, conf: zenoh.Config) -> None:
+        """``transport/link/tls`` from the TLS files (zenoh uses it for ``tls/`` endpoints)."""
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ZenohConfigError("ZENOH_TLS_CERT and ZENOH_TLS_KEY go together")
+        if any(e.startswith("tls/") for e in self.listen) and self.tls_cert is None:
+            raise ZenohConfigError("listening on a tls/ endpoint needs ZENOH_TLS_CERT and "
+                                   "ZENOH_TLS_KEY")
+        for name in ("tls_root_ca", "tls_cert", "tls_key"):
+            path = getattr(self, name)
+            if path is not None and not os.path.isfile(path):
+                raise ZenohConfigError(f"ZENOH_{name.upper()} {path}: no such file")
+        tls = {}
+        if self.tls_root_ca:
+            tls["root_ca_certificate"] = self.tls_root_ca
+        if self.tls_cert:   # a site's router may both listen and connect (docs/deploy.md)
+            for side, endpoints in (("listen", self.listen), ("connect", self.connect)):
+                if endpoints:
+                    tls[f"{side}_certificate"] = self.tls_cert
+                    tls[f"{side}_private_key"] = self.tls_key
+            if self.tls_root_ca:   # mutual: both ends show a certificate of the authority
+                tls["enable_mtls"] = True
+        if tls:
+            conf.insert_json5("transport/link/tls", json.dumps(tls))
 
 
 def _on_zenoh_thread(fn) -> zenoh.handlers.Callback:
