@@ -27,10 +27,9 @@ from flatnav.messages import (CONTROL_COMMAND, DEFAULT_PREFIX, MISSION_STATUS, P
                               MissionStatus)
 from flatnav.metrics import compute_metrics
 from services.inproc import Progress
-from services.launcher import LOCKSTEP_TIMEOUT_S, WATCH_S
+from services.launcher import LOCKSTEP_TIMEOUT_S, WATCH_S, mission_over
 from services.manifest import Manifest
 from services.processes import Harness, StartupError
-from services.sim.node import ABORT_HOVER_S
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
 
 STARTUP_TIMEOUT_S = 180.0   # every node alive: containers starting together on a busy machine
@@ -74,10 +73,7 @@ class Watch:
         return states[0].t if states and states[0].t > 0.0 else None
 
     def finished(self) -> bool:
-        p = self.status
-        # the sim stops ABORT_HOVER_S after an abort; truth comes once a frame period
-        return p.phase == "done" or (p.phase == "abort" and self.sim_t + self.frame_period
-                                     >= p.t + ABORT_HOVER_S)
+        return mission_over(self.status, self.sim_t, self.frame_period)
 
 
 def watch(cfg: Config, manifest: Manifest, env: Mapping[str, str], prefix: str | None = None,

@@ -178,10 +178,7 @@ class Launcher:
         self.phase = msg
 
     def _finished(self) -> bool:
-        p = self.phase
-        # the sim stops ABORT_HOVER_S after an abort; truth comes once a frame period
-        return p.phase == "done" or (p.phase == "abort" and self.sim_t + self.frame_period
-                                     >= p.t + ABORT_HOVER_S)
+        return mission_over(self.phase, self.sim_t, self.frame_period)
 
     def run(self) -> float:
         """Fly the mission; returns the wall time of the flight (start to end)."""
@@ -223,6 +220,13 @@ class Launcher:
                 self.harness.close()
             if self.serial is not None:
                 self.serial.close()
+
+
+def mission_over(status: MissionStatus, sim_t: float, frame_period: float) -> bool:
+    """The flight is over: done, or the sim has hovered ``ABORT_HOVER_S`` after an abort
+    (``sim_t`` from ``sim/target_truth``, which comes once a frame period)."""
+    return status.phase == "done" or (status.phase == "abort" and sim_t + frame_period
+                                      >= status.t + ABORT_HOVER_S)
 
 
 def _raise_interrupt(signum, frame):
