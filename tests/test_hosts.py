@@ -11,7 +11,8 @@ switch), on 10.201.0.0/24, all inside namespaces this test creates and deletes:
 to ``flatnav run --inproc`` on one host. With TLS, the router listens on ``tls/`` only, with
 certificates this test makes (``openssl``: an authority, the router's certificate for its
 address, one client certificate per host), and asks for client certificates (mutual TLS):
-a client without one is refused. The zenoh settings come from the environment
+a client without one is refused. Routers per site: a and b each run a router that their
+services join on loopback (plain TCP), and only the site routers cross to r, over TLS. The zenoh settings come from the environment
 (services/zenoh_bus.py), as on real machines (docs/deploy.md). Teardown, even on failure:
 every process by pid (SIGTERM, then SIGKILL), whatever is left in the namespaces, then the
 namespaces (their veths and the bridge go with them).
@@ -130,37 +131,48 @@ def _tail(path, n: int = 3000) -> str:
     return path.read_text(errors="replace")[-n:] if path.exists() else "(no log)"
 
 
-def fly_across(hosts: Hosts, tmp_path, transport: str) -> tuple[str, list[bytes]]:
+def _start_router(hosts: Hosts, host: str, env: dict, log_path, label: str):
+    with open(log_path, "ab") as log:
+        router = hosts.popen(host, [sys.executable, "-m", "services.router", "--label", label],
+                             env, log)
+    assert wait_until(lambda: "router up on" in _tail(log_path) or router.poll() is not None,
+                      ROUTER_UP_S), f"the router on {host} is not up: {_tail(log_path)}"
+    assert router.poll() is None, f"the router on {host} exited: {_tail(log_path)}"
+
+
+def fly_across(hosts: Hosts, tmp_path, transport: str, sites: bool) -> tuple[str, list[bytes]]:
     """Router on r, sim+recorder on a, vision+planner+control on b, ``flatnav watch`` on a
-    until the mission ends; then stop the nodes, the recorder last. (prefix, states)."""
+    until the mission ends; then stop the nodes, the recorder last. With ``sites``, a and b
+    each run a router of their own that their services join on loopback, linked to r's.
+    Returns (prefix, the recorded states)."""
     prefix = unique_prefix()
     base = _base_env(prefix)
-    endpoint = f"{transport}/{hosts.address('r')}:{PORT}"
-    tls = (make_certificates(tmp_path / "certs", hosts.address("r"), ["a", "b"])
+    hub = f"{transport}/{hosts.address('r')}:{PORT}"
+    tls = (make_certificates(tmp_path / "certs", hosts.address("r"), list(PLACEMENT))
            if transport == "tls" else {})
     logs = tmp_path / "logs"
     logs.mkdir()
-
-    def env_for(host: str, **extra) -> dict:
-        return {**base, **tls.get(host, {}), **extra}
-
-    router_log = logs / "router.log"
-    with open(router_log, "ab") as log:
-        router = hosts.popen("r", [sys.executable, "-m", "services.router", "--label", prefix],
-                             env_for("router", ZENOH_LISTEN=endpoint), log)
-    assert wait_until(lambda: "router up on" in _tail(router_log) or router.poll() is not None,
-                      ROUTER_UP_S), f"the router is not up: {_tail(router_log)}"
-    assert router.poll() is None, f"the router exited: {_tail(router_log)}"
+    _start_router(hosts, "r", {**base, **tls.get("router", {}), "ZENOH_LISTEN": hub},
+                  logs / "router.log", prefix)
 
     if transport == "tls":   # mutual TLS: a host without a client certificate is refused
         stranger = subprocess.run(
             ["ip", "netns", "exec", hosts.ns["a"], sys.executable, "-m", "flatnav_app.cli",
              "watch", "--quiet", "--startup-timeout", "1"],
-            env={**base, "ZENOH_CONNECT": endpoint,
+            env={**base, "ZENOH_CONNECT": hub,
                  "ZENOH_TLS_ROOT_CA": tls["a"]["ZENOH_TLS_ROOT_CA"]},
             cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert stranger.returncode == 2 and "cannot open a zenoh session" in stranger.stderr, \
             f"a client without a certificate got in: {stranger.returncode} {stranger.stderr}"
+
+    if sites:   # the site's router carries the certificate; its services stay on loopback
+        local = f"tcp/127.0.0.1:{PORT}"
+        for host in PLACEMENT:
+            _start_router(hosts, host, {**base, **tls.get(host, {}), "ZENOH_LISTEN": local,
+                                        "ZENOH_CONNECT": hub}, logs / f"router-{host}.log", prefix)
+        env = {host: {**base, "ZENOH_CONNECT": local} for host in PLACEMENT}
+    else:
+        env = {host: {**base, **tls.get(host, {}), "ZENOH_CONNECT": hub} for host in PLACEMENT}
 
     manifest = load_manifest()
     recording = tmp_path / "flight.mcap"
@@ -173,12 +185,12 @@ def fly_across(hosts: Hosts, tmp_path, transport: str) -> tuple[str, list[bytes]
             argv = [sys.executable, "-m", manifest.module(name), "--scenario", "paper",
                     "--prefix", prefix, *arg_flags(args)]
             with open(logs / f"{name}.log", "ab") as log:
-                nodes[name] = hosts.popen(host, argv, env_for(host, ZENOH_CONNECT=endpoint), log)
+                nodes[name] = hosts.popen(host, argv, env[host], log)
     assert sorted(nodes) == sorted(manifest.names), "every node of the manifest is placed"
 
     watch = subprocess.run(
         ["ip", "netns", "exec", hosts.ns["a"], sys.executable, "-m", "flatnav_app.cli", "watch",
-         "--scenario", "paper"], env=env_for("a", ZENOH_CONNECT=endpoint), cwd=ROOT,
+         "--scenario", "paper"], env=env["a"], cwd=ROOT,
         capture_output=True, text=True, timeout=FLIGHT_TIMEOUT_S)
     crashed = {n: p.returncode for n, p in nodes.items() if p.poll() is not None}
     assert watch.returncode == 0 and not crashed, (
@@ -190,15 +202,17 @@ def fly_across(hosts: Hosts, tmp_path, transport: str) -> tuple[str, list[bytes]
     assert stop_process(nodes["recorder"]) == 0, _tail(logs / "recorder.log")
     log = read_log(recording)
     assert log.truncated is None
+    for host, names in PLACEMENT.items():   # each joined where it was told to, on its host
+        for name in names:
+            text = (logs / f"{name}.log").read_text()
+            assert f"running on ('{env[host]['ZENOH_CONNECT']}',)" in text, text[-500:]
     return prefix, _states(recording, prefix)
 
 
-@pytest.mark.parametrize("transport", ["tcp", "tls"])
-def test_paper_across_three_hosts_flies_the_one_host_states(hosts, tmp_path, transport,
+@pytest.mark.parametrize("transport, sites", [("tcp", False), ("tls", False), ("tls", True)],
+                         ids=["tcp", "tls", "tls-routers-per-site"])
+def test_paper_across_three_hosts_flies_the_one_host_states(hosts, tmp_path, transport, sites,
                                                             one_host_states):
-    prefix, states = fly_across(hosts, tmp_path, transport)
+    _, states = fly_across(hosts, tmp_path, transport, sites)
     assert len(states) > 2000
     assert states == one_host_states
-    for name in ("sim", "vision", "control"):   # they really were on other hosts
-        text = (tmp_path / "logs" / f"{name}.log").read_text()
-        assert f"'{transport}/{hosts.address('r')}:{PORT}'" in text, text[-500:]
