@@ -1,6 +1,6 @@
 """docker compose for real: build the image, ``up`` flies ``paper`` and ends by itself with
-the mission's code, the recording in the volume has the ``sim/state`` of ``flatnav run
---inproc`` byte for byte, then ``down -v``.
+the mission's code, the replay profile replays the recording, the recording in the volume
+has the ``sim/state`` of ``flatnav run --inproc`` byte for byte, then ``down -v``.
 
 Docker comes from ``../shared/tools/docker-offline start`` (beside the clone, where CI
 lays shared/; ``FLATNAV_DOCKER_OFFLINE`` names it elsewhere): Debian's docker.io and
@@ -17,7 +17,7 @@ import pytest
 
 from conftest import ROOT, unique_prefix
 from flatnav.messages import SIM_STATE
-from services.manifest import MISSION
+from services.manifest import MISSION, REPLAY
 from services.mcap_log import read_log
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(900)]
@@ -97,6 +97,9 @@ def test_compose_up_flies_paper_ends_with_its_code_and_records_the_inproc_states
         running = [c for c in ps if _run(["docker", "inspect", "-f", "{{.State.Running}}", c],
                                          60, text=True).stdout.strip() == "true"]
         assert running == [], "up returned with containers still running"
+        replay = _run([*compose, "run", "--rm", REPLAY], UP_TIMEOUT_S, text=True)
+        assert replay.returncode == 0 and "outputs match the recording" in replay.stdout, \
+            f"replay profile: exit {replay.returncode}\n{replay.stdout[-2000:]}{replay.stderr[-2000:]}"
         project = compose[-1]
         _volume_file(f"{project}_flight-data", "/data/flight.mcap", tmp_path / "flight.mcap")
     finally:
