@@ -40,3 +40,24 @@ def test_the_watch_ends_with_the_mission_and_summarises_the_recording(scenario, 
     run_inproc(cfg, tmp_path, progress=False)
     recorded = compute_metrics(cfg, load_messages(tmp_path / "flight.mcap"), 1.0)
     assert {k: seen[k] for k in COMPARED} == {k: recorded[k] for k in COMPARED}
+
+
+def test_watch_needs_a_router_to_join(monkeypatch, capsys):
+    from flatnav_app.cli import main
+
+    for key in ("ZENOH_CONNECT", "ZENOH_CONFIG"):
+        monkeypatch.delenv(key, raising=False)
+    assert main(["watch", "--quiet"]) == 2
+    assert "no router to join: set ZENOH_CONNECT" in capsys.readouterr().err
+
+
+def test_watch_fails_naming_the_services_that_did_not_come_up(router, monkeypatch, capsys):
+    from flatnav_app.cli import main
+
+    endpoint, prefix, _ = router
+    monkeypatch.setenv("ZENOH_CONNECT", endpoint)
+    monkeypatch.setenv("FLATNAV_PREFIX", prefix)
+    assert main(["watch", "--quiet", "--startup-timeout", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "the flight failed: services not alive after 1 s: " in err
+    assert all(name in err for name in load_manifest().names)
