@@ -205,6 +205,7 @@ def _service_command(manifest: Manifest, name: str, scenario: str, args: dict,
     return cmd + arg_flags(args)
 
 
+IMAGE = "flatnav:latest"   # built locally by the router's service, never pulled
 MISSION = "mission"   # the compose service that follows the flight and ends `up` with its code
 REPLAY = "replay"     # the compose profile (and service) that replays the recording
 
@@ -238,9 +239,6 @@ def _compose_replay(manifest: Manifest, volumes: list[str], out: str) -> dict:
             "entrypoint": ["python", "-m", "flatnav_app.cli", "replay", out],
             "command": ["--service", manifest.replayable()[0]],
             "volumes": [f"{v}:ro" for v in volumes], "profiles": [REPLAY], **_compose_stop()}
-
-
-IMAGE = "flatnav:latest"
 
 
 def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
