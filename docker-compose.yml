@@ -4,6 +4,8 @@
 #   docker compose up --exit-code-from mission   # flies the `paper` mission,
 #       prints progress and the summary, ends with the mission's exit code
 #   docker compose --profile hardware up --exit-code-from mission   # + the radio
+#   docker compose --profile live up --exit-code-from mission   # + the Foxglove
+#       live view on ws://127.0.0.1:8765
 #   docker compose run --rm replay [--service NAME]   # replay the recording
 #   docker compose down -v   # remove the containers and the recording's volume
 # One image, built once by the router service, shared by every service
@@ -91,7 +93,7 @@ services:
   foxglove:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.foxglove, --scenario, paper, --profile, live, --host, 127.0.0.1, --port,
+    command: [python, -m, services.foxglove, --scenario, paper, --profile, live, --host, 0.0.0.0, --port,
       '8765']
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
     depends_on:
@@ -100,6 +102,7 @@ services:
     stop_signal: SIGTERM
     stop_grace_period: 15s
     profiles: [live]
+    ports: ['127.0.0.1:8765:8765']
   recorder:
     image: flatnav:latest
     pull_policy: never

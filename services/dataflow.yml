@@ -32,6 +32,8 @@
 #              hil|hardware; --live: live); without: every flight. docker compose offers
 #              hardware and live.
 #   profile_args  args an endpoint overrides
+#   compose_args  args a docker compose container overrides
+#   ports      docker compose ports (host:container), published on the host's loopback
 
 nodes:
   sim:
@@ -99,6 +101,9 @@ nodes:
     delivery: batched
     profiles: [live]
     args: {host: 127.0.0.1, port: 8765}
+    # in a container it listens on the compose network; the host sees it on its loopback
+    compose_args: {host: 0.0.0.0}
+    ports: ["127.0.0.1:8765:8765"]
 
   recorder:
     driver: services.recorder.driver:RecorderDriver

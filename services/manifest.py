@@ -48,6 +48,8 @@ class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     devices: list[str] = []            # docker compose devices (host:container), hardware
     profiles: list[str] = []           # runs only with one of these endpoints (none: always)
     profile_args: dict[str, dict[str, Arg]] = {}   # args that an endpoint overrides
+    compose_args: dict[str, Arg] = {}  # args a container overrides (docker compose)
+    ports: list[str] = []              # docker compose ports (host:container), on loopback
 
 
 def load_class(path: str) -> type:
@@ -261,7 +263,8 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
         profiles = [p for p in e.profiles if p in COMPOSE_PROFILES]
         if e.profiles and not profiles:
             continue   # hardware in the loop: the launcher wires it (a pseudo-terminal)
-        args = {**e.args, **e.profile_args.get(profiles[0], {})} if profiles else e.args
+        args = {**e.args, **(e.profile_args.get(profiles[0], {}) if profiles else {}),
+                **e.compose_args}
         # the leader starts after the watcher: it is subscribed before the first state
         after = {MISSION: "service_started"} if name == manifest.leader else {}
         svc = {"image": IMAGE, "pull_policy": "never",
@@ -274,6 +277,8 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
             svc["profiles"] = profiles
         if e.devices:
             svc["devices"] = list(e.devices)
+        if e.ports:
+            svc["ports"] = list(e.ports)
         services[name] = svc
     recorder = manifest.nodes.get("recorder")
     if recorder is not None and recorder.volumes and manifest.replayable():
@@ -284,6 +289,8 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
               "#   docker compose up --exit-code-from mission   # flies the `paper` mission,\n"
               "#       prints progress and the summary, ends with the mission's exit code\n"
               "#   docker compose --profile hardware up --exit-code-from mission   # + the radio\n"
+              "#   docker compose --profile live up --exit-code-from mission   # + the Foxglove\n"
+              "#       live view on ws://127.0.0.1:8765\n"
               "#   docker compose run --rm replay [--service NAME]   # replay the recording\n"
               "#   docker compose down -v   # remove the containers and the recording's volume\n"
               "# One image, built once by the router service, shared by every service\n"

@@ -66,7 +66,7 @@ def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name):
     parsed = build_parser(name, entry).parse_args(args)   # exits 2 if refused
     assert parsed.scenario == "paper" and (ROOT / "scenarios" / "paper.toml").is_file()
     assert parsed.profile == compose["services"][name].get("profiles", [None])[0]
-    expected = {**entry.args, **entry.profile_args.get(parsed.profile, {})}
+    expected = {**entry.args, **entry.profile_args.get(parsed.profile, {}), **entry.compose_args}
     for key, value in expected.items():
         assert getattr(parsed, key) == value
 
