@@ -55,7 +55,7 @@ import math
 from dataclasses import dataclass, replace
 
 from flatnav.config import ControlConfig, VehicleConfig
-from flatnav.flatness import input_matrix, lateral_derivatives
+from flatnav.flatness import input_rows, lateral_derivatives
 from flatnav.mixer import thrusts_from_inputs
 from flatnav.state import ReferenceSample, VehicleState
 
@@ -184,10 +184,10 @@ def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState,
     ey = _errors(ref.y, (s.y, s.vy, ay, jy))
     vx = ref.x[4] + _feedback(cfg.k2, ex) - drift_x
     vy = ref.y[4] + _feedback(cfg.k3, ey) - drift_y
-    (b11, b12), (b21, b22) = input_matrix(s.pitch, s.roll, s.yaw, w)
+    (b11, b12), (b21, b22) = input_rows(s.pitch, s.roll, s.yaw, w)
     det = b11 * b22 - b12 * b21  # -w^2 / (cos^3 theta cos^2 phi): non-zero here
     u2, u3 = (b22 * vx - b12 * vy) / det, (b11 * vy - b21 * vx) / det
-    return (u1, float(u2), float(u3), u4), u1_clipped, ""
+    return (u1, u2, u3, u4), u1_clipped, ""
 
 
 def _errors(desired, actual) -> tuple[float, float, float, float]:

@@ -61,13 +61,19 @@ def lateral_derivatives(theta, phi, psi, w):
     return (ax[0], ax[1], 2.0 * ax[2]), (ay[0], ay[1], 2.0 * ay[2])
 
 
-def input_matrix(theta: float, phi: float, psi: float, w: float) -> np.ndarray:
-    """B = w d h / d(theta, phi): the snap's sensitivity to (u2, u3)."""
+def input_rows(theta: float, phi: float, psi: float, w: float
+               ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """B = w d h / d(theta, phi), the snap's sensitivity to (u2, u3), as plain floats."""
     ct, tt = math.cos(theta), math.tan(theta)
     sec2_t, sec2_f, tf = 1.0 / ct ** 2, 1.0 / math.cos(phi) ** 2, math.tan(phi)
     cp, sp = math.cos(psi), math.sin(psi)
-    return w * np.array([[sec2_t * cp + tf * tt * sp / ct, sec2_f * sp / ct],
-                         [sec2_t * sp - tf * tt * cp / ct, -sec2_f * cp / ct]])
+    return ((w * (sec2_t * cp + tf * tt * sp / ct), w * (sec2_f * sp / ct)),
+            (w * (sec2_t * sp - tf * tt * cp / ct), w * (-sec2_f * cp / ct)))
+
+
+def input_matrix(theta: float, phi: float, psi: float, w: float) -> np.ndarray:
+    """B = w d h / d(theta, phi): the snap's sensitivity to (u2, u3)."""
+    return np.array(input_rows(theta, phi, psi, w))
 
 
 def tilt_from_acceleration(xdd, ydd, zdd, psi, g: float):

@@ -40,8 +40,12 @@ def inputs_from_thrusts(vehicle: VehicleConfig, thrusts) -> np.ndarray:
     return allocation_matrix(vehicle) @ np.asarray(thrusts, float)
 
 
-def thrusts_from_inputs(vehicle: VehicleConfig, u) -> tuple[np.ndarray, bool]:
-    """Thrusts for inputs u, clipped to [0, thrust_max_n]; True when clipping was needed."""
-    raw = mixer_matrix(vehicle) @ np.asarray(u, float)
-    clipped = np.clip(raw, 0.0, vehicle.thrust_max_n)
-    return clipped, bool(np.any(np.abs(clipped - raw) > 1e-12))
+def thrusts_from_inputs(vehicle: VehicleConfig, u) -> tuple[tuple[float, ...], bool]:
+    """Thrusts for inputs u, clipped to [0, thrust_max_n]; True when clipping was needed.
+
+    The product is numpy's (its rounding is the reference); the clip of four numbers is
+    plain floats (np.clip on a 4-vector costs more than the control law's arithmetic)."""
+    raw = (mixer_matrix(vehicle) @ np.asarray(u, float)).tolist()
+    top = vehicle.thrust_max_n
+    clipped = tuple(min(max(v, 0.0), top) for v in raw)
+    return clipped, any(abs(c - r) > 1e-12 for c, r in zip(clipped, raw))

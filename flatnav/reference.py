@@ -9,7 +9,9 @@
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -29,18 +31,15 @@ def climb_reference(mission: MissionConfig, profile: AltitudeProfile, t: float) 
                            profile.derivatives_at(t, 4), (mission.start_yaw, 0.0, 0.0))
 
 
-def _hermite(d: np.ndarray, i: int, s: float, h: float) -> tuple[float, ...]:
+def _hermite(d: list[list[float]], i: int, s: float, h: float) -> tuple[float, ...]:
     """Interpolate every derivative order of ``d`` (orders x samples) at s in [0, 1]."""
     s2, s3 = s * s, s * s * s
     h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
-    out = []
-    last = d.shape[0] - 1
-    for k in range(last + 1):
-        p0, p1 = d[k, i], d[k, i + 1]
-        if k == last:
-            out.append(float(p0 + s * (p1 - p0)))
-        else:
-            out.append(float(h00 * p0 + h10 * h * d[k + 1, i] + h01 * p1 + h11 * h * d[k + 1, i + 1]))
+    last = len(d) - 1
+    out = [h00 * d[k][i] + h10 * h * d[k + 1][i] + h01 * d[k][i + 1] + h11 * h * d[k + 1][i + 1]
+           for k in range(last)]
+    p0, p1 = d[last][i], d[last][i + 1]
+    out.append(p0 + s * (p1 - p0))
     return tuple(out)
 
 
@@ -72,14 +71,20 @@ class ReferenceTrajectory:
     def end(self) -> float:
         return float(self.t[-1])
 
+    @cached_property
+    def _lists(self) -> tuple[list[float], list[list[float]], ...]:
+        """The samples as Python floats: indexing numpy arrays one element at a time is the
+        slow part of sampling (same numbers, so the same arithmetic)."""
+        return (self.t.tolist(), self.x.tolist(), self.y.tolist(), self.z.tolist(),
+                self.yaw.tolist())
+
     def sample(self, t: float) -> ReferenceSample:
-        tt = self.t
+        tt, x, y, z, yaw = self._lists
         if t <= tt[0] or t >= tt[-1]:
             i = 0 if t <= tt[0] else len(tt) - 1
-            return ReferenceSample(t, tuple(self.x[:, i]), tuple(self.y[:, i]), tuple(self.z[:, i]),
-                                   tuple(self.yaw[:, i]))
-        i = int(np.searchsorted(tt, t, side="right")) - 1
-        h = float(tt[i + 1] - tt[i])
-        s = (t - float(tt[i])) / h
-        return ReferenceSample(t, _hermite(self.x, i, s, h), _hermite(self.y, i, s, h),
-                               _hermite(self.z, i, s, h), _hermite(self.yaw, i, s, h))
+            return ReferenceSample(t, *(tuple(row[i] for row in d) for d in (x, y, z, yaw)))
+        i = bisect_right(tt, t) - 1
+        h = tt[i + 1] - tt[i]
+        s = (t - tt[i]) / h
+        return ReferenceSample(t, _hermite(x, i, s, h), _hermite(y, i, s, h),
+                               _hermite(z, i, s, h), _hermite(yaw, i, s, h))

@@ -19,7 +19,7 @@ import numpy as np
 
 from flatnav.camera import project
 from flatnav.config import Config
-from flatnav.dynamics import gust_force, step
+from flatnav.dynamics import gust_force, stepper
 from flatnav.link_faults import LinkFaults
 from flatnav.messages import Altimeter, RawImage, TargetTruth, stamp, stamp_time
 from flatnav.render import Renderer
@@ -75,8 +75,12 @@ class Simulation:
     def diverged(self) -> bool:
         return self.diverged_at is not None
 
+    def _slot_time(self) -> float:
+        """When the next frame falls due."""
+        return self.frame_index / self.cfg.camera.rate_hz
+
     def _slot_reached(self, t: float) -> bool:
-        return self.frame_index / self.cfg.camera.rate_hz <= t + FRAME_SLOT_EPS_S
+        return self._slot_time() <= t + FRAME_SLOT_EPS_S
 
     def frames_due(self) -> list[FrameSlot]:
         """The frame slots the current state reaches (at the start: frame 0)."""
@@ -92,20 +96,23 @@ class Simulation:
         On a non-finite state the step stops, :attr:`diverged_at` is set and the state
         stays the last finite one.
         """
-        thrusts = tuple(float(v) for v in thrust)
         dt, gust = self.cfg.sim.dt_s, self.cfg.sim.gust
+        rk4 = stepper(self.cfg.vehicle, tuple(float(v) for v in thrust), dt)
         s, t0 = self.state.values(), self.state.t
         n0 = round(t0 / dt)   # integer step count keeps the times exact multiples of dt
+        last = self.substeps - 1
+        slot_t = self._slot_time()
         slots: list[FrameSlot] = []
         for k in range(self.substeps):
-            s = step(self.cfg.vehicle, s, thrusts, dt, gust_force(gust, t0 + (k + 0.5) * dt))
+            s = rk4(s, gust_force(gust, t0 + (k + 0.5) * dt))
             t = (n0 + k + 1) * dt
             if not math.isfinite(sum(s)):   # NaN or inf anywhere (an overflow is divergence too)
                 self.diverged_at = t
                 return slots
-            if self._slot_reached(t) or k == self.substeps - 1:
+            if slot_t <= t + FRAME_SLOT_EPS_S or k == last:
                 self.state = VehicleState.from_vector(t, s)
                 slots += self.frames_due()
+                slot_t = self._slot_time()
         return slots
 
     def frame(self, slot: FrameSlot) -> Frame:
