@@ -192,7 +192,8 @@ def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState,
 
 def _errors(desired, actual) -> tuple[float, float, float, float]:
     """e^(k) = F_d^(k) - F^(k) for k = 0..3 (actual given as F, F', F'', F''')."""
-    return tuple(d - a for d, a in zip(desired[:4], actual))
+    return (desired[0] - actual[0], desired[1] - actual[1], desired[2] - actual[2],
+            desired[3] - actual[3])
 
 
 def _feedback(k, e) -> float:

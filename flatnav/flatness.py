@@ -25,40 +25,50 @@ import numpy as np
 
 
 
-# Order-2 Taylor arithmetic on plain floats, (f, f', f''/2): this runs three times per
-# command, where numpy jets on scalars cost ten times more.
-def _mul(a, b):
-    return a[0] * b[0], a[0] * b[1] + a[1] * b[0], a[0] * b[2] + a[1] * b[1] + a[2] * b[0]
-
-
-def _div(a, b):
-    q0 = a[0] / b[0]
-    q1 = (a[1] - b[1] * q0) / b[0]
-    return q0, q1, (a[2] - b[1] * q1 - b[2] * q0) / b[0]
-
-
-def _sincos(g):
-    s0, c0 = math.sin(g[0]), math.cos(g[0])
-    s1, c1 = c0 * g[1], -s0 * g[1]
-    return ((s0, s1, 0.5 * (g[1] * c1 + 2.0 * g[2] * c0)),
-            (c0, c1, -0.5 * (g[1] * s1 + 2.0 * g[2] * s0)))
-
-
 def lateral_derivatives(theta, phi, psi, w):
     """Acceleration, jerk and snap drift of eq. 27 for x and y.
 
     Each argument is (f, f', f''); with theta'' = phi'' = 0 the snap is the drift
     of the affine map snap = drift + B (u2, u3). Returns
     ((x2, x3, drift_x), (y2, y3, drift_y)).
+
+    Order-2 Taylor arithmetic on plain floats, jets (f, f', f''/2), written out: this
+    runs three times per command, where numpy jets on scalars cost ten times more and a
+    function call per jet product costs more than the product.
     """
-    jets = [(f[0], f[1], 0.5 * f[2]) for f in (theta, phi, psi, w)]
-    (st, ct), (sf, cf), (sp, cp) = (_sincos(j) for j in jets[:3])
-    tan_t = _div(st, ct)
-    roll_term = _div(sf, _mul(cf, ct))  # tan phi / cos theta
-    hx = tuple(a + b for a, b in zip(_mul(tan_t, cp), _mul(roll_term, sp)))
-    hy = tuple(a - b for a, b in zip(_mul(tan_t, sp), _mul(roll_term, cp)))
-    ax, ay = _mul(jets[3], hx), _mul(jets[3], hy)
-    return (ax[0], ax[1], 2.0 * ax[2]), (ay[0], ay[1], 2.0 * ay[2])
+    t0, t1, t2 = theta[0], theta[1], 0.5 * theta[2]
+    f0, f1, f2 = phi[0], phi[1], 0.5 * phi[2]
+    p0, p1, p2 = psi[0], psi[1], 0.5 * psi[2]
+    w0, w1, w2 = w[0], w[1], 0.5 * w[2]
+    # sin and cos of each angle jet
+    st0, ct0 = math.sin(t0), math.cos(t0)
+    st1, ct1 = ct0 * t1, -st0 * t1
+    st2, ct2 = 0.5 * (t1 * ct1 + 2.0 * t2 * ct0), -0.5 * (t1 * st1 + 2.0 * t2 * st0)
+    sf0, cf0 = math.sin(f0), math.cos(f0)
+    sf1, cf1 = cf0 * f1, -sf0 * f1
+    sf2, cf2 = 0.5 * (f1 * cf1 + 2.0 * f2 * cf0), -0.5 * (f1 * sf1 + 2.0 * f2 * sf0)
+    sp0, cp0 = math.sin(p0), math.cos(p0)
+    sp1, cp1 = cp0 * p1, -sp0 * p1
+    sp2, cp2 = 0.5 * (p1 * cp1 + 2.0 * p2 * cp0), -0.5 * (p1 * sp1 + 2.0 * p2 * sp0)
+    # q = tan theta = st / ct
+    q0 = st0 / ct0
+    q1 = (st1 - ct1 * q0) / ct0
+    q2 = (st2 - ct1 * q1 - ct2 * q0) / ct0
+    # r = tan phi / cos theta = sf / (cf ct)
+    m0, m1, m2 = cf0 * ct0, cf0 * ct1 + cf1 * ct0, cf0 * ct2 + cf1 * ct1 + cf2 * ct0
+    r0 = sf0 / m0
+    r1 = (sf1 - m1 * r0) / m0
+    r2 = (sf2 - m1 * r1 - m2 * r0) / m0
+    # h of eq. 27: hx = q cp + r sp, hy = q sp - r cp
+    hx0 = q0 * cp0 + r0 * sp0
+    hx1 = (q0 * cp1 + q1 * cp0) + (r0 * sp1 + r1 * sp0)
+    hx2 = (q0 * cp2 + q1 * cp1 + q2 * cp0) + (r0 * sp2 + r1 * sp1 + r2 * sp0)
+    hy0 = q0 * sp0 - r0 * cp0
+    hy1 = (q0 * sp1 + q1 * sp0) - (r0 * cp1 + r1 * cp0)
+    hy2 = (q0 * sp2 + q1 * sp1 + q2 * sp0) - (r0 * cp2 + r1 * cp1 + r2 * cp0)
+    # (x'', y'') = w h
+    return ((w0 * hx0, w0 * hx1 + w1 * hx0, 2.0 * (w0 * hx2 + w1 * hx1 + w2 * hx0)),
+            (w0 * hy0, w0 * hy1 + w1 * hy0, 2.0 * (w0 * hy2 + w1 * hy1 + w2 * hy0)))
 
 
 def input_rows(theta: float, phi: float, psi: float, w: float
