@@ -101,7 +101,7 @@ def compute_command(cfg: ControlConfig, vehicle: VehicleConfig, state: VehicleSt
     if reason:
         return replace(failsafe_command(cfg, vehicle, state), valid=False, reason=reason)
     thrust, clipped = thrusts_from_inputs(vehicle, u)
-    return ControlOutput(u, tuple(float(v) for v in thrust), u1_clipped or clipped, True, "")
+    return ControlOutput(u, thrust, u1_clipped or clipped, True, "")
 
 
 def failsafe_command(cfg: ControlConfig, vehicle: VehicleConfig,
@@ -116,7 +116,7 @@ def failsafe_command(cfg: ControlConfig, vehicle: VehicleConfig,
     if not all(math.isfinite(v) for v in needed):
         u = (vehicle.g, 0.0, 0.0, 0.0)
         thrust, clipped = thrusts_from_inputs(vehicle, u)
-        return ControlOutput(u, tuple(float(v) for v in thrust), clipped, False,
+        return ControlOutput(u, thrust, clipped, False,
                              "attitude or vertical speed not finite: open-loop hover thrust")
     k_rate, k_angle = cfg.failsafe_k
     nu_z = cfg.k11 * (-cfg.failsafe_descent_mps - state.vz)
@@ -128,7 +128,7 @@ def failsafe_command(cfg: ControlConfig, vehicle: VehicleConfig,
          -k_rate * state.roll_rate - k_angle * state.roll,
          -k_rate * state.yaw_rate)
     thrust, clipped = thrusts_from_inputs(vehicle, u)
-    return ControlOutput(u, tuple(float(v) for v in thrust), u1_clipped or clipped, True, "")
+    return ControlOutput(u, thrust, u1_clipped or clipped, True, "")
 
 
 def _invalid_reason(cfg: ControlConfig, state: VehicleState, ref: ReferenceSample) -> str:
@@ -136,7 +136,7 @@ def _invalid_reason(cfg: ControlConfig, state: VehicleState, ref: ReferenceSampl
         bad = [n for n, v in zip(VehicleState.field_names(), (state.t, *state.values()))
                if not math.isfinite(v)]
         return f"state not finite: {', '.join(bad)}"
-    if not all(math.isfinite(v) for v in (ref.t, *ref.x, *ref.y, *ref.z, *ref.yaw)):
+    if not all(map(math.isfinite, (ref.t, *ref.x, *ref.y, *ref.z, *ref.yaw))):
         return "reference not finite"
     if abs(ref.t - state.t) > cfg.state_timeout_s:
         return f"reference is {ref.t - state.t:+.3f} s from the state (> state_timeout_s)"

@@ -43,9 +43,11 @@ def inputs_from_thrusts(vehicle: VehicleConfig, thrusts) -> np.ndarray:
 def thrusts_from_inputs(vehicle: VehicleConfig, u) -> tuple[tuple[float, ...], bool]:
     """Thrusts for inputs u, clipped to [0, thrust_max_n]; True when clipping was needed.
 
-    The product is numpy's (its rounding is the reference); the clip of four numbers is
-    plain floats (np.clip on a 4-vector costs more than the control law's arithmetic)."""
-    raw = (mixer_matrix(vehicle) @ np.asarray(u, float)).tolist()
+    The product is numpy's (its rounding is the reference: ``ndarray.dot`` runs the same
+    matrix-vector kernel as ``@``, without the array conversion); the clip of four
+    numbers is plain floats (np.clip on a 4-vector costs more than the control law's
+    arithmetic)."""
+    raw = mixer_matrix(vehicle).dot(u).tolist()
     top = vehicle.thrust_max_n
     clipped = tuple(min(max(v, 0.0), top) for v in raw)
     return clipped, any(abs(c - r) > 1e-12 for c, r in zip(clipped, raw))

@@ -40,7 +40,7 @@ class VehicleState(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                 self.yaw, self.roll_rate, self.pitch_rate, self.yaw_rate)
 
     def is_finite(self) -> bool:
-        return math.isfinite(self.t) and all(math.isfinite(v) for v in self.values())
+        return math.isfinite(self.t) and all(map(math.isfinite, self.values()))
 
     def vector(self) -> np.ndarray:
         """The values() as an array."""

@@ -1,13 +1,17 @@
-"""Zenoh benchmarks for ``flatnav bench``: round trips measured side by side.
+"""Zenoh benchmarks for ``flatnav bench``: round trips measured side by side, interleaved.
 
-- ``bare``: zenoh-python alone. A child process echoes every ping (a payload
-  the size of a ``sim/state``) back from inside its subscriber callback.
-- ``control``: the real control service (``python -m services.control``):
-  a ``sim/state`` goes out on the ZenohBus, the time until its
-  ``control/command`` arrives is one round trip (decode, validate, the control
-  law, the mixer, encode, two router hops each way).
+- ``bare``: zenoh-python alone, the fastest echo there is: a child process puts every
+  ping (a payload the size of a ``sim/state``) back from inside its subscriber callback,
+  run on zenoh's receive thread (no thread hand-off), and the pong wakes the bench
+  from a callback on zenoh's thread too.
+- ``control``: the real control service (``python -m services.control``): a
+  ``sim/state`` goes out on a ZenohBus, the time until its ``control/command`` arrives is
+  one round trip (decode, validate, the control law, the mixer, encode, two router hops
+  each way). The bench's bus delivers directly on zenoh's thread, as the sim's does.
 
-Both go through the same embedded router on loopback, in the same run. The
+Both go through the same embedded router on loopback, in the same run, one ping of each
+in turn (``ROUNDS`` rounds of ``n`` pairs): this machine's load moves both alike, so the
+ratio of the medians is the figure, and its spread over the rounds is reported. The
 child processes are stopped by pid in ``finally``.
 
 ``python -m services.bench_zenoh echo PREFIX`` is the bare echo child.
@@ -24,105 +28,135 @@ import sys
 import threading
 import time
 
+import zenoh
+
 from flatnav.config import Config
 from flatnav.messages import CONTROL_COMMAND, SIM_STATE, encode
 from flatnav.state import VehicleState
 from services.processes import Harness, clean_env, service_argv, stop_process
-from services.zenoh_bus import ZenohSettings, open_session
+from services.zenoh_bus import ZenohBus, ZenohSettings, open_session
 
 READY_TIMEOUT_S = 60.0
 REPLY_TIMEOUT_S = 5.0
+WARM_UP = 50   # round trips of each kind before measuring (routes, caches)
+ROUNDS = 5
 
 
 def _hover_state(t: float, cfg: Config) -> VehicleState:
     return VehicleState.at_rest(t, 0.0, 0.0, cfg.mission.altitude_m)
 
 
-def _median_us(samples: list[float]) -> float:
-    return statistics.median(samples) * 1e6
+def _direct(fn) -> zenoh.handlers.Callback:
+    return zenoh.handlers.Callback(fn, indirect=False)
 
 
-def bare_ping_pong(harness: Harness, n: int, payload: bytes) -> float:
-    """Median round trip (us) of zenoh-python alone, through the router."""
-    env, prefix = harness.env, harness.bus.prefix
-    child = harness.spawn(service_argv("services.bench_zenoh", "echo", prefix),
-                          stdout=subprocess.PIPE)
-    child_out = child.stdout
-    session = open_session(ZenohSettings.from_env(env))
-    pongs: queue.SimpleQueue = queue.SimpleQueue()
-    sub = session.declare_subscriber(f"{prefix}/pong", lambda s: pongs.put(s.payload.to_bytes()))
-    pub = session.declare_publisher(f"{prefix}/ping")
-    try:
-        if child_out.readline().strip() != b"ready":
-            raise RuntimeError("the echo process did not start")
-        samples = []
+class _BarePing:
+    """One bare round trip per call, through the echo child."""
+
+    def __init__(self, session: zenoh.Session, prefix: str, payload: bytes):
+        self.payload = payload
+        self.pongs: queue.SimpleQueue = queue.SimpleQueue()
+        self.sub = session.declare_subscriber(f"{prefix}/pong", _direct(
+            lambda s: self.pongs.put(None)))
+        self.pub = session.declare_publisher(f"{prefix}/ping")
+
+    def wait_route(self) -> None:
         deadline = time.monotonic() + READY_TIMEOUT_S
         while True:   # the first pong proves the route exists
-            pub.put(payload)
+            self.pub.put(self.payload)
             try:
-                pongs.get(timeout=0.2)
+                self.pongs.get(timeout=0.2)
                 break
             except queue.Empty:
                 if time.monotonic() > deadline:
                     raise RuntimeError("no pong from the echo process") from None
-        for _ in range(n):
-            t0 = time.perf_counter()
-            pub.put(payload)
-            pongs.get(timeout=REPLY_TIMEOUT_S)
-            samples.append(time.perf_counter() - t0)
-        return _median_us(samples)
-    finally:
-        sub.undeclare()
-        pub.undeclare()
-        session.close()
-        stop_process(child)
+        while not self.pongs.empty():
+            self.pongs.get()
+
+    def __call__(self) -> float:
+        t0 = time.perf_counter()
+        self.pub.put(self.payload)
+        self.pongs.get(timeout=REPLY_TIMEOUT_S)
+        return time.perf_counter() - t0
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.pub.undeclare()
 
 
-def control_round_trip(harness: Harness, n: int, cfg: Config) -> float:
-    """Median state -> command round trip (us) through the control service."""
-    child = harness.spawn(service_argv("services.control", "--prefix", harness.bus.prefix,
-                                       "--log-level", "WARNING"))
-    bus = harness.bus
-    replies: list[float] = []
-    bus.subscribe(CONTROL_COMMAND, lambda m: replies.append(m.t))
-    try:
-        def exited() -> None:
-            if child.poll() is not None:
-                raise RuntimeError("the control service exited before it came up")
-        harness.wait_alive(["control"], READY_TIMEOUT_S, exited)
-        samples, t = [], 0.0
-        for i in range(n + 20):   # the first 20 warm the route and the caches
-            t = (i + 1) / cfg.control.rate_hz
-            t0 = time.perf_counter()
-            bus.publish(SIM_STATE, _hover_state(t, cfg))
-            while not replies or replies[-1] != t:
-                if not bus.spin(timeout=REPLY_TIMEOUT_S):
-                    raise RuntimeError(f"no command for the state at t = {t}")
-            if i >= 20:
-                samples.append(time.perf_counter() - t0)
-        return _median_us(samples)
-    finally:
-        stop_process(child)
+class _ControlPing:
+    """One state -> command round trip per call, through the control service."""
+
+    def __init__(self, bus: ZenohBus, cfg: Config):
+        self.bus, self.cfg, self.i = bus, cfg, 0
+        self.replies: queue.SimpleQueue = queue.SimpleQueue()
+        bus.subscribe(CONTROL_COMMAND, lambda m: self.replies.put(m.t))
+
+    def __call__(self) -> float:
+        self.i += 1
+        t = self.i / self.cfg.control.rate_hz
+        t0 = time.perf_counter()
+        self.bus.publish(SIM_STATE, _hover_state(t, self.cfg))
+        while self.replies.get(timeout=REPLY_TIMEOUT_S) != t:
+            pass
+        return time.perf_counter() - t0
 
 
-def round_trips(n: int = 2000) -> dict:
+def round_trips(n: int = 400, rounds: int = ROUNDS) -> dict:
+    """Median round trips (us) of ``rounds`` x ``n`` interleaved bare and control pings."""
     cfg = Config()
     prefix = f"bench{os.getpid()}"
     harness = Harness(clean_env(os.environ), prefix, "bench")
+    session = bus = None
     try:
         payload = encode(_hover_state(12.345678901234, cfg))
-        bare = bare_ping_pong(harness, n, payload)
-        control = control_round_trip(harness, n, cfg)
+        echo = harness.spawn(service_argv("services.bench_zenoh", "echo", f"{prefix}/bare"),
+                             stdout=subprocess.PIPE)
+        control = harness.spawn(service_argv("services.control", "--prefix", prefix,
+                                             "--log-level", "WARNING"))
+        if echo.stdout.readline().strip() != b"ready":
+            raise RuntimeError("the echo process did not start")
+
+        def exited() -> None:
+            if control.poll() is not None:
+                raise RuntimeError("the control service exited before it came up")
+        harness.wait_alive(["control"], READY_TIMEOUT_S, exited)
+        session = open_session(ZenohSettings.from_env(harness.env))
+        bus = ZenohBus(open_session(ZenohSettings.from_env(harness.env)), prefix, "bench",
+                       direct=True)
+        bare, ctl = _BarePing(session, f"{prefix}/bare", payload), _ControlPing(bus, cfg)
+        try:
+            bare.wait_route()
+            for _ in range(WARM_UP):
+                bare(), ctl()
+            per_round = []
+            for _ in range(rounds):
+                b, c = [], []
+                for _ in range(n):
+                    b.append(bare())
+                    c.append(ctl())
+                per_round.append((b, c))
+        finally:
+            bare.close()
     finally:
+        if bus is not None:
+            bus.close()
+        if session is not None:
+            session.close()
         harness.close()
-    return {"bare_us": bare, "control_us": control, "ratio": control / bare,
-            "payload_bytes": len(payload), "n": n}
+    bare_all = [s for b, _ in per_round for s in b]
+    ctl_all = [s for _, c in per_round for s in c]
+    bare_us, control_us = statistics.median(bare_all) * 1e6, statistics.median(ctl_all) * 1e6
+    ratios = [statistics.median(c) / statistics.median(b) for b, c in per_round]
+    return {"bare_us": bare_us, "control_us": control_us, "ratio": control_us / bare_us,
+            "round_ratios": ratios, "payload_bytes": len(payload), "n": n * rounds}
 
 
 def _echo(prefix: str) -> int:
     session = open_session(ZenohSettings.from_env(os.environ))
     pub = session.declare_publisher(f"{prefix}/pong")
-    sub = session.declare_subscriber(f"{prefix}/ping", lambda s: pub.put(s.payload.to_bytes()))
+    sub = session.declare_subscriber(f"{prefix}/ping",
+                                     _direct(lambda s: pub.put(s.payload.to_bytes())))
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
