@@ -76,6 +76,7 @@ def test_an_unusable_endpoint_is_a_bus_error(spawn):
 def test_the_round_trip_benchmark_runs_both_sides():
     from services.bench_zenoh import round_trips
 
-    r = round_trips(n=20)
-    assert r["n"] == 20 and r["bare_us"] > 0 and r["control_us"] > 0
+    r = round_trips(n=20, rounds=2)
+    assert r["n"] == 40 and r["bare_us"] > 0 and r["control_us"] > 0
     assert r["ratio"] == r["control_us"] / r["bare_us"]
+    assert len(r["round_ratios"]) == 2 and all(x > 0 for x in r["round_ratios"])
