@@ -8,7 +8,6 @@ reported, not asserted: a busy machine must not fail a test.
 from __future__ import annotations
 
 import json
-import os
 import platform
 import statistics
 import time
@@ -36,7 +35,7 @@ def _median_ms(fn, repeat: int) -> float:
     return statistics.median(samples)
 
 
-def bench_planner(repeat: int) -> dict:
+def bench_planner(repeat: int, ctx: dict) -> dict:
     from flatnav.planner import PlanRequest, plan
 
     base = Config()
@@ -48,62 +47,178 @@ def bench_planner(repeat: int) -> dict:
             "ok": ms <= 50.0, "detail": "paper path, unicycle robot, 15001 samples, checks included"}
 
 
-def bench_mission_inproc(repeat: int) -> dict:
-    import tempfile
+def _row(name: str, value: float, unit: str, target: str | None, ok: bool | None, runs: int,
+         detail: str, digits: int = 2) -> dict:
+    return {"name": name, "value": round(value, digits), "unit": unit, "target": target,
+            "ok": ok, "runs": runs, "detail": detail}
 
-    from services.scenarios import load_scenario
+
+def bench_mission_inproc(repeat: int, ctx: dict) -> dict:
     from services.inproc import run_inproc
+    from services.scenarios import load_scenario
 
     _, cfg = load_scenario("paper")
     factors = []
-    for _ in range(max(1, repeat // 5)):
-        with tempfile.TemporaryDirectory() as tmp:
-            m = run_inproc(cfg, Path(tmp), progress=False)
+    for i in range(max(1, repeat // 5)):
+        out = ctx["tmp"] / f"inproc{i}"
+        m = run_inproc(cfg, out, progress=False)
+        ctx.setdefault("recording", out / "flight.mcap")   # the frames and load of later benches
         factors.append(m["sim_s"] / m["wall_s"])
     f = statistics.median(factors)
-    return {"name": "mission_paper_inproc", "value": round(f, 1), "unit": "x", "target": ">= 50",
-            "runs": len(factors),
-            "ok": f >= 50.0, "detail": f"--inproc paper, {m['sim_s']:.1f} s simulated, frames, "
-                                       "vision and MCAP recording included (sim time / wall time)"}
+    return _row("mission_paper_inproc", f, "x", ">= 50", f >= 50.0, len(factors),
+                f"--inproc paper, {m['sim_s']:.1f} s simulated, frames, vision and MCAP "
+                "recording included (sim time / wall time)", 1)
 
 
-def bench_mission_zenoh(repeat: int) -> dict:
-    import tempfile
-
-    from services.launcher import run_zenoh
-    from services.processes import clean_env
+def bench_mission_zenoh(repeat: int, ctx: dict) -> list[dict]:
+    """Lockstep flights over Zenoh; the peak RSS of every service in the first one, against
+    a bare zenoh-python process (bench_startup measures it in the same run)."""
+    from services.bench_services import fly
     from services.scenarios import load_scenario, scenario_path
 
     _, cfg = load_scenario("paper")
-    env = clean_env(os.environ)
-    factors = []
-    for _ in range(max(1, repeat // 5)):
-        with tempfile.TemporaryDirectory() as tmp:
-            m = run_zenoh(cfg, str(scenario_path("paper")), Path(tmp), progress=False, env=env)
-        factors.append(m["sim_s"] / m["wall_s"])
-    f = statistics.median(factors)
-    return {"name": "mission_paper_zenoh_lockstep", "value": round(f, 1), "unit": "x",
-            "target": ">= 5", "ok": f >= 5.0, "runs": len(factors),
-            "detail": f"flatnav run paper: 5 services + router on loopback, lockstep, recorder on, "
-                      f"{m['sim_s']:.1f} s simulated (sim time / wall time, start-up excluded)"}
+    flights = [fly(cfg, str(scenario_path("paper")), ctx["tmp"] / f"lockstep{i}", False)
+               for i in range(max(1, repeat // 5))]
+    factors = [f["sim_s"] / f["wall_s"] for f in flights]
+    x = statistics.median(factors)
+    rows = [_row("mission_paper_zenoh_lockstep", x, "x", ">= 10", x >= 10.0, len(factors),
+                 f"flatnav run paper: {len(flights[0]['rss_mib'])} services on a router of the "
+                 f"bench (loopback), lockstep, recorder on, {flights[0]['sim_s']:.1f} s simulated "
+                 "(sim time / wall time, start-up excluded)", 1)]
+    ctx["rss_mib"] = flights[0]["rss_mib"]
+    return rows
 
 
-def bench_round_trip(repeat: int) -> dict:
+def bench_rss(repeat: int, ctx: dict) -> list[dict]:
+    bare = ctx["bare_rss_mib"]
+    return [_row(f"peak_rss_{name}", mib, "MiB", None, None, 1,
+                 f"VmHWM of the {name} service over a lockstep paper flight; "
+                 f"{mib / bare:.1f}x a bare zenoh-python process ({bare:.0f} MiB)", 0)
+            for name, mib in sorted(ctx["rss_mib"].items()) if mib is not None]
+
+
+def bench_startup(repeat: int, ctx: dict) -> list[dict]:
+    from services.bench_services import BARE_NAME, startup_times
+
+    r = startup_times(max(1, repeat // 3))
+    ctx["bare_rss_mib"] = r["bare_rss_mib"]
+    bare = r["startup_s"][BARE_NAME]
+    rows = [_row("startup_bare_zenoh", bare * 1e3, "ms", None, None, r["runs"],
+                 "spawn to liveliness token: python, zenoh-python, a session, a token", 0)]
+    rows += [_row(f"startup_{name}", s * 1e3, "ms", None, None, r["runs"],
+                  f"python -m services.{name}: spawn to liveliness token, "
+                  f"{s / bare:.1f}x the bare zenoh-python child", 0)
+             for name, s in r["startup_s"].items() if name != BARE_NAME]
+    return rows
+
+
+def bench_round_trip(repeat: int, ctx: dict) -> dict:
     from services.bench_zenoh import round_trips
 
-    r = round_trips(n=200 * repeat)
-    return {"name": "state_to_command_round_trip", "value": round(r["ratio"], 2), "unit": "x",
-            "target": "<= 1.5", "ok": r["ratio"] <= 1.5, "runs": r["n"],
-            "detail": f"median sim/state -> control/command through the control service "
-                      f"{r['control_us']:.0f} us vs a bare zenoh-python ping-pong "
-                      f"{r['bare_us']:.0f} us ({r['payload_bytes']} B), same router, same run"}
+    r = round_trips(n=100 * repeat)
+    spread = f"{min(r['round_ratios']):.2f}-{max(r['round_ratios']):.2f}"
+    return _row("state_to_command_round_trip", r["ratio"], "x", "<= 1.5", r["ratio"] <= 1.5,
+                r["n"], f"median sim/state -> control/command through the control service "
+                f"{r['control_us']:.0f} us vs the fastest bare zenoh-python echo "
+                f"{r['bare_us']:.0f} us ({r['payload_bytes']} B), same router, interleaved; "
+                f"{len(r['round_ratios'])} rounds: {spread}")
+
+
+def bench_vision(repeat: int, ctx: dict) -> dict:
+    """The vision pipeline (public API) per frame against a bare OpenCV chain (threshold,
+    opening, connected components) on the same frames of the paper flight."""
+    import cv2
+    import numpy as np
+
+    from flatnav.messages import SIM_ALTIMETER, SIM_CAMERA, stamp_time
+    from flatnav.vision_pipeline import VisionPipeline
+    from services.mcap_log import load_messages
+    from services.scenarios import load_scenario
+
+    _, cfg = load_scenario("paper")
+    msgs = load_messages(ctx["recording"])
+    z_at = {a.t: a.z for a in msgs[SIM_ALTIMETER.key]}
+    frames = []
+    for img in msgs[SIM_CAMERA.key]:
+        t = stamp_time(img.timestamp)
+        frames.append((np.frombuffer(img.data, np.uint8).reshape(img.height, img.width), t,
+                       z_at.get(t, cfg.mission.altitude_m)))
+    v = cfg.vision
+    kernel = np.ones((v.opening_px, v.opening_px), np.uint8)
+
+    def pipeline() -> None:
+        p = VisionPipeline(cfg.vision, cfg.camera, cfg.target)
+        for frame, t, z in frames:
+            p.process(frame, t, z)
+
+    def bare() -> None:
+        for frame, _, _ in frames:
+            _, binary = cv2.threshold(frame, v.threshold, 255, cv2.THRESH_BINARY_INV)
+            cv2.connectedComponentsWithStats(cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel))
+
+    runs = max(1, repeat // 3)
+    pipe_s, bare_s = [], []
+    for _ in range(runs):   # interleaved: the load moves both alike
+        pipe_s.append(_timed(pipeline))
+        bare_s.append(_timed(bare))
+    us = statistics.median(pipe_s) / len(frames) * 1e6
+    bare_us = statistics.median(bare_s) / len(frames) * 1e6
+    return _row("vision_per_frame", us, "us", None, None, runs * len(frames),
+                f"VisionPipeline.process on the {len(frames)} frames of the paper flight "
+                f"(detection, zone of interest, Kalman); {us / bare_us:.1f}x a bare OpenCV chain "
+                f"on the whole frame ({bare_us:.0f} us: threshold, {v.opening_px} px opening, "
+                "connected components)", 0)
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+RECORDER_LOAD = 10.0   # times the paper flight's real-time message rate
+
+
+def bench_recorder(repeat: int, ctx: dict) -> list[dict]:
+    from services.bench_services import recorder_load
+
+    r = recorder_load(ctx["recording"], RECORDER_LOAD, ctx["tmp"])
+    return [_row("recorder_msgs_per_s", r["sent_per_s"], "msg/s", None, None, r["offered"],
+                 f"the paper flight's {r['offered']} messages published to the recorder service "
+                 f"at {RECORDER_LOAD:g}x real time (offered {r['offered_per_s']:.0f} msg/s, "
+                 f"achieved {r['sent_per_s'] / r['offered_per_s']:.2f}x that, "
+                 f"{r['mb_per_s']:.1f} MB/s)", 0),
+            _row("recorder_drops_at_10x", r["drops"], "msgs", "== 0", r["drops"] == 0,
+                 r["offered"], f"{r['recorded']} of {r['offered']} messages in the file", 0)]
+
+
+def bench_realtime(repeat: int, ctx: dict) -> list[dict]:
+    """A --realtime paper flight at 100 Hz: period jitter of sim/state as a subscriber sees
+    it, against a bare Python timer loop at the same period, and late steps."""
+    from services.bench_services import fly, period_jitter, timer_jitter
+    from services.scenarios import load_scenario, scenario_path
+
+    _, cfg = load_scenario("paper")
+    period = 1.0 / cfg.control.rate_hz
+    f = fly(cfg, str(scenario_path("paper")), ctx["tmp"] / "realtime", True)
+    j = period_jitter(f["arrivals"], period)
+    base = timer_jitter(period, min(5.0, f["wall_s"]))
+    steps = max(1, len(f["arrivals"]))
+    late = (f["late_steps"] or 0) / steps
+    return [_row("realtime_period_jitter_p99", j["p99_ms"], "ms", "<= 1", j["p99_ms"] <= 1.0,
+                 j["n"], f"--realtime paper at {cfg.control.rate_hz:g} Hz: |sim/state interval - "
+                 f"{period * 1e3:g} ms| at a subscriber, p99 (p50 {j['p50_ms']:.3f} ms); a bare "
+                 f"Python timer loop: p99 {base['p99_ms']:.3f} ms, p50 {base['p50_ms']:.3f} ms", 3),
+            _row("realtime_late_steps", late * 100, "%", "<= 1", late <= 0.01, steps,
+                 f"steps flown on an older command ({f['late_steps']} of {steps}; "
+                 f"{f['slips']} slips)", 2)]
 
 
 def _codec_us(fn) -> float:
     return min(timeit.repeat(fn, number=CODEC_CALLS, repeat=5)) / CODEC_CALLS * 1e6
 
 
-def bench_codec(repeat: int) -> list[dict]:
+def bench_codec(repeat: int, ctx: dict) -> list[dict]:
     """Encode and decode (typed, validated) of the two messages on the lockstep round trip."""
     state = VehicleState(12.345678901234, 1.2345678, -2.3456789, 14.99999, 0.123, -0.456,
                          0.001, 0.01, -0.02, 0.3, 0.001, -0.002, 0.0003)
@@ -127,19 +242,25 @@ def _met(r: dict) -> str:
     return {True: "ok", False: "MISSED", None: "-"}[r["ok"]]
 
 
-BENCHMARKS = (bench_codec, bench_planner, bench_mission_inproc, bench_mission_zenoh,
-              bench_round_trip)
+# order matters: the in-process flight's recording feeds vision and the recorder; start-up
+# measures the bare process whose RSS the services' peak RSS is compared with
+BENCHMARKS = (bench_codec, bench_planner, bench_mission_inproc, bench_vision, bench_startup,
+              bench_mission_zenoh, bench_rss, bench_round_trip, bench_recorder, bench_realtime)
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> int:
+    import tempfile
+
     repeat = 3 if quick else 15
     results = []
-    for bench in BENCHMARKS:
-        got = bench(repeat)
-        for r in got if isinstance(got, list) else [got]:
-            results.append(r)
-            print(f"{r['name']:<28} {r['value']:>10} {r['unit']:<4} target {r['target'] or '-':<8} "
-                  f"{_met(r)}  {r['detail']}", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        ctx = {"tmp": Path(tmp)}
+        for bench in BENCHMARKS:
+            got = bench(repeat, ctx)
+            for r in got if isinstance(got, list) else [got]:
+                results.append(r)
+                print(f"{r['name']:<28} {r['value']:>10} {r['unit']:<5} target "
+                      f"{r['target'] or '-':<8} {_met(r)}  {r['detail']}", flush=True)
     report = {"machine": f"{platform.machine()}, {platform.python_implementation()} "
                          f"{platform.python_version()}", "date": time.strftime("%Y-%m-%d"),
               "results": results}
