@@ -8,6 +8,7 @@ reported, not asserted: a busy machine must not fail a test.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import statistics
 import time
@@ -58,16 +59,21 @@ def bench_mission_inproc(repeat: int, ctx: dict) -> dict:
     from services.scenarios import load_scenario
 
     _, cfg = load_scenario("paper")
-    factors = []
+    factors, per_cpu = [], []
     for i in range(max(1, repeat // 5)):
         out = ctx["tmp"] / f"inproc{i}"
+        cpu0 = time.process_time()
         m = run_inproc(cfg, out, progress=False)
+        cpu = time.process_time() - cpu0   # includes the metrics' read of the recording
         ctx.setdefault("recording", out / "flight.mcap")   # the frames and load of later benches
         factors.append(m["sim_s"] / m["wall_s"])
+        per_cpu.append(m["sim_s"] / cpu)
     f = statistics.median(factors)
     return _row("mission_paper_inproc", f, "x", ">= 50", f >= 50.0, len(factors),
                 f"--inproc paper, {m['sim_s']:.1f} s simulated, frames, vision and MCAP "
-                "recording included (sim time / wall time)", 1)
+                "recording included (sim time / wall time); per CPU second of the process "
+                f"(what a core of its own would give, reading the recording back included): "
+                f"{statistics.median(per_cpu):.1f}x", 1)
 
 
 def bench_mission_zenoh(repeat: int, ctx: dict) -> list[dict]:
@@ -86,6 +92,11 @@ def bench_mission_zenoh(repeat: int, ctx: dict) -> list[dict]:
                  f"bench (loopback), lockstep, recorder on, {flights[0]['sim_s']:.1f} s simulated "
                  "(sim time / wall time, start-up excluded)", 1)]
     ctx["rss_mib"] = flights[0]["rss_mib"]
+    cpu = {n: c for n, c in flights[0]["cpu_s"].items() if c is not None}
+    rows.append(_row("mission_paper_zenoh_cpu", sum(cpu.values()), "s", None, None, 1,
+                     f"CPU seconds of the services over the first lockstep flight "
+                     f"({flights[0]['wall_s']:.1f} s wall): "
+                     + ", ".join(f"{n} {c:.2f}" for n, c in sorted(cpu.items()))))
     return rows
 
 
@@ -117,11 +128,13 @@ def bench_round_trip(repeat: int, ctx: dict) -> dict:
 
     r = round_trips(n=100 * repeat)
     spread = f"{min(r['round_ratios']):.2f}-{max(r['round_ratios']):.2f}"
+    layers = ", ".join(f"{k} {us:.0f} us" for k, us in r["median_us"].items())
     return _row("state_to_command_round_trip", r["ratio"], "x", "<= 1.5", r["ratio"] <= 1.5,
                 r["n"], f"median sim/state -> control/command through the control service "
                 f"{r['control_us']:.0f} us vs the fastest bare zenoh-python echo "
                 f"{r['bare_us']:.0f} us ({r['payload_bytes']} B), same router, interleaved; "
-                f"{len(r['round_ratios'])} rounds: {spread}")
+                f"{len(r['round_ratios'])} rounds: {spread}; layer by layer "
+                f"(services/bench_zenoh.py): {layers}")
 
 
 def bench_vision(repeat: int, ctx: dict) -> dict:
@@ -253,6 +266,7 @@ def run_benchmarks(out: Path, quick: bool = False) -> int:
 
     repeat = 3 if quick else 15
     results = []
+    load0 = [round(x, 2) for x in os.getloadavg()]   # 1, 5, 15 min: how shared the machine was
     with tempfile.TemporaryDirectory() as tmp:
         ctx = {"tmp": Path(tmp)}
         for bench in BENCHMARKS:
@@ -262,13 +276,18 @@ def run_benchmarks(out: Path, quick: bool = False) -> int:
                 print(f"{r['name']:<28} {r['value']:>10} {r['unit']:<5} target "
                       f"{r['target'] or '-':<8} {_met(r)}  {r['detail']}", flush=True)
     report = {"machine": f"{platform.machine()}, {platform.python_implementation()} "
-                         f"{platform.python_version()}", "date": time.strftime("%Y-%m-%d"),
+                         f"{platform.python_version()}, {os.cpu_count()} cores",
+              "date": time.strftime("%Y-%m-%d"),
+              "load_average": {"start": load0, "end": [round(x, 2) for x in os.getloadavg()]},
               "results": results}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
     md = out.with_suffix(".md")
     lines = ["# Benchmarks", "", f"Measured by `flatnav bench` on {report['machine']}, "
-             f"{report['date']}: medians over the runs (or round trips) shown.", "",
+             f"{report['date']}: medians over the runs (or round trips) shown. Load average "
+             f"(1, 5, 15 min) {load0} at the start, {report['load_average']['end']} at the end: "
+             "on a shared machine, the ratios against baselines measured in the same run are "
+             "the figures to compare.", "",
              "| benchmark | value | target | met | runs | what |", "|---|---|---|---|---|---|"]
     lines += [f"| {r['name']} | {r['value']} {r['unit']} | "
               f"{r['target'] + ' ' + r['unit'] if r['target'] else '-'} | "

@@ -65,6 +65,15 @@ def peak_rss_mib(pid: int) -> float | None:
     return None
 
 
+def cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds a live process has used; None once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _bare_argv(prefix: str) -> list[str]:
     return [sys.executable, "-c", _BARE_CHILD, liveliness_key(BARE_NAME, prefix)]
 
@@ -105,7 +114,7 @@ def startup_times(repeat: int = 3) -> dict:
 
 
 def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
-    """One flight of ``scenario`` over Zenoh; wall and sim time, peak RSS per service,
+    """One flight of ``scenario`` over Zenoh; wall and sim time, peak RSS and CPU per service,
     wall arrival times of ``sim/state``, the sim's late steps and slips (real time)."""
     harness = Harness(clean_env(os.environ), f"benchfly{os.getpid()}", "bench")
     session = open_session(ZenohSettings.from_env(harness.env))
@@ -117,8 +126,9 @@ def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
                         progress=False)
     try:
         wall = launcher.run()
-        rss = {name: peak_rss_mib(c.proc.pid) for name, c in launcher.children.items()
-               if c.proc is not None}
+        procs = {name: c.proc.pid for name, c in launcher.children.items() if c.proc}
+        rss = {name: peak_rss_mib(pid) for name, pid in procs.items()}
+        cpu = {name: cpu_s(pid) for name, pid in procs.items()}
         sim_t = launcher.sim_t
     finally:
         try:
@@ -128,7 +138,7 @@ def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
             session.close()
             harness.close()
     late = _LATE_RE.search((out / "sim.log").read_text()) if (out / "sim.log").exists() else None
-    return {"wall_s": wall, "sim_s": sim_t, "rss_mib": rss, "arrivals": arrivals,
+    return {"wall_s": wall, "sim_s": sim_t, "rss_mib": rss, "cpu_s": cpu, "arrivals": arrivals,
             "late_steps": int(late.group(1)) if late else None,
             "slips": int(late.group(2)) if late else None}
 

@@ -80,3 +80,5 @@ def test_the_round_trip_benchmark_runs_both_sides():
     assert r["n"] == 40 and r["bare_us"] > 0 and r["control_us"] > 0
     assert r["ratio"] == r["control_us"] / r["bare_us"]
     assert len(r["round_ratios"]) == 2 and all(x > 0 for x in r["round_ratios"])
+    assert set(r["median_us"]) == {"bare", "codec", "bus", "control"}
+    assert all(us > 0 for us in r["median_us"].values())
