@@ -8,6 +8,7 @@ reported, not asserted: a busy machine must not fail a test.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import statistics
@@ -66,6 +67,7 @@ def bench_mission_inproc(repeat: int, ctx: dict) -> dict:
         m = run_inproc(cfg, out, progress=False)
         cpu = time.process_time() - cpu0   # includes the metrics' read of the recording
         ctx.setdefault("recording", out / "flight.mcap")   # the frames and load of later benches
+        ctx.setdefault("inproc_metrics", m)                  # lockstep at 100 Hz (real time's)
         factors.append(m["sim_s"] / m["wall_s"])
         per_cpu.append(m["sim_s"] / cpu)
     f = statistics.median(factors)
@@ -205,26 +207,55 @@ def bench_recorder(repeat: int, ctx: dict) -> list[dict]:
                  r["offered"], f"{r['recorded']} of {r['offered']} messages in the file", 0)]
 
 
-def bench_realtime(repeat: int, ctx: dict) -> list[dict]:
-    """A --realtime paper flight at 100 Hz: period jitter of sim/state as a subscriber sees
-    it, against a bare Python timer loop at the same period, and late steps."""
-    from services.bench_services import fly, period_jitter, timer_jitter
-    from services.scenarios import load_scenario, scenario_path
+REALTIME_RATES_HZ = (100.0, 500.0)   # the paper's control rate, and issue 13's
 
-    _, cfg = load_scenario("paper")
-    period = 1.0 / cfg.control.rate_hz
-    f = fly(cfg, str(scenario_path("paper")), ctx["tmp"] / "realtime", True)
-    j = period_jitter(f["arrivals"], period)
-    base = timer_jitter(period, min(5.0, f["wall_s"]))
-    steps = max(1, len(f["arrivals"]))
-    late = (f["late_steps"] or 0) / steps
-    return [_row("realtime_period_jitter_p99", j["p99_ms"], "ms", "<= 1", j["p99_ms"] <= 1.0,
-                 j["n"], f"--realtime paper at {cfg.control.rate_hz:g} Hz: |sim/state interval - "
-                 f"{period * 1e3:g} ms| at a subscriber, p99 (p50 {j['p50_ms']:.3f} ms); a bare "
-                 f"Python timer loop: p99 {base['p99_ms']:.3f} ms, p50 {base['p50_ms']:.3f} ms", 3),
-            _row("realtime_late_steps", late * 100, "%", "<= 1", late <= 0.01, steps,
+
+def bench_realtime(repeat: int, ctx: dict) -> list[dict]:
+    """--realtime paper flights at each of ``REALTIME_RATES_HZ``, vision and recorder on:
+    period jitter of sim/state as a subscriber sees it (against a bare Python timer loop at
+    the same period), steps on an older command, tracking against lockstep at that rate."""
+    import json
+
+    from flatnav.config import config_to_dict
+    from flatnav.metrics import compute_metrics
+    from services.bench_services import fly, period_jitter, timer_jitter
+    from services.inproc import run_inproc
+    from services.mcap_log import load_messages
+    from services.scenarios import load_scenario
+
+    _, paper = load_scenario("paper")
+    rows = []
+    for rate in REALTIME_RATES_HZ:
+        cfg = replace(paper, control=replace(paper.control, rate_hz=rate))
+        tag = f"{rate:g}hz"
+        scenario = ctx["tmp"] / f"paper-{tag}.json"
+        scenario.write_text(json.dumps(config_to_dict(cfg)))
+        out = ctx["tmp"] / f"realtime-{tag}"
+        period = 1.0 / rate
+        f = fly(cfg, str(scenario), out, True)
+        rt = compute_metrics(cfg, load_messages(out / "flight.mcap", f["prefix"]), f["wall_s"])
+        lock = (ctx["inproc_metrics"] if rate == paper.control.rate_hz and "inproc_metrics" in ctx
+                else run_inproc(cfg, ctx["tmp"] / f"lockstep-{tag}", progress=False))
+        j = period_jitter(f["arrivals"], period)
+        base = timer_jitter(period, min(5.0, f["wall_s"]))
+        steps = max(1, len(f["arrivals"]))
+        late = (f["late_steps"] or 0) / steps
+        rms_rt = rt["rms_xy_m"] or math.inf   # None: nothing tracked (the flight did not get there)
+        track = rms_rt / lock["rms_xy_m"]
+        rows += [
+            _row(f"realtime_{tag}_period_jitter_p99", j["p99_ms"], "ms", "<= 1",
+                 j["p99_ms"] <= 1.0, j["n"],
+                 f"--realtime paper at {rate:g} Hz: |sim/state interval - {period * 1e3:g} ms| "
+                 f"at a subscriber, p99 (p50 {j['p50_ms']:.3f} ms); a bare Python timer loop "
+                 f"at that period: p99 {base['p99_ms']:.3f} ms, p50 {base['p50_ms']:.3f} ms", 3),
+            _row(f"realtime_{tag}_late_steps", late * 100, "%", "<= 1", late <= 0.01, steps,
                  f"steps flown on an older command ({f['late_steps']} of {steps}; "
-                 f"{f['slips']} slips)", 2)]
+                 f"{f['slips']} slips of the sim's clock)", 2),
+            _row(f"realtime_{tag}_tracking", track, "x lockstep", "<= 2", track <= 2.0, 1,
+                 f"horizontal RMS tracking error {rms_rt * 1e3:.3f} mm in real time "
+                 f"against {lock['rms_xy_m'] * 1e3:.4f} mm in lockstep at the same rate "
+                 f"(phase {rt['phase']})", 2)]
+    return rows
 
 
 def _codec_us(fn) -> float:

@@ -138,7 +138,8 @@ def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
             session.close()
             harness.close()
     late = _LATE_RE.search((out / "sim.log").read_text()) if (out / "sim.log").exists() else None
-    return {"wall_s": wall, "sim_s": sim_t, "rss_mib": rss, "cpu_s": cpu, "arrivals": arrivals,
+    return {"wall_s": wall, "sim_s": sim_t, "prefix": harness.bus_prefix, "rss_mib": rss,
+            "cpu_s": cpu, "arrivals": arrivals,
             "late_steps": int(late.group(1)) if late else None,
             "slips": int(late.group(2)) if late else None}
 
