@@ -96,8 +96,9 @@ def bench_mission_zenoh(repeat: int, ctx: dict) -> list[dict]:
     ctx["rss_mib"] = flights[0]["rss_mib"]
     cpu = {n: c for n, c in flights[0]["cpu_s"].items() if c is not None}
     rows.append(_row("mission_paper_zenoh_cpu", sum(cpu.values()), "s", None, None, 1,
-                     f"CPU seconds of the services over the first lockstep flight "
-                     f"({flights[0]['wall_s']:.1f} s wall): "
+                     f"CPU seconds of the services from the first state to the end of the "
+                     f"first lockstep flight ({flights[0]['wall_s']:.1f} s wall, "
+                     f"{os.cpu_count()} cores): "
                      + ", ".join(f"{n} {c:.2f}" for n, c in sorted(cpu.items()))))
     return rows
 

@@ -74,6 +74,10 @@ def cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _minus(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a - b
+
+
 def _bare_argv(prefix: str) -> list[str]:
     return [sys.executable, "-c", _BARE_CHILD, liveliness_key(BARE_NAME, prefix)]
 
@@ -119,16 +123,22 @@ def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
     harness = Harness(clean_env(os.environ), f"benchfly{os.getpid()}", "bench")
     session = open_session(ZenohSettings.from_env(harness.env))
     arrivals: list[float] = []
-    sub = session.declare_subscriber(
-        SIM_STATE.full_key(harness.bus_prefix),
-        zenoh.handlers.Callback(lambda s: arrivals.append(time.perf_counter()), indirect=False))
+    cpu0: dict[str, float | None] = {}   # at the first state: start-up excluded
     launcher = Launcher(cfg, scenario, out, realtime, harness.env, prefix=harness.bus_prefix,
                         progress=False)
+
+    def on_state(_sample) -> None:
+        if not arrivals:
+            cpu0.update({n: cpu_s(c.proc.pid) for n, c in launcher.children.items() if c.proc})
+        arrivals.append(time.perf_counter())
+
+    sub = session.declare_subscriber(SIM_STATE.full_key(harness.bus_prefix),
+                                     zenoh.handlers.Callback(on_state, indirect=False))
     try:
         wall = launcher.run()
         procs = {name: c.proc.pid for name, c in launcher.children.items() if c.proc}
         rss = {name: peak_rss_mib(pid) for name, pid in procs.items()}
-        cpu = {name: cpu_s(pid) for name, pid in procs.items()}
+        cpu = {name: _minus(cpu_s(pid), cpu0.get(name)) for name, pid in procs.items()}
         sim_t = launcher.sim_t
     finally:
         try:
