@@ -60,22 +60,17 @@ def bench_mission_inproc(repeat: int, ctx: dict) -> dict:
     from services.scenarios import load_scenario
 
     _, cfg = load_scenario("paper")
-    factors, per_cpu = [], []
+    factors = []
     for i in range(max(1, repeat // 5)):
         out = ctx["tmp"] / f"inproc{i}"
-        cpu0 = time.process_time()
         m = run_inproc(cfg, out, progress=False)
-        cpu = time.process_time() - cpu0   # includes the metrics' read of the recording
         ctx.setdefault("recording", out / "flight.mcap")   # the frames and load of later benches
         ctx.setdefault("inproc_metrics", m)                  # lockstep at 100 Hz (real time's)
         factors.append(m["sim_s"] / m["wall_s"])
-        per_cpu.append(m["sim_s"] / cpu)
     f = statistics.median(factors)
     return _row("mission_paper_inproc", f, "x", ">= 50", f >= 50.0, len(factors),
                 f"--inproc paper, {m['sim_s']:.1f} s simulated, frames, vision and MCAP "
-                "recording included (sim time / wall time); per CPU second of the process "
-                f"(what a core of its own would give, reading the recording back included): "
-                f"{statistics.median(per_cpu):.1f}x", 1)
+                f"recording included (sim time / wall time; fastest run {max(factors):.1f}x)", 1)
 
 
 def bench_mission_zenoh(repeat: int, ctx: dict) -> list[dict]:
