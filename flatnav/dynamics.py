@@ -21,7 +21,9 @@ State order is that of ``VehicleState.vector()``:
 
 Integration: classical fixed-step RK4; thrusts are held over a step (zero-order
 hold) and the external force is sampled at the step's midpoint. The step is
-written with plain floats and ``math``: it runs 1000 times per simulated second.
+written with plain floats and ``math``: it runs 1000 times per simulated second;
+:func:`stepper` computes what a thrust set fixes (eq. 2's inputs, the drag terms) once for
+the steps of a control period.
 A NaN thrust or force is not hidden: it propagates into the returned state
 (the caller checks ``VehicleState.is_finite()``).
 """
