@@ -55,7 +55,7 @@ import math
 from dataclasses import dataclass, replace
 
 from flatnav.config import ControlConfig, VehicleConfig
-from flatnav.flatness import input_matrix, lateral_derivatives
+from flatnav.flatness import input_rows, lateral_derivatives
 from flatnav.mixer import thrusts_from_inputs
 from flatnav.state import ReferenceSample, VehicleState
 
@@ -101,7 +101,7 @@ def compute_command(cfg: ControlConfig, vehicle: VehicleConfig, state: VehicleSt
     if reason:
         return replace(failsafe_command(cfg, vehicle, state), valid=False, reason=reason)
     thrust, clipped = thrusts_from_inputs(vehicle, u)
-    return ControlOutput(u, tuple(float(v) for v in thrust), u1_clipped or clipped, True, "")
+    return ControlOutput(u, thrust, u1_clipped or clipped, True, "")
 
 
 def failsafe_command(cfg: ControlConfig, vehicle: VehicleConfig,
@@ -116,7 +116,7 @@ def failsafe_command(cfg: ControlConfig, vehicle: VehicleConfig,
     if not all(math.isfinite(v) for v in needed):
         u = (vehicle.g, 0.0, 0.0, 0.0)
         thrust, clipped = thrusts_from_inputs(vehicle, u)
-        return ControlOutput(u, tuple(float(v) for v in thrust), clipped, False,
+        return ControlOutput(u, thrust, clipped, False,
                              "attitude or vertical speed not finite: open-loop hover thrust")
     k_rate, k_angle = cfg.failsafe_k
     nu_z = cfg.k11 * (-cfg.failsafe_descent_mps - state.vz)
@@ -128,7 +128,7 @@ def failsafe_command(cfg: ControlConfig, vehicle: VehicleConfig,
          -k_rate * state.roll_rate - k_angle * state.roll,
          -k_rate * state.yaw_rate)
     thrust, clipped = thrusts_from_inputs(vehicle, u)
-    return ControlOutput(u, tuple(float(v) for v in thrust), u1_clipped or clipped, True, "")
+    return ControlOutput(u, thrust, u1_clipped or clipped, True, "")
 
 
 def _invalid_reason(cfg: ControlConfig, state: VehicleState, ref: ReferenceSample) -> str:
@@ -136,7 +136,7 @@ def _invalid_reason(cfg: ControlConfig, state: VehicleState, ref: ReferenceSampl
         bad = [n for n, v in zip(VehicleState.field_names(), (state.t, *state.values()))
                if not math.isfinite(v)]
         return f"state not finite: {', '.join(bad)}"
-    if not all(math.isfinite(v) for v in (ref.t, *ref.x, *ref.y, *ref.z, *ref.yaw)):
+    if not all(map(math.isfinite, (ref.t, *ref.x, *ref.y, *ref.z, *ref.yaw))):
         return "reference not finite"
     if abs(ref.t - state.t) > cfg.state_timeout_s:
         return f"reference is {ref.t - state.t:+.3f} s from the state (> state_timeout_s)"
@@ -184,15 +184,16 @@ def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState,
     ey = _errors(ref.y, (s.y, s.vy, ay, jy))
     vx = ref.x[4] + _feedback(cfg.k2, ex) - drift_x
     vy = ref.y[4] + _feedback(cfg.k3, ey) - drift_y
-    (b11, b12), (b21, b22) = input_matrix(s.pitch, s.roll, s.yaw, w)
+    (b11, b12), (b21, b22) = input_rows(s.pitch, s.roll, s.yaw, w)
     det = b11 * b22 - b12 * b21  # -w^2 / (cos^3 theta cos^2 phi): non-zero here
     u2, u3 = (b22 * vx - b12 * vy) / det, (b11 * vy - b21 * vx) / det
-    return (u1, float(u2), float(u3), u4), u1_clipped, ""
+    return (u1, u2, u3, u4), u1_clipped, ""
 
 
 def _errors(desired, actual) -> tuple[float, float, float, float]:
     """e^(k) = F_d^(k) - F^(k) for k = 0..3 (actual given as F, F', F'', F''')."""
-    return tuple(d - a for d, a in zip(desired[:4], actual))
+    return (desired[0] - actual[0], desired[1] - actual[1], desired[2] - actual[2],
+            desired[3] - actual[3])
 
 
 def _feedback(k, e) -> float:

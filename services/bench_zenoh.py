@@ -1,16 +1,26 @@
-"""Zenoh benchmarks for ``flatnav bench``: round trips measured side by side.
+"""Zenoh benchmarks for ``flatnav bench``: round trips measured side by side, interleaved.
 
-- ``bare``: zenoh-python alone. A child process echoes every ping (a payload
-  the size of a ``sim/state``) back from inside its subscriber callback.
-- ``control``: the real control service (``python -m services.control``):
-  a ``sim/state`` goes out on the ZenohBus, the time until its
-  ``control/command`` arrives is one round trip (decode, validate, the control
-  law, the mixer, encode, two router hops each way).
+Four round trips, each adding one layer to the one before, so that the difference between
+two is what that layer costs:
 
-Both go through the same embedded router on loopback, in the same run. The
+- ``bare``: zenoh-python alone, the fastest echo there is: a child process puts every
+  ping (a payload the size of a ``sim/state``) back from inside its subscriber callback,
+  run on zenoh's receive thread (no thread hand-off), and the pong wakes the bench
+  from a callback on zenoh's thread too.
+- ``codec``: the same raw zenoh path, the child decoding the ``sim/state`` (typed,
+  validated) and answering with an encoded ``control/command`` for it.
+- ``bus``: the project's bus at both ends (``ZenohBus``, direct delivery): the bench
+  publishes the state and decodes the command, the child is a node that answers every
+  state with a fixed command.
+- ``control``: the real control service (``python -m services.control``) on the other end:
+  the control law, the reference and the mixer added.
+
+All go through the same embedded router on loopback, in the same run, one ping of each
+kind in turn (``ROUNDS`` rounds of ``n``): this machine's load moves them alike, so the
+ratio of the medians is the figure, and its spread over the rounds is reported. The
 child processes are stopped by pid in ``finally``.
 
-``python -m services.bench_zenoh echo PREFIX`` is the bare echo child.
+``python -m services.bench_zenoh echo PREFIX bare|codec|bus`` is the echo child.
 """
 
 from __future__ import annotations
@@ -24,105 +34,162 @@ import sys
 import threading
 import time
 
+import zenoh
+
 from flatnav.config import Config
-from flatnav.messages import CONTROL_COMMAND, SIM_STATE, encode
+from flatnav.messages import (CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint, decode,
+                              encode)
 from flatnav.state import VehicleState
 from services.processes import Harness, clean_env, service_argv, stop_process
-from services.zenoh_bus import ZenohSettings, open_session
+from services.zenoh_bus import ZenohBus, ZenohSettings, open_session
 
 READY_TIMEOUT_S = 60.0
 REPLY_TIMEOUT_S = 5.0
+WARM_UP = 50   # round trips of each kind before measuring (routes, caches)
+ROUNDS = 5
 
 
 def _hover_state(t: float, cfg: Config) -> VehicleState:
     return VehicleState.at_rest(t, 0.0, 0.0, cfg.mission.altitude_m)
 
 
-def _median_us(samples: list[float]) -> float:
-    return statistics.median(samples) * 1e6
+def _direct(fn) -> zenoh.handlers.Callback:
+    return zenoh.handlers.Callback(fn, indirect=False)
 
 
-def bare_ping_pong(harness: Harness, n: int, payload: bytes) -> float:
-    """Median round trip (us) of zenoh-python alone, through the router."""
-    env, prefix = harness.env, harness.bus.prefix
-    child = harness.spawn(service_argv("services.bench_zenoh", "echo", prefix),
-                          stdout=subprocess.PIPE)
-    child_out = child.stdout
-    session = open_session(ZenohSettings.from_env(env))
-    pongs: queue.SimpleQueue = queue.SimpleQueue()
-    sub = session.declare_subscriber(f"{prefix}/pong", lambda s: pongs.put(s.payload.to_bytes()))
-    pub = session.declare_publisher(f"{prefix}/ping")
-    try:
-        if child_out.readline().strip() != b"ready":
-            raise RuntimeError("the echo process did not start")
-        samples = []
+class _BarePing:
+    """One raw zenoh round trip per call, through an echo child (bare or codec)."""
+
+    def __init__(self, session: zenoh.Session, prefix: str, payload: bytes):
+        self.payload = payload
+        self.pongs: queue.SimpleQueue = queue.SimpleQueue()
+        self.sub = session.declare_subscriber(f"{prefix}/pong", _direct(
+            lambda s: self.pongs.put(None)))
+        self.pub = session.declare_publisher(f"{prefix}/ping")
+
+    def wait_route(self) -> None:
         deadline = time.monotonic() + READY_TIMEOUT_S
         while True:   # the first pong proves the route exists
-            pub.put(payload)
+            self.pub.put(self.payload)
             try:
-                pongs.get(timeout=0.2)
+                self.pongs.get(timeout=0.2)
                 break
             except queue.Empty:
                 if time.monotonic() > deadline:
                     raise RuntimeError("no pong from the echo process") from None
-        for _ in range(n):
-            t0 = time.perf_counter()
-            pub.put(payload)
-            pongs.get(timeout=REPLY_TIMEOUT_S)
-            samples.append(time.perf_counter() - t0)
-        return _median_us(samples)
-    finally:
-        sub.undeclare()
-        pub.undeclare()
-        session.close()
-        stop_process(child)
+        while not self.pongs.empty():
+            self.pongs.get()
+
+    def __call__(self) -> float:
+        t0 = time.perf_counter()
+        self.pub.put(self.payload)
+        self.pongs.get(timeout=REPLY_TIMEOUT_S)
+        return time.perf_counter() - t0
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.pub.undeclare()
 
 
-def control_round_trip(harness: Harness, n: int, cfg: Config) -> float:
-    """Median state -> command round trip (us) through the control service."""
-    child = harness.spawn(service_argv("services.control", "--prefix", harness.bus.prefix,
-                                       "--log-level", "WARNING"))
-    bus = harness.bus
-    replies: list[float] = []
-    bus.subscribe(CONTROL_COMMAND, lambda m: replies.append(m.t))
-    try:
-        def exited() -> None:
-            if child.poll() is not None:
-                raise RuntimeError("the control service exited before it came up")
-        harness.wait_alive(["control"], READY_TIMEOUT_S, exited)
-        samples, t = [], 0.0
-        for i in range(n + 20):   # the first 20 warm the route and the caches
-            t = (i + 1) / cfg.control.rate_hz
-            t0 = time.perf_counter()
-            bus.publish(SIM_STATE, _hover_state(t, cfg))
-            while not replies or replies[-1] != t:
-                if not bus.spin(timeout=REPLY_TIMEOUT_S):
-                    raise RuntimeError(f"no command for the state at t = {t}")
-            if i >= 20:
-                samples.append(time.perf_counter() - t0)
-        return _median_us(samples)
-    finally:
-        stop_process(child)
+class _StatePing:
+    """One state -> command round trip per call, on the project's bus (control or bus echo)."""
+
+    def __init__(self, bus: ZenohBus, cfg: Config):
+        self.bus, self.cfg, self.i = bus, cfg, 0
+        self.replies: queue.SimpleQueue = queue.SimpleQueue()
+        bus.subscribe(CONTROL_COMMAND, lambda m: self.replies.put(m.t))
+
+    def __call__(self) -> float:
+        self.i += 1
+        t = self.i / self.cfg.control.rate_hz
+        t0 = time.perf_counter()
+        self.bus.publish(SIM_STATE, _hover_state(t, self.cfg))
+        while self.replies.get(timeout=REPLY_TIMEOUT_S) != t:
+            pass
+        return time.perf_counter() - t0
 
 
-def round_trips(n: int = 2000) -> dict:
+KINDS = ("bare", "codec", "bus", "control")
+
+
+def round_trips(n: int = 400, rounds: int = ROUNDS) -> dict:
+    """Median round trips (us) of ``rounds`` x ``n`` interleaved pings of each of ``KINDS``."""
     cfg = Config()
     prefix = f"bench{os.getpid()}"
     harness = Harness(clean_env(os.environ), prefix, "bench")
+    session = None
+    buses: list[ZenohBus] = []
     try:
         payload = encode(_hover_state(12.345678901234, cfg))
-        bare = bare_ping_pong(harness, n, payload)
-        control = control_round_trip(harness, n, cfg)
+        echoes = [harness.spawn(service_argv("services.bench_zenoh", "echo", f"{prefix}/{k}", k),
+                                stdout=subprocess.PIPE) for k in KINDS[:3]]
+        control = harness.spawn(service_argv("services.control", "--prefix", prefix,
+                                             "--log-level", "WARNING"))
+        for echo in echoes:
+            if echo.stdout.readline().strip() != b"ready":
+                raise RuntimeError("an echo process did not start")
+
+        def exited() -> None:
+            if control.poll() is not None:
+                raise RuntimeError("the control service exited before it came up")
+        harness.wait_alive(["control"], READY_TIMEOUT_S, exited)
+        settings = ZenohSettings.from_env(harness.env)
+        session = open_session(settings)
+        for p in (f"{prefix}/bus", prefix):
+            buses.append(ZenohBus(open_session(settings), p, "bench", direct=True))
+        raw = [_BarePing(session, f"{prefix}/{k}", payload) for k in KINDS[:2]]
+        pings = dict(zip(KINDS, raw + [_StatePing(b, cfg) for b in buses]))
+        try:
+            for r in raw:
+                r.wait_route()
+            for _ in range(WARM_UP):
+                for ping in pings.values():
+                    ping()
+            per_round = []
+            for _ in range(rounds):
+                samples: dict[str, list[float]] = {k: [] for k in KINDS}
+                for _ in range(n):
+                    for k, ping in pings.items():
+                        samples[k].append(ping())
+                per_round.append(samples)
+        finally:
+            for r in raw:
+                r.close()
     finally:
+        for b in buses:
+            b.close()
+        if session is not None:
+            session.close()
         harness.close()
-    return {"bare_us": bare, "control_us": control, "ratio": control / bare,
-            "payload_bytes": len(payload), "n": n}
+    us = {k: statistics.median([x for r in per_round for x in r[k]]) * 1e6 for k in KINDS}
+    ratios = [statistics.median(r["control"]) / statistics.median(r["bare"]) for r in per_round]
+    return {"bare_us": us["bare"], "control_us": us["control"],
+            "ratio": us["control"] / us["bare"], "median_us": us, "round_ratios": ratios,
+            "payload_bytes": len(payload), "n": n * rounds}
 
 
-def _echo(prefix: str) -> int:
+def _fixed_command(t: float) -> ControlCommand:
+    return ControlCommand(t=t, u=[9.81, 0.0, 0.0, 0.0], thrust=[1.6, 1.6, 1.6, 1.6],
+                          ref=RefPoint(x=0.0, y=0.0, z=15.0, yaw=0.0), mode="hover",
+                          saturated=False)
+
+
+def _echo(prefix: str, kind: str) -> int:
     session = open_session(ZenohSettings.from_env(os.environ))
-    pub = session.declare_publisher(f"{prefix}/pong")
-    sub = session.declare_subscriber(f"{prefix}/ping", lambda s: pub.put(s.payload.to_bytes()))
+    declared: list = []
+    if kind == "bus":
+        bus = ZenohBus(session, prefix, "echo", direct=True)
+        bus.subscribe(SIM_STATE, lambda s: bus.publish(CONTROL_COMMAND, _fixed_command(s.t)))
+    else:
+        pub = session.declare_publisher(f"{prefix}/pong")
+        if kind == "codec":
+            def answer(sample) -> None:
+                state = decode(SIM_STATE, sample.payload.to_bytes())
+                pub.put(encode(_fixed_command(state.t)))
+        else:
+            def answer(sample) -> None:
+                pub.put(sample.payload.to_bytes())
+        declared = [session.declare_subscriber(f"{prefix}/ping", _direct(answer)), pub]
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -130,13 +197,13 @@ def _echo(prefix: str) -> int:
     try:
         stop.wait()
     finally:
-        sub.undeclare()
-        pub.undeclare()
+        for entity in declared:
+            entity.undeclare()
         session.close()
     return 0
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "echo":
-        sys.exit(_echo(sys.argv[2]))
+    if len(sys.argv) == 4 and sys.argv[1] == "echo" and sys.argv[3] in KINDS[:3]:
+        sys.exit(_echo(sys.argv[2], sys.argv[3]))
     print(round_trips())
