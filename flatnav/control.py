@@ -146,8 +146,8 @@ def _invalid_reason(cfg: ControlConfig, state: VehicleState, ref: ReferenceSampl
 
 
 def _clip_u1(cfg: ControlConfig, u1: float) -> tuple[float, bool]:
-    clipped = min(max(u1, 0.0), cfg.u1_max)
-    return clipped, clipped != u1
+    clipped = min(max(float(u1), 0.0), cfg.u1_max)
+    return clipped, clipped != float(u1)   # Python bool even for a numpy u1
 
 
 def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState,

@@ -366,14 +366,10 @@ def finite_or_none(values) -> list:
 
 # -- encoding and decoding -------------------------------------------------------------
 
-def _numpy_scalar(obj: Any) -> Any:
-    """numpy scalars (a float64 from an array, a bool_ from a comparison) as Python ones."""
-    if hasattr(obj, "item") and getattr(obj, "shape", None) == ():
-        return obj.item()
-    raise NotImplementedError(f"cannot encode {type(obj).__name__}")
-
-
-_ENCODER = msgspec.json.Encoder(enc_hook=_numpy_scalar)
+# Strict: no enc_hook. A numpy scalar (numpy.float64 from an array, numpy.bool_ from a
+# comparison) in a message is a bug at its source and fails here, in every test, instead
+# of in one flight (tests/test_encoding.py encodes every message type from the core).
+_ENCODER = msgspec.json.Encoder()
 _UNTYPED = msgspec.json.Decoder()
 
 

@@ -76,8 +76,9 @@ class ReferenceTrajectory:
         tt = self.t
         if t <= tt[0] or t >= tt[-1]:
             i = 0 if t <= tt[0] else len(tt) - 1
-            return ReferenceSample(t, tuple(self.x[:, i]), tuple(self.y[:, i]), tuple(self.z[:, i]),
-                                   tuple(self.yaw[:, i]))
+            # .tolist(): Python floats, not numpy.float64 (they reach the messages)
+            return ReferenceSample(t, tuple(self.x[:, i].tolist()), tuple(self.y[:, i].tolist()),
+                                   tuple(self.z[:, i].tolist()), tuple(self.yaw[:, i].tolist()))
         i = int(np.searchsorted(tt, t, side="right")) - 1
         h = float(tt[i + 1] - tt[i])
         s = (t - float(tt[i])) / h

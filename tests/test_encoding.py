@@ -1,0 +1,82 @@
+"""Every message type encodes from the core's outputs with the strict encoder (no enc_hook:
+a numpy scalar in a message is a bug at its source, flatnav/messages.py), saturation
+included: the numpy bool of ``clipped != u1`` on a numpy reference crashed control
+in flight when u1 saturated in the hover after the plan (issue 11)."""
+import msgspec
+import numpy as np
+import pytest
+
+from conftest import FIXTURES
+from flatnav.messages import (BY_KEY, CONTROL_COMMAND, PLANNER_PLAN, ControlCommand, RefPoint,
+                              encode)
+from flatnav.reference import ReferenceTrajectory
+from flatnav.state import VehicleState
+from services.bus import InprocBus
+from services.control.node import ControlNode
+from services.manifest import load_manifest
+from services.mcap_log import load_messages
+from services.scenarios import load_scenario
+
+CFG = load_scenario(str(FIXTURES / "short.toml"))[1]
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    from services.inproc import run_inproc
+
+    out = tmp_path_factory.mktemp("encoding")
+    metrics = run_inproc(CFG, out, progress=False)   # every publish goes through encode()
+    return metrics, load_messages(out / "flight.mcap")
+
+
+def test_the_encoder_refuses_numpy_scalars():
+    cmd = ControlCommand(t=0.0, u=[0.0] * 4, thrust=[0.0] * 4,
+                         ref=RefPoint(x=0.0, y=0.0, z=0.0, yaw=0.0),
+                         mode="hover", saturated=np.bool_(True))
+    with pytest.raises(TypeError):
+        encode(cmd)
+    with pytest.raises(TypeError):
+        encode(msgspec.structs.replace(cmd, saturated=False, t=np.float64(1.0)))
+
+
+def test_every_output_of_a_flight_encodes_and_is_recorded(flight):
+    metrics, msgs = flight
+    assert metrics["phase"] == "done"
+    manifest = load_manifest()
+    published = {k for n in manifest.in_process() for k in manifest.nodes[n].outputs}
+    assert published and published <= set(msgs), published - set(msgs)
+    for key in published:
+        for msg in msgs[key][:50] + msgs[key][-50:]:
+            assert msgspec.json.decode(encode(msg), type=BY_KEY[key].type) == msg
+
+
+def test_the_reference_is_python_floats_before_during_and_after_the_plan(flight):
+    plan = flight[1][PLANNER_PLAN.key][0]
+    tr = ReferenceTrajectory.from_plan_message(plan)
+    for t in (tr.start - 1.0, 0.5 * (tr.start + tr.end), tr.end + 1.0):
+        s = tr.sample(t)
+        for v in (*s.x, *s.y, *s.z, *s.yaw):
+            assert type(v) is float, (t, type(v))
+
+
+@pytest.mark.parametrize("when", ["climb", "track", "after the plan"])
+@pytest.mark.parametrize("dz", [-0.6, 0.6])   # far below (u1 at its max) or above (u1 at 0,
+                                             # or the failsafe where eq. 30 has no thrust)
+def test_a_saturated_command_encodes(flight, when, dz):
+    plan = flight[1][PLANNER_PLAN.key][0]
+    bus = InprocBus("enc")
+    node = ControlNode(CFG, bus)
+    sent = []
+    bus.subscribe(CONTROL_COMMAND, sent.append)
+    if when != "climb":
+        bus.publish(PLANNER_PLAN, plan)
+        bus.spin()
+    tr = ReferenceTrajectory.from_plan_message(plan)
+    t = {"climb": 1.0, "track": 0.5 * (tr.start + tr.end), "after the plan": tr.end + 0.5}[when]
+    ref, _ = node.reference(t)
+    bus.publish(BY_KEY["sim/state"], VehicleState.at_rest(t, ref.x[0], ref.y[0],
+                                                          ref.z[0] + dz))
+    bus.spin()   # the control node publishes through encode(): a numpy bool would raise here
+    assert len(sent) == 1 and type(sent[0].saturated) is bool
+    assert sent[0].saturated or (dz > 0 and sent[0].mode == "failsafe")
+    assert sent[0].saturated or dz > 0
