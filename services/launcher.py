@@ -3,7 +3,9 @@
 1. A :class:`services.processes.Harness`: the router of ``ZENOH_CONNECT`` /
    ``ZENOH_CONFIG``, or ``python -m services.router`` on ``tcp/127.0.0.1:<free port>``
    (restarted on the same port if it dies: every session reconnects by itself, and
-   the lockstep sim sends again what its barrier waits on).
+   the lockstep sim sends again what its barrier waits on), with access control on:
+   fresh credentials for this run, each service its own user and the rights its
+   manifest entry needs (services/access.py); the launcher itself only watches.
 2. ``python -m services.<name>`` for every node of the manifest
    (services/dataflow.yml), with its args; the leader's ``--mode`` is
    ``realtime`` or ``lockstep``, the recorder's ``--out`` the next part.
@@ -41,6 +43,7 @@ from pathlib import Path
 from flatnav.config import Config
 from flatnav.messages import DEFAULT_PREFIX, MISSION_STATUS, SIM_TARGET_TRUTH, MissionStatus
 from flatnav.metrics import compute_metrics
+from services.access import LAUNCHER
 from services.inproc import Progress
 from services.manifest import Manifest, arg_flags, load_manifest
 from services.mcap_log import load_messages, read_log
@@ -128,7 +131,7 @@ class Launcher:
         child = self.children.setdefault(name, Child(name))
         fds = (self.serial.master,) if self.serial is not None and name == "card" else ()
         child.proc = self.harness.spawn(self._argv(name), self.out / f"{name}.log",
-                                        pass_fds=fds)
+                                        user=name, pass_fds=fds)
 
     def _check_router(self) -> None:
         proc = self.harness.router_proc
@@ -189,7 +192,7 @@ class Launcher:
         if self.profile == "hil":
             self.serial = SerialPair()
         self.harness = Harness(self.env, self.prefix, "launcher", self.out / "router.log",
-                               router_process=True)
+                               router_process=True, role=LAUNCHER)
         bus = self.harness.bus
         bus.subscribe(SIM_TARGET_TRUTH, self._on_truth)
         bus.subscribe(MISSION_STATUS, self._on_status)

@@ -9,6 +9,12 @@ launcher (``flatnav run``), replay over Zenoh, the benchmarks and the tests.
   (``python -m services.router``, which :meth:`Harness.restart_router` starts again on
   the same port; the sessions reconnect by themselves); it holds a bus session that
   watches the liveliness tokens of the services.
+- A router it starts has access control on (services/access.py): fresh credentials for
+  every user (the manifest's nodes, and the harness itself) in a private temporary
+  folder, removed by :meth:`Harness.close`; each child connects as its service
+  (``ZENOH_USER``, ``ZENOH_PASSWORD_FILE``). The harness's own role is ``role`` (the
+  launcher only watches; by default, on its private router, it may do anything: tests,
+  replay and benchmarks drive nodes with it).
 - Children run in their own session group and get SIGTERM if the parent dies,
   even by SIGKILL (Linux ``PR_SET_PDEATHSIG``).
 - :func:`stop_process`: SIGTERM, then SIGKILL after ``STOP_TIMEOUT_S``.
@@ -17,14 +23,18 @@ launcher (``flatnav run``), replay over Zenoh, the benchmarks and the tests.
 from __future__ import annotations
 
 import ctypes
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
+from services.access import EVERYTHING, Credentials, Role, roles
+from services.manifest import load_manifest
 from services.zenoh_bus import ZenohBus, ZenohSettings, open_router, open_session
 
 STARTUP_TIMEOUT_S = 60.0   # all services alive (imports, sessions) on a busy machine
@@ -99,24 +109,29 @@ class Harness:
     """A router (joined or embedded), a watching session, and the processes spawned on it."""
 
     def __init__(self, env: Mapping[str, str], prefix: str, name: str = "harness",
-                 router_log: Path | None = None, router_process: bool = False):
+                 router_log: Path | None = None, router_process: bool = False,
+                 role: Role = EVERYTHING):
         self.env = dict(env)
+        self.name = name
         self.router = None
         self.router_proc: subprocess.Popen | None = None
         self._router_log = router_log
         self.bus_prefix = prefix
+        self.credentials: Credentials | None = None
+        self.router_config: Path | None = None
         settings = ZenohSettings.from_env(self.env)
-        if not (settings.connect or settings.config_file):
-            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-            if router_process:
-                self.restart_router()
-            else:
-                self.router = open_router(self.endpoint)
-            self.env["ZENOH_CONNECT"] = self.endpoint
-            settings = ZenohSettings.from_env(self.env)
-        else:
-            self.endpoint = ",".join(settings.connect) or settings.config_file
         try:
+            if not (settings.connect or settings.config_file):
+                self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+                self._make_access(role)
+                if router_process:
+                    self.restart_router()
+                else:
+                    self.router = open_router(str(self.router_config))
+                self.env["ZENOH_CONNECT"] = self.endpoint
+                settings = ZenohSettings.from_env(self.env)
+            else:
+                self.endpoint = ",".join(settings.connect) or settings.config_file
             self.bus = ZenohBus(open_session(settings), prefix, name)
         except Exception:
             self._close_router()
@@ -124,10 +139,20 @@ class Harness:
         self.alive = self.bus.watch_alive()
         self.procs: list[subprocess.Popen] = []
 
+    def _make_access(self, role: Role) -> None:
+        """Fresh credentials and the router's config, for the manifest's nodes and us."""
+        users = roles(load_manifest(self.env.get("FLATNAV_MANIFEST"), everything=True))
+        users[self.name] = role
+        self.credentials = Credentials.fresh(Path(tempfile.mkdtemp(prefix="flatnav-access-")),
+                                             users)
+        self.router_config = self.credentials.write_router_config(users, self.bus_prefix,
+                                                                  [self.endpoint])
+        self.env.update(self.credentials.env(self.name))
+
     def restart_router(self) -> None:
         """(Re)start the router process on this harness's endpoint; back once it listens."""
         env = clean_env(self.env)
-        env["ZENOH_LISTEN"] = self.endpoint
+        env["ZENOH_CONFIG"] = str(self.router_config)
         logf = open(self._router_log, "ab") if self._router_log else None
         try:
             self.router_proc = subprocess.Popen(
@@ -151,13 +176,27 @@ class Harness:
                                        f"{ROUTER_UP_TIMEOUT_S:g} s") from None
                 time.sleep(POLL_S)
 
-    def spawn(self, argv: list[str], log_path: Path | None = None, **kw) -> subprocess.Popen:
-        """Start a child on this router; its output goes to ``log_path`` (appended) if given."""
+    def _child_env(self, argv: list[str], user: str | None) -> dict[str, str]:
+        """The child's credentials: ``user``'s, or those of the service ``-m services.<name>``
+        runs, or the harness's own."""
+        if self.credentials is None:
+            return self.env
+        if user is None:
+            module = argv[2] if len(argv) > 2 and argv[1] == "-m" else ""
+            name = module.split(".")[1] if module.startswith("services.") else ""
+            user = name if name in self.credentials.users else self.name
+        return {**self.env, **self.credentials.env(user)}
+
+    def spawn(self, argv: list[str], log_path: Path | None = None, user: str | None = None,
+              **kw) -> subprocess.Popen:
+        """Start a child on this router, connecting as ``user`` (see :meth:`_child_env`); its
+        output goes to ``log_path`` (appended) if given."""
         logf = open(log_path, "ab") if log_path else None
         try:
             kw.setdefault("stdout", logf)
             kw.setdefault("stderr", logf)
-            proc = subprocess.Popen(argv, env=self.env, stdin=subprocess.DEVNULL,
+            proc = subprocess.Popen(argv, env=self._child_env(argv, user),
+                                    stdin=subprocess.DEVNULL,
                                     start_new_session=True, preexec_fn=_die_with_parent, **kw)
         finally:
             if logf:
@@ -186,6 +225,8 @@ class Harness:
         if self.router_proc is not None:
             stop_process(self.router_proc)
             self.router_proc = None
+        if self.credentials is not None:
+            shutil.rmtree(self.credentials.directory, ignore_errors=True)
 
     def close(self) -> None:
         """Stop every child still running (SIGTERM, then SIGKILL), the session, the router."""

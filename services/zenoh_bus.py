@@ -6,7 +6,9 @@ point from the environment (deployment overrides):
 - ``ZENOH_CONFIG``: a JSON5 zenoh config file, used as it is;
 - ``ZENOH_CONNECT``: comma-separated endpoints to connect to (e.g. a ``zenohd``
   on another machine, ``tcp/10.0.0.2:7447``);
-- ``ZENOH_LISTEN``: comma-separated endpoints to listen on.
+- ``ZENOH_LISTEN``: comma-separated endpoints to listen on;
+- ``ZENOH_USER``, ``ZENOH_PASSWORD_FILE``: the service's credentials (zenoh
+  ``transport/auth/usrpwd``; the router's access control, services/access.py).
 
 Without them a service is a client of the launcher's embedded router on
 loopback. Multicast scouting is always off unless a config file says otherwise.
@@ -28,10 +30,12 @@ reliable and block on congestion: lockstep must not lose a message.
 
 from __future__ import annotations
 
+import json
 import queue
 import threading
 from collections import defaultdict
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Mapping
 
 import zenoh
@@ -59,12 +63,25 @@ class ZenohSettings:
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     config_file: str | None = None
+    user: str | None = None
+    password_file: str | None = None
 
     @classmethod
     def from_env(cls, env: Mapping[str, str], mode: str = "client") -> "ZenohSettings":
         return cls(mode=mode, connect=_endpoints(env.get("ZENOH_CONNECT")),
                    listen=_endpoints(env.get("ZENOH_LISTEN")),
-                   config_file=env.get("ZENOH_CONFIG") or None)
+                   config_file=env.get("ZENOH_CONFIG") or None,
+                   user=env.get("ZENOH_USER") or None,
+                   password_file=env.get("ZENOH_PASSWORD_FILE") or None)
+
+    def _auth_json5(self) -> str:
+        if not self.password_file:
+            raise ZenohConfigError(f"ZENOH_USER {self.user} needs ZENOH_PASSWORD_FILE")
+        try:
+            password = Path(self.password_file).read_text().strip()
+        except OSError as exc:
+            raise ZenohConfigError(f"ZENOH_PASSWORD_FILE: {exc}") from None
+        return json.dumps({"user": self.user, "password": password})
 
     def to_config(self) -> zenoh.Config:
         if self.config_file:
@@ -83,6 +100,8 @@ class ZenohSettings:
         conf.insert_json5("connect/retry", '{"period_init_ms": 50, "period_max_ms": %d, '
                           '"period_increase_factor": 2}' % RECONNECT_MAX_MS)
         conf.insert_json5("listen/endpoints", _json_list(self.listen))
+        if self.user:
+            conf.insert_json5("transport/auth/usrpwd", self._auth_json5())
         return conf
 
 
@@ -104,9 +123,10 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
         raise ZenohConfigError(f"cannot open a zenoh session ({settings}): {exc}") from None
 
 
-def open_router(endpoint: str) -> zenoh.Session:
-    """The embedded router: a router-mode session listening on ``endpoint``."""
-    return open_session(ZenohSettings(mode="router", listen=(endpoint,)))
+def open_router(config_file: str) -> zenoh.Session:
+    """The embedded router: a router-mode session from its config file (services/access.py
+    writes it: endpoint, credentials, access control)."""
+    return open_session(ZenohSettings(mode="router", config_file=config_file))
 
 
 class ZenohBus(Bus):

@@ -15,7 +15,8 @@ Two ways to advance one control period (ZOH thrusts):
   once commands have started, a step whose latest command is older than
   ``sim.link_loss_s`` levels and descends on its own (flatnav.control.failsafe_command on
   the true state, as the Phantom's autopilot would), so a dead link is never a frozen
-  stick.
+  stick (SPEC section 8). Each such gap is logged when it starts and when commands are
+  back: the steps without a fresh command, the drift and the tilt meanwhile.
 
 The thrusts come from ``control/command`` (endpoint ``sim``) or, in hardware in the loop,
 from the joystick card's ``card/output`` (``thrust_from``): what the card drives, after
@@ -28,6 +29,7 @@ an abort (so the log shows the hover).
 from __future__ import annotations
 
 import logging
+import math
 from typing import Iterable
 
 from flatnav.config import Config
@@ -66,6 +68,7 @@ class SimNode:
         self.stale_commands = 0
         self.late_commands = 0
         self.link_lost_steps = 0
+        self._lost: tuple | None = None   # realtime: (state, last command's t) at a lost link
         self.finished = False
         self.started = False
         self.held = False   # lockstep: a node of the flight is missing, the world waits
@@ -194,12 +197,27 @@ class SimNode:
         if cmd is None:
             self._advance(NO_THRUST)   # on the ground, not armed yet
         elif state.t - cmd.t > self.cfg.sim.link_loss_s:
+            if self._lost is None:
+                self._lost = (state, cmd.t)
+                log.warning("no fresh command since t = %.3f s: levelling and descending at "
+                            "t = %.3f s", cmd.t, state.t)
             self.link_lost_steps += 1
             self._advance(failsafe_command(self.cfg.control, self.cfg.vehicle, state).thrust)
         else:
+            if self._lost is not None:
+                self._log_link_back()
             if cmd.t != state.t:
                 self.late_commands += 1   # the command for this state has not arrived in time
             self._advance(cmd.thrust)
+
+    def _log_link_back(self) -> None:
+        (lost, last_t), s = self._lost, self.state
+        self._lost = None
+        log.warning("commands back at t = %.3f s: %d steps without a fresh command (since "
+                    "t = %.3f s); meanwhile drifted %.3f m horizontally, tilt %.4f -> %.4f rad, "
+                    "vz %.3f m/s", s.t, round((s.t - last_t) * self.cfg.control.rate_hz),
+                    last_t, math.hypot(s.x - lost.x, s.y - lost.y),
+                    math.hypot(lost.roll, lost.pitch), math.hypot(s.roll, s.pitch), s.vz)
 
     def _emit_frames(self) -> None:
         gate = self._frames_gate

@@ -1,0 +1,200 @@
+"""Access control on the bus: a user and password per service, and zenoh's ACL (SPEC section 8).
+
+One source for every router: :func:`router_config` is the JSON5 config the launcher's
+router reads (embedded, or ``python -m services.router`` with ``ZENOH_CONFIG``), and the
+one ``zenohd -c`` reads in a deployment (``python -m services.access DIR`` writes it with
+fresh credentials; docs/services.md, "Access control").
+
+- Authentication: zenoh ``transport/auth/usrpwd``. The router holds a dictionary file
+  (``user:password`` per line); each service connects with its own user (its manifest
+  name) and password (``ZENOH_USER``, ``ZENOH_PASSWORD_FILE``: services/zenoh_bus.py). A
+  client without valid credentials gets no session at all.
+- Authorization: zenoh ``access_control``, ``default_permission: deny``. What each
+  service may do is derived from its manifest entry (:func:`roles`), never written per
+  service: put its ``outputs``; subscribe to its ``inputs`` (the router forwards it those
+  puts); answer queries on its ``latched`` outputs (a node reading every key, the
+  recorder, is the bus's memory and answers on every key); ask for the latest message
+  of its inputs and outputs (a restarted node catches up); hold its liveliness token;
+  the leader (the sim) also watches the others' tokens. So only control may put
+  ``control/command``, and only the nodes with it in their inputs (sim, radio, the
+  recorder, the live-view bridge) receive it.
+
+Rules are on the router's side of each link: ``ingress`` what a client sends to it,
+``egress`` what it forwards to a client.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Mapping
+
+from services.manifest import Manifest, load_manifest
+
+ALL = "**"
+LIVE = "live"              # liveliness tokens: <prefix>/live/<service> (flatnav.messages)
+DICTIONARY = "users.txt"   # the router's user:password dictionary
+PASSWORD_SUFFIX = ".password"
+ROUTER_CONFIG = "router.json5"
+
+
+@dataclass(frozen=True)
+class Role:
+    """What one user may do; keys are topic keys after the prefix (``**``: all)."""
+    put: tuple[str, ...] = ()
+    subscribe: tuple[str, ...] = ()
+    serve: tuple[str, ...] = ()       # queryables it declares (the latest message, on request)
+    query: tuple[str, ...] = ()
+    tokens: tuple[str, ...] = ()      # liveliness tokens it holds (service names, * : any)
+    watch: bool = False               # sees the liveliness tokens of the services
+
+
+# the launcher's harness: the flight's progress, its end, and who is alive
+LAUNCHER = Role(subscribe=("sim/target_truth", "mission/status"), watch=True)
+# a harness on its own private router (tests, replay, benchmarks) drives every node
+EVERYTHING = Role(put=(ALL,), subscribe=(ALL,), serve=(ALL,), query=(ALL,), tokens=("*",),
+                  watch=True)
+
+
+def roles(manifest: Manifest) -> dict[str, Role]:
+    """Each node's role, from its manifest entry (see the module docstring)."""
+    out = {}
+    for name in manifest.names:
+        e = manifest.nodes[name]
+        serve = (ALL,) if ALL in e.inputs else tuple(e.latched)
+        out[name] = Role(put=tuple(e.outputs), subscribe=tuple(e.inputs), serve=serve,
+                         query=tuple(dict.fromkeys([*e.inputs, *e.outputs])),
+                         tokens=(name,), watch=name == manifest.leader)
+    return out
+
+
+def _rule(rule_id: str, messages: list[str], flow: str, keys: Iterable[str]) -> dict:
+    return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages,
+            "key_exprs": list(keys)}
+
+
+def _rules(user: str, role: Role, prefix: str) -> list[dict]:
+    def full(keys):
+        return [f"{prefix}/{k}" for k in keys]
+
+    live = full(f"{LIVE}/{t}" for t in role.tokens)
+    watched = full([f"{LIVE}/*"])
+    # Declarations a client is told about, on every key (metadata, no data): zenoh's
+    # publisher sends only to subscribers it knows of, and a querier asks the queryables
+    # it knows of; a rule on the published key alone would hide the recorder's `**`.
+    anything = [ALL]
+    wanted = [
+        (role.put, "put", ["put"], "ingress"),
+        (role.put and anything, "subscribers", ["declare_subscriber"], "egress"),
+        (role.subscribe, "subscribe", ["declare_subscriber"], "ingress"),
+        (role.subscribe, "receive", ["put"], "egress"),
+        (role.serve, "serve", ["declare_queryable", "reply"], "ingress"),
+        (role.serve, "queried", ["query"], "egress"),
+        (role.query, "query", ["query"], "ingress"),
+        (role.query, "answered", ["reply"], "egress"),
+        (role.query and anything, "queryables", ["declare_queryable"], "egress"),
+    ]
+    rules = [_rule(f"{user}:{what}", msgs, flow, full(keys))
+             for keys, what, msgs, flow in wanted if keys]
+    if live:
+        rules.append(_rule(f"{user}:token", ["liveliness_token"], "ingress", live))
+    if role.watch:
+        rules += [_rule(f"{user}:watch", ["declare_liveliness_subscriber", "liveliness_query"],
+                        "ingress", watched),
+                  _rule(f"{user}:tokens", ["liveliness_token", "reply"], "egress", watched)]
+    return rules
+
+
+def access_control(users: Mapping[str, Role], prefix: str) -> dict:
+    """zenoh's ``access_control`` section: one subject, its rules and one policy per user."""
+    rules, subjects, policies = [], [], []
+    for user, role in users.items():
+        mine = _rules(user, role, prefix)
+        rules += mine
+        subjects.append({"id": user, "usernames": [user]})
+        policies.append({"id": user, "rules": [r["id"] for r in mine], "subjects": [user]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
+
+
+def router_config(users: Mapping[str, Role], prefix: str, listen: Iterable[str],
+                  dictionary_file: str) -> dict:
+    """The router's whole zenoh config (JSON5 is a superset of this JSON)."""
+    return {"mode": "router",
+            "listen": {"endpoints": list(listen)},
+            "scouting": {"multicast": {"enabled": False}},
+            "transport": {"auth": {"usrpwd": {"dictionary_file": dictionary_file}}},
+            "access_control": access_control(users, prefix)}
+
+
+def _write_private(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+
+
+@dataclass(frozen=True)
+class Credentials:
+    """Fresh passwords for a set of users, in ``directory`` (mode 0700, files 0600): the
+    router's dictionary ``users.txt`` and one ``<user>.password`` per user."""
+    directory: Path
+    users: tuple[str, ...]
+
+    @classmethod
+    def fresh(cls, directory: Path, users: Iterable[str]) -> "Credentials":
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        users = tuple(users)
+        passwords = {u: secrets.token_urlsafe(24) for u in users}   # never a ':'
+        for user, password in passwords.items():
+            _write_private(directory / f"{user}{PASSWORD_SUFFIX}", password)
+        _write_private(directory / DICTIONARY,
+                       "".join(f"{u}:{p}\n" for u, p in passwords.items()))
+        return cls(directory, users)
+
+    @property
+    def dictionary(self) -> Path:
+        return self.directory / DICTIONARY
+
+    def env(self, user: str) -> dict[str, str]:
+        """What a client process needs to connect as ``user`` (services/zenoh_bus.py)."""
+        return {"ZENOH_USER": user,
+                "ZENOH_PASSWORD_FILE": str(self.directory / f"{user}{PASSWORD_SUFFIX}")}
+
+    def write_router_config(self, users: Mapping[str, Role], prefix: str,
+                            listen: Iterable[str], dictionary_file: str | None = None) -> Path:
+        path = self.directory / ROUTER_CONFIG
+        conf = router_config(users, prefix, listen, dictionary_file or str(self.dictionary))
+        _write_private(path, json.dumps(conf, indent=2) + "\n")
+        return path
+
+
+USAGE = ("usage: python -m services.access DIR [--prefix P] [--listen ENDPOINT] "
+         "[--dictionary PATH] [--manifest PATH]")
+
+
+def main(argv: list[str]) -> int:
+    """Write fresh credentials and the router config for every node of the manifest (all
+    profiles) to DIR: for zenohd (``zenohd -c DIR/router.json5``) or docker compose's
+    secrets. ``--dictionary``: the path the router will read the dictionary from."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m services.access", usage=USAGE)
+    p.add_argument("dir", type=Path)
+    p.add_argument("--prefix", default="flatnav")
+    p.add_argument("--listen", default="tcp/0.0.0.0:7447")
+    p.add_argument("--dictionary", default=None)
+    p.add_argument("--manifest", default=None)
+    a = p.parse_args(argv)
+    users = roles(load_manifest(a.manifest, everything=True))
+    creds = Credentials.fresh(a.dir, users)
+    path = creds.write_router_config(users, a.prefix, [a.listen], a.dictionary)
+    print(f"{path}: {len(users)} users ({', '.join(users)})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

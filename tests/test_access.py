@@ -1,0 +1,119 @@
+"""Access control on the bus (services/access.py): the rules derive from the manifest, and
+the router refuses a client without credentials and a service that puts or reads what its
+manifest entry does not declare (zenoh usrpwd + ACL on the embedded router)."""
+import json
+import os
+import time
+
+import msgspec
+
+import pytest
+
+from conftest import hover_state, spin_until, unique_prefix
+from flatnav.messages import CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint
+from services.access import LAUNCHER, access_control, roles
+from services.manifest import load_manifest
+from services.processes import Harness, clean_env
+from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
+
+pytestmark = pytest.mark.timeout(120)
+ZERO = ControlCommand(t=1.0, u=[0.0] * 4, thrust=[0.0] * 4,
+                      ref=RefPoint(x=0.0, y=0.0, z=0.0, yaw=0.0), mode="track", saturated=False)
+
+
+def _rule_users(acl, message, flow, key):
+    """Users whose rules allow ``message`` on ``key`` (exactly named) in ``flow``."""
+    ids = {r["id"] for r in acl["rules"] if message in r["messages"] and flow in r["flows"]
+           and key in r["key_exprs"]}
+    return {p["subjects"][0] for p in acl["policies"] if ids & set(p["rules"])}
+
+
+def test_the_rules_derive_from_the_manifest():
+    manifest = load_manifest(everything=True)
+    acl = access_control(roles(manifest), "p")
+    assert acl["enabled"] and acl["default_permission"] == "deny"
+    assert _rule_users(acl, "put", "ingress", "p/control/command") == {"control"}
+    readers = {n for n in manifest.names if "control/command" in manifest.nodes[n].inputs}
+    assert readers == {"sim", "radio"}   # + the recorder (every key), foxglove once declared
+    assert _rule_users(acl, "declare_subscriber", "ingress", "p/control/command") == readers
+    assert _rule_users(acl, "declare_subscriber", "ingress", "p/**") == {"recorder"}
+    assert _rule_users(acl, "put", "ingress", "p/sim/state") == {"sim"}
+    # a node added to the manifest gets exactly what its entry declares
+    for name, role in roles(manifest).items():
+        assert set(role.put) == set(manifest.nodes[name].outputs)
+        assert role.tokens == (name,)
+
+
+def test_the_router_config_is_json_that_zenohd_reads(tmp_path):
+    import zenoh
+
+    from services.access import Credentials
+
+    users = {**roles(load_manifest(everything=True)), "launcher": LAUNCHER}
+    creds = Credentials.fresh(tmp_path / "acc", users)
+    path = creds.write_router_config(users, "p", ["tcp/127.0.0.1:0"])
+    conf = json.loads(path.read_text())
+    assert conf["transport"]["auth"]["usrpwd"]["dictionary_file"] == str(creds.dictionary)
+    zenoh.Config.from_file(str(path))   # zenoh parses it (zenohd -c reads the same)
+    lines = creds.dictionary.read_text().splitlines()
+    assert sorted(line.split(":")[0] for line in lines) == sorted(users)
+    assert oct(os.stat(creds.dictionary).st_mode & 0o777) == "0o600"
+    again = Credentials.fresh(tmp_path / "acc2", users)
+    assert again.dictionary.read_text() != creds.dictionary.read_text()   # fresh per run
+
+
+@pytest.fixture
+def guarded():
+    """A router with access control; buses as given users; everything closed at teardown."""
+    prefix = unique_prefix()
+    h = Harness(clean_env(os.environ), prefix, "launcher", role=LAUNCHER)
+    buses = []
+
+    def bus(user=None, password=None, direct=True):
+        env = {"ZENOH_CONNECT": h.endpoint}
+        if user:
+            env.update(h.credentials.env(user))
+        if password is not None:
+            path = h.credentials.directory / "forged.password"
+            path.write_text(password)
+            env["ZENOH_PASSWORD_FILE"] = str(path)
+        b = ZenohBus(open_session(ZenohSettings.from_env(env)), prefix, user or "-",
+                     direct=direct)
+        buses.append(b)
+        return b
+
+    try:
+        yield h, bus
+    finally:
+        for b in buses:
+            b.close()
+        h.close()
+
+
+def test_a_client_without_credentials_or_with_a_wrong_password_is_refused(guarded):
+    _, bus = guarded
+    with pytest.raises(ZenohConfigError):
+        bus()
+    with pytest.raises(ZenohConfigError):
+        bus("control", password="guessed")
+
+
+def test_only_control_puts_commands_and_only_their_readers_get_them(guarded):
+    _, bus = guarded
+    got = {u: [] for u in ("sim", "vision", "recorder")}
+    for user in ("sim", "vision"):
+        bus(user).subscribe(CONTROL_COMMAND, got[user].append)
+    rec = bus("recorder", direct=False)
+    rec.subscribe_raw(lambda k, p: got["recorder"].append(p))
+    control, vision, planner = bus("control"), bus("vision"), bus("planner")
+    time.sleep(0.5)   # declarations reach the router
+    for t, who in enumerate((vision, planner, control, vision), start=1):
+        who.publish(CONTROL_COMMAND, msgspec.structs.replace(ZERO, t=float(t)))
+    assert spin_until(rec, lambda: len(got["recorder"]) >= 1, 5.0)
+    spin_until(rec, lambda: False, 1.0)
+    assert [m.t for m in got["sim"]] == [3.0]          # control's, not vision's or planner's
+    assert got["vision"] == []                          # vision may not read commands
+    assert len(got["recorder"]) == 1
+    vision.publish(SIM_STATE, hover_state(1.0))   # not vision's output
+    spin_until(rec, lambda: False, 0.5)
+    assert len(got["recorder"]) == 1
