@@ -33,13 +33,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Mapping
 
-from services.manifest import Manifest, load_manifest
+from services.manifest import ROUTER_PORT, Manifest, load_manifest
 
 ALL = "**"
 LIVE = "live"              # liveliness tokens: <prefix>/live/<service> (flatnav.messages)
 DICTIONARY = "users.txt"   # the router's user:password dictionary
 PASSWORD_SUFFIX = ".password"
 ROUTER_CONFIG = "router.json5"
+DEFAULT_LISTEN = f"tcp/0.0.0.0:{ROUTER_PORT}"   # the deployment router (docker compose)
 
 
 @dataclass(frozen=True)
@@ -185,7 +186,7 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="python -m services.access", usage=USAGE)
     p.add_argument("dir", type=Path)
     p.add_argument("--prefix", default="flatnav")
-    p.add_argument("--listen", default="tcp/0.0.0.0:7447")
+    p.add_argument("--listen", default=DEFAULT_LISTEN)
     p.add_argument("--dictionary", default=None)
     p.add_argument("--manifest", default=None)
     a = p.parse_args(argv)

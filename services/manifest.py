@@ -205,6 +205,30 @@ def _service_command(manifest: Manifest, name: str, scenario: str, args: dict,
     return cmd + arg_flags(args)
 
 
+SECRETS_DIR = "secrets"          # next to docker-compose.yml, written by services.access
+SECRET_PREFIX = "flatnav-"
+RUN_SECRETS = "/run/secrets"     # where compose mounts them
+
+
+def _secrets_hook(services: dict) -> dict:
+    """Compose's side of access control: the router reads its config (and through it the
+    user dictionary) from secrets, each node its own password; the compose file's
+    ``secrets`` section, pointing at the files ``python -m services.access`` writes."""
+    from services.access import DICTIONARY, PASSWORD_SUFFIX, ROUTER_CONFIG
+
+    files = {"router": ROUTER_CONFIG, "users": DICTIONARY}
+    router = services["router"]
+    router["environment"] = {"ZENOH_CONFIG": f"{RUN_SECRETS}/{SECRET_PREFIX}router"}
+    router["secrets"] = [f"{SECRET_PREFIX}router", f"{SECRET_PREFIX}users"]
+    for name, svc in services.items():
+        if name != "router":
+            files[name] = name + PASSWORD_SUFFIX
+            svc["environment"].update({"ZENOH_USER": name, "ZENOH_PASSWORD_FILE":
+                                       f"{RUN_SECRETS}/{SECRET_PREFIX}{name}"})
+            svc["secrets"] = [SECRET_PREFIX + name]
+    return {SECRET_PREFIX + k: {"file": f"./{SECRETS_DIR}/{f}"} for k, f in files.items()}
+
+
 def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
     """docker-compose.yml for the manifest: the router and one container per node."""
     common = {"init": True, "stop_signal": "SIGTERM", "stop_grace_period": "15s"}
@@ -235,6 +259,7 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
         if e.devices:
             svc["devices"] = list(e.devices)
         services[name] = svc
+    secrets = _secrets_hook(services)
     header = ("# Generated from services/dataflow.yml by `python -m services.manifest compose`;\n"
               "# tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.\n"
               "#   docker compose build && docker compose up   # flies the `paper` mission\n"
@@ -242,9 +267,12 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
               "#   docker compose down   # SIGTERM to all; the recorder finishes its file\n"
               "# One image, built once by the router service, shared by every service\n"
               "# (pull_policy: never on the others: nothing is pulled from a registry). The\n"
-              "# router listens on 0.0.0.0 inside its container, on the compose network only.\n")
-    body = yaml.safe_dump({"services": services, "volumes": volumes}, sort_keys=False,
-                          default_flow_style=None, width=100)
+              "# router listens on 0.0.0.0 inside its container, on the compose network only.\n"
+              "# Access control (services/access.py): make the secrets first, fresh, with\n"
+              f"#   python -m services.access {SECRETS_DIR} --dictionary {RUN_SECRETS}/"
+              f"{SECRET_PREFIX}users\n")
+    body = yaml.safe_dump({"services": services, "volumes": volumes, "secrets": secrets},
+                          sort_keys=False, default_flow_style=None, width=100)
     return header + body.replace("null\n", "{}\n")
 
 

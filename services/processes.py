@@ -7,7 +7,7 @@ launcher (``flatnav run``), replay over Zenoh, the benchmarks and the tests.
   in its environment, or starts one on a free loopback port (multicast off) and
   points its children at it: embedded in this process, or as its own process
   (``python -m services.router``, which :meth:`Harness.restart_router` starts again on
-  the same port; the sessions reconnect by themselves); it holds a bus session that
+  the same port, from a warm spare; the sessions reconnect by themselves); it holds a bus session that
   watches the liveliness tokens of the services.
 - A router it starts has access control on (services/access.py): fresh credentials for
   every user (the manifest's nodes, and the harness itself) in a private temporary
@@ -115,6 +115,7 @@ class Harness:
         self.name = name
         self.router = None
         self.router_proc: subprocess.Popen | None = None
+        self._spare: subprocess.Popen | None = None   # a warm router, for restart_router
         self._router_log = router_log
         self.bus_prefix = prefix
         self.credentials: Credentials | None = None
@@ -149,19 +150,40 @@ class Harness:
                                                                   [self.endpoint])
         self.env.update(self.credentials.env(self.name))
 
-    def restart_router(self) -> None:
-        """(Re)start the router process on this harness's endpoint; back once it listens."""
+    def _spawn_router(self, *extra: str) -> subprocess.Popen:
         env = clean_env(self.env)
         env["ZENOH_CONFIG"] = str(self.router_config)
         logf = open(self._router_log, "ab") if self._router_log else None
         try:
-            self.router_proc = subprocess.Popen(
-                service_argv("services.router", "--label", self.bus_prefix), env=env,
+            return subprocess.Popen(
+                service_argv("services.router", "--label", self.bus_prefix, *extra), env=env,
                 stdin=subprocess.DEVNULL, stdout=logf,
                 stderr=logf, start_new_session=True, preexec_fn=_router_dies_with_parent)
         finally:
             if logf:
                 logf.close()
+
+    def restart_router(self) -> None:
+        """(Re)start the router process on this harness's endpoint; back once it listens.
+
+        A restart wakes the warm spare (``services.router --standby``, SIGUSR1) when it is
+        up, and a new spare is started for the next time."""
+        spare, self._spare = self._spare, None
+        if spare is not None and spare.poll() is None:
+            spare.send_signal(signal.SIGUSR1)
+            self.router_proc = spare
+        else:
+            self.router_proc = self._spawn_router()
+        try:
+            self._wait_listening()
+        except StartupError:
+            if self.router_proc is not spare:
+                raise
+            self.router_proc = self._spawn_router()   # the spare died on the signal, still
+            self._wait_listening()                    # starting: a plain start instead
+        self._spare = self._spawn_router("--standby")
+
+    def _wait_listening(self) -> None:
         host, port = self.endpoint.split("/", 1)[1].rsplit(":", 1)
         deadline = time.monotonic() + ROUTER_UP_TIMEOUT_S
         while True:
@@ -222,9 +244,8 @@ class Harness:
         if self.router is not None:
             self.router.close()
             self.router = None
-        if self.router_proc is not None:
-            stop_process(self.router_proc)
-            self.router_proc = None
+        stop_all([p for p in (self.router_proc, self._spare) if p is not None])
+        self.router_proc = self._spare = None
         if self.credentials is not None:
             shutil.rmtree(self.credentials.directory, ignore_errors=True)
 

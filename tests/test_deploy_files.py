@@ -45,7 +45,7 @@ def _port(endpoint: str) -> str:
 
 
 def test_compose_declares_the_router_and_every_node(compose):
-    assert set(compose) <= {"services", "volumes", "networks"}
+    assert set(compose) <= {"services", "volumes", "networks", "secrets"}
     assert set(compose["services"]) == set(SERVICES)
 
 
@@ -74,8 +74,11 @@ def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name):
 def test_every_client_joins_the_router(compose):
     services = compose["services"]
     router_env = _env(services["router"])
-    assert "ZENOH_CONNECT" not in router_env and "ZENOH_CONFIG" not in router_env
-    port = _port(router_env["ZENOH_LISTEN"])
+    assert "ZENOH_CONNECT" not in router_env
+    # its config is a secret (services.access writes it, listening on the default port)
+    assert router_env["ZENOH_CONFIG"] == "/run/secrets/flatnav-router"
+    from services.access import DEFAULT_LISTEN
+    port = _port(DEFAULT_LISTEN)
     assert port in " ".join(services["router"]["healthcheck"]["test"]), \
         "the healthcheck probes another port"
     for name in IN_COMPOSE:
@@ -84,6 +87,27 @@ def test_every_client_joins_the_router(compose):
         assert env.get("FLATNAV_PREFIX") == "flatnav", name
         assert "ZENOH_LISTEN" not in env and "ZENOH_CONFIG" not in env, name
         assert services[name]["depends_on"]["router"]["condition"] == "service_healthy", name
+
+
+def test_access_control_comes_from_secrets(compose, tmp_path):
+    """The compose secrets hook: the router's config and dictionary, each node's password,
+    all files python -m services.access writes (and that the image never contains)."""
+    from services import access
+
+    secrets = compose["secrets"]
+    assert compose["services"]["router"]["secrets"] == ["flatnav-router", "flatnav-users"]
+    for name in IN_COMPOSE:
+        svc = compose["services"][name]
+        assert svc["secrets"] == [f"flatnav-{name}"]
+        assert _env(svc)["ZENOH_USER"] == name
+        assert _env(svc)["ZENOH_PASSWORD_FILE"] == f"/run/secrets/flatnav-{name}"
+    assert access.main([str(tmp_path / "secrets"), "--dictionary",
+                        "/run/secrets/flatnav-users"]) == 0
+    for key, spec in secrets.items():
+        assert (tmp_path / spec["file"]).is_file(), key
+    conf = json.loads((tmp_path / "secrets" / "router.json5").read_text())
+    assert conf["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/run/secrets/flatnav-users"
+    assert "secrets/" in (ROOT / ".dockerignore").read_text().split()
 
 
 def test_the_recording_lands_in_the_named_volume(compose):

@@ -3,7 +3,14 @@
 The launcher embeds its own router; a deployment without it (docker compose,
 several machines) runs this one instead. It listens on ``ZENOH_LISTEN``
 (comma-separated endpoints, required unless ``ZENOH_CONFIG`` names a config
-file), multicast scouting off (services/zenoh_bus.py), until SIGTERM or SIGINT.
+file), multicast scouting off (services/zenoh_bus.py), until SIGTERM or SIGINT. The
+launcher's router reads its ``ZENOH_CONFIG`` (services/access.py: credentials and
+access control).
+
+``--standby``: a warm spare. It starts (Python, zenoh, the config) and waits for
+SIGUSR1 before it opens the router, so a launcher whose router died has a new one
+listening in a few tens of milliseconds instead of a Python start-up (seconds on a
+loaded machine, while the vehicle flies on its failsafe).
 
 Exit codes (services/runtime.py): 0 stopped by a signal, 2 no endpoint to
 listen on, 4 the router session could not be opened.
@@ -29,7 +36,9 @@ def main(argv: list[str] | None = None, env=os.environ) -> int:
                                      description="a standalone Zenoh router for flatnav")
     parser.add_argument("--label", default="",
                         help="a tag shown in the process list (the launcher gives its key prefix)")
-    parser.parse_args(argv)
+    parser.add_argument("--standby", action="store_true",
+                        help="wait for SIGUSR1 before opening the router (a warm spare)")
+    args = parser.parse_args(argv)
     logging.basicConfig(level="INFO", stream=sys.stderr,
                         format="%(asctime)s router %(levelname)s %(message)s")
     settings = ZenohSettings.from_env(env, mode="router")
@@ -38,8 +47,14 @@ def main(argv: list[str] | None = None, env=os.environ) -> int:
                   "or ZENOH_CONFIG")
         return EXIT_CONFIG
     stop = threading.Event()
+    go = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):   # before the session: no signal is missed
-        signal.signal(sig, lambda signum, _frame: stop.set())
+        signal.signal(sig, lambda signum, _frame: (stop.set(), go.set()))
+    if args.standby:
+        signal.signal(signal.SIGUSR1, lambda signum, _frame: go.set())
+        go.wait()
+        if stop.is_set():
+            return EXIT_OK
     try:
         session = open_session(settings)
     except ZenohConfigError as exc:
