@@ -7,8 +7,8 @@ launcher (``flatnav run``), replay over Zenoh, the benchmarks and the tests.
   in its environment, or starts one on a free loopback port (multicast off) and
   points its children at it: embedded in this process, or as its own process
   (``python -m services.router``, which :meth:`Harness.restart_router` starts again on
-  the same port, from a warm spare; the sessions reconnect by themselves); it holds a bus session that
-  watches the liveliness tokens of the services.
+  the same port, from a warm spare; the sessions reconnect by themselves); it holds a
+  bus session that watches the liveliness tokens of the services.
 - A router it starts has access control on (services/access.py): fresh credentials for
   every user (the manifest's nodes, and the harness itself) in a private temporary
   folder, removed by :meth:`Harness.close`; each child connects as its service

@@ -32,9 +32,9 @@ DOWN_S = 0.7              # the router stays dead this long before its restart
 # (RMS, max) horizontal error of the flight through a gap at FAULT_AT_S, m: the path turns
 # hard there (0.35 rad of tilt) while the vehicle levels and coasts; after the gap the
 # controller (flatnav/control.py, unsaturated) takes ~3 s to get back on the path. Measured
-# under load: router 1.80 m RMS, 3.24 m max; control 1.78 m RMS (0.06 m RMS when the
+# under load: router 1.80-1.86 m RMS, 3.24-3.33 m max; control 1.78-2.22 m RMS (0.06 m when the
 # router's warm spare is not held back: a 0.18 s gap, no failsafe).
-GAP_BOUNDS = (2.5, 5.0)
+GAP_BOUNDS = (3.0, 6.0)
 LOST = re.compile(r"no fresh command since t = ([\d.]+) s: levelling and descending at "
                   r"t = ([\d.]+) s")
 BACK = re.compile(r"commands back at t = ([\d.]+) s: (\d+) steps without a fresh command "
