@@ -90,14 +90,14 @@ def _rules(user: str, role: Role, prefix: str) -> list[dict]:
     anything = [ALL]
     wanted = [
         (role.put, "put", ["put"], "ingress"),
-        (role.put and anything, "subscribers", ["declare_subscriber"], "egress"),
+        (anything if role.put else (), "subscribers", ["declare_subscriber"], "egress"),
         (role.subscribe, "subscribe", ["declare_subscriber"], "ingress"),
         (role.subscribe, "receive", ["put"], "egress"),
         (role.serve, "serve", ["declare_queryable", "reply"], "ingress"),
         (role.serve, "queried", ["query"], "egress"),
         (role.query, "query", ["query"], "ingress"),
         (role.query, "answered", ["reply"], "egress"),
-        (role.query and anything, "queryables", ["declare_queryable"], "egress"),
+        (anything if role.query else (), "queryables", ["declare_queryable"], "egress"),
     ]
     rules = [_rule(f"{user}:{what}", msgs, flow, full(keys))
              for keys, what, msgs, flow in wanted if keys]

@@ -34,7 +34,8 @@ def test_the_rules_derive_from_the_manifest():
     assert acl["enabled"] and acl["default_permission"] == "deny"
     assert _rule_users(acl, "put", "ingress", "p/control/command") == {"control"}
     readers = {n for n in manifest.names if "control/command" in manifest.nodes[n].inputs}
-    assert readers == {"sim", "radio"}   # + the recorder (every key), foxglove once declared
+    # the vehicle's two command paths, and the live-view bridge once its entry is merged
+    assert {"sim", "radio"} <= readers <= {"sim", "radio", "foxglove"}
     assert _rule_users(acl, "declare_subscriber", "ingress", "p/control/command") == readers
     assert _rule_users(acl, "declare_subscriber", "ingress", "p/**") == {"recorder"}
     assert _rule_users(acl, "put", "ingress", "p/sim/state") == {"sim"}
@@ -117,3 +118,15 @@ def test_only_control_puts_commands_and_only_their_readers_get_them(guarded):
     vision.publish(SIM_STATE, hover_state(1.0))   # not vision's output
     spin_until(rec, lambda: False, 0.5)
     assert len(got["recorder"]) == 1
+
+
+def test_a_new_node_gets_what_its_entry_declares_and_nothing_else():
+    from services.manifest import Manifest, NodeEntry
+
+    base = load_manifest()
+    bridge = NodeEntry(inputs=["control/command", "sim/state"], driver="x:Bridge")
+    acl = access_control(roles(Manifest({**base.nodes, "foxglove": bridge})), "p")
+    assert "foxglove" in _rule_users(acl, "declare_subscriber", "ingress", "p/control/command")
+    assert "foxglove" in _rule_users(acl, "put", "egress", "p/sim/state")
+    assert "foxglove" not in _rule_users(acl, "put", "ingress", "p/control/command")
+    assert "foxglove" not in _rule_users(acl, "declare_subscriber", "ingress", "p/vision/target")
