@@ -156,6 +156,17 @@ class Credentials:
                        "".join(f"{u}:{p}\n" for u, p in passwords.items()))
         return cls(directory, users)
 
+    @classmethod
+    def load(cls, directory: Path) -> "Credentials":
+        """Credentials written before (``python -m services.access DIR``): the users are
+        those with a ``<user>.password`` in ``directory``."""
+        users = tuple(sorted(p.name[:-len(PASSWORD_SUFFIX)]
+                             for p in Path(directory).glob(f"*{PASSWORD_SUFFIX}")))
+        if not users:
+            raise ValueError(f"FLATNAV_CREDENTIALS {directory}: no <user>{PASSWORD_SUFFIX} "
+                             f"file (write them with python -m services.access)")
+        return cls(Path(directory), users)
+
     @property
     def dictionary(self) -> Path:
         return self.directory / DICTIONARY
@@ -179,8 +190,10 @@ USAGE = ("usage: python -m services.access DIR [--prefix P] [--listen ENDPOINT] 
 
 def main(argv: list[str]) -> int:
     """Write fresh credentials and the router config for every node of the manifest (all
-    profiles) to DIR: for zenohd (``zenohd -c DIR/router.json5``) or docker compose's
-    secrets. ``--dictionary``: the path the router will read the dictionary from."""
+    profiles) and the launcher to DIR: for zenohd (``zenohd -c DIR/router.json5``),
+    docker compose's secrets, or ``flatnav run`` joining that router
+    (``ZENOH_CONNECT=... FLATNAV_CREDENTIALS=DIR``). ``--dictionary``: the path the
+    router will read the dictionary from."""
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m services.access", usage=USAGE)
@@ -190,7 +203,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--dictionary", default=None)
     p.add_argument("--manifest", default=None)
     a = p.parse_args(argv)
-    users = roles(load_manifest(a.manifest, everything=True))
+    users = {**roles(load_manifest(a.manifest, everything=True)), "launcher": LAUNCHER}
     creds = Credentials.fresh(a.dir, users)
     path = creds.write_router_config(users, a.prefix, [a.listen], a.dictionary)
     print(f"{path}: {len(users)} users ({', '.join(users)})")

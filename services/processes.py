@@ -14,7 +14,9 @@ launcher (``flatnav run``), replay over Zenoh, the benchmarks and the tests.
   folder, removed by :meth:`Harness.close`; each child connects as its service
   (``ZENOH_USER``, ``ZENOH_PASSWORD_FILE``). The harness's own role is ``role`` (the
   launcher only watches; by default, on its private router, it may do anything: tests,
-  replay and benchmarks drive nodes with it).
+  replay and benchmarks drive nodes with it). Joining a router with access control
+  (``ZENOH_CONNECT``), it takes the credentials in ``FLATNAV_CREDENTIALS`` (a folder
+  ``python -m services.access`` wrote).
 - Children run in their own session group and get SIGTERM if the parent dies,
   even by SIGKILL (Linux ``PR_SET_PDEATHSIG``).
 - :func:`stop_process`: SIGTERM, then SIGKILL after ``STOP_TIMEOUT_S``.
@@ -133,6 +135,10 @@ class Harness:
                 settings = ZenohSettings.from_env(self.env)
             else:
                 self.endpoint = ",".join(settings.connect) or settings.config_file
+                if self.env.get("FLATNAV_CREDENTIALS"):   # a router with access control
+                    self.credentials = Credentials.load(Path(self.env["FLATNAV_CREDENTIALS"]))
+                    self.env.update(self.credentials.env(self.name))
+                    settings = ZenohSettings.from_env(self.env)
             self.bus = ZenohBus(open_session(settings), prefix, name)
         except Exception:
             self._close_router()
@@ -246,7 +252,7 @@ class Harness:
             self.router = None
         stop_all([p for p in (self.router_proc, self._spare) if p is not None])
         self.router_proc = self._spare = None
-        if self.credentials is not None:
+        if self.router_config is not None:   # credentials of our own router only
             shutil.rmtree(self.credentials.directory, ignore_errors=True)
 
     def close(self) -> None:

@@ -16,7 +16,7 @@ from services.manifest import load_manifest
 from services.processes import Harness, clean_env
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(300)
 ZERO = ControlCommand(t=1.0, u=[0.0] * 4, thrust=[0.0] * 4,
                       ref=RefPoint(x=0.0, y=0.0, z=0.0, yaw=0.0), mode="track", saturated=False)
 
@@ -130,3 +130,46 @@ def test_a_new_node_gets_what_its_entry_declares_and_nothing_else():
     assert "foxglove" in _rule_users(acl, "put", "egress", "p/sim/state")
     assert "foxglove" not in _rule_users(acl, "put", "ingress", "p/control/command")
     assert "foxglove" not in _rule_users(acl, "declare_subscriber", "ingress", "p/vision/target")
+
+
+@pytest.mark.integration
+def test_flatnav_run_joins_a_deployment_router_with_access_control(tmp_path, spawn):
+    """The deployment path: ``python -m services.access DIR`` writes the credentials and the
+    router config, ``python -m services.router`` reads it (as zenohd would), and
+    ``flatnav run`` joins it with FLATNAV_CREDENTIALS, each service as its own user."""
+    import subprocess
+
+    from conftest import FIXTURES, flatnav_argv, processes_with, service_argv, wait_until
+    from services import access
+    from services.processes import free_port
+
+    prefix, port = unique_prefix(), free_port()
+    secrets = tmp_path / "secrets"
+    assert access.main([str(secrets), "--prefix", prefix, "--listen",
+                        f"tcp/127.0.0.1:{port}"]) == 0
+    env = {**clean_env(os.environ), "FLATNAV_PREFIX": prefix}
+    router = spawn(service_argv("router", "--label", prefix),
+                   {**env, "ZENOH_CONFIG": str(secrets / "router.json5")},
+                   stderr=subprocess.DEVNULL)
+
+    def listening():
+        try:
+            __import__("socket").create_connection(("127.0.0.1", port), 0.2).close()
+            return True
+        except OSError:
+            return False
+
+    assert wait_until(listening, 20.0)
+    with pytest.raises(ZenohConfigError):   # no credentials: no session
+        open_session(ZenohSettings.from_env({"ZENOH_CONNECT": f"tcp/127.0.0.1:{port}"}))
+    run = spawn(flatnav_argv("run", "--scenario", str(FIXTURES / "short.toml"), "--out",
+                             str(tmp_path / "out"), "--quiet", "--no-report"),
+                {**env, "ZENOH_CONNECT": f"tcp/127.0.0.1:{port}",
+                 "FLATNAV_CREDENTIALS": str(secrets)},
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = run.communicate(timeout=240)
+    assert run.returncode == 0, err[-2000:]
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["phase"] == "done" and metrics["rms_xy_m"] < 0.01
+    assert router.poll() is None
+    assert wait_until(lambda: processes_with(prefix) == [router.pid], 10.0)
