@@ -12,6 +12,12 @@ and builds, from (config, bus, entry):
   ``catch_up`` with the latest message of each input;
 - its driver (``driver``), or a :class:`NodeDriver` for a node that only reacts.
 
+Until its latched inputs are delivered, the bus holds what arrives (:meth:`ZenohBus.hold`),
+then delivers it in order before the catch-up: in real time the sim's states keep coming
+while a restarted node starts, and a control without its plan yet would command them
+towards the climb's reference (measured: three hover commands to the take-off point
+2.5 m away after a SIGKILL of control in the path).
+
 The loop delivers bus messages on the main thread and calls ``driver.poll(now)``
 (monotonic wall seconds; returns how long it may sleep, or None) between
 deliveries, until SIGTERM or SIGINT; then ``driver.finish()`` (a node first
@@ -150,6 +156,7 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
     bus = ZenohBus(session, prefix, name, direct=entry.delivery == "direct")
+    bus.hold()   # nothing is handled before the node has its latched inputs (the plan)
     try:
         node_args = {k: getattr(args, k) for k in entry.args}
         ctx = ServiceContext(name, cfg, entry, manifest, node_args)
@@ -169,6 +176,7 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
                 log.info("took over the latest %s (t = %.3f s)", topic.key, msg.time_s())
                 with bus.lock:
                     bus.deliver(topic, msg)
+        bus.release()   # what arrived meanwhile, in order, now that the node has the plan
         if checkpoint is not None and hasattr(node, "catch_up"):
             latest = {k: bus.fetch_latest(BY_KEY[k]) for k in entry.inputs}
             with bus.lock:

@@ -148,6 +148,7 @@ class ZenohBus(Bus):
         self._served: dict[str, bytes | None] = {}   # key -> latest payload, for serve_latest
         self._declared: list = []   # subscribers and tokens, undeclared on close
         self._closed = False
+        self._held: list[tuple[str, bytes]] | None = None   # direct delivery on hold
 
     # -- publishing -----------------------------------------------------------------
     def publish_raw(self, key: str, payload: bytes, t: float = 0.0) -> None:
@@ -177,15 +178,36 @@ class ZenohBus(Bus):
         self._subs[key].append((topic, handler, on_invalid))
 
     def _deliver_now(self, key: str, payload: bytes) -> None:
-        """Direct delivery, on zenoh's thread."""
+        """Direct delivery, on zenoh's thread (kept for later while the bus is held)."""
         with self.lock:
-            if self._closed or self._error is not None:
-                return
-            try:
-                self._dispatch(key, payload, self._subs.get(key, []))
-            except BaseException as exc:   # raised again on the service's thread by spin()
-                self._error = exc
-                self._error_set.set()
+            if self._held is not None:
+                self._held.append((key, payload))
+            else:
+                self._dispatch_direct(key, payload)
+
+    def _dispatch_direct(self, key: str, payload: bytes) -> None:
+        if self._closed or self._error is not None:
+            return
+        try:
+            self._dispatch(key, payload, self._subs.get(key, []))
+        except BaseException as exc:   # raised again on the service's thread by spin()
+            self._error = exc
+            self._error_set.set()
+
+    def hold(self) -> None:
+        """Direct delivery: keep what arrives, in order, until :meth:`release` (a starting
+        service catches up first: a restarted control must not command a state before it
+        has the plan). A queued bus delivers only in :meth:`spin` anyway."""
+        with self.lock:
+            if self._held is None:
+                self._held = []
+
+    def release(self) -> None:
+        """Deliver what was kept, in arrival order, then deliver as it comes."""
+        with self.lock:
+            held, self._held = self._held or [], None
+            for key, payload in held:
+                self._dispatch_direct(key, payload)
 
     def subscribe_raw(self, handler: RawHandler) -> None:
         """Every payload under the prefix, undecoded (the recorder).
