@@ -184,10 +184,6 @@ class Credentials:
         return path
 
 
-USAGE = ("usage: python -m services.access DIR [--prefix P] [--listen ENDPOINT] "
-         "[--dictionary PATH] [--manifest PATH]")
-
-
 def main(argv: list[str]) -> int:
     """Write fresh credentials and the router config for every node of the manifest (all
     profiles) and the launcher to DIR: for zenohd (``zenohd -c DIR/router.json5``),
@@ -196,12 +192,15 @@ def main(argv: list[str]) -> int:
     router will read the dictionary from."""
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m services.access", usage=USAGE)
-    p.add_argument("dir", type=Path)
-    p.add_argument("--prefix", default="flatnav")
-    p.add_argument("--listen", default=DEFAULT_LISTEN)
-    p.add_argument("--dictionary", default=None)
-    p.add_argument("--manifest", default=None)
+    p = argparse.ArgumentParser(prog="python -m services.access",
+                                description="fresh credentials and the router's config")
+    p.add_argument("dir", type=Path, help="where to write them (created, mode 0700)")
+    p.add_argument("--prefix", default="flatnav", help="key prefix (default: flatnav)")
+    p.add_argument("--listen", default=DEFAULT_LISTEN,
+                   help=f"the router's endpoint (default: {DEFAULT_LISTEN})")
+    p.add_argument("--dictionary", default=None,
+                   help="where the router reads users.txt from (default: DIR/users.txt)")
+    p.add_argument("--manifest", default=None, help="dataflow manifest (default: services/dataflow.yml)")
     a = p.parse_args(argv)
     users = {**roles(load_manifest(a.manifest, everything=True)), "launcher": LAUNCHER}
     creds = Credentials.fresh(a.dir, users)
