@@ -80,3 +80,26 @@ def test_a_saturated_command_encodes(flight, when, dz):
     assert len(sent) == 1 and type(sent[0].saturated) is bool
     assert sent[0].saturated or (dz > 0 and sent[0].mode == "failsafe")
     assert sent[0].saturated or dz > 0
+
+
+def test_the_hardware_path_encodes_from_the_core_too(flight):
+    """The topics a simulator flight does not publish are the hardware path's: the card's
+    output from frames of the flight's own commands (saturated ones included), and the
+    radio's status (flown end to end in tests/test_hil.py)."""
+    from flatnav.card import Card
+    from flatnav.radio import RadioLink
+    from flatnav.radio_link import encode_frame, key_bytes
+
+    msgs = flight[1]
+    assert set(BY_KEY) - set(msgs) <= {"card/output", "radio/status"}
+    cmds = msgs[CONTROL_COMMAND.key]
+    picked = [c for c in cmds if c.saturated][:5] + cmds[::200]
+    link, card = RadioLink(CFG.radio), Card(CFG.radio)
+    outputs = [card.tick(0.0)]
+    for k, cmd in enumerate(picked):
+        now = 0.01 * (k + 1)
+        link.on_command(cmd, now)
+        outputs += card.feed(encode_frame(link.next_frame(now), key_bytes(CFG.radio)), now)
+    assert len(outputs) > len(picked) / 2
+    for out in outputs:
+        assert msgspec.json.decode(encode(out), type=BY_KEY["card/output"].type) == out
