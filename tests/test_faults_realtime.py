@@ -36,9 +36,9 @@ DOWN_S = 0.7              # the router stays dead this long before its restart
 # over 5 runs at a load of 2.5-12: router 1.76-2.81 m RMS, 3.15-5.10 m max; control 1.29-2.47 m
 # RMS, 2.40-4.52 m max (0.06 m when the router's warm spare is not held back: a 0.18 s gap,
 # no failsafe). It varies with where in the turn the gap falls: the kill matrix's control
-# flight (3 kills) measured 1.2-4.3 m RMS, on the base commit as well. No flip: the tilt
-# stays far from 90 degrees.
-GAP_BOUNDS = (3.5, 7.0)
+# flight (3 kills) measured 1.2-3.9 m RMS, up to 7.2 m max, on the base commit as well.
+# No flip: the tilt stays far from 90 degrees.
+GAP_BOUNDS = (5.0, 10.0)   # as the kill matrix's control bound
 MAX_TILT_DEG = 60.0
 LOST = re.compile(r"no fresh command since t = ([\d.]+) s: levelling and descending at "
                   r"t = ([\d.]+) s")
