@@ -12,13 +12,16 @@
 # (pull_policy: never on the others: nothing is pulled from a registry). The
 # router listens on 0.0.0.0 inside its container, on the compose network only.
 # docs/deploy.md: several hosts, routers per site, TLS.
+# Access control (services/access.py): make the secrets first, fresh, with
+#   python -m services.access secrets --readable --dictionary /run/secrets/flatnav-users
+#   (or FLATNAV_SECRETS=DIR for another folder of them)
 services:
   router:
     build: .
     image: flatnav:latest
     pull_policy: build
     command: [python, -m, services.router]
-    environment: {ZENOH_LISTEN: 'tcp/0.0.0.0:7447'}
+    environment: {ZENOH_CONFIG: /run/secrets/flatnav-router.json5}
     healthcheck:
       test: [CMD, python, -c, 'import socket; socket.create_connection((''127.0.0.1'', 7447), 1)']
       interval: 1s
@@ -27,62 +30,68 @@ services:
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+    secrets: [flatnav-router.json5, flatnav-users]
   mission:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, flatnav_app.cli, watch, --scenario, paper]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: watch, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-watch}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+    secrets: [flatnav-watch]
   sim:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.sim, --scenario, paper, --mode, lockstep, --thrust-from, control/command]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: sim, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-sim}
     depends_on:
       router: {condition: service_healthy}
       mission: {condition: service_started}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+    secrets: [flatnav-sim]
   vision:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.vision, --scenario, paper]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: vision, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-vision}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+    secrets: [flatnav-vision]
   planner:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.planner, --scenario, paper]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: planner, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-planner}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+    secrets: [flatnav-planner]
   control:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.control, --scenario, paper]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: control, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-control}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+    secrets: [flatnav-control]
   radio:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.radio, --scenario, paper, --profile, hardware, --port, /dev/rfcomm0]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: radio, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-radio}
     depends_on:
       router: {condition: service_healthy}
     init: true
@@ -90,12 +99,13 @@ services:
     stop_grace_period: 15s
     profiles: [hardware]
     devices: ['/dev/rfcomm0:/dev/rfcomm0']
+    secrets: [flatnav-radio]
   foxglove:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.foxglove, --scenario, paper, --profile, live, --host, 0.0.0.0, --port,
       '8765']
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: foxglove, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-foxglove}
     depends_on:
       router: {condition: service_healthy}
     init: true
@@ -103,17 +113,19 @@ services:
     stop_grace_period: 15s
     profiles: [live]
     ports: ['127.0.0.1:8765:8765']
+    secrets: [flatnav-foxglove]
   recorder:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.recorder, --scenario, paper, --out, /data/flight.mcap]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: recorder, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-recorder}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
     volumes: ['flight-data:/data']
+    secrets: [flatnav-recorder]
   replay:
     image: flatnav:latest
     pull_policy: never
@@ -125,3 +137,14 @@ services:
     stop_signal: SIGTERM
     stop_grace_period: 15s
 volumes: {flight-data: null}
+secrets:
+  flatnav-router.json5: {file: '${FLATNAV_SECRETS:-./secrets}/router.json5'}
+  flatnav-users: {file: '${FLATNAV_SECRETS:-./secrets}/users.txt'}
+  flatnav-watch: {file: '${FLATNAV_SECRETS:-./secrets}/watch.password'}
+  flatnav-sim: {file: '${FLATNAV_SECRETS:-./secrets}/sim.password'}
+  flatnav-vision: {file: '${FLATNAV_SECRETS:-./secrets}/vision.password'}
+  flatnav-planner: {file: '${FLATNAV_SECRETS:-./secrets}/planner.password'}
+  flatnav-control: {file: '${FLATNAV_SECRETS:-./secrets}/control.password'}
+  flatnav-radio: {file: '${FLATNAV_SECRETS:-./secrets}/radio.password'}
+  flatnav-foxglove: {file: '${FLATNAV_SECRETS:-./secrets}/foxglove.password'}
+  flatnav-recorder: {file: '${FLATNAV_SECRETS:-./secrets}/recorder.password'}

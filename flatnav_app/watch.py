@@ -22,7 +22,7 @@ from collections import defaultdict
 from typing import Mapping
 
 from flatnav.config import Config
-from flatnav.messages import (CONTROL_COMMAND, DEFAULT_PREFIX, MISSION_STATUS, PLANNER_PLAN,
+from flatnav.messages import (DEFAULT_PREFIX, MISSION_STATUS, PLANNER_PLAN,
                               SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH, VISION_TARGET,
                               MissionStatus)
 from flatnav.metrics import compute_metrics
@@ -33,9 +33,12 @@ from services.processes import Harness, StartupError
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
 
 STARTUP_TIMEOUT_S = 180.0   # every node alive: containers starting together on a busy machine
-# what compute_metrics reads (sim/camera only for the count and times of the frames)
-SUMMARY_TOPICS = (SIM_STATE, CONTROL_COMMAND, VISION_TARGET, SIM_TARGET_TRUTH, PLANNER_PLAN,
-                  MISSION_STATUS, SIM_CAMERA)
+# what compute_metrics reads (sim/camera only for the count and times of the frames), but
+# control/command: access control keeps it to the nodes that act on it and the recorder
+# (services/access.py, WATCHER), so the summary's figures against the commanded reference
+# (tracking error, u1, thrusts) are n/a here; the recording has them (flatnav plot, replay)
+SUMMARY_TOPICS = (SIM_STATE, VISION_TARGET, SIM_TARGET_TRUTH, PLANNER_PLAN, MISSION_STATUS,
+                  SIM_CAMERA)
 
 
 class WatchError(RuntimeError):

@@ -244,6 +244,34 @@ def _compose_replay(manifest: Manifest, volumes: list[str], out: str) -> dict:
             "entrypoint": ["python", "-m", "flatnav_app.cli", "replay", out],
             "command": ["--service", manifest.replayable()[0]],
             "volumes": [f"{v}:ro" for v in volumes], "profiles": [REPLAY], **_compose_stop()}
+SECRETS_DIR = "secrets"          # next to docker-compose.yml, written by services.access
+SECRET_PREFIX = "flatnav-"
+RUN_SECRETS = "/run/secrets"     # where compose mounts them
+
+
+def _secrets_hook(services: dict) -> dict:
+    """Compose's side of access control: the router reads its config (and through it the
+    user dictionary) from secrets, each client its own password (a node as itself, the
+    mission watcher as ``watch``; the replay uses no router); the compose file's
+    ``secrets`` section, pointing at the files ``python -m services.access`` writes."""
+    from services.access import DICTIONARY, PASSWORD_SUFFIX, ROUTER_CONFIG, WATCH
+
+    # zenoh reads a config file by its extension: the secret's name keeps it
+    files = {"router.json5": ROUTER_CONFIG, "users": DICTIONARY}
+    router = services["router"]
+    router["environment"] = {"ZENOH_CONFIG": f"{RUN_SECRETS}/{SECRET_PREFIX}router.json5"}
+    router["secrets"] = [f"{SECRET_PREFIX}router.json5", f"{SECRET_PREFIX}users"]
+    for name, svc in services.items():
+        if name in ("router", REPLAY):
+            continue
+        user = WATCH if name == MISSION else name
+        files[user] = user + PASSWORD_SUFFIX
+        svc["environment"].update({"ZENOH_USER": user, "ZENOH_PASSWORD_FILE":
+                                   f"{RUN_SECRETS}/{SECRET_PREFIX}{user}"})
+        svc["secrets"] = [SECRET_PREFIX + user]
+    # ${FLATNAV_SECRETS}: another folder of them (a test's); compose's own interpolation
+    return {SECRET_PREFIX + k: {"file": f"${{FLATNAV_SECRETS:-./{SECRETS_DIR}}}/{f}"}
+            for k, f in files.items()}
 
 
 def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
@@ -283,6 +311,7 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
     recorder = manifest.nodes.get("recorder")
     if recorder is not None and recorder.volumes and manifest.replayable():
         services[REPLAY] = _compose_replay(manifest, recorder.volumes, str(recorder.args["out"]))
+    secrets = _secrets_hook(services)
     header = ("# Generated from services/dataflow.yml by `python -m services.manifest compose`;\n"
               "# tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.\n"
               "#   docker compose build\n"
@@ -296,9 +325,13 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
               "# One image, built once by the router service, shared by every service\n"
               "# (pull_policy: never on the others: nothing is pulled from a registry). The\n"
               "# router listens on 0.0.0.0 inside its container, on the compose network only.\n"
-              "# docs/deploy.md: several hosts, routers per site, TLS.\n")
-    body = yaml.safe_dump({"services": services, "volumes": volumes}, sort_keys=False,
-                          default_flow_style=None, width=100)
+              "# docs/deploy.md: several hosts, routers per site, TLS.\n"
+              "# Access control (services/access.py): make the secrets first, fresh, with\n"
+              f"#   python -m services.access {SECRETS_DIR} --readable --dictionary "
+              f"{RUN_SECRETS}/{SECRET_PREFIX}users\n"
+              "#   (or FLATNAV_SECRETS=DIR for another folder of them)\n")
+    body = yaml.safe_dump({"services": services, "volumes": volumes, "secrets": secrets},
+                          sort_keys=False, default_flow_style=None, width=100)
     return header + body.replace("null\n", "{}\n")
 
 

@@ -14,6 +14,8 @@ point from the environment (deployment overrides):
   built-in web roots without one). Given both the authority and a certificate, a session
   is mutual TLS: the router asks every client for a certificate the authority signed, and
   the client presents its own.
+- ``ZENOH_USER``, ``ZENOH_PASSWORD_FILE``: the service's credentials (zenoh
+  ``transport/auth/usrpwd``; the router's access control, services/access.py).
 
 Without them a service is a client of the launcher's embedded router on
 loopback. Multicast scouting is always off unless a config file says otherwise.
@@ -41,6 +43,7 @@ import queue
 import threading
 from collections import defaultdict
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Mapping
 
 import zenoh
@@ -71,6 +74,8 @@ class ZenohSettings:
     tls_root_ca: str | None = None
     tls_cert: str | None = None
     tls_key: str | None = None
+    user: str | None = None
+    password_file: str | None = None
 
     @classmethod
     def from_env(cls, env: Mapping[str, str], mode: str = "client") -> "ZenohSettings":
@@ -79,7 +84,18 @@ class ZenohSettings:
                    config_file=env.get("ZENOH_CONFIG") or None,
                    tls_root_ca=env.get("ZENOH_TLS_ROOT_CA") or None,
                    tls_cert=env.get("ZENOH_TLS_CERT") or None,
-                   tls_key=env.get("ZENOH_TLS_KEY") or None)
+                   tls_key=env.get("ZENOH_TLS_KEY") or None,
+                   user=env.get("ZENOH_USER") or None,
+                   password_file=env.get("ZENOH_PASSWORD_FILE") or None)
+
+    def _auth_json5(self) -> str:
+        if not self.password_file:
+            raise ZenohConfigError(f"ZENOH_USER {self.user} needs ZENOH_PASSWORD_FILE")
+        try:
+            password = Path(self.password_file).read_text().strip()
+        except OSError as exc:
+            raise ZenohConfigError(f"ZENOH_PASSWORD_FILE: {exc}") from None
+        return json.dumps({"user": self.user, "password": password})
 
     def to_config(self) -> zenoh.Config:
         if self.config_file:
@@ -99,6 +115,8 @@ class ZenohSettings:
                           '"period_increase_factor": 2}' % RECONNECT_MAX_MS)
         conf.insert_json5("listen/endpoints", _json_list(self.listen))
         self._insert_tls(conf)
+        if self.user:
+            conf.insert_json5("transport/auth/usrpwd", self._auth_json5())
         return conf
 
     def _insert_tls(self, conf: zenoh.Config) -> None:
@@ -144,9 +162,10 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
         raise ZenohConfigError(f"cannot open a zenoh session ({settings}): {exc}") from None
 
 
-def open_router(endpoint: str) -> zenoh.Session:
-    """The embedded router: a router-mode session listening on ``endpoint``."""
-    return open_session(ZenohSettings(mode="router", listen=(endpoint,)))
+def open_router(config_file: str) -> zenoh.Session:
+    """The embedded router: a router-mode session from its config file (services/access.py
+    writes it: endpoint, credentials, access control)."""
+    return open_session(ZenohSettings(mode="router", config_file=config_file))
 
 
 class ZenohBus(Bus):
@@ -168,6 +187,7 @@ class ZenohBus(Bus):
         self._served: dict[str, bytes | None] = {}   # key -> latest payload, for serve_latest
         self._declared: list = []   # subscribers and tokens, undeclared on close
         self._closed = False
+        self._held: list[tuple[str, bytes]] | None = None   # direct delivery on hold
 
     # -- publishing -----------------------------------------------------------------
     def publish_raw(self, key: str, payload: bytes, t: float = 0.0) -> None:
@@ -197,15 +217,36 @@ class ZenohBus(Bus):
         self._subs[key].append((topic, handler, on_invalid))
 
     def _deliver_now(self, key: str, payload: bytes) -> None:
-        """Direct delivery, on zenoh's thread."""
+        """Direct delivery, on zenoh's thread (kept for later while the bus is held)."""
         with self.lock:
-            if self._closed or self._error is not None:
-                return
-            try:
-                self._dispatch(key, payload, self._subs.get(key, []))
-            except BaseException as exc:   # raised again on the service's thread by spin()
-                self._error = exc
-                self._error_set.set()
+            if self._held is not None:
+                self._held.append((key, payload))
+            else:
+                self._dispatch_direct(key, payload)
+
+    def _dispatch_direct(self, key: str, payload: bytes) -> None:
+        if self._closed or self._error is not None:
+            return
+        try:
+            self._dispatch(key, payload, self._subs.get(key, []))
+        except BaseException as exc:   # raised again on the service's thread by spin()
+            self._error = exc
+            self._error_set.set()
+
+    def hold(self) -> None:
+        """Direct delivery: keep what arrives, in order, until :meth:`release` (a starting
+        service catches up first: a restarted control must not command a state before it
+        has the plan). A queued bus delivers only in :meth:`spin` anyway."""
+        with self.lock:
+            if self._held is None:
+                self._held = []
+
+    def release(self) -> None:
+        """Deliver what was kept, in arrival order, then deliver as it comes."""
+        with self.lock:
+            held, self._held = self._held or [], None
+            for key, payload in held:
+                self._dispatch_direct(key, payload)
 
     def subscribe_raw(self, handler: RawHandler) -> None:
         """Every payload under the prefix, undecoded (the recorder).

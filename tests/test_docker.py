@@ -1,6 +1,8 @@
 """docker compose for real: build the image, ``up`` flies ``paper`` and ends by itself with
 the mission's code, the replay profile replays the recording, the recording in the volume
-has the ``sim/state`` of ``flatnav run --inproc`` byte for byte, then ``down -v``.
+has the ``sim/state`` of ``flatnav run --inproc`` byte for byte, then ``down -v``. Access
+control is on, as for a user: fresh secrets from ``python -m services.access`` (in the
+test's folder, named by ``FLATNAV_SECRETS``).
 
 Docker comes from ``../shared/tools/docker-offline start`` (beside the clone, where CI
 lays shared/; ``FLATNAV_DOCKER_OFFLINE`` names it elsewhere): Debian's docker.io and
@@ -85,6 +87,10 @@ def _states(path, prefix="flatnav"):
 def test_compose_up_flies_paper_ends_with_its_code_and_records_the_inproc_states(
         docker, tmp_path):
     compose = [*docker, "-p", f"fn{unique_prefix().lower()}"]
+    secrets = _run([sys.executable, "-m", "services.access", str(tmp_path / "secrets"),
+                    "--readable", "--dictionary", "/run/secrets/flatnav-users"], 60, text=True)
+    assert secrets.returncode == 0, secrets.stderr
+    os.environ["FLATNAV_SECRETS"] = str(tmp_path / "secrets")   # compose reads it
     try:
         build = _run([*compose, "build"], BUILD_TIMEOUT_S, text=True)
         assert build.returncode == 0, f"image build failed:\n{build.stdout[-2000:]}{build.stderr[-2000:]}"
@@ -104,6 +110,7 @@ def test_compose_up_flies_paper_ends_with_its_code_and_records_the_inproc_states
         _volume_file(f"{project}_flight-data", "/data/flight.mcap", tmp_path / "flight.mcap")
     finally:
         down = _run([*compose, "down", "-v", "--remove-orphans"], DOWN_TIMEOUT_S, text=True)
+        os.environ.pop("FLATNAV_SECRETS", None)
     assert down.returncode == 0, down.stderr[-1500:]
     log = read_log(tmp_path / "flight.mcap")
     assert log.truncated is None, f"the recording was not finished: {log.truncated}"

@@ -14,8 +14,10 @@ from services.scenarios import load_scenario
 from services.sim.node import ABORT_HOVER_S
 
 pytestmark = pytest.mark.timeout(240)
-COMPARED = ("phase", "phase_detail", "sim_s", "rms_xy_m", "max_xy_m", "frames", "detections",
-            "saturated_commands", "vision_rms_px")
+COMPARED = ("phase", "phase_detail", "sim_s", "frames", "detections", "vision_rms_px",
+            "rms_image_px", "altitude_settle_s")
+# against the commanded reference: access control keeps control/command from the watcher
+NOT_SEEN = ("rms_xy_m", "max_xy_m", "max_abs_u1")
 
 
 @pytest.mark.parametrize("scenario, phase", [("paper", "done"), ("paper-experiment", "abort")])
@@ -40,6 +42,7 @@ def test_the_watch_ends_with_the_mission_and_summarises_the_recording(scenario, 
     run_inproc(cfg, tmp_path, progress=False)
     recorded = compute_metrics(cfg, load_messages(tmp_path / "flight.mcap"), 1.0)
     assert {k: seen[k] for k in COMPARED} == {k: recorded[k] for k in COMPARED}
+    assert all(seen[k] is None for k in NOT_SEEN) and recorded["max_abs_u1"] is not None
 
 
 def test_watch_needs_a_router_to_join(monkeypatch, capsys):
@@ -51,12 +54,12 @@ def test_watch_needs_a_router_to_join(monkeypatch, capsys):
     assert "no router to join: set ZENOH_CONNECT" in capsys.readouterr().err
 
 
-def test_watch_fails_naming_the_services_that_did_not_come_up(router, monkeypatch, capsys):
+def test_watch_fails_naming_the_services_that_did_not_come_up(harness, monkeypatch, capsys):
     from flatnav_app.cli import main
 
-    endpoint, prefix, _ = router
-    monkeypatch.setenv("ZENOH_CONNECT", endpoint)
-    monkeypatch.setenv("FLATNAV_PREFIX", prefix)
+    monkeypatch.setenv("ZENOH_CONNECT", harness.endpoint)
+    monkeypatch.setenv("FLATNAV_PREFIX", harness.bus.prefix)
+    monkeypatch.setenv("FLATNAV_CREDENTIALS", str(harness.credentials.directory))  # as "watch"
     assert main(["watch", "--quiet", "--startup-timeout", "1"]) == 1
     err = capsys.readouterr().err
     assert "the flight failed: services not alive after 1 s: " in err
