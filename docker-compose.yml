@@ -54,7 +54,17 @@ services:
   control:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.control, --scenario, paper]
+    command: [python, -m, services.control, --scenario, paper, --state, '']
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+  estimator:
+    image: flatnav:latest
+    pull_policy: never
+    command: [python, -m, services.estimator, --scenario, paper, --mode, lockstep]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
     depends_on:
       router: {condition: service_healthy}

@@ -161,6 +161,13 @@ class ControlConfig(msgspec.Struct, **_STRUCT):
                                               "singular, invalid", gt=0, le=1)] = 0.2
     thrust_accel_min: Annotated[float, _meta("m/s^2", "nu_z + g below this: the map of eq. 27 "
                                                       "cannot be inverted", gt=0)] = 1.0
+    state: Annotated[Literal["truth", "estimate"],
+                     _meta("", "the state control flies on: truth (sim/state) or estimate "
+                               "(state/estimate, flatnav/estimator.py); the radio endpoint "
+                               "always flies on the estimate")] = "truth"
+    wind_compensation: Annotated[bool, _meta("", "subtract the estimator's external force "
+                                                 "from the commanded accelerations (beyond "
+                                                 "the paper; its gains are kept)")] = False
 
 
 class TargetConfig(msgspec.Struct, **_STRUCT):
@@ -203,6 +210,53 @@ class SimConfig(msgspec.Struct, **_STRUCT):
     sun_azimuth_deg: Annotated[float, _meta("deg", "direction towards the sun, from world x "
                                                    "towards world y")] = 20.0
     gust: GustConfig = msgspec.field(default_factory=GustConfig)
+
+
+class SensorsConfig(msgspec.Struct, **_STRUCT):
+    """The simulator's emulated sensors (``sensors/imu``, ``sensors/altimeter``): a MEMS IMU
+    (MPU-6050 class, after a bench calibration) and a barometric altimeter (MS5611 class).
+    Biases are drawn once per flight from ``sim.seed``; noise is white, per sample."""
+    imu: Annotated[bool, _meta("", "emulate the IMU")] = False
+    altimeter: Annotated[bool, _meta("", "emulate the altimeter")] = False
+    imu_rate_hz: Annotated[float, _meta("Hz", "IMU sample rate", gt=0)] = 200.0
+    altimeter_rate_hz: Annotated[float, _meta("Hz", "altimeter sample rate", gt=0)] = 20.0
+    gyro_noise_std: Annotated[float, _meta("rad/s", "gyro white noise, per sample", ge=0)] = 0.002
+    gyro_bias_std: Annotated[float, _meta("rad/s", "gyro turn-on bias, per axis", ge=0)] = 0.005
+    accel_noise_std: Annotated[float, _meta("m/s^2", "accelerometer white noise, per sample",
+                                            ge=0)] = 0.04
+    accel_bias_std: Annotated[float, _meta("m/s^2", "accelerometer turn-on bias, per axis",
+                                           ge=0)] = 0.03
+    altimeter_noise_std: Annotated[float, _meta("m", "barometer white noise, per sample",
+                                                ge=0)] = 0.1
+
+
+class EstimatorConfig(msgspec.Struct, **_STRUCT):
+    """The state estimator (flatnav/estimator.py): an EKF on eq. 1 with sensor biases and an
+    external force, its noise model and when its estimate counts as ``valid``."""
+    accel_process_std: Annotated[float, _meta("m/s^2/sqrt(s)", "unmodelled translational "
+                                                               "acceleration", ge=0)] = 0.05
+    angular_process_std: Annotated[float, _meta("rad/s^2/sqrt(s)", "unmodelled angular "
+                                                                   "acceleration", ge=0)] = 0.05
+    force_walk_std: Annotated[float, _meta("m/s^3/sqrt(s)", "random walk of the external "
+                                                            "force per unit mass", ge=0)] = 0.3
+    bias_walk_std: Annotated[float, _meta("-/sqrt(s)", "random walk of the sensor biases "
+                                                       "(their unit per sqrt s)", ge=0)] = 1e-4
+    pixel_std: Annotated[float, _meta("px", "std of a detected target's centroid", gt=0)] = 1.5
+    area_std_frac: Annotated[float, _meta("-", "std of its area, fraction (a weak altitude "
+                                               "cue: shadow, blur)", gt=0)] = 0.25
+    gate_sigma: Annotated[float, _meta("sigma", "reject a measurement beyond this "
+                                                "Mahalanobis distance", gt=0)] = 6.0
+    history_s: Annotated[float, _meta("s", "how far back a late measurement is re-applied",
+                                      gt=0)] = 0.5
+    init_position_std: Annotated[float, _meta("m", "take-off point uncertainty", gt=0)] = 0.05
+    init_angle_std: Annotated[float, _meta("rad", "initial attitude uncertainty", gt=0)] = 0.01
+    init_force_std: Annotated[float, _meta("m/s^2", "initial external force uncertainty",
+                                           gt=0)] = 0.05
+    valid_xy_std_m: Annotated[float, _meta("m", "valid only while the horizontal position "
+                                                "std is below this", gt=0)] = 2.0
+    valid_z_std_m: Annotated[float, _meta("m", "... and the altitude std", gt=0)] = 0.5
+    valid_tilt_std_rad: Annotated[float, _meta("rad", "... and the roll and pitch std",
+                                               gt=0)] = 0.05
 
 
 class VisionConfig(msgspec.Struct, **_STRUCT):
@@ -294,6 +348,8 @@ class Config(msgspec.Struct, **_STRUCT):
     sim: SimConfig = msgspec.field(default_factory=SimConfig)
     vision: VisionConfig = msgspec.field(default_factory=VisionConfig)
     radio: RadioConfig = msgspec.field(default_factory=RadioConfig)
+    sensors: SensorsConfig = msgspec.field(default_factory=SensorsConfig)
+    estimator: EstimatorConfig = msgspec.field(default_factory=EstimatorConfig)
 
 
 # --------------------------------------------------------------------------------------

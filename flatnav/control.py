@@ -64,6 +64,9 @@ from flatnav.state import ReferenceSample, VehicleState
 # leaves 45 um RMS, two 3 um (integration noise), a third changes nothing measurable.
 _LEAD_PASSES = 2
 
+Force = tuple[float, float, float]
+NO_FORCE: Force = (0.0, 0.0, 0.0)
+
 
 @dataclass(frozen=True)
 class ControlOutput:
@@ -86,18 +89,22 @@ def reference_time(cfg: ControlConfig, state_t: float) -> float:
 
 
 def compute_command(cfg: ControlConfig, vehicle: VehicleConfig, state: VehicleState,
-                    ref: ReferenceSample) -> ControlOutput:
+                    ref: ReferenceSample, force: Force = NO_FORCE) -> ControlOutput:
     """Command of section 3.2 for ``state`` tracking ``ref`` (see the module docstring).
 
     The law is evaluated at ``ref.t``: the state is predicted over ref.t - state.t
-    (sample ``ref`` at ``reference_time``; ref.t == state.t: no prediction).
+    (sample ``ref`` at ``reference_time``; ref.t == state.t: no prediction). ``force``: the
+    estimated external force per unit mass (world, m/s^2) to compensate (wind compensation).
     """
     reason = _invalid_reason(cfg, state, ref)
+    if not all(math.isfinite(f) for f in force):
+        reason = reason or "external force not finite"
     lead = ref.t - state.t
     if not reason:
-        u, u1_clipped, reason = _law(cfg, vehicle, state, ref)
+        u, u1_clipped, reason = _law(cfg, vehicle, state, ref, force)
         for _ in range(_LEAD_PASSES if lead and not reason else 0):
-            u, u1_clipped, reason = _law(cfg, vehicle, _predict(vehicle, state, u, lead), ref)
+            u, u1_clipped, reason = _law(cfg, vehicle, _predict(vehicle, state, u, lead, force),
+                                         ref, force)
     if reason:
         return replace(failsafe_command(cfg, vehicle, state), valid=False, reason=reason)
     thrust, clipped = thrusts_from_inputs(vehicle, u)
@@ -150,20 +157,26 @@ def _clip_u1(cfg: ControlConfig, u1: float) -> tuple[float, bool]:
     return clipped, clipped != u1
 
 
-def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState,
-         ref: ReferenceSample) -> tuple[tuple[float, float, float, float], bool, str]:
-    """(u, u1 clipped, reason) of eqs. 15-17 and 34, state and reference at one time."""
+def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState, ref: ReferenceSample,
+         force: Force = NO_FORCE) -> tuple[tuple[float, float, float, float], bool, str]:
+    """(u, u1 clipped, reason) of eqs. 15-17 and 34, state and reference at one time.
+
+    Wind compensation (beyond the paper): with an external force f per unit mass (taken as
+    constant over the prediction), the vehicle's accelerations are the thrust's plus f, so
+    the thrust must deliver nu_z - f_z vertically and the lateral errors use the thrust's
+    acceleration plus f; the error dynamics keep the paper's gains."""
     g = vehicle.g
+    fx, fy, fz = force
     zd = ref.z
     nu_z = zd[2] + cfg.k11 * (zd[1] - s.vz) + cfg.k12 * (zd[0] - s.z)
     tilt_cos = math.cos(s.pitch) * math.cos(s.roll)
-    u1, u1_clipped = _clip_u1(cfg, (nu_z + g) / tilt_cos)
+    u1, u1_clipped = _clip_u1(cfg, (nu_z - fz + g) / tilt_cos)
     k41, k42 = cfg.k4
     u4 = ref.yaw[2] + k41 * (ref.yaw[1] - s.yaw_rate) + k42 * wrap_angle(ref.yaw[0] - s.yaw)
 
     if cfg.variant == "paper":
-        ex = _errors(ref.x, (s.x, s.vx, g * s.pitch, g * s.pitch_rate))
-        ey = _errors(ref.y, (s.y, s.vy, -g * s.roll, -g * s.roll_rate))
+        ex = _errors(ref.x, (s.x, s.vx, g * s.pitch + fx, g * s.pitch_rate))
+        ey = _errors(ref.y, (s.y, s.vy, -g * s.roll + fy, -g * s.roll_rate))
         u2 = (ref.x[4] + _feedback(cfg.k2, ex)) / g
         u3 = -(ref.y[4] + _feedback(cfg.k3, ey)) / g
         return (u1, u2, u3, u4), u1_clipped, ""
@@ -180,8 +193,8 @@ def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState,
     (ax, jx, drift_x), (ay, jy, drift_y) = lateral_derivatives(
         (s.pitch, s.pitch_rate, 0.0), (s.roll, s.roll_rate, 0.0), (s.yaw, s.yaw_rate, u4),
         (w, nu_z1, nu_z2))
-    ex = _errors(ref.x, (s.x, s.vx, ax, jx))
-    ey = _errors(ref.y, (s.y, s.vy, ay, jy))
+    ex = _errors(ref.x, (s.x, s.vx, ax + fx, jx))
+    ey = _errors(ref.y, (s.y, s.vy, ay + fy, jy))
     vx = ref.x[4] + _feedback(cfg.k2, ex) - drift_x
     vy = ref.y[4] + _feedback(cfg.k3, ey) - drift_y
     (b11, b12), (b21, b22) = input_matrix(s.pitch, s.roll, s.yaw, w)
@@ -200,15 +213,17 @@ def _feedback(k, e) -> float:
     return k[0] * e[3] + k[1] * e[2] + k[2] * e[1] + k[3] * e[0]
 
 
-def _predict(vehicle: VehicleConfig, s: VehicleState, u, dt: float) -> VehicleState:
-    """State after ``dt`` under the held command u: 2nd-order Taylor step of eq. 1."""
+def _predict(vehicle: VehicleConfig, s: VehicleState, u, dt: float,
+             force: Force = NO_FORCE) -> VehicleState:
+    """State after ``dt`` under the held command u (and the force per unit mass): 2nd-order
+    Taylor step of eq. 1."""
     u1, u2, u3, u4 = u
     cf, sf = math.cos(s.roll), math.sin(s.roll)
     ct, st = math.cos(s.pitch), math.sin(s.pitch)
     cp, sp = math.cos(s.yaw), math.sin(s.yaw)
-    ax = u1 * (cp * st * cf + sp * sf)
-    ay = u1 * (sp * st * cf - cp * sf)
-    az = u1 * ct * cf - vehicle.g
+    ax = u1 * (cp * st * cf + sp * sf) + force[0]
+    ay = u1 * (sp * st * cf - cp * sf) + force[1]
+    az = u1 * ct * cf - vehicle.g + force[2]
     half = 0.5 * dt * dt
     return VehicleState(
         s.t + dt,

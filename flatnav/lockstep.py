@@ -64,9 +64,10 @@ class Barrier:
     def awaits(self, key: str, t: float) -> bool:
         return any(a[1] == key and a[2] == t for a in self.awaiting)
 
-    def release(self, key: str) -> None:
-        """Stop waiting for acks of ``key`` (no longer needed)."""
-        self.awaiting = {a for a in self.awaiting if a[1] != key}
+    def release(self, key: str, members: Iterable[str] | None = None) -> None:
+        """Stop waiting for acks of ``key`` (no longer needed), by every member or these."""
+        who = set(self.next_state_t if members is None else members)
+        self.awaiting = {a for a in self.awaiting if a[1] != key or a[0] not in who}
 
     def on_ack(self, ack: LockstepAck) -> None:
         if ack.service not in self.next_state_t:

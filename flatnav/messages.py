@@ -216,6 +216,49 @@ class CardOutput(Message, frozen=True):
     failsafe: bool
 
 
+class ImuSample(Message, frozen=True):
+    """Added to the topics of docs/conventions.md (SPEC section 8): one IMU sample, body axes
+    (x forward, y left, z up), with the sensor's noise and bias."""
+    t: float
+    gyro: list[float]              # rad/s [3]
+    accel: list[float]             # m/s^2 [3], specific force (+g up at rest)
+
+
+class AltimeterSample(Message, frozen=True):
+    """SPEC section 8: a barometer-like altitude, m above the take-off point, with noise."""
+    t: float
+    z: float
+
+
+class StateEstimate(Message, frozen=True):
+    """SPEC section 8: the ``sim/state`` fields estimated (flatnav/estimator.py), their standard
+    deviations, the external force per unit mass and ``valid`` (control flies on it only
+    while valid; ``reason`` says why not)."""
+    t: float
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+    roll: float
+    pitch: float
+    yaw: float
+    roll_rate: float
+    pitch_rate: float
+    yaw_rate: float
+    std: list[float]               # the 12 values' standard deviations, same order
+    force: list[float]             # external force / mass, world, m/s^2 [3]
+    force_std: list[float]
+    valid: bool
+    reason: str = ""
+
+    def state(self) -> VehicleState:
+        return VehicleState(self.t, self.x, self.y, self.z, self.vx, self.vy, self.vz,
+                            self.roll, self.pitch, self.yaw, self.roll_rate, self.pitch_rate,
+                            self.yaw_rate)
+
+
 MISSION_PHASES = ("climb", "search", "plan", "track", "descend", "done", "abort")
 Phase = Literal["climb", "search", "plan", "track", "descend", "done", "abort"]
 
@@ -293,11 +336,16 @@ CARD_OUTPUT = Topic("card/output", "flatnav.CardOutput", CardOutput)
 PLANNER_STATE = Topic("planner/state", "flatnav.PlannerState", PlannerState)
 VISION_TRACK = Topic("vision/track", "flatnav.VisionTrack", VisionTrack)
 LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck)
+CAMERA_IMAGE = Topic("camera/image", "foxglove.RawImage", RawImage)
+SENSORS_IMU = Topic("sensors/imu", "flatnav.ImuSample", ImuSample)
+SENSORS_ALTIMETER = Topic("sensors/altimeter", "flatnav.AltimeterSample", AltimeterSample)
+STATE_ESTIMATE = Topic("state/estimate", "flatnav.StateEstimate", StateEstimate)
 
 TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TARGET,
                              PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS,
                              SIM_ALTIMETER, LOCKSTEP_ACK, CARD_OUTPUT, PLANNER_STATE,
-                             VISION_TRACK)
+                             VISION_TRACK, CAMERA_IMAGE, SENSORS_IMU, SENSORS_ALTIMETER,
+                             STATE_ESTIMATE)
 BY_KEY = {t.key: t for t in TOPICS}
 
 

@@ -9,6 +9,11 @@ and returns numbers. Windows:
   against the desired image path at frame times between t_i and t_f, and only
   while the altitude reference is constant (docs/errata.md #6).
 - Vision (``vision_rms_px``): the Kalman estimate against ``sim/target_truth``.
+- State estimate (``estimate_*``, when ``state/estimate`` was recorded): the estimate against
+  ``sim/state`` of the same time (``estimate_rms_xy_m``, ``estimate_max_xy_m``,
+  ``estimate_rms_z_m``), and the estimate against the reference (``estimate_track_rms_xy_m``:
+  the error control sees), from t_i to the end; ``estimate_invalid`` counts the estimates
+  not ``valid`` over the whole flight.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import numpy as np
 from flatnav.config import Config
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, MISSION_STATUS, PLANNER_PLAN,
                               RADIO_STATUS, SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH,
-                              VISION_TARGET)
+                              STATE_ESTIMATE, VISION_TARGET)
 
 
 def _rms(a) -> float | None:
@@ -67,6 +72,20 @@ def _link_metrics(radio: list, cards: list) -> dict:
             "radio_latency_ms_max": _max(latencies),
             "card_outputs": len(cards),
             "card_failsafe_outputs": sum(1 for c in cards if c.failsafe)}
+
+
+def _estimate_metrics(estimates: list, states: list, ref_at: dict, track_start: float) -> dict:
+    if not estimates:
+        return {}
+    truth_at = {s.t: s for s in states}
+    pairs = [(e, truth_at[e.t]) for e in estimates if e.t >= track_start and e.t in truth_at]
+    xy = [math.hypot(e.x - s.x, e.y - s.y) for e, s in pairs]
+    track = [math.hypot(e.x - ref_at[e.t].x, e.y - ref_at[e.t].y) for e, _ in pairs
+             if e.t in ref_at]
+    return {"estimate_rms_xy_m": _rms(xy), "estimate_max_xy_m": _max(xy),
+            "estimate_rms_z_m": _rms([e.z - s.z for e, s in pairs]),
+            "estimate_track_rms_xy_m": _rms(track),
+            "estimate_invalid": sum(1 for e in estimates if not e.valid)}
 
 
 def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
@@ -144,6 +163,7 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     out["out_of_view_frames_after_plan"] = sum(1 for m in truth if m.t >= track_start
                                                and not m.visible)
 
+    out.update(_estimate_metrics(msgs.get(STATE_ESTIMATE.key, []), states, ref_at, track_start))
     out.update(_link_metrics(msgs.get(RADIO_STATUS.key, []), msgs.get(CARD_OUTPUT.key, [])))
     if states:
         s = states[-1]

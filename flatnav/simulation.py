@@ -7,7 +7,9 @@ terrain, noise and link faults come from the config's seed, and each frame's noi
 renders the frames that follow exactly as the uninterrupted one would. A frame falls due at
 the first physics step at or after its slot (``frame_index / rate_hz``) and is
 taken from the state of that step; :meth:`Simulation.frame` renders it, decides
-whether the link drops or corrupts it, and returns the messages it makes.
+whether the link drops or corrupts it, and returns the messages it makes. The emulated
+sensors (flatnav/sensors.py, off unless ``cfg.sensors`` turns them on) sample the physics
+steps at their rates (:meth:`Simulation.take_samples`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from flatnav.dynamics import gust_force, step
 from flatnav.link_faults import LinkFaults
 from flatnav.messages import Altimeter, RawImage, TargetTruth, stamp, stamp_time
 from flatnav.render import Renderer
+from flatnav.sensors import SensorModel
 from flatnav.state import VehicleState
 
 FRAME_SLOT_EPS_S = 1e-9   # a slot at t counts as reached by a step ending at t
@@ -64,6 +67,8 @@ class Simulation:
         self.frame_index = 0
         self.diverged_at: float | None = None
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
+        self.sensors = SensorModel(cfg)
+        self.samples: list = []   # sensor samples the steps reached, until take_samples()
 
     def resume(self, state: VehicleState) -> None:
         """Go on from ``state``, a state this simulation published: the frames of slots up
@@ -98,15 +103,23 @@ class Simulation:
         n0 = round(t0 / dt)   # integer step count keeps the times exact multiples of dt
         slots: list[FrameSlot] = []
         for k in range(self.substeps):
-            s = step(self.cfg.vehicle, s, thrusts, dt, gust_force(gust, t0 + (k + 0.5) * dt))
+            force = gust_force(gust, t0 + (k + 0.5) * dt)
+            s = step(self.cfg.vehicle, s, thrusts, dt, force)
             t = (n0 + k + 1) * dt
             if not math.isfinite(sum(s)):   # NaN or inf anywhere (an overflow is divergence too)
                 self.diverged_at = t
                 return slots
+            if self.sensors.enabled:
+                self.samples += self.sensors.samples(t, s, thrusts, force)
             if self._slot_reached(t) or k == self.substeps - 1:
                 self.state = VehicleState.from_vector(t, s)
                 slots += self.frames_due()
         return slots
+
+    def take_samples(self) -> list:
+        """The sensor samples (flatnav/sensors.py) reached since the last call, in time order."""
+        out, self.samples = self.samples, []
+        return out
 
     def frame(self, slot: FrameSlot) -> Frame:
         """Render the frame of ``slot`` through the link model."""

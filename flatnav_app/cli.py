@@ -71,6 +71,9 @@ def cmd_plan(args) -> int:
 
 SUMMARY_KEYS = (("rms_xy_m", "m", "horizontal tracking error, RMS"),
                 ("max_xy_m", "m", "horizontal tracking error, max"),
+                ("rms_z_m", "m", "altitude tracking error, RMS"),
+                ("estimate_rms_xy_m", "m", "estimate - truth, horizontal, RMS (tracking)"),
+                ("estimate_rms_z_m", "m", "estimate - truth, altitude, RMS (tracking)"),
                 ("rms_image_px", "px", "image-plane error (Kalman vs desired), RMS"),
                 ("altitude_settle_s", "s", "climb within 0.1 m of the search altitude"),
                 ("max_abs_u1", "m/s^2", "largest |u1|"),
@@ -89,7 +92,7 @@ SUMMARY_KEYS = (("rms_xy_m", "m", "horizontal tracking error, RMS"),
 def _summary(name: str, metrics: dict) -> str:
     lines = [f"scenario {name}: mission {metrics['phase']} ({metrics['phase_detail']})"]
     for key, unit, what in SUMMARY_KEYS:
-        if key.startswith(("radio_", "card_")) and key not in metrics:
+        if key.startswith(("radio_", "card_", "estimate_")) and key not in metrics:
             continue
         v = metrics.get(key)
         text = "n/a" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
@@ -110,16 +113,47 @@ def _report(out: Path, metrics: dict) -> None:
     print(f"wrote {write_report(out / 'flight.mcap', out / 'report', figures, metrics)}")
 
 
+def _with_state(cfg: Config, state: str | None, sensors: str | None) -> Config:
+    """The scenario's config with ``--state`` and ``--sensors`` applied: flying on the estimate
+    turns the sim's IMU and altimeter on unless ``--sensors`` says otherwise."""
+    import msgspec
+
+    if state is not None:
+        cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
+                                                                           state=state))
+        if state == "estimate" and sensors is None:
+            sensors = "imu,altimeter"
+    if sensors is not None:
+        names = set() if sensors == "none" else set(sensors.split(","))
+        if names - {"imu", "altimeter"}:
+            raise ConfigError(f"--sensors {sensors}: expected none, or imu and/or altimeter "
+                              "separated by commas")
+        cfg = msgspec.structs.replace(cfg, sensors=msgspec.structs.replace(
+            cfg.sensors, imu="imu" in names, altimeter="altimeter" in names))
+    return cfg
+
+
 def cmd_run(args) -> int:
     from services.scenarios import load_scenario, scenario_path
 
     name, cfg = load_scenario(args.scenario)
     if args.endpoint == "radio":
-        return _fail("--endpoint radio flies the real Phantom: it needs the camera and the "
-                     "state estimator services, which are not built yet (only 'sim' and 'hil')")
+        from flatnav_app.radio_endpoint import run_radio
+
+        return run_radio(args, cfg)
+    if args.port or args.camera:
+        return _fail("--port and --camera are for --endpoint radio")
     if args.endpoint == "hil" and args.inproc:
         return _fail("--endpoint hil runs a real serial link between processes: drop --inproc")
     out = Path(args.out)
+    scenario = str(scenario_path(args.scenario))
+    if args.state is not None or args.sensors is not None:
+        from flatnav.config import config_to_dict
+
+        cfg = _with_state(cfg, args.state, args.sensors)
+        out.mkdir(parents=True, exist_ok=True)
+        scenario = str((out / "scenario.json").resolve())   # what the services load
+        Path(scenario).write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
     if args.inproc:
         if args.realtime:
             return _fail("--realtime runs the services on Zenoh: drop --inproc")
@@ -138,7 +172,7 @@ def cmd_run(args) -> int:
         print(f"scenario {name}: flying {len(services)} services on Zenoh, {mode} "
               f"(logs in {out}/<service>.log)", file=sys.stderr)
         try:
-            metrics = run_zenoh(cfg, str(scenario_path(args.scenario)), out, args.realtime,
+            metrics = run_zenoh(cfg, scenario, out, args.realtime,
                                 progress=not args.quiet, endpoint=args.endpoint)
         except LaunchError as exc:
             return _fail(f"the flight failed: {exc}", EXIT_FAILED)
@@ -207,7 +241,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--endpoint", choices=("sim", "radio", "hil"), default="sim",
                    help="where the thrust commands go: sim (default), hil (radio -> a "
                         "pseudo-terminal -> the card emulator -> the sim, real time), radio "
-                        "(the real Phantom: not available yet)")
+                        "(the real Phantom: needs --port and --camera)")
+    r.add_argument("--state", choices=("truth", "estimate"), default=None,
+                   help="the state control flies on (default: the scenario's control.state); "
+                        "estimate turns the sim's IMU and altimeter on")
+    r.add_argument("--sensors", default=None,
+                   help="the sim's emulated sensors: none, imu, altimeter or imu,altimeter "
+                        "(default: the scenario's; imu,altimeter with --state estimate)")
+    r.add_argument("--port", default=None,
+                   help="--endpoint radio: pyserial URL of the radio link (/dev/rfcomm0)")
+    r.add_argument("--camera", default=None,
+                   help="--endpoint radio: the video source (device index, file or URL)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("--no-report", action="store_true",
                    help="do not draw the figures and DIR/report/index.html at the end")

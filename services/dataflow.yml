@@ -37,7 +37,8 @@ nodes:
     node: services.sim.node:SimNode
     driver: services.sim.driver:SimDriver
     inputs: [control/command, card/output, mission/status, lockstep/ack]
-    outputs: [sim/state, sim/camera, sim/target_truth, sim/altimeter]
+    outputs: [sim/state, sim/camera, sim/target_truth, sim/altimeter, sensors/imu,
+              sensors/altimeter]
     delivery: direct
     lockstep: leader
     args: {mode: lockstep, thrust_from: control/command}
@@ -66,10 +67,24 @@ nodes:
 
   control:
     node: services.control.node:ControlNode
-    inputs: [sim/state, planner/plan]
+    inputs: [sim/state, planner/plan, state/estimate]
     outputs: [control/command]
     delivery: direct
     replay: true
+    args: {state: ""}   # "": control.state of the scenario (truth or estimate)
+    profile_args: {hardware: {state: estimate}}
+
+  estimator:
+    # the state estimate (flatnav/estimator.py); idle unless control depends on it
+    node: services.estimator.node:EstimatorNode
+    inputs: [sensors/imu, sensors/altimeter, control/command, vision/target, sim/state]
+    outputs: [state/estimate, lockstep/ack]
+    delivery: direct
+    lockstep: member
+    replay: true
+    replay_order: time
+    args: {mode: lockstep}
+    profile_args: {hil: {mode: realtime}, hardware: {mode: realtime}}
 
   radio:
     driver: services.radio.driver:RadioDriver

@@ -3,26 +3,46 @@
 The adapter decides the mode: ``hover`` before the plan starts and after it
 ends (holding its last sample), ``track`` inside it, ``failsafe`` when the
 state is invalid or the law reports itself invalid.
+
+The state it flies on (``state``, default ``control.state`` of the config): ``truth``, the
+simulator's ``sim/state``, or ``estimate``, the estimator's ``state/estimate``
+(services/estimator); while the estimate is not ``valid`` the command is the failsafe one
+(level and descend, on the estimate's attitude). With ``control.wind_compensation`` the
+command compensates the estimator's external force (flatnav.control._law); flying on the
+truth, it then waits for the estimate of the same time, so the lockstep flight stays
+deterministic.
 """
 
 from __future__ import annotations
 
 from flatnav.config import Config
-from flatnav.control import compute_command, failsafe_command, reference_time
-from flatnav.messages import CONTROL_COMMAND, PLANNER_PLAN, SIM_STATE, ControlCommand, Plan, RefPoint
+from flatnav.control import NO_FORCE, compute_command, failsafe_command, reference_time
+from flatnav.messages import (CONTROL_COMMAND, PLANNER_PLAN, SIM_STATE, STATE_ESTIMATE,
+                              ControlCommand, Plan, RefPoint, StateEstimate)
 from flatnav.reference import ReferenceTrajectory, climb_profile, climb_reference
 from flatnav.state import VehicleState
 from services.bus import Bus
 
+STATES = ("truth", "estimate")
+
 
 class ControlNode:
-    def __init__(self, cfg: Config, bus: Bus):
-        self.cfg, self.bus = cfg, bus
+    def __init__(self, cfg: Config, bus: Bus, state: str = ""):
+        state = state or cfg.control.state
+        if state not in STATES:
+            raise ValueError(f"control state {state!r} is not one of {STATES}")
+        self.cfg, self.bus, self.source = cfg, bus, state
+        self.compensate = cfg.control.wind_compensation
         self.climb = climb_profile(cfg.mission)
         self.trajectory: ReferenceTrajectory | None = None
         self.last_state: VehicleState | None = None
         self.invalid_states = 0
-        bus.subscribe(SIM_STATE, self.on_state, on_invalid=self.on_invalid_state)
+        self._truth: VehicleState | None = None       # truth + compensation: waiting state
+        self._estimate: StateEstimate | None = None   # ... and the latest estimate
+        if state == "truth":
+            bus.subscribe(SIM_STATE, self.on_truth, on_invalid=self.on_invalid_state)
+        if state == "estimate" or self.compensate:
+            bus.subscribe(STATE_ESTIMATE, self.on_estimate, on_invalid=self.on_invalid_state)
         bus.subscribe(PLANNER_PLAN, self.on_plan)
 
     def on_plan(self, msg: Plan) -> None:
@@ -35,10 +55,35 @@ class ControlNode:
             return tr.sample(t), ("track" if t <= tr.end else "hover")
         return climb_reference(self.cfg.mission, self.climb, t), "hover"
 
-    def on_state(self, state: VehicleState) -> None:
+    def on_truth(self, state: VehicleState) -> None:
+        if not self.compensate:
+            self.on_state(state)
+            return
+        self._truth = state
+        self._join()
+
+    def on_estimate(self, msg: StateEstimate) -> None:
+        if self.source == "truth":
+            self._estimate = msg
+            self._join()
+        elif not msg.valid:
+            self.invalid_states += 1
+            out = failsafe_command(self.cfg.control, self.cfg.vehicle, msg.state())
+            self.last_state = msg.state()
+            self._publish(msg.t, out, self.reference(msg.t)[0], "failsafe")
+        else:
+            self.on_state(msg.state(), tuple(msg.force) if self.compensate else NO_FORCE)
+
+    def _join(self) -> None:
+        s, e = self._truth, self._estimate
+        if s is not None and e is not None and e.t == s.t:
+            self._truth = None
+            self.on_state(s, tuple(e.force) if e.valid else NO_FORCE)
+
+    def on_state(self, state: VehicleState, force=NO_FORCE) -> None:
         ref_now, mode = self.reference(state.t)
         ref_lead, _ = self.reference(reference_time(self.cfg.control, state.t))
-        out = compute_command(self.cfg.control, self.cfg.vehicle, state, ref_lead)
+        out = compute_command(self.cfg.control, self.cfg.vehicle, state, ref_lead, force)
         if not out.valid:
             mode = "failsafe"
         self.last_state = state

@@ -33,10 +33,11 @@ from typing import Iterable
 from flatnav.config import Config
 from flatnav.control import failsafe_command
 from flatnav.lockstep import Barrier
+from flatnav.estimator import ESTIMATOR, estimator_in_loop
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS,
-                              SIM_ALTIMETER, SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH,
-                              VISION_TARGET, CardOutput, ControlCommand, LockstepAck,
-                              MissionStatus)
+                              SENSORS_ALTIMETER, SENSORS_IMU, SIM_ALTIMETER, SIM_CAMERA,
+                              SIM_STATE, SIM_TARGET_TRUTH, VISION_TARGET, CardOutput,
+                              ControlCommand, ImuSample, LockstepAck, MissionStatus)
 from flatnav.mission import TARGET_PHASES
 from flatnav.simulation import Frame, FrameSlot, Simulation
 from services.bus import Bus
@@ -63,6 +64,11 @@ class SimNode:
         self.cfg, self.bus, self.mode = cfg, bus, mode
         self.sim = Simulation(cfg)
         self.barrier = Barrier(lockstep_members)
+        # members that acknowledge every frame's target in every phase: the estimator, when
+        # control flies on it (the targets it fuses must not race the states)
+        self._target_members = [m for m in lockstep_members
+                                if m == ESTIMATOR and estimator_in_loop(cfg)]
+        self._mission_members = [m for m in lockstep_members if m not in self._target_members]
         self.stale_commands = 0
         self.late_commands = 0
         self.link_lost_steps = 0
@@ -141,8 +147,10 @@ class SimNode:
         if not self.started:
             return
         if self.mode == "lockstep" and self._phase not in TARGET_PHASES:
-            self.barrier.release(VISION_TARGET.key)   # frames are no longer waited for
-            self._unacked.clear()
+            # the planner no longer waits for frames (the estimator still does)
+            self.barrier.release(VISION_TARGET.key, self._mission_members)
+            self._unacked = {t: f for t, f in self._unacked.items()
+                             if self.barrier.awaits(VISION_TARGET.key, t)}
             if not self._state_published:
                 self._publish_state()
         if msg.phase == "done":
@@ -207,8 +215,9 @@ class SimNode:
             frame = self.sim.frame(slot)
             self.bus.publish(SIM_TARGET_TRUTH, frame.truth)
             if frame.image is not None:
-                if gate:
-                    self.barrier.expect(VISION_TARGET.key, frame.truth.t)
+                if gate or (self.mode == "lockstep" and self._target_members):
+                    self.barrier.expect(VISION_TARGET.key, frame.truth.t,
+                                        None if gate else self._target_members)
                     if self.barrier.awaits(VISION_TARGET.key, frame.truth.t):
                         self._unacked[frame.truth.t] = frame
                 self.bus.publish(SIM_ALTIMETER, frame.altimeter)
@@ -218,7 +227,11 @@ class SimNode:
     def _publish_step(self) -> None:
         """The frames of the step and its final state. While frames gate the step, frames
         first (the state waits for their targets); otherwise the state first, so the
-        command is computed while the frames render."""
+        command is computed while the frames render. The sensor samples of the step go
+        first: the estimator has them before the state that closes the step."""
+        for sample in self.sim.take_samples():
+            self.bus.publish(SENSORS_IMU if isinstance(sample, ImuSample) else SENSORS_ALTIMETER,
+                             sample)
         if self._frames_gate:
             self._emit_frames()
             self._publish_state()

@@ -1,0 +1,287 @@
+"""The state estimator: an extended Kalman filter (filterpy) on eq. 1, for flying without the
+simulator's truth (SPEC section 8, ``state/estimate``).
+
+State (21): the 12 values of eq. 1 in ``VehicleState`` order, the gyro bias (3, body), the
+accelerometer bias (3, body) and the external force per unit mass f = F/m (3, world: wind,
+unmodelled thrust), which enters the translational part of eq. 1 as in flatnav/dynamics.py.
+
+Prediction: eq. 1 itself (``dynamics.step``, RK4, sub-steps of at most ``MAX_STEP_S``) driven
+by the *commanded* thrusts (``control/command``, zero-order hold from each command's time),
+with the Jacobian by finite differences; white process noise on the accelerations, random
+walks on the biases and the force.
+
+Corrections (each optional, whatever arrives):
+
+- IMU (flatnav/sensors.py): gyro = body rates of the Euler rates + bias; accelerometer =
+  specific force u1 e3 + R^T f + bias;
+- altimeter: z;
+- the target's image position (u, v) by eq. 5 (flatnav/camera.py) from the vehicle's
+  position, attitude and yaw, the target being the mission's landmark at ``target.xy`` (the
+  world frame is the target's; deviation: the paper never estimates a state, it flies on
+  its motion capture); the blob's area, L W f^2 / Z_c^2, as a weak altitude cue.
+
+A measurement beyond ``gate_sigma`` (Mahalanobis) is refused and counted.
+
+Late measurements: frames reach the estimator after the control ticks that followed them
+(vision's processing, the video link). The filter keeps a snapshot (x, P, thrust) at every
+tick for ``history_s`` and the events it applied since; a measurement older than the
+filter's time rewinds to the last snapshot before it and re-applies everything after it, in
+time order, so the estimate is the same whatever the delay within the history. Older than
+the history: refused and counted (``late``).
+
+``valid``: the filter is finite and its position and tilt deviations are below the
+``valid_*`` limits; a target lost for seconds grows them (and ``valid`` falls); non-finite
+inputs are refused by the decoder before they get here. Pure: no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from flatnav.camera import project
+from flatnav.config import Config
+from flatnav.control import wrap_angle
+from flatnav.dynamics import step
+from flatnav.messages import ImuSample, StateEstimate, VisionTarget
+from flatnav.sensors import body_rates, specific_force
+from flatnav.state import VehicleState
+
+ESTIMATOR = "estimator"        # the service's name (a lockstep member when control uses it)
+N = 21
+BG, BA, F = slice(12, 15), slice(15, 18), slice(18, 21)
+MAX_STEP_S = 0.005             # prediction sub-step (RK4)
+_EPS = 1e-6                    # finite-difference step of the Jacobians
+_YAW = 8
+_DYNAMIC = list(range(12)) + list(range(18, 21))   # the columns that step() depends on
+
+
+def estimator_in_loop(cfg: Config) -> bool:
+    """Whether control depends on the estimator (its estimate or its force)."""
+    return cfg.control.state == "estimate" or cfg.control.wind_compensation
+
+
+@dataclass(order=True)
+class Event:
+    t: float
+    seq: int
+    kind: str = field(compare=False)      # command | imu | altimeter | vision
+    data: Any = field(compare=False)
+
+
+@dataclass
+class _Snapshot:
+    t: float
+    x: np.ndarray
+    P: np.ndarray
+    thrust: tuple
+
+
+class _Ekf(ExtendedKalmanFilter):
+    """filterpy's EKF with the nonlinear prediction of eq. 1 (``u`` = (model, dt))."""
+
+    def predict_x(self, u=0):
+        model, dt = u
+        self.x = model(self.x, dt)
+
+
+def _jacobian(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, cols) -> tuple:
+    y0 = fn(x)
+    J = np.zeros((len(y0), len(x)))
+    for j in cols:
+        xp = x.copy()
+        xp[j] += _EPS
+        J[:, j] = (fn(xp) - y0) / _EPS
+    return y0, J
+
+
+class Estimator:
+    def __init__(self, cfg: Config, start: VehicleState):
+        self.cfg, self.ec = cfg, cfg.estimator
+        self.v = cfg.vehicle
+        self.kf = _Ekf(N, 3)
+        x = np.zeros(N)
+        x[:12] = start.values()
+        self.kf.x = x
+        sc, ec = cfg.sensors, self.ec
+        self.kf.P = np.diag(np.square(np.concatenate([
+            [ec.init_position_std] * 3, [0.01] * 3, [ec.init_angle_std] * 3, [0.01] * 3,
+            [max(sc.gyro_bias_std, 1e-4)] * 3, [max(sc.accel_bias_std, 1e-3)] * 3,
+            [ec.init_force_std] * 3])))
+        self.t = start.t
+        self.thrust = (0.0, 0.0, 0.0, 0.0)
+        self.snapshots: deque[_Snapshot] = deque([self._snapshot()])
+        self.applied: list[Event] = []     # events after the oldest snapshot, in time order
+        self._seq = 0
+        self.counts = {"late": 0, "gated": 0, "not_finite": 0, "applied": 0}
+        self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
+        self._area_m2 = cfg.target.length_m * cfg.target.width_m
+
+    # -- the timeline ---------------------------------------------------------------------
+
+    def _snapshot(self) -> _Snapshot:
+        return _Snapshot(self.t, self.kf.x.copy(), self.kf.P.copy(), self.thrust)
+
+    def event(self, kind: str, t: float, data: Any) -> Event:
+        self._seq += 1
+        return Event(t, self._seq, kind, data)
+
+    def tick(self, t: float, events: list[Event]) -> StateEstimate:
+        """Apply ``events`` (any times, the late ones re-applied from the history), move the
+        filter to ``t`` and return the estimate there."""
+        oldest = self.snapshots[0].t
+        fresh = []
+        for e in events:
+            if e.t < oldest or e.t > t:
+                self.counts["late"] += 1   # before the history (or from the future): refused
+            else:
+                fresh.append(e)
+        fresh.sort()
+        redo_ticks: list[float] = []
+        replay: list[Event] = []
+        if fresh and fresh[0].t < self.t:
+            # rewind to the last snapshot before the earliest event
+            while len(self.snapshots) > 1 and self.snapshots[-1].t >= fresh[0].t:
+                redo_ticks.append(self.snapshots.pop().t)
+            snap = self.snapshots[-1]
+            self.t, self.thrust = snap.t, snap.thrust
+            self.kf.x, self.kf.P = snap.x.copy(), snap.P.copy()
+            replay = [e for e in self.applied if e.t > snap.t]
+        for e in fresh:
+            bisect.insort(self.applied, e)
+        # re-apply in time order; the rewound ticks get their snapshots again
+        seq = sorted([(e.t, 0, e.seq, e) for e in replay + fresh] +
+                     [(tt, 1, 0, None) for tt in redo_ticks], key=lambda r: r[:3])
+        for tt, _, _, e in seq:
+            self._predict_to(tt)
+            if e is None:
+                self.snapshots.append(self._snapshot())
+            else:
+                self._apply(e)
+        self._predict_to(t)
+        if self.snapshots[-1].t < t:
+            self.snapshots.append(self._snapshot())
+        horizon = t - self.ec.history_s
+        while len(self.snapshots) > 1 and self.snapshots[1].t <= horizon:
+            self.snapshots.popleft()
+        cut = bisect.bisect_right([e.t for e in self.applied], self.snapshots[0].t)
+        del self.applied[:cut]
+        return self.estimate()
+
+    # -- prediction -----------------------------------------------------------------------
+
+    def _model(self, thrust) -> Callable[[np.ndarray, float], np.ndarray]:
+        m = self.v.m
+
+        def f(x: np.ndarray, dt: float) -> np.ndarray:
+            out = x.copy()
+            out[:12] = step(self.v, x[:12], thrust, dt, (x[18] * m, x[19] * m, x[20] * m))
+            return out
+        return f
+
+    def _predict_to(self, t: float) -> None:
+        while t - self.t > 1e-12:
+            dt = min(MAX_STEP_S, t - self.t)
+            model = self._model(self.thrust)
+            _, J = _jacobian(lambda x: model(x, dt), self.kf.x, _DYNAMIC)
+            for j in range(12, 18):
+                J[j, j] = 1.0
+            ec = self.ec
+            q = np.zeros(N)
+            q[3:6] = ec.accel_process_std ** 2 * dt
+            q[9:12] = ec.angular_process_std ** 2 * dt
+            q[12:18] = ec.bias_walk_std ** 2 * dt
+            q[F] = ec.force_walk_std ** 2 * dt
+            self.kf.F, self.kf.Q = J, np.diag(q)
+            self.kf.predict(u=(model, dt))
+            self.t += dt
+        if t > self.t - 1e-9:
+            self.t = max(self.t, t)   # exact tick times, not sums of sub-steps
+
+    # -- corrections ----------------------------------------------------------------------
+
+    def _apply(self, e: Event) -> None:
+        if e.kind == "command":
+            self.thrust = tuple(e.data)
+            return
+        if e.kind == "imu":
+            self._imu(e.data)
+        elif e.kind == "altimeter":
+            self._update(np.array([e.data.z]), lambda x: x[2:3],
+                         np.array([[self.cfg.sensors.altimeter_noise_std ** 2 + 1e-6]]))
+        elif e.kind == "vision":
+            self._vision(e.data)
+
+    def _imu(self, m: ImuSample) -> None:
+        sc = self.cfg.sensors
+        u1 = sum(self.thrust) / self.v.m
+
+        def h(x):
+            g = np.array(body_rates(x[6], x[7], x[9:12])) + x[BG]
+            a = specific_force(self.v, x[:12], u1, x[F]) + x[BA]
+            return np.concatenate([g, a])
+        r = np.diag([sc.gyro_noise_std ** 2 + 1e-8] * 3 + [sc.accel_noise_std ** 2 + 1e-6] * 3)
+        self._update(np.array([*m.gyro, *m.accel]), h, r)
+
+    def _vision(self, m: VisionTarget) -> None:
+        if not m.detected or m.u is None or m.v is None:
+            return
+        cam, ec = self.cfg.camera, self.ec
+        with_area = m.area is not None and m.area > 0
+
+        def h(x):
+            p = project(cam, self._target_w, x[:3], x[6], x[7], x[8])
+            out = [p.u, p.v]
+            if with_area:
+                out.append(self._area_m2 * (cam.focal_px / max(p.depth, 0.1)) ** 2)
+            return np.array(out)
+        z = [m.u, m.v] + ([m.area] if with_area else [])
+        r = [ec.pixel_std ** 2] * 2 + ([(ec.area_std_frac * m.area) ** 2] if with_area else [])
+        self._update(np.array(z), h, np.diag(r))
+
+    def _update(self, z: np.ndarray, h, r: np.ndarray) -> None:
+        x = self.kf.x
+        hx, H = _jacobian(h, x, range(N))
+        y = z - hx
+        if not np.all(np.isfinite(y)) or not np.all(np.isfinite(H)):
+            self.counts["not_finite"] += 1
+            return
+        S = H @ self.kf.P @ H.T + r
+        d2 = float(y @ np.linalg.solve(S, y))
+        if d2 > self.ec.gate_sigma ** 2 * len(z):
+            self.counts["gated"] += 1
+            return
+        before = (self.kf.x.copy(), self.kf.P.copy())
+        self.kf.update(z, lambda _x: H, lambda _x: hx, R=r)
+        self.kf.x[_YAW] = wrap_angle(float(self.kf.x[_YAW]))
+        if not (np.all(np.isfinite(self.kf.x)) and np.all(np.isfinite(self.kf.P))):
+            self.kf.x, self.kf.P = before
+            self.counts["not_finite"] += 1
+            return
+        self.counts["applied"] += 1
+
+    # -- output ---------------------------------------------------------------------------
+
+    def estimate(self) -> StateEstimate:
+        x, P = self.kf.x, self.kf.P
+        std = np.sqrt(np.clip(np.diag(P), 0.0, None))
+        ec = self.ec
+        reason = ""
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            reason = "filter not finite"
+        elif math.hypot(std[0], std[1]) > ec.valid_xy_std_m:
+            reason = f"horizontal std {math.hypot(std[0], std[1]):.2f} m > valid_xy_std_m"
+        elif std[2] > ec.valid_z_std_m:
+            reason = f"altitude std {std[2]:.2f} m > valid_z_std_m"
+        elif max(std[6], std[7]) > ec.valid_tilt_std_rad:
+            reason = f"tilt std {max(std[6], std[7]):.3f} rad > valid_tilt_std_rad"
+        vals = [float(v) if math.isfinite(v) else 0.0 for v in x[:12]]
+        return StateEstimate(self.t, *vals, std=[float(s) for s in std[:12]],
+                             force=[float(v) for v in x[F]], force_std=[float(s) for s in std[F]],
+                             valid=not reason, reason=reason)

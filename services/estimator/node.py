@@ -1,0 +1,112 @@
+"""estimator service: sensors, commands and targets in, ``state/estimate`` out
+(flatnav/estimator.py).
+
+The loop's clock is ``sim/state``'s time only (its values are never read): one estimate per
+control tick, at the tick's time, so that control's command carries the state's time as
+the lockstep sim expects. Which inputs a tick at t applies:
+
+- the IMU and altimeter samples up to t (the sim publishes them before the state);
+- the commands and the targets up to the previous tick: in ``lockstep`` the tick waits for
+  the command of the previous tick, and the sim steps past a frame only once the estimator
+  has acknowledged its target (``lockstep/ack``; flatnav/lockstep.py), so these are always
+  there, whatever the transport's timing; a target of the current step waits for the next
+  tick (a late measurement: the filter re-applies it from its history).
+
+In ``realtime`` (hardware in the loop) a tick uses what has arrived; a command or target
+that comes later is re-applied from the history. When control does not depend on the
+estimator (``estimator_in_loop``: truth state, no wind compensation) the node stays idle.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from flatnav.config import Config
+from flatnav.estimator import ESTIMATOR, Estimator, Event, estimator_in_loop
+from flatnav.lockstep import Member
+from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, SENSORS_ALTIMETER, SENSORS_IMU,
+                              SIM_STATE, STATE_ESTIMATE, VISION_TARGET, AltimeterSample,
+                              ControlCommand, ImuSample, VisionTarget)
+from flatnav.simulation import start_state
+from flatnav.state import VehicleState
+from services.bus import Bus
+
+log = logging.getLogger("flatnav.estimator")
+MODES = ("lockstep", "realtime")
+_TIME_EPS = 1e-9
+
+
+class EstimatorNode:
+    def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep",
+                 service: str = ESTIMATOR):
+        if mode not in MODES:
+            raise ValueError(f"estimator mode {mode!r} is not one of {MODES}")
+        self.cfg, self.bus, self.mode = cfg, bus, mode
+        self.active = estimator_in_loop(cfg)
+        self.lockstep = Member(service)
+        self.filter = Estimator(cfg, start_state(cfg))
+        self.period = 1.0 / cfg.control.rate_hz
+        self.invalid_inputs = 0
+        self._pending: list[Event] = []
+        self._ticks: list[float] = []          # state times waiting for their inputs
+        self._last_tick: float | None = None
+        self._commands: set[float] = set()     # times of the commands received, recent
+        bus.subscribe(SIM_STATE, self.on_state)
+        if not self.active:
+            return
+        bus.subscribe(SENSORS_IMU, self.on_imu, on_invalid=self.on_invalid)
+        bus.subscribe(SENSORS_ALTIMETER, self.on_altimeter, on_invalid=self.on_invalid)
+        bus.subscribe(CONTROL_COMMAND, self.on_command, on_invalid=self.on_invalid)
+        bus.subscribe(VISION_TARGET, self.on_target, on_invalid=self.on_invalid)
+
+    def on_invalid(self, reason: str) -> None:
+        self.invalid_inputs += 1
+        if self.invalid_inputs == 1 or self.invalid_inputs % 100 == 0:
+            log.warning("%d inputs refused, latest: %s", self.invalid_inputs, reason)
+
+    def _add(self, kind: str, t: float, data) -> None:
+        self._pending.append(self.filter.event(kind, t, data))
+
+    def on_imu(self, msg: ImuSample) -> None:
+        self._add("imu", msg.t, msg)
+
+    def on_altimeter(self, msg: AltimeterSample) -> None:
+        self._add("altimeter", msg.t, msg)
+
+    def on_command(self, msg: ControlCommand) -> None:
+        self._add("command", msg.t, tuple(msg.thrust))
+        self._commands.add(msg.t)
+        self._run()
+
+    def on_target(self, msg: VisionTarget) -> None:
+        if not self.lockstep.acknowledged(VISION_TARGET.key, msg.t):
+            self._add("vision", msg.t, msg)
+        self.bus.publish(LOCKSTEP_ACK, self.lockstep.ack(VISION_TARGET.key, msg.t, msg.t, None))
+
+    def on_state(self, msg: VehicleState) -> None:
+        if self.lockstep.state_awaited(msg.t):
+            # the sim waits for every member's first state: from then on, targets only
+            self.bus.publish(LOCKSTEP_ACK, self.lockstep.ack(SIM_STATE.key, msg.t, msg.t, None))
+        if not self.active or (self._last_tick is not None and msg.t <= self._last_tick) \
+                or msg.t in self._ticks:
+            return
+        self._ticks.append(msg.t)
+        self._run()
+
+    def _ready(self, t: float) -> bool:
+        prev = self._last_tick
+        return (self.mode == "realtime" or prev is None or prev in self._commands)
+
+    def _run(self) -> None:
+        while self._ticks and self._ready(self._ticks[0]):
+            t = self._ticks.pop(0)
+            prev = self._last_tick if self._last_tick is not None else t
+            take, keep = [], []
+            for e in self._pending:
+                bound = t if e.kind in ("imu", "altimeter") or self.mode == "realtime" else prev
+                (take if e.t <= bound + _TIME_EPS else keep).append(e)
+            self._pending = keep
+            est = self.filter.tick(t, take)
+            self._last_tick = t
+            self._commands = {c for c in self._commands if c >= t - self.period - _TIME_EPS}
+            self.bus.publish(STATE_ESTIMATE, est)
