@@ -34,7 +34,7 @@ services:
   vision:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.vision, --scenario, paper]
+    command: [python, -m, services.vision, --scenario, paper, --image, sim/camera]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
     depends_on:
       router: {condition: service_healthy}
@@ -83,6 +83,18 @@ services:
     stop_grace_period: 15s
     profiles: [hardware]
     devices: ['/dev/rfcomm0:/dev/rfcomm0']
+  camera:
+    image: flatnav:latest
+    pull_policy: never
+    command: [python, -m, services.camera, --scenario, paper, --profile, hardware, --source, '']
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+    profiles: [hardware]
+    devices: ['/dev/video0:/dev/video0']
   recorder:
     image: flatnav:latest
     pull_policy: never

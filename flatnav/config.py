@@ -234,14 +234,15 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
     """The state estimator (flatnav/estimator.py): an EKF on eq. 1 with sensor biases and an
     external force, its noise model and when its estimate counts as ``valid``."""
     accel_process_std: Annotated[float, _meta("m/s^2/sqrt(s)", "unmodelled translational "
-                                                               "acceleration", ge=0)] = 0.05
+                                                               "acceleration", ge=0)] = 0.005
     angular_process_std: Annotated[float, _meta("rad/s^2/sqrt(s)", "unmodelled angular "
-                                                                   "acceleration", ge=0)] = 0.05
+                                                                   "acceleration", ge=0)] = 0.001
     force_walk_std: Annotated[float, _meta("m/s^3/sqrt(s)", "random walk of the external "
-                                                            "force per unit mass", ge=0)] = 0.3
+                                                            "force per unit mass (small: "
+                                                            "no wind expected)", ge=0)] = 0.01
     bias_walk_std: Annotated[float, _meta("-/sqrt(s)", "random walk of the sensor biases "
                                                        "(their unit per sqrt s)", ge=0)] = 1e-4
-    pixel_std: Annotated[float, _meta("px", "std of a detected target's centroid", gt=0)] = 1.5
+    pixel_std: Annotated[float, _meta("px", "std of a detected target's centroid", gt=0)] = 1.0
     area_std_frac: Annotated[float, _meta("-", "std of its area, fraction (a weak altitude "
                                                "cue: shadow, blur)", gt=0)] = 0.25
     gate_sigma: Annotated[float, _meta("sigma", "reject a measurement beyond this "
@@ -249,9 +250,10 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
     history_s: Annotated[float, _meta("s", "how far back a late measurement is re-applied",
                                       gt=0)] = 0.5
     init_position_std: Annotated[float, _meta("m", "take-off point uncertainty", gt=0)] = 0.05
-    init_angle_std: Annotated[float, _meta("rad", "initial attitude uncertainty", gt=0)] = 0.01
+    init_angle_std: Annotated[float, _meta("rad", "initial attitude uncertainty "
+                                                   "(level on the ground)", gt=0)] = 0.001
     init_force_std: Annotated[float, _meta("m/s^2", "initial external force uncertainty",
-                                           gt=0)] = 0.05
+                                           gt=0)] = 0.01
     valid_xy_std_m: Annotated[float, _meta("m", "valid only while the horizontal position "
                                                 "std is below this", gt=0)] = 2.0
     valid_z_std_m: Annotated[float, _meta("m", "... and the altitude std", gt=0)] = 0.5

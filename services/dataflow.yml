@@ -47,12 +47,14 @@ nodes:
 
   vision:
     node: services.vision.node:VisionNode
-    inputs: [sim/altimeter, sim/camera]
+    inputs: [sim/altimeter, sim/camera, camera/image]
     outputs: [vision/target, vision/track]
     latched: [vision/track]
     checkpoint: vision/track
     delivery: queued
     replay: true
+    args: {image: sim/camera}   # the frames' topic: the renderer's, or the camera service's
+    profile_args: {hardware: {image: camera/image}}
 
   planner:
     node: services.planner.node:PlannerNode
@@ -105,6 +107,16 @@ nodes:
     profiles: [hil]
     # clock sim: off until the first sim/state, then on sim time; wall: on the bench
     args: {port: "loop://", clock: sim}
+
+  camera:
+    # a real video source (device, file, stream) on camera/image, for the real Phantom
+    driver: services.camera.driver:CameraDriver
+    inputs: []
+    outputs: [camera/image]
+    delivery: queued
+    profiles: [hardware]
+    args: {source: ""}
+    devices: ["/dev/video0:/dev/video0"]
 
   recorder:
     driver: services.recorder.driver:RecorderDriver

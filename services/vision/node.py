@@ -1,6 +1,7 @@
 """vision service: frames in, ``vision/target`` out (paper section 5, flatnav.vision_pipeline).
 
-The altitude that sizes the opening and the area criterion comes from
+The frames come from ``image``: the renderer's ``sim/camera``, or the camera service's
+``camera/image`` (the radio endpoint). The altitude that sizes the opening and the area criterion comes from
 ``sim/altimeter``, sampled with each frame (the mission altitude until one
 arrives). After each frame the tracker's checkpoint goes out on ``vision/track``: a
 restarted vision is built from the latest one and catches up with the latest frame it
@@ -12,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from flatnav.config import Config
-from flatnav.messages import (SIM_ALTIMETER, SIM_CAMERA, VISION_TARGET, VISION_TRACK, Altimeter,
-                              RawImage, VisionTrack)
+from flatnav.messages import (CAMERA_IMAGE, SIM_ALTIMETER, SIM_CAMERA, VISION_TARGET,
+                              VISION_TRACK, Altimeter, RawImage, VisionTrack)
 from flatnav.vision_pipeline import VisionPipeline
 from services.bus import Bus
 
@@ -31,8 +32,14 @@ def frame_from_message(msg: RawImage) -> np.ndarray:
     return np.frombuffer(msg.data, np.uint8).reshape(h, w)
 
 
+IMAGE_TOPICS = {t.key: t for t in (SIM_CAMERA, CAMERA_IMAGE)}
+
+
 class VisionNode:
-    def __init__(self, cfg: Config, bus: Bus, restore: VisionTrack | None = None):
+    def __init__(self, cfg: Config, bus: Bus, restore: VisionTrack | None = None,
+                 image: str = SIM_CAMERA.key):
+        if image not in IMAGE_TOPICS:
+            raise ValueError(f"vision image {image!r} is not one of {sorted(IMAGE_TOPICS)}")
         self.cfg, self.bus = cfg, bus
         self.pipeline = VisionPipeline(cfg.vision, cfg.camera, cfg.target)
         self.altitude = cfg.mission.altitude_m
@@ -45,7 +52,7 @@ class VisionNode:
                                           restore.gated_total)
             self.last_frame_t = restore.t
         bus.subscribe(SIM_ALTIMETER, self.on_altimeter)
-        bus.subscribe(SIM_CAMERA, self.on_camera)
+        bus.subscribe(IMAGE_TOPICS[image], self.on_camera)
 
     def on_altimeter(self, msg: Altimeter) -> None:
         self.altitude = msg.z

@@ -1,0 +1,106 @@
+"""camera service: a real video source on ``camera/image`` (SPEC section 8), for the radio
+endpoint (vision reads ``camera/image`` there instead of the renderer's ``sim/camera``).
+
+``--source``: a device index, a video file or a stream URL (OpenCV ``VideoCapture``).
+Each frame is converted to mono8 at ``camera.width`` x ``camera.height`` and published as a
+``foxglove.RawImage`` stamped with its capture time: for a file, the file's own timing
+(``CAP_PROP_POS_MSEC``), paced at that timing, every frame once and in order; for a
+device or a stream, the wall clock when it was read. A live source that runs ahead of
+the service (vision or the bus slower than the camera) has its late frames grabbed and
+dropped, and counted, rather than queued. A device or stream that stops delivering is
+reopened with exponential back-off (``BACKOFF_MIN_S`` to ``BACKOFF_MAX_S``); the end of a
+file ends the service. An unopenable source at start: exit 2, one line
+(services/camera/__main__.py).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import cv2
+
+from flatnav.messages import CAMERA_IMAGE
+from flatnav.simulation import image_message
+from services.camera.capture import SourceError, is_file, open_source, to_mono8
+
+log = logging.getLogger("flatnav.camera")
+BACKOFF_MIN_S, BACKOFF_MAX_S = 0.1, 5.0
+DEFAULT_FPS = 30.0
+
+
+class CameraDriver:
+    def __init__(self, ctx, bus, node=None):
+        self.bus, self.cam = bus, ctx.cfg.camera
+        self.source = str(ctx.args.get("source", ""))
+        self.file = is_file(self.source)
+        self.cap = open_source(self.source)
+        fps = self.cap.get(cv2.CAP_PROP_FPS)
+        self.period = 1.0 / (fps if fps and fps > 0 else DEFAULT_FPS)
+        self.published = self.dropped = self.reopens = 0
+        self.ended = False
+        self._t0_wall: float | None = None
+        self._backoff = BACKOFF_MIN_S
+        self._retry_at: float | None = None
+
+    def poll(self, now: float) -> float | None:
+        if self.ended:
+            return 1.0
+        if self.cap is None:
+            return self._reopen(now)
+        if self.file:
+            return self._file_frame(now)
+        return self._live_frame(now)
+
+    def _file_frame(self, now: float) -> float:
+        ok, frame = self.cap.read()
+        if not ok:
+            self.ended = True
+            log.info("end of %s: %d frames published", self.source, self.published)
+            return 1.0
+        t = self.cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+        if self._t0_wall is None:
+            self._t0_wall = now - t
+        self._publish(t, frame)
+        due = self._t0_wall + t + self.period   # the next frame at the file's timing
+        return max(0.0, due - time.monotonic())
+
+    def _live_frame(self, now: float) -> float:
+        if not self.cap.grab():
+            log.warning("%s stopped delivering: reopening", self.source)
+            self.cap.release()
+            self.cap, self._retry_at = None, now + self._backoff
+            return self._backoff
+        # frames the OS buffered while we were late: drop all but the newest
+        while time.monotonic() - now > self.period and self.cap.grab():
+            self.dropped += 1
+            now = time.monotonic()
+        ok, frame = self.cap.retrieve()
+        if ok:
+            self._publish(time.time(), frame)
+        return 0.0
+
+    def _reopen(self, now: float) -> float:
+        if now < self._retry_at:
+            return self._retry_at - now
+        try:
+            self.cap = open_source(self.source)
+            self.reopens += 1
+            self._backoff = BACKOFF_MIN_S
+            log.info("%s reopened", self.source)
+            return 0.0
+        except SourceError:
+            self._backoff = min(2 * self._backoff, BACKOFF_MAX_S)
+            self._retry_at = now + self._backoff
+            return self._backoff
+
+    def _publish(self, t: float, frame) -> None:
+        self.bus.publish(CAMERA_IMAGE, image_message(t, to_mono8(frame, self.cam.width,
+                                                                  self.cam.height)))
+        self.published += 1
+
+    def finish(self) -> None:
+        log.info("%d frames published, %d dropped, %d reopens", self.published, self.dropped,
+                 self.reopens)
+        if self.cap is not None:
+            self.cap.release()
