@@ -239,7 +239,7 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
                                                                    "acceleration", ge=0)] = 0.001
     force_walk_std: Annotated[float, _meta("m/s^3/sqrt(s)", "random walk of the external "
                                                             "force per unit mass (small: "
-                                                            "no wind expected)", ge=0)] = 0.01
+                                                            "no wind expected)", ge=0)] = 0.001
     bias_walk_std: Annotated[float, _meta("-/sqrt(s)", "random walk of the sensor biases "
                                                        "(their unit per sqrt s)", ge=0)] = 1e-4
     pixel_std: Annotated[float, _meta("px", "std of a detected target's centroid", gt=0)] = 1.0

@@ -51,8 +51,9 @@ def gust_force(gust: GustConfig, t: float) -> Force:
 
 
 def step(vehicle: VehicleConfig, s: Sequence[float], thrusts: Sequence[float], dt: float,
-         force: Sequence[float] = _NO_FORCE) -> tuple[float, ...]:
-    """One RK4 step of eq. 1 from state ``s`` (12 floats) with thrusts T1..T4 held for ``dt``."""
+         force: Sequence[float] = _NO_FORCE, ground: bool = True) -> tuple[float, ...]:
+    """One RK4 step of eq. 1 from state ``s`` (12 floats) with thrusts T1..T4 held for ``dt``;
+    ``ground`` False: no ground contact (the estimator's smooth model, flatnav/estimator.py)."""
     m, l, g = vehicle.m, vehicle.l, vehicle.g
     t1, t2, t3, t4 = thrusts
     # eq. 2
@@ -68,7 +69,7 @@ def step(vehicle: VehicleConfig, s: Sequence[float], thrusts: Sequence[float], d
 
     x, y, z, vx, vy, vz, ph, th, ps, wph, wth, wps = s
 
-    if z <= 0.0 and vz <= 0.0 and u1 + az <= 0.0:
+    if ground and z <= 0.0 and vz <= 0.0 and u1 + az <= 0.0:
         # Resting on the ground (level): thrust is vertical and does not lift it.
         return (x, y, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, ps, 0.0, 0.0, 0.0)
 
@@ -107,7 +108,7 @@ def step(vehicle: VehicleConfig, s: Sequence[float], thrusts: Sequence[float], d
     c = dt / 6.0
     zn = z + c * (vz + 2.0 * (vz2 + vz3) + vz4)
     vzn = vz + c * (a1z + 2.0 * (a2z + a3z) + a4z)
-    if zn < 0.0:
+    if ground and zn < 0.0:
         # Touchdown: inelastic contact, the vehicle comes to rest level on the ground.
         return (x + c * (vx + 2.0 * (vx2 + vx3) + vx4), y + c * (vy + 2.0 * (vy2 + vy3) + vy4),
                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, ps + c * (wps + 2.0 * (wps2 + wps3) + wps4),

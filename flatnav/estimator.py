@@ -5,9 +5,10 @@ State (21): the 12 values of eq. 1 in ``VehicleState`` order, the gyro bias (3, 
 accelerometer bias (3, body) and the external force per unit mass f = F/m (3, world: wind,
 unmodelled thrust), which enters the translational part of eq. 1 as in flatnav/dynamics.py.
 
-Prediction: eq. 1 itself (``dynamics.step``, RK4, sub-steps of at most ``MAX_STEP_S``) driven
-by the *commanded* thrusts (``control/command``, zero-order hold from each command's time),
-with the Jacobian by finite differences; white process noise on the accelerations, random
+Prediction: eq. 1 itself (``dynamics.step`` without the ground contact, RK4, sub-steps of at
+most ``MAX_STEP_S``) driven by the *commanded* thrusts (``control/command``, zero-order hold
+from each command's time), with the Jacobian by finite differences (on the ground with a
+thrust short of the weight the state is held instead); white process noise on the accelerations, random
 walks on the biases and the force.
 
 Corrections (each optional, whatever arrives):
@@ -60,6 +61,10 @@ MAX_STEP_S = 0.005             # prediction sub-step (RK4)
 _EPS = 1e-6                    # finite-difference step of the Jacobians
 _YAW = 8
 _DYNAMIC = list(range(12)) + list(range(18, 21))   # the columns that step() depends on
+# The take-off state is at rest on the ground: its speeds and rates are known to be zero,
+# so the first gyro and accelerometer samples are their biases, not a motion.
+_REST_SPEED_STD, _REST_RATE_STD = 1e-3, 1e-4
+REST_Z_M = 0.05   # below this with a thrust short of the weight: on the ground, at rest
 
 
 def estimator_in_loop(cfg: Config) -> bool:
@@ -111,7 +116,8 @@ class Estimator:
         self.kf.x = x
         sc, ec = cfg.sensors, self.ec
         self.kf.P = np.diag(np.square(np.concatenate([
-            [ec.init_position_std] * 3, [0.01] * 3, [ec.init_angle_std] * 3, [0.01] * 3,
+            [ec.init_position_std] * 3, [_REST_SPEED_STD] * 3, [ec.init_angle_std] * 3,
+            [_REST_RATE_STD] * 3,
             [max(sc.gyro_bias_std, 1e-4)] * 3, [max(sc.accel_bias_std, 1e-3)] * 3,
             [ec.init_force_std] * 3])))
         self.t = start.t
@@ -181,11 +187,21 @@ class Estimator:
 
         def f(x: np.ndarray, dt: float) -> np.ndarray:
             out = x.copy()
-            out[:12] = step(self.v, x[:12], thrust, dt, (x[18] * m, x[19] * m, x[20] * m))
+            out[:12] = step(self.v, x[:12], thrust, dt, (x[18] * m, x[19] * m, x[20] * m),
+                            ground=False)
             return out
         return f
 
+    def _resting(self) -> bool:
+        """On the ground with a thrust that cannot lift it: the state is pinned (the ground
+        contact is left out of the model: its Jacobian is not defined)."""
+        x = self.kf.x
+        return x[2] <= REST_Z_M and sum(self.thrust) / self.v.m + x[20] <= self.v.g
+
     def _predict_to(self, t: float) -> None:
+        if self._resting():
+            self.t = max(self.t, t)
+            return
         while t - self.t > 1e-12:
             dt = min(MAX_STEP_S, t - self.t)
             model = self._model(self.thrust)
