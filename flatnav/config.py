@@ -240,6 +240,11 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
     force_walk_std: Annotated[float, _meta("m/s^3/sqrt(s)", "random walk of the external "
                                                             "force per unit mass (small: "
                                                             "no wind expected)", ge=0)] = 0.001
+    force_rate_walk_std: Annotated[float, _meta("m/s^4/sqrt(s)", "random walk of the force's "
+                                                                 "rate (0: no force rate; a "
+                                                                 "gust needs one)", ge=0)] = 0.0
+    init_force_rate_std: Annotated[float, _meta("m/s^3", "initial force rate uncertainty",
+                                                ge=0)] = 0.0
     bias_walk_std: Annotated[float, _meta("-/sqrt(s)", "random walk of the sensor biases "
                                                        "(their unit per sqrt s)", ge=0)] = 1e-4
     pixel_std: Annotated[float, _meta("px", "std of a detected target's centroid", gt=0)] = 1.0

@@ -89,22 +89,24 @@ def reference_time(cfg: ControlConfig, state_t: float) -> float:
 
 
 def compute_command(cfg: ControlConfig, vehicle: VehicleConfig, state: VehicleState,
-                    ref: ReferenceSample, force: Force = NO_FORCE) -> ControlOutput:
+                    ref: ReferenceSample, force: Force = NO_FORCE,
+                    force_rate: Force = NO_FORCE) -> ControlOutput:
     """Command of section 3.2 for ``state`` tracking ``ref`` (see the module docstring).
 
     The law is evaluated at ``ref.t``: the state is predicted over ref.t - state.t
     (sample ``ref`` at ``reference_time``; ref.t == state.t: no prediction). ``force``: the
-    estimated external force per unit mass (world, m/s^2) to compensate (wind compensation).
+    estimated external force per unit mass (world, m/s^2) and ``force_rate`` its derivative
+    (m/s^3) to compensate (wind compensation).
     """
     reason = _invalid_reason(cfg, state, ref)
-    if not all(math.isfinite(f) for f in force):
+    if not all(math.isfinite(f) for f in (*force, *force_rate)):
         reason = reason or "external force not finite"
     lead = ref.t - state.t
     if not reason:
-        u, u1_clipped, reason = _law(cfg, vehicle, state, ref, force)
+        u, u1_clipped, reason = _law(cfg, vehicle, state, ref, force, force_rate)
         for _ in range(_LEAD_PASSES if lead and not reason else 0):
             u, u1_clipped, reason = _law(cfg, vehicle, _predict(vehicle, state, u, lead, force),
-                                         ref, force)
+                                         ref, force, force_rate)
     if reason:
         return replace(failsafe_command(cfg, vehicle, state), valid=False, reason=reason)
     thrust, clipped = thrusts_from_inputs(vehicle, u)
@@ -158,15 +160,18 @@ def _clip_u1(cfg: ControlConfig, u1: float) -> tuple[float, bool]:
 
 
 def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState, ref: ReferenceSample,
-         force: Force = NO_FORCE) -> tuple[tuple[float, float, float, float], bool, str]:
+         force: Force = NO_FORCE, force_rate: Force = NO_FORCE
+         ) -> tuple[tuple[float, float, float, float], bool, str]:
     """(u, u1 clipped, reason) of eqs. 15-17 and 34, state and reference at one time.
 
-    Wind compensation (beyond the paper): with an external force f per unit mass (taken as
-    constant over the prediction), the vehicle's accelerations are the thrust's plus f, so
-    the thrust must deliver nu_z - f_z vertically and the lateral errors use the thrust's
-    acceleration plus f; the error dynamics keep the paper's gains."""
+    Wind compensation (beyond the paper): with an external force f per unit mass and its rate
+    f', the vehicle's accelerations are the thrust's plus f and its jerks the thrust's plus
+    f', so the thrust must deliver nu_z - f_z vertically (and w' = nu_z' - f_z'), and the
+    lateral errors use the thrust's acceleration plus f and its jerk plus f'; the error
+    dynamics keep the paper's gains (only f'' is left uncompensated)."""
     g = vehicle.g
     fx, fy, fz = force
+    dfx, dfy, dfz = force_rate
     zd = ref.z
     nu_z = zd[2] + cfg.k11 * (zd[1] - s.vz) + cfg.k12 * (zd[0] - s.z)
     tilt_cos = math.cos(s.pitch) * math.cos(s.roll)
@@ -175,8 +180,8 @@ def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState, ref: Refer
     u4 = ref.yaw[2] + k41 * (ref.yaw[1] - s.yaw_rate) + k42 * wrap_angle(ref.yaw[0] - s.yaw)
 
     if cfg.variant == "paper":
-        ex = _errors(ref.x, (s.x, s.vx, g * s.pitch + fx, g * s.pitch_rate))
-        ey = _errors(ref.y, (s.y, s.vy, -g * s.roll + fy, -g * s.roll_rate))
+        ex = _errors(ref.x, (s.x, s.vx, g * s.pitch + fx, g * s.pitch_rate + dfx))
+        ey = _errors(ref.y, (s.y, s.vy, -g * s.roll + fy, -g * s.roll_rate + dfy))
         u2 = (ref.x[4] + _feedback(cfg.k2, ex)) / g
         u3 = -(ref.y[4] + _feedback(cfg.k3, ey)) / g
         return (u1, u2, u3, u4), u1_clipped, ""
@@ -192,9 +197,9 @@ def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState, ref: Refer
     # Eq. 27 differentiated twice with theta'' = phi'' = 0: the snap's drift.
     (ax, jx, drift_x), (ay, jy, drift_y) = lateral_derivatives(
         (s.pitch, s.pitch_rate, 0.0), (s.roll, s.roll_rate, 0.0), (s.yaw, s.yaw_rate, u4),
-        (w, nu_z1, nu_z2))
-    ex = _errors(ref.x, (s.x, s.vx, ax + fx, jx))
-    ey = _errors(ref.y, (s.y, s.vy, ay + fy, jy))
+        (w, nu_z1 - dfz, nu_z2))
+    ex = _errors(ref.x, (s.x, s.vx, ax + fx, jx + dfx))
+    ey = _errors(ref.y, (s.y, s.vy, ay + fy, jy + dfy))
     vx = ref.x[4] + _feedback(cfg.k2, ex) - drift_x
     vy = ref.y[4] + _feedback(cfg.k3, ey) - drift_y
     (b11, b12), (b21, b22) = input_matrix(s.pitch, s.roll, s.yaw, w)

@@ -1,9 +1,12 @@
 """The state estimator: an extended Kalman filter (filterpy) on eq. 1, for flying without the
 simulator's truth (SPEC section 8, ``state/estimate``).
 
-State (21): the 12 values of eq. 1 in ``VehicleState`` order, the gyro bias (3, body), the
-accelerometer bias (3, body) and the external force per unit mass f = F/m (3, world: wind,
-unmodelled thrust), which enters the translational part of eq. 1 as in flatnav/dynamics.py.
+State (24): the 12 values of eq. 1 in ``VehicleState`` order, the gyro bias (3, body), the
+accelerometer bias (3, body), the external force per unit mass f = F/m (3, world: wind,
+unmodelled thrust), which enters the translational part of eq. 1 as in flatnav/dynamics.py,
+and its rate f' (3): f is integrated from f', f' is a random walk (``force_rate_walk_std``;
+0: f itself is the random walk of ``force_walk_std``). Control compensates f and f'
+(flatnav/control.py, wind compensation).
 
 Prediction: eq. 1 itself (``dynamics.step`` without the ground contact, RK4, sub-steps of at
 most ``MAX_STEP_S``) driven by the *commanded* thrusts (``control/command``, zero-order hold
@@ -55,12 +58,12 @@ from flatnav.sensors import body_rates, specific_force
 from flatnav.state import VehicleState
 
 ESTIMATOR = "estimator"        # the service's name (a lockstep member when control uses it)
-N = 21
-BG, BA, F = slice(12, 15), slice(15, 18), slice(18, 21)
+N = 24
+BG, BA, F, FR = slice(12, 15), slice(15, 18), slice(18, 21), slice(21, 24)
 MAX_STEP_S = 0.005             # prediction sub-step (RK4)
 _EPS = 1e-6                    # finite-difference step of the Jacobians
 _YAW = 8
-_DYNAMIC = list(range(12)) + list(range(18, 21))   # the columns that step() depends on
+_DYNAMIC = list(range(12)) + list(range(18, 24))   # the columns the prediction depends on
 # The take-off state is at rest on the ground: its speeds and rates are known to be zero,
 # so the first gyro and accelerometer samples are their biases, not a motion.
 _REST_SPEED_STD, _REST_RATE_STD = 1e-3, 1e-4
@@ -119,7 +122,7 @@ class Estimator:
             [ec.init_position_std] * 3, [_REST_SPEED_STD] * 3, [ec.init_angle_std] * 3,
             [_REST_RATE_STD] * 3,
             [max(sc.gyro_bias_std, 1e-4)] * 3, [max(sc.accel_bias_std, 1e-3)] * 3,
-            [ec.init_force_std] * 3])))
+            [ec.init_force_std] * 3, [ec.init_force_rate_std] * 3])))
         self.t = start.t
         self.thrust = (0.0, 0.0, 0.0, 0.0)
         self.snapshots: deque[_Snapshot] = deque([self._snapshot()])
@@ -187,8 +190,10 @@ class Estimator:
 
         def f(x: np.ndarray, dt: float) -> np.ndarray:
             out = x.copy()
-            out[:12] = step(self.v, x[:12], thrust, dt, (x[18] * m, x[19] * m, x[20] * m),
+            f = x[F] + 0.5 * dt * x[FR]   # the force at the step's midpoint
+            out[:12] = step(self.v, x[:12], thrust, dt, (f[0] * m, f[1] * m, f[2] * m),
                             ground=False)
+            out[F] = x[F] + dt * x[FR]
             return out
         return f
 
@@ -214,6 +219,7 @@ class Estimator:
             q[9:12] = ec.angular_process_std ** 2 * dt
             q[12:18] = ec.bias_walk_std ** 2 * dt
             q[F] = ec.force_walk_std ** 2 * dt
+            q[FR] = ec.force_rate_walk_std ** 2 * dt
             self.kf.F, self.kf.Q = J, np.diag(q)
             self.kf.predict(u=(model, dt))
             self.t += dt
@@ -300,4 +306,5 @@ class Estimator:
         vals = [float(v) if math.isfinite(v) else 0.0 for v in x[:12]]
         return StateEstimate(self.t, *vals, std=[float(s) for s in std[:12]],
                              force=[float(v) for v in x[F]], force_std=[float(s) for s in std[F]],
+                             force_rate=[float(v) for v in x[FR]],
                              valid=not reason, reason=reason)

@@ -250,6 +250,7 @@ class StateEstimate(Message, frozen=True):
     std: list[float]               # the 12 values' standard deviations, same order
     force: list[float]             # external force / mass, world, m/s^2 [3]
     force_std: list[float]
+    force_rate: list[float]        # its time derivative, m/s^3 [3]
     valid: bool
     reason: str = ""
 

@@ -72,18 +72,23 @@ class ControlNode:
             self.last_state = msg.state()
             self._publish(msg.t, out, self.reference(msg.t)[0], "failsafe")
         else:
-            self.on_state(msg.state(), tuple(msg.force) if self.compensate else NO_FORCE)
+            self.on_state(msg.state(), *(self._force(msg) if self.compensate else ()))
 
     def _join(self) -> None:
         s, e = self._truth, self._estimate
         if s is not None and e is not None and e.t == s.t:
             self._truth = None
-            self.on_state(s, tuple(e.force) if e.valid else NO_FORCE)
+            self.on_state(s, *(self._force(e) if e.valid else ()))
 
-    def on_state(self, state: VehicleState, force=NO_FORCE) -> None:
+    @staticmethod
+    def _force(e: StateEstimate) -> tuple:
+        return tuple(e.force), tuple(e.force_rate)
+
+    def on_state(self, state: VehicleState, force=NO_FORCE, force_rate=NO_FORCE) -> None:
         ref_now, mode = self.reference(state.t)
         ref_lead, _ = self.reference(reference_time(self.cfg.control, state.t))
-        out = compute_command(self.cfg.control, self.cfg.vehicle, state, ref_lead, force)
+        out = compute_command(self.cfg.control, self.cfg.vehicle, state, ref_lead, force,
+                              force_rate)
         if not out.valid:
             mode = "failsafe"
         self.last_state = state
