@@ -30,7 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flatnav.config import Config, config_from_dict
-from flatnav.messages import DEFAULT_PREFIX, payload_time, topic, topic_for_key
+from flatnav.messages import (DEFAULT_PREFIX, LOCKSTEP_ACK, DecodeError, decode, payload_time,
+                              topic, topic_for_key)
 from services.bus import InprocBus
 from services.manifest import Manifest, load_manifest
 from services.mcap_log import known_topics, read_log, recorded_config
@@ -171,7 +172,7 @@ def replay(path: str | Path, service: str, cfg: Config | None = None,
                           f"({', '.join(sorted(in_keys))})")
     recorded: dict[str, list[bytes]] = {k: [] for k in out_keys}
     for key, payload, _, _ in log.records:
-        if key in recorded:
+        if key in recorded and _published_by(service, key, payload, prefix):
             recorded[key].append(payload)
     if transport == "inproc":
         replayed = _replay_inproc(manifest, service, cfg, prefix, feed, out_keys)
@@ -189,6 +190,17 @@ def replay(path: str | Path, service: str, cfg: Config | None = None,
     result.topics = [_compare(k, recorded[k], replayed[k], tol) for k in out_keys
                      if k not in result.not_recorded]
     return result
+
+
+def _published_by(service: str, key: str, payload: bytes, prefix: str) -> bool:
+    """Whether ``service`` published this output: on ``lockstep/ack``, which several lockstep
+    members share (the planner, the estimator), the ack names its service."""
+    if key != LOCKSTEP_ACK.full_key(prefix):
+        return True
+    try:
+        return decode(LOCKSTEP_ACK, payload).service == service
+    except DecodeError:
+        return True   # compared, and reported, as recorded
 
 
 def _in_message_time_order(feed, input_keys: list[str], prefix: str):
