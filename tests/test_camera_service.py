@@ -1,0 +1,79 @@
+"""The camera service (services/camera/): a video file written here with OpenCV from rendered
+frames, played as its own process on Zenoh: every frame once, in order, at the file's timing;
+an unopenable source exits 2 with one line."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import ROOT, service_argv, spin_until
+from flatnav.config import Config
+from flatnav.messages import CAMERA_IMAGE
+from flatnav.render import Renderer
+from flatnav.simulation import start_state
+from services.camera.capture import to_mono8
+from services.vision.node import frame_from_message
+
+FPS, FRAMES = 10.0, 12
+
+
+def _video(path, cfg: Config) -> list[np.ndarray]:
+    """A 640 x 480 MJPG file of rendered frames (the target moving across), and the frames."""
+    renderer = Renderer(cfg.camera, cfg.target, cfg.sim, cfg.vehicle)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), FPS, (640, 480))
+    assert writer.isOpened()
+    frames = []
+    s0 = start_state(cfg)
+    for k in range(FRAMES):
+        s = type(s0).at_rest(k / FPS, 6.0 + 0.1 * k, -4.0, 12.0)
+        grey = renderer.render(s, np.random.default_rng(k))
+        frames.append(grey)
+        writer.write(cv2.cvtColor(cv2.resize(grey, (640, 480)), cv2.COLOR_GRAY2BGR))
+    writer.release()
+    return frames
+
+
+def test_to_mono8_resizes_and_greys():
+    bgr = np.zeros((480, 640, 3), np.uint8)
+    bgr[:, 320:] = (0, 0, 255)   # red right half
+    grey = to_mono8(bgr, 320, 240)
+    assert grey.shape == (240, 320) and grey.dtype == np.uint8
+    assert grey[:, :150].max() == 0 and abs(int(grey[:, 170:].mean()) - 76) <= 1   # 0.299 R
+
+
+@pytest.mark.timeout(120)
+def test_a_video_file_is_published_frame_by_frame_at_its_timing(harness, tmp_path):
+    cfg = Config()
+    video = tmp_path / "flight.avi"
+    rendered = _video(video, cfg)
+    bus = harness.bus
+    got = []
+    bus.subscribe(CAMERA_IMAGE, got.append)
+    log = tmp_path / "camera.log"
+    proc = harness.spawn(service_argv("camera", "--profile", "hardware", "--source", str(video)),
+                         log_path=log)
+    harness.wait_alive(["camera"], timeout_s=30.0,
+                       check=lambda: proc.poll() is None or pytest.fail(log.read_text()))
+    assert spin_until(bus, lambda: len(got) >= FRAMES, 30.0), log.read_text()
+    spin_until(bus, lambda: False, 0.5)   # nothing more comes
+    assert len(got) == FRAMES, log.read_text()
+    times = [m.time_s() for m in got]
+    assert times == pytest.approx([k / FPS for k in range(FRAMES)], abs=1e-3)
+    for m, frame in zip(got, rendered):
+        assert (m.width, m.height, m.encoding) == (320, 240, "mono8")
+        diff = np.abs(frame_from_message(m).astype(int) - frame.astype(int))
+        assert diff.mean() < 6.0          # MJPG is lossy; a wrong or shifted frame is not
+    assert "12 frames published" in log.read_text()
+
+
+@pytest.mark.parametrize("source", ["/no/such/video.avi", "9"])
+def test_an_unopenable_source_exits_2_with_one_line(source):
+    proc = subprocess.run([sys.executable, "-m", "services.camera", "--source", source],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot open video source" in lines[0], proc.stderr

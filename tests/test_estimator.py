@@ -1,0 +1,240 @@
+"""The emulated sensors, the state estimator (flatnav/estimator.py) and control on it: unit
+tests on the pure core and the nodes on the in-process bus (issue 10)."""
+import math
+
+import msgspec
+import numpy as np
+import pytest
+
+from flatnav.camera import project
+from flatnav.config import Config
+from flatnav.control import compute_command
+from flatnav.dynamics import advance
+from flatnav.estimator import Estimator
+from flatnav.lockstep import Barrier
+from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, STATE_ESTIMATE, LockstepAck,
+                              StateEstimate, VisionTarget)
+from flatnav.sensors import SensorModel, body_rates
+from flatnav.simulation import Simulation, start_state
+from flatnav.state import ReferenceSample, VehicleState
+from services.bus import InprocBus
+from services.control.node import ControlNode
+from services.estimator.node import EstimatorNode
+
+
+def _cfg(imu=True, altimeter=True, **estimator) -> Config:
+    """Sensors on; the target 1.1 m from the take-off point, in view from 1.4 m up."""
+    cfg = Config()
+    return msgspec.structs.replace(
+        cfg, sensors=msgspec.structs.replace(cfg.sensors, imu=imu, altimeter=altimeter),
+        target=msgspec.structs.replace(cfg.target, xy=(1.0, -0.5)),
+        estimator=msgspec.structs.replace(cfg.estimator, **estimator))
+
+
+HOVER_UP = 1.03   # thrust over the weight: a slow climb
+
+
+def _climb(cfg: Config, seconds: float, vision_delay_ticks: int = 0, vision: bool = True):
+    """Fly the sim open loop on a slow climb with a little roll, feeding the estimator the
+    sensor samples and exact target projections (``vision_delay_ticks`` late); the truth and
+    the estimate at each tick."""
+    sim, est = Simulation(cfg), Estimator(cfg, start_state(cfg))
+    w = cfg.vehicle.m * cfg.vehicle.g / 4 * HOVER_UP
+    thrust = (w * (1 - 1e-5), w * (1 + 1e-5), w * (1 + 1e-5), w * (1 - 1e-5))   # a slow roll
+    late: list = []
+    out = []
+    target = np.array([*cfg.target.xy, 0.0])
+    for k in range(round(seconds * cfg.control.rate_hz)):
+        events = [est.event("command", sim.state.t, thrust)]
+        s = sim.state
+        p = project(cfg.camera, target, [s.x, s.y, s.z], s.roll, s.pitch, s.yaw)
+        if vision and k % 7 == 0 and p.visible:
+            late.append((k + vision_delay_ticks, est.event("vision", s.t, VisionTarget(
+                t=s.t, detected=True, u=p.u, v=p.v, area=None, est_u=None, est_v=None,
+                est_area=None))))
+        sim.advance(thrust)
+        for m in sim.take_samples():
+            events.append(est.event("imu" if hasattr(m, "gyro") else "altimeter", m.t, m))
+        events += [e for due, e in late if due <= k]
+        late = [(due, e) for due, e in late if due > k]
+        out.append((sim.state, est.tick(sim.state.t, events)))
+    return out, est
+
+
+def test_sensors_off_by_default_and_at_their_rates_when_on():
+    sim = Simulation(Config())
+    sim.advance((0.0,) * 4)
+    assert sim.take_samples() == []
+    sim = Simulation(_cfg())
+    for _ in range(100):
+        sim.advance((0.0,) * 4)
+    samples = sim.take_samples()
+    imu = [m for m in samples if hasattr(m, "gyro")]
+    alt = [m for m in samples if not hasattr(m, "gyro")]
+    assert len(imu) == 200 and len(alt) == 20
+    assert all(b.t > a.t for a, b in zip(imu, imu[1:]))
+
+
+def test_imu_at_rest_reads_gravity_and_its_biases():
+    cfg = _cfg()
+    sensors = SensorModel(cfg)
+    rest = start_state(cfg).values()
+    gyro, accel = [], []
+    for k in range(400):
+        m = sensors.samples(k / 200.0, rest, (0.0,) * 4, (0.0, 0.0, 0.0))[0]
+        gyro.append(m.gyro)
+        accel.append(m.accel)
+    g, a = np.mean(gyro, axis=0), np.mean(accel, axis=0)
+    assert np.allclose(g, sensors.gyro_bias, atol=3e-4)
+    assert np.allclose(a, sensors.accel_bias + [0.0, 0.0, cfg.vehicle.g], atol=6e-3)
+    assert np.std(np.array(accel)[:, 0]) == pytest.approx(cfg.sensors.accel_noise_std, rel=0.2)
+
+
+def test_body_rates_of_a_pure_yaw_and_a_pure_roll():
+    assert body_rates(0.0, 0.0, (0.0, 0.0, 0.5)) == pytest.approx((0.0, 0.0, 0.5))
+    assert body_rates(0.3, 0.2, (0.4, 0.0, 0.0)) == pytest.approx((0.4, 0.0, 0.0))
+    # pitched by 90 degrees, a yaw rate is a roll rate (about body x, negative)
+    p, q, r = body_rates(0.0, math.pi / 2, (0.0, 0.0, 1.0))
+    assert (p, q, r) == pytest.approx((-1.0, 0.0, 0.0), abs=1e-12)
+
+
+def test_estimate_follows_a_climb_on_imu_altimeter_and_vision():
+    cfg = _cfg()
+    out, est = _climb(cfg, 6.0)
+    s, e = out[-1]
+    assert s.z > 3.0                                  # it really flew
+    assert e.valid, e.reason
+    assert abs(e.z - s.z) < 0.05
+    assert math.hypot(e.x - s.x, e.y - s.y) < 0.05
+    assert abs(e.roll - s.roll) < 2e-3 and abs(e.vz - s.vz) < 0.05
+    # the deviations are honest: the errors are within 4 sigma
+    assert abs(e.z - s.z) < 4 * e.std[2] and abs(e.x - s.x) < 4 * e.std[0]
+    assert est.counts["applied"] > 1000 and est.counts["gated"] == 0
+
+
+def test_a_late_frame_is_reapplied_from_the_history():
+    """The same frames on time or 5 ticks late: the same final estimate (the filter rewinds
+    to the snapshot before each and re-applies what followed)."""
+    cfg = _cfg()
+    on_time, _ = _climb(cfg, 3.0, vision_delay_ticks=0)
+    late, est = _climb(cfg, 3.0, vision_delay_ticks=5)
+    a, b = on_time[-1][1], late[-1][1]
+    assert est.counts["late"] == 0
+    assert [a.x, a.y, a.z, a.vx, a.roll] == pytest.approx([b.x, b.y, b.z, b.vx, b.roll],
+                                                          abs=1e-9)
+    assert a.std == pytest.approx(b.std, rel=1e-6)
+    # and the frames mattered: without them the estimate is not the same
+    blind, _ = _climb(cfg, 3.0, vision=False)
+    assert abs(blind[-1][1].x - a.x) > 1e-6
+
+
+def test_measurements_too_old_or_not_finite_are_refused_not_fatal():
+    cfg = _cfg()
+    est = Estimator(cfg, start_state(cfg))
+    for k in range(1, 101):
+        e = est.tick(k / 100.0, [est.event("command", (k - 1) / 100.0, (1.7,) * 4)])
+    old = VisionTarget(t=0.1, detected=True, u=100.0, v=100.0, area=None, est_u=None,
+                       est_v=None, est_area=None)
+    nan = VisionTarget(t=1.0, detected=True, u=float("nan"), v=100.0, area=None, est_u=None,
+                       est_v=None, est_area=None)
+    e = est.tick(1.01, [est.event("vision", 0.1, old), est.event("vision", 1.0, nan)])
+    assert est.counts["late"] == 1 and est.counts["not_finite"] == 1
+    assert all(math.isfinite(v) for v in (e.x, e.y, e.z, *e.std))
+
+
+def test_a_target_lost_for_seconds_grows_the_deviations_and_invalidates():
+    cfg = _cfg(imu=False, altimeter=False, valid_xy_std_m=0.3)
+    out, _ = _climb(cfg, 8.0, vision=False)
+    stds = [math.hypot(e.std[0], e.std[1]) for _, e in out]
+    assert stds[-1] > 2 * stds[100] and all(b >= a - 1e-12 for a, b in zip(stds, stds[1:]))
+    assert out[0][1].valid and not out[-1][1].valid
+    assert "horizontal std" in out[-1][1].reason
+
+
+def test_barrier_releases_the_targets_of_some_members_only():
+    b = Barrier(["planner", "estimator"])
+    b.expect("vision/target", 1.0)
+    b.release("vision/target", ["planner"])
+    assert b.waiting_on() == ["estimator"]
+    b.on_ack(LockstepAck(t=1.0, service="estimator", input="vision/target", input_t=1.0,
+                         next_t=None))
+    assert b.open
+
+
+def _estimate(t: float, valid: bool, z: float = 0.0) -> StateEstimate:
+    s = VehicleState.at_rest(t, 0.0, 0.0, z)
+    return StateEstimate(t, *s.values(), std=[0.01] * 12, force=[0.0] * 3,
+                         force_std=[0.01] * 3, force_rate=[0.0] * 3, valid=valid,
+                         reason="" if valid else "test")
+
+
+def test_control_on_an_invalid_estimate_is_failsafe():
+    cfg = _cfg()
+    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
+                                                                       state="estimate"))
+    bus = InprocBus()
+    ControlNode(cfg, bus)
+    commands = []
+    bus.subscribe(CONTROL_COMMAND, commands.append)
+    bus.publish(STATE_ESTIMATE, _estimate(0.0, True))
+    bus.publish(STATE_ESTIMATE, _estimate(0.01, False))
+    while bus.spin():
+        pass
+    assert [c.mode for c in commands] == ["hover", "failsafe"]
+    assert [c.t for c in commands] == [0.0, 0.01]
+
+
+def test_the_estimator_node_waits_for_the_command_and_acknowledges_targets():
+    cfg = _cfg()
+    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
+                                                                       state="estimate"))
+    bus = InprocBus()
+    node = EstimatorNode(cfg, bus)
+    estimates, acks = [], []
+    bus.subscribe(STATE_ESTIMATE, estimates.append)
+    bus.subscribe(LOCKSTEP_ACK, acks.append)
+    from flatnav.messages import SIM_STATE, VISION_TARGET
+    bus.publish(SIM_STATE, start_state(cfg))
+    bus.publish(SIM_STATE, VehicleState.at_rest(0.01, 0.0, 0.0, 0.0))
+    bus.publish(VISION_TARGET, VisionTarget(t=0.005, detected=False, u=None, v=None,
+                                            area=None, est_u=None, est_v=None, est_area=None))
+    while bus.spin():
+        pass
+    assert [e.t for e in estimates] == [0.0]          # t = 0.01 waits for the command of 0
+    assert [(a.input, a.input_t) for a in acks] == [("sim/state", 0.0),
+                                                    ("vision/target", 0.005)]
+    bus.publish(CONTROL_COMMAND, _command(0.0))
+    while bus.spin():
+        pass
+    assert [e.t for e in estimates] == [0.0, 0.01] and node.invalid_inputs == 0
+
+
+def _command(t: float):
+    from flatnav.messages import ControlCommand, RefPoint
+    return ControlCommand(t=t, u=[0.0] * 4, thrust=[0.0] * 4,
+                          ref=RefPoint(x=0.0, y=0.0, z=0.0, yaw=0.0), mode="hover",
+                          saturated=False)
+
+
+@pytest.mark.parametrize("variant", ["exact", "paper"])
+def test_wind_compensation_holds_position_in_a_steady_wind(variant):
+    """A steady 0.36 N wind from t = 0 on a hovering vehicle: with the force compensated the
+    transient dies out with Table 1's (s + 1)^4 poles; with the paper's law alone the vehicle
+    settles k22 f / k24 = 6 f away."""
+    cfg = Config()
+    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
+                                                                       variant=variant))
+    force_n = (0.3, -0.2, 0.0)
+    f = tuple(v / cfg.vehicle.m for v in force_n)
+    ref = lambda t: ReferenceSample(t, (0.0,) * 5, (0.0,) * 5, (10.0,) * 1 + (0.0,) * 4,
+                                    (0.0,) * 3)
+
+    def fly(force):
+        s = VehicleState.at_rest(0.0, 0.0, 0.0, 10.0)
+        for _ in range(2000):   # 20 s
+            out = compute_command(cfg.control, cfg.vehicle, s, ref(s.t), force)
+            s = advance(cfg.vehicle, s, out.thrust, 0.01, cfg.sim.dt_s, lambda t: force_n)
+        return math.hypot(s.x, s.y)
+
+    assert fly(f) < 0.005
+    assert fly((0.0, 0.0, 0.0)) == pytest.approx(6 * math.hypot(f[0], f[1]), rel=0.05)
