@@ -68,12 +68,13 @@ def heartbeat(tmp_path, monkeypatch):
 
 def test_the_default_manifest_derives_the_flight():
     m = load_manifest()
-    assert m.names == ["sim", "vision", "planner", "control", "recorder"]
-    assert m.leader == "sim" and m.lockstep_members() == ("planner",)
-    assert m.others("sim") == {"vision", "planner", "control", "recorder"}
-    assert m.replayable() == ["vision", "planner", "control"]
-    assert m.in_process() == ["sim", "vision", "planner", "control"]
-    assert m.stop_groups() == [["sim", "vision", "planner", "control"], ["recorder"]]
+    assert m.names == ["sim", "vision", "planner", "control", "estimator", "recorder"]
+    assert m.leader == "sim" and m.lockstep_members() == ("planner", "estimator")
+    assert m.others("sim") == {"vision", "planner", "control", "estimator", "recorder"}
+    assert m.replayable() == ["vision", "planner", "control", "estimator"]
+    assert m.in_process() == ["sim", "vision", "planner", "control", "estimator"]
+    assert m.stop_groups() == [["sim", "vision", "planner", "control", "estimator"],
+                               ["recorder"]]
     assert [t.key for t in m.latched_inputs("control")] == ["planner/plan"]
     assert m.latched_inputs("planner") == []
 

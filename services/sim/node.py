@@ -68,7 +68,8 @@ class SimNode:
         # control flies on it (the targets it fuses must not race the states)
         self._target_members = [m for m in lockstep_members
                                 if m == ESTIMATOR and estimator_in_loop(cfg)]
-        self._mission_members = [m for m in lockstep_members if m not in self._target_members]
+        self._mission_members = [m for m in lockstep_members if m != ESTIMATOR]
+        self._gate_members = self._mission_members + self._target_members   # while gated
         self.stale_commands = 0
         self.late_commands = 0
         self.link_lost_steps = 0
@@ -217,7 +218,7 @@ class SimNode:
             if frame.image is not None:
                 if gate or (self.mode == "lockstep" and self._target_members):
                     self.barrier.expect(VISION_TARGET.key, frame.truth.t,
-                                        None if gate else self._target_members)
+                                        self._gate_members if gate else self._target_members)
                     if self.barrier.awaits(VISION_TARGET.key, frame.truth.t):
                         self._unacked[frame.truth.t] = frame
                 self.bus.publish(SIM_ALTIMETER, frame.altimeter)
