@@ -64,7 +64,7 @@ services:
   estimator:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.estimator, --scenario, paper, --mode, lockstep]
+    command: [python, -m, services.estimator, --scenario, paper, --mode, lockstep, --thrust-from, control/command]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
     depends_on:
       router: {condition: service_healthy}

@@ -79,14 +79,17 @@ nodes:
   estimator:
     # the state estimate (flatnav/estimator.py); idle unless control depends on it
     node: services.estimator.node:EstimatorNode
-    inputs: [sensors/imu, sensors/altimeter, control/command, vision/target, sim/state]
+    inputs: [sensors/imu, sensors/altimeter, control/command, card/output, vision/target,
+             sim/state]
     outputs: [state/estimate, lockstep/ack]
     delivery: direct
     lockstep: member
     replay: true
     replay_order: time
-    args: {mode: lockstep}
-    profile_args: {hil: {mode: realtime}, hardware: {mode: realtime}}
+    args: {mode: lockstep, thrust_from: control/command}
+    # hardware in the loop: the thrusts the card drives (the sim's), on wall time
+    profile_args: {hil: {mode: realtime, thrust_from: card/output},
+                   hardware: {mode: realtime}}
 
   radio:
     driver: services.radio.driver:RadioDriver

@@ -13,7 +13,10 @@ the lockstep sim expects. Which inputs a tick at t applies:
   tick (a late measurement: the filter re-applies it from its history).
 
 In ``realtime`` (hardware in the loop) a tick uses what has arrived; a command or target
-that comes later is re-applied from the history. When control does not depend on the
+that comes later is re-applied from the history. The thrusts are the commands
+(``thrust_from`` control/command) or, in hardware in the loop, what the card drives
+(card/output, as the sim takes them): after the radio link the commands reach the vehicle
+late and on the card's own clock, and a filter driven by the commands diverges. When control does not depend on the
 estimator (``estimator_in_loop``: truth state, no wind compensation) the node stays idle.
 """
 
@@ -24,23 +27,29 @@ import logging
 from flatnav.config import Config
 from flatnav.estimator import ESTIMATOR, Estimator, Event, estimator_in_loop
 from flatnav.lockstep import Member
-from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, SENSORS_ALTIMETER, SENSORS_IMU,
-                              SIM_STATE, STATE_ESTIMATE, VISION_TARGET, AltimeterSample,
-                              ControlCommand, ImuSample, VisionTarget)
+from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, SENSORS_ALTIMETER,
+                              SENSORS_IMU, SIM_STATE, STATE_ESTIMATE, VISION_TARGET,
+                              AltimeterSample, CardOutput, ControlCommand, ImuSample,
+                              VisionTarget)
 from flatnav.simulation import start_state
 from flatnav.state import VehicleState
 from services.bus import Bus
 
 log = logging.getLogger("flatnav.estimator")
 MODES = ("lockstep", "realtime")
+THRUST_SOURCES = {t.key: t for t in (CONTROL_COMMAND, CARD_OUTPUT)}
 _TIME_EPS = 1e-9
 
 
 class EstimatorNode:
     def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep",
-                 service: str = ESTIMATOR):
+                 thrust_from: str = CONTROL_COMMAND.key, service: str = ESTIMATOR):
         if mode not in MODES:
             raise ValueError(f"estimator mode {mode!r} is not one of {MODES}")
+        if thrust_from not in THRUST_SOURCES:
+            raise ValueError(f"thrust_from {thrust_from!r} is not one of {list(THRUST_SOURCES)}")
+        if thrust_from == CARD_OUTPUT.key and mode != "realtime":
+            raise ValueError("thrusts from card/output (hardware in the loop) need mode realtime")
         self.cfg, self.bus, self.mode = cfg, bus, mode
         self.active = estimator_in_loop(cfg)
         self.lockstep = Member(service)
@@ -56,7 +65,7 @@ class EstimatorNode:
             return
         bus.subscribe(SENSORS_IMU, self.on_imu, on_invalid=self.on_invalid)
         bus.subscribe(SENSORS_ALTIMETER, self.on_altimeter, on_invalid=self.on_invalid)
-        bus.subscribe(CONTROL_COMMAND, self.on_command, on_invalid=self.on_invalid)
+        bus.subscribe(THRUST_SOURCES[thrust_from], self.on_command, on_invalid=self.on_invalid)
         bus.subscribe(VISION_TARGET, self.on_target, on_invalid=self.on_invalid)
 
     def on_invalid(self, reason: str) -> None:
@@ -73,7 +82,7 @@ class EstimatorNode:
     def on_altimeter(self, msg: AltimeterSample) -> None:
         self._add("altimeter", msg.t, msg)
 
-    def on_command(self, msg: ControlCommand) -> None:
+    def on_command(self, msg: ControlCommand | CardOutput) -> None:
         self._add("command", msg.t, tuple(msg.thrust))
         self._commands.add(msg.t)
         self._run()
