@@ -248,6 +248,14 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
     bias_walk_std: Annotated[float, _meta("-/sqrt(s)", "random walk of the sensor biases "
                                                        "(their unit per sqrt s)", ge=0)] = 1e-4
     pixel_std: Annotated[float, _meta("px", "std of a detected target's centroid", gt=0)] = 1.0
+    accel_std: Annotated[_Pos | None, _meta("m/s^2", "the filter's accelerometer noise (the "
+                                                     "sensor's and the airframe's vibration); "
+                                                     "none: sensors.accel_noise_std")] = 0.4
+    altimeter_std: Annotated[_Pos | None, _meta("m", "the filter's altimeter noise: de-weighted "
+                                                     "(the barometer's 20 Hz noise would reach "
+                                                     "the stiff altitude loop, k12 = 25, and "
+                                                     "through the tilt the lateral one); none: "
+                                                     "sensors.altimeter_noise_std")] = 1.0
     area_std_frac: Annotated[float, _meta("-", "std of its area, fraction (a weak altitude "
                                                "cue: shadow, blur)", gt=0)] = 0.25
     gate_sigma: Annotated[float, _meta("sigma", "reject a measurement beyond this "

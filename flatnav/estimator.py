@@ -235,8 +235,8 @@ class Estimator:
         if e.kind == "imu":
             self._imu(e.data)
         elif e.kind == "altimeter":
-            self._update(np.array([e.data.z]), lambda x: x[2:3],
-                         np.array([[self.cfg.sensors.altimeter_noise_std ** 2 + 1e-6]]))
+            std = self.ec.altimeter_std or self.cfg.sensors.altimeter_noise_std
+            self._update(np.array([e.data.z]), lambda x: x[2:3], np.array([[std ** 2 + 1e-6]]))
         elif e.kind == "vision":
             self._vision(e.data)
 
@@ -248,7 +248,8 @@ class Estimator:
             g = np.array(body_rates(x[6], x[7], x[9:12])) + x[BG]
             a = specific_force(self.v, x[:12], u1, x[F]) + x[BA]
             return np.concatenate([g, a])
-        r = np.diag([sc.gyro_noise_std ** 2 + 1e-8] * 3 + [sc.accel_noise_std ** 2 + 1e-6] * 3)
+        accel_std = self.ec.accel_std or sc.accel_noise_std
+        r = np.diag([sc.gyro_noise_std ** 2 + 1e-8] * 3 + [accel_std ** 2 + 1e-6] * 3)
         self._update(np.array([*m.gyro, *m.accel]), h, r)
 
     def _vision(self, m: VisionTarget) -> None:
