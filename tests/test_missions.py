@@ -8,14 +8,16 @@ import math
 
 import pytest
 
-from flatnav.messages import SIM_STATE, TOPICS
+from flatnav.messages import (SENSORS_ALTIMETER, SENSORS_IMU, SIM_STATE, STATE_ESTIMATE,
+                              TOPICS)
 from services.scenarios import load_scenario
 from services.manifest import load_manifest
 from services.inproc import run_inproc
 from services.mcap_log import iter_payloads
 
 
-SCENARIOS = ("paper", "gust", "landing", "paper-descent", "paper-experiment")
+SCENARIOS = ("paper", "gust", "gust-uncompensated", "landing", "paper-descent",
+             "paper-experiment")
 _flown: dict = {}
 
 
@@ -68,6 +70,7 @@ def test_recording_has_every_topic_with_its_schema(paper):
         seen[key] = schema
     manifest = load_manifest()   # every output of the nodes that fly on the sim endpoint
     keys = {k for n in manifest.in_process() for k in manifest.nodes[n].outputs}
+    keys -= {SENSORS_IMU.key, SENSORS_ALTIMETER.key, STATE_ESTIMATE.key}   # off in paper
     expected = {t.full_key(): t.schema_name for t in TOPICS if t.key in keys}
     assert len(expected) == 11
     assert {k: seen.get(k) for k in expected} == expected
@@ -97,12 +100,22 @@ def test_gust_bridges_lost_frames(tmp_path_factory):
     assert m["vision_undetected_frames"] >= 10 and m["vision_undetected_max_px"] <= 3.0
 
 
-def test_gust_tracking_is_bounded(tmp_path_factory):
+def test_gust_tracking_is_bounded_without_compensation(tmp_path_factory):
     # a 0.3 N, 3 s gust against Table 1's slow (s+1)^4 poles: measured 0.82 m RMS, 1.95 m
     # max, 11.9 px RMS in the image; bounds with 20-25 % margin
-    _, m = _fly(tmp_path_factory, "gust")
+    _, m = _fly(tmp_path_factory, "gust-uncompensated")
     assert m["rms_xy_m"] <= 1.0 and m["max_xy_m"] <= 2.4
     assert m["rms_image_px"] <= 14.5
+    assert m["rms_xy_m"] >= 0.5   # the gust really pushes: what compensation takes away
+
+
+def test_gust_with_wind_compensation(tmp_path_factory):
+    # issue 10: the estimator's force (and its rate) compensated, the paper's gains kept:
+    # <= 0.1 m RMS on the truth state; measured 0.062 m RMS, 0.130 m max
+    _, m = _fly(tmp_path_factory, "gust")
+    assert m["phase"] == "done" and m["estimate_invalid"] == 0
+    assert m["rms_xy_m"] <= 0.1 and m["max_xy_m"] <= 0.2
+    assert m["estimate_rms_xy_m"] <= 0.05   # measured 0.025 m
 
 
 def test_landing_ends_over_the_target(tmp_path_factory):
