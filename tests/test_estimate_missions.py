@@ -102,7 +102,7 @@ def test_on_zenoh_the_estimate_flight_is_the_in_process_one(tmp_path_factory, tm
 
     def states(path):
         return [p for k, p, _, _ in iter_payloads(path / "flight.mcap")
-                if k == SIM_STATE.full_key()]
+                if k.endswith("/" + SIM_STATE.key)]   # each flight its own prefix
 
     a, b = states(out), states(tmp_path / "z")
     assert len(a) > 2000 and a == b
