@@ -64,6 +64,9 @@ MAX_STEP_S = 0.005             # prediction sub-step (RK4)
 _EPS = 1e-6                    # finite-difference step of the Jacobians
 _YAW = 8
 _DYNAMIC = list(range(12)) + list(range(18, 24))   # the columns the prediction depends on
+_IMU_COLS = list(range(2, 21))      # attitude, rates, biases, force (and z, v: the ground)
+_ALTIMETER_COLS = [2]
+_VISION_COLS = [0, 1, 2, 6, 7, 8]   # position and attitude (eq. 5)
 # The take-off state is at rest on the ground: its speeds and rates are known to be zero,
 # so the first gyro and accelerometer samples are their biases, not a motion.
 _REST_SPEED_STD, _REST_RATE_STD = 1e-3, 1e-4
@@ -236,7 +239,8 @@ class Estimator:
             self._imu(e.data)
         elif e.kind == "altimeter":
             std = self.ec.altimeter_std or self.cfg.sensors.altimeter_noise_std
-            self._update(np.array([e.data.z]), lambda x: x[2:3], np.array([[std ** 2 + 1e-6]]))
+            self._update(np.array([e.data.z]), lambda x: x[2:3], np.array([[std ** 2 + 1e-6]]),
+                         _ALTIMETER_COLS)
         elif e.kind == "vision":
             self._vision(e.data)
 
@@ -250,7 +254,7 @@ class Estimator:
             return np.concatenate([g, a])
         accel_std = self.ec.accel_std or sc.accel_noise_std
         r = np.diag([sc.gyro_noise_std ** 2 + 1e-8] * 3 + [accel_std ** 2 + 1e-6] * 3)
-        self._update(np.array([*m.gyro, *m.accel]), h, r)
+        self._update(np.array([*m.gyro, *m.accel]), h, r, _IMU_COLS)
 
     def _vision(self, m: VisionTarget) -> None:
         if not m.detected or m.u is None or m.v is None:
@@ -266,11 +270,13 @@ class Estimator:
             return np.array(out)
         z = [m.u, m.v] + ([m.area] if with_area else [])
         r = [ec.pixel_std ** 2] * 2 + ([(ec.area_std_frac * m.area) ** 2] if with_area else [])
-        self._update(np.array(z), h, np.diag(r))
+        self._update(np.array(z), h, np.diag(r), _VISION_COLS)
 
-    def _update(self, z: np.ndarray, h, r: np.ndarray) -> None:
+    def _update(self, z: np.ndarray, h, r: np.ndarray, cols) -> None:
+        """Correct with measurement ``z`` = h(x) + noise of covariance ``r``; ``cols``: the
+        states h depends on (the other columns of its Jacobian are zero)."""
         x = self.kf.x
-        hx, H = _jacobian(h, x, range(N))
+        hx, H = _jacobian(h, x, cols)
         y = z - hx
         if not np.all(np.isfinite(y)) or not np.all(np.isfinite(H)):
             self.counts["not_finite"] += 1
