@@ -164,7 +164,8 @@ def _law(cfg: ControlConfig, vehicle: VehicleConfig, s: VehicleState, ref: Refer
          ) -> tuple[tuple[float, float, float, float], bool, str]:
     """(u, u1 clipped, reason) of eqs. 15-17 and 34, state and reference at one time.
 
-    Wind compensation (beyond the paper): with an external force f per unit mass and its rate
+    Wind compensation (beyond the paper, docs/errata.md #7): with an external force f per
+    unit mass and its rate
     f', the vehicle's accelerations are the thrust's plus f and its jerks the thrust's plus
     f', so the thrust must deliver nu_z - f_z vertically (and w' = nu_z' - f_z'), and the
     lateral errors use the thrust's acceleration plus f and its jerk plus f'; the error

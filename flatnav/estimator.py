@@ -21,10 +21,12 @@ Corrections (each optional, whatever arrives):
 - altimeter: z;
 - the target's image position (u, v) by eq. 5 (flatnav/camera.py) from the vehicle's
   position, attitude and yaw, the target being the mission's landmark at ``target.xy`` (the
-  world frame is the target's; deviation: the paper never estimates a state, it flies on
-  its motion capture); the blob's area, L W f^2 / Z_c^2, as a weak altitude cue.
+  world frame is the target's; the paper never estimates a state: docs/errata.md #7); the
+  blob's area, L W f^2 / Z_c^2, as a weak altitude cue.
 
-A measurement beyond ``gate_sigma`` (Mahalanobis) is refused and counted.
+A measurement beyond ``gate_sigma`` (Mahalanobis) is refused and counted. The filter's
+accelerometer and altimeter noise are its own settings, above the sensors' (docs/errata.md
+#7: vibration, and the barometer kept out of the stiff altitude loop).
 
 Late measurements: frames reach the estimator after the control ticks that followed them
 (vision's processing, the video link). The filter keeps a snapshot (x, P, thrust) at every
