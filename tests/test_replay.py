@@ -38,7 +38,7 @@ def _assert_matches_the_fixture(result, compared):
             assert json.loads(a) == json.loads(b), f"{key} message {i}"
 
 
-@pytest.mark.parametrize("service", ["vision", "planner", "control"])
+@pytest.mark.parametrize("service", ["vision", "planner", "control", "estimator"])
 def test_fixture_replays_exactly(service, monkeypatch):
     result, compared = _replay_capturing(monkeypatch, FIXTURES / f"{service}.mcap", service)
     assert result.inputs > 50
@@ -46,7 +46,7 @@ def test_fixture_replays_exactly(service, monkeypatch):
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("service", ["vision", "planner", "control"])
+@pytest.mark.parametrize("service", ["vision", "planner", "control", "estimator"])
 def test_fixture_replays_exactly_through_the_service_process(service, monkeypatch):
     """python -m services.<name> on a private loopback router, fed over Zenoh."""
     result, compared = _replay_capturing(monkeypatch, FIXTURES / f"{service}.mcap", service,
