@@ -238,3 +238,19 @@ def test_wind_compensation_holds_position_in_a_steady_wind(variant):
 
     assert fly(f) < 0.005
     assert fly((0.0, 0.0, 0.0)) == pytest.approx(6 * math.hypot(f[0], f[1]), rel=0.05)
+
+
+def test_an_estimator_restarted_mid_flight_is_never_valid():
+    cfg = _cfg()
+    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
+                                                                       state="estimate"))
+    bus = InprocBus()
+    node = EstimatorNode(cfg, bus)
+    estimates = []
+    bus.subscribe(STATE_ESTIMATE, estimates.append)
+    from flatnav.messages import SIM_STATE
+    bus.publish(SIM_STATE, VehicleState.at_rest(7.5, 3.0, -2.0, 15.0))
+    while bus.spin():
+        pass
+    assert node.restarted and len(estimates) == 1
+    assert not estimates[0].valid and "restarted" in estimates[0].reason

@@ -99,7 +99,7 @@ def test_the_children_die_with_a_sigkilled_launcher(tmp_path, spawn):
     sim_log = tmp_path / "sim.log"
     assert wait_until(lambda: sim_log.exists() and "starting" in sim_log.read_text(), 60.0)
     children = [p for p in processes_with(prefix) if p != launcher.pid]
-    assert len(children) == 6, children   # the router and the five services
+    assert len(children) == 7, children   # the router and the six services
     launcher.send_signal(signal.SIGKILL)
     launcher.wait(10)
     assert wait_until(lambda: processes_with(prefix) == [], 15.0), processes_with(prefix)

@@ -18,11 +18,17 @@ that comes later is re-applied from the history. The thrusts are the commands
 (card/output, as the sim takes them): after the radio link the commands reach the vehicle
 late and on the card's own clock, and a filter driven by the commands diverges. When control does not depend on the
 estimator (``estimator_in_loop``: truth state, no wind compensation) the node stays idle.
+
+The filter has no checkpoint (its covariance and history are too large to publish at the
+control rate): an estimator restarted mid-flight says so, and every estimate it publishes
+is invalid, so control levels and descends (failsafe) rather than fly on a guess.
 """
 
 from __future__ import annotations
 
 import logging
+
+import msgspec
 
 from flatnav.config import Config
 from flatnav.estimator import ESTIMATOR, Estimator, Event, estimator_in_loop
@@ -60,6 +66,7 @@ class EstimatorNode:
         self._ticks: list[float] = []          # state times waiting for their inputs
         self._last_tick: float | None = None
         self._commands: set[float] = set()     # times of the commands received, recent
+        self.restarted = False   # started mid-flight: no state to go on from (no checkpoint)
         bus.subscribe(SIM_STATE, self.on_state)
         if not self.active:
             return
@@ -99,6 +106,10 @@ class EstimatorNode:
         if not self.active or (self._last_tick is not None and msg.t <= self._last_tick) \
                 or msg.t in self._ticks:
             return
+        if self._last_tick is None and not self._ticks and msg.t > 0.0:
+            self.restarted = True
+            log.error("started mid-flight (t = %.3f s): no checkpoint to go on from, every "
+                      "estimate is invalid (control goes to failsafe)", msg.t)
         self._ticks.append(msg.t)
         self._run()
 
@@ -116,6 +127,9 @@ class EstimatorNode:
                 (take if e.t <= bound + _TIME_EPS else keep).append(e)
             self._pending = keep
             est = self.filter.tick(t, take)
+            if self.restarted:
+                est = msgspec.structs.replace(est, valid=False, reason="the estimator was "
+                                              "restarted mid-flight: no state to go on from")
             self._last_tick = t
             self._commands = {c for c in self._commands if c >= t - self.period - _TIME_EPS}
             self.bus.publish(STATE_ESTIMATE, est)
