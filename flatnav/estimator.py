@@ -24,7 +24,8 @@ Corrections (each optional, whatever arrives):
   world frame is the target's; the paper never estimates a state: docs/errata.md #7); the
   blob's area, L W f^2 / Z_c^2, as a weak altitude cue.
 
-A measurement beyond ``gate_sigma`` (Mahalanobis) is refused and counted. The filter's
+A measurement beyond ``gate_sigma`` (Mahalanobis) is refused and counted; ``GATED_RUN_INVALID``
+refused in a row of one kind and the estimate is not ``valid`` (the filter has lost them). The filter's
 accelerometer and altimeter noise are its own settings, above the sensors' (docs/errata.md
 #7: vibration, and the barometer kept out of the stiff altitude loop).
 
@@ -73,6 +74,7 @@ _VISION_COLS = [0, 1, 2, 6, 7, 8]   # position and attitude (eq. 5)
 # so the first gyro and accelerometer samples are their biases, not a motion.
 _REST_SPEED_STD, _REST_RATE_STD = 1e-3, 1e-4
 REST_Z_M = 0.05   # below this with a thrust short of the weight: on the ground, at rest
+GATED_RUN_INVALID = 10   # this many measurements of one kind refused in a row: not valid
 
 
 def estimator_in_loop(cfg: Config) -> bool:
@@ -134,6 +136,8 @@ class Estimator:
         self.applied: list[Event] = []     # events after the oldest snapshot, in time order
         self._seq = 0
         self.counts = {"late": 0, "gated": 0, "not_finite": 0, "applied": 0}
+        self._gated_run: dict[str, int] = {}   # kind -> measurements refused in a row
+        self._kind, self._fresh = "", True
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
         self._area_m2 = cfg.target.length_m * cfg.target.width_m
 
@@ -172,11 +176,13 @@ class Estimator:
         # re-apply in time order; the rewound ticks get their snapshots again
         seq = sorted([(e.t, 0, e.seq, e) for e in replay + fresh] +
                      [(tt, 1, 0, None) for tt in redo_ticks], key=lambda r: r[:3])
+        replayed = {e.seq for e in replay}
         for tt, _, _, e in seq:
             self._predict_to(tt)
             if e is None:
                 self.snapshots.append(self._snapshot())
             else:
+                self._fresh = e.seq not in replayed   # counted once, not at each re-apply
                 self._apply(e)
         self._predict_to(t)
         if self.snapshots[-1].t < t:
@@ -237,6 +243,7 @@ class Estimator:
         if e.kind == "command":
             self.thrust = tuple(e.data)
             return
+        self._kind = e.kind
         if e.kind == "imu":
             self._imu(e.data)
         elif e.kind == "altimeter":
@@ -281,21 +288,27 @@ class Estimator:
         hx, H = _jacobian(h, x, cols)
         y = z - hx
         if not np.all(np.isfinite(y)) or not np.all(np.isfinite(H)):
-            self.counts["not_finite"] += 1
+            self._count("not_finite")
             return
         S = H @ self.kf.P @ H.T + r
         d2 = float(y @ np.linalg.solve(S, y))
         if d2 > self.ec.gate_sigma ** 2 * len(z):
-            self.counts["gated"] += 1
+            self._count("gated")
+            self._gated_run[self._kind] = self._gated_run.get(self._kind, 0) + 1
             return
+        self._gated_run[self._kind] = 0
         before = (self.kf.x.copy(), self.kf.P.copy())
         self.kf.update(z, lambda _x: H, lambda _x: hx, R=r)
         self.kf.x[_YAW] = wrap_angle(float(self.kf.x[_YAW]))
         if not (np.all(np.isfinite(self.kf.x)) and np.all(np.isfinite(self.kf.P))):
             self.kf.x, self.kf.P = before
-            self.counts["not_finite"] += 1
+            self._count("not_finite")
             return
-        self.counts["applied"] += 1
+        self._count("applied")
+
+    def _count(self, what: str) -> None:
+        if self._fresh:
+            self.counts[what] += 1
 
     # -- output ---------------------------------------------------------------------------
 
@@ -312,6 +325,10 @@ class Estimator:
             reason = f"altitude std {std[2]:.2f} m > valid_z_std_m"
         elif max(std[6], std[7]) > ec.valid_tilt_std_rad:
             reason = f"tilt std {max(std[6], std[7]):.3f} rad > valid_tilt_std_rad"
+        elif any(n >= GATED_RUN_INVALID for n in self._gated_run.values()):
+            kinds = sorted(k for k, n in self._gated_run.items() if n >= GATED_RUN_INVALID)
+            reason = f"{', '.join(kinds)} refused {GATED_RUN_INVALID}+ times in a row: the " \
+                     "measurements disagree with the estimate"
         vals = [float(v) if math.isfinite(v) else 0.0 for v in x[:12]]
         return StateEstimate(self.t, *vals, std=[float(s) for s in std[:12]],
                              force=[float(v) for v in x[F]], force_std=[float(s) for s in std[F]],

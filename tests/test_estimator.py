@@ -254,3 +254,21 @@ def test_an_estimator_restarted_mid_flight_is_never_valid():
         pass
     assert node.restarted and len(estimates) == 1
     assert not estimates[0].valid and "restarted" in estimates[0].reason
+
+
+def test_measurements_refused_in_a_row_invalidate_the_estimate():
+    """An altimeter that disagrees (a 20 m jump): refused each time, and after a run of them
+    the estimate says it is not valid rather than fly on."""
+    cfg = _cfg()
+    est = Estimator(cfg, start_state(cfg))
+    from flatnav.messages import AltimeterSample
+    e = None
+    for k in range(1, 41):
+        t = k / 100.0
+        events = [est.event("command", t - 0.01, (0.0,) * 4)]
+        if k % 2 == 0:
+            events.append(est.event("altimeter", t, AltimeterSample(t=t, z=20.0)))
+        e = est.tick(t, events)
+        if k == 10:
+            assert e.valid
+    assert est.counts["gated"] == 20 and not e.valid and "altimeter refused" in e.reason
