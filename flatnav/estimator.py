@@ -10,9 +10,9 @@ and its rate f' (3): f is integrated from f', f' is a random walk (``force_rate_
 
 Prediction: eq. 1 itself (``dynamics.step`` without the ground contact, RK4, sub-steps of at
 most ``MAX_STEP_S``) driven by the *commanded* thrusts (``control/command``, zero-order hold
-from each command's time), with the Jacobian by finite differences (on the ground with a
-thrust short of the weight the state is held instead); white process noise on the accelerations, random
-walks on the biases and the force.
+from each command's time; in hardware in the loop the card's), with the Jacobian by finite
+differences (on the ground with a thrust short of the weight the state is held instead);
+white process noise on the accelerations, random walks on the biases and the force.
 
 Corrections (each optional, whatever arrives):
 
@@ -24,10 +24,11 @@ Corrections (each optional, whatever arrives):
   world frame is the target's; the paper never estimates a state: docs/errata.md #7); the
   blob's area, L W f^2 / Z_c^2, as a weak altitude cue.
 
-A measurement beyond ``gate_sigma`` (Mahalanobis) is refused and counted; ``GATED_RUN_INVALID``
-refused in a row of one kind and the estimate is not ``valid`` (the filter has lost them). The filter's
-accelerometer and altimeter noise are its own settings, above the sensors' (docs/errata.md
-#7: vibration, and the barometer kept out of the stiff altitude loop).
+A measurement beyond ``gate_sigma`` (Mahalanobis) is refused and counted; after
+``GATED_RUN_INVALID`` refused in a row of one kind the estimate is not ``valid`` (the filter
+has lost them). The filter's accelerometer and altimeter noise are its own settings, above
+the sensors' (docs/errata.md #7: vibration, and the barometer kept out of the stiff
+altitude loop).
 
 Late measurements: frames reach the estimator after the control ticks that followed them
 (vision's processing, the video link). The filter keeps a snapshot (x, P, thrust) at every

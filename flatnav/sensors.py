@@ -92,6 +92,6 @@ class SensorModel:
             out.append(ImuSample(t=t, gyro=gyro.tolist(), accel=accel.tolist()))
         if self.sc.altimeter and (k := self._index(self.sc.altimeter_rate_hz, t)) is not None:
             rng = np.random.default_rng([seed, _ALT_TAG, k])
-            out.append(AltimeterSample(t=t, z=float(s[2] + rng.normal(0.0,
-                                                                      self.sc.altimeter_noise_std))))
+            noise = rng.normal(0.0, self.sc.altimeter_noise_std)
+            out.append(AltimeterSample(t=t, z=float(s[2] + noise)))
         return out

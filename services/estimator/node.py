@@ -16,8 +16,9 @@ In ``realtime`` (hardware in the loop) a tick uses what has arrived; a command o
 that comes later is re-applied from the history. The thrusts are the commands
 (``thrust_from`` control/command) or, in hardware in the loop, what the card drives
 (card/output, as the sim takes them): after the radio link the commands reach the vehicle
-late and on the card's own clock, and a filter driven by the commands diverges. When control does not depend on the
-estimator (``estimator_in_loop``: truth state, no wind compensation) the node stays idle.
+late and on the card's own clock, and a filter driven by the commands diverges. When control
+does not depend on the estimator (``estimator_in_loop``: truth state, no wind compensation)
+the node stays idle.
 
 The filter has no checkpoint (its covariance and history are too large to publish at the
 control rate): an estimator restarted mid-flight says so, and every estimate it publishes

@@ -1,12 +1,11 @@
 """vision service: frames in, ``vision/target`` out (paper section 5, flatnav.vision_pipeline).
 
 The frames come from ``image``: the renderer's ``sim/camera``, or the camera service's
-``camera/image`` (the radio endpoint). The altitude that sizes the opening and the area criterion comes from
-``sim/altimeter``, sampled with each frame (the mission altitude until one
-arrives). After each frame the tracker's checkpoint goes out on ``vision/track``: a
-restarted vision is built from the latest one and catches up with the latest frame it
-had not seen, so the Kalman filter goes on as if nothing had happened.
-"""
+``camera/image`` (the radio endpoint). The altitude that sizes the opening and the area
+criterion comes from ``sim/altimeter``, sampled with each frame (the mission altitude until
+one arrives). After each frame the tracker's checkpoint goes out on ``vision/track``: a
+restarted vision is built from the latest one and catches up with the latest frame it had
+not seen, so the Kalman filter goes on as if nothing had happened."""
 
 from __future__ import annotations
 
