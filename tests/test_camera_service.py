@@ -77,3 +77,79 @@ def test_an_unopenable_source_exits_2_with_one_line(source):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot open video source" in lines[0], proc.stderr
+
+
+class _FakeLive:
+    """A live source: ``buffered`` frames already waiting, then one per period; ``dies_after``
+    grabs and it stops delivering."""
+
+    def __init__(self, buffered: int, period: float, dies_after: int = 10 ** 9):
+        self.buffered, self.period, self.left = buffered, period, dies_after
+        self.grabs = 0
+
+    def get(self, prop):
+        return 1.0 / self.period if prop == cv2.CAP_PROP_FPS else 0.0
+
+    def grab(self):
+        self.grabs += 1
+        self.left -= 1
+        if self.left < 0:
+            return False
+        if self.buffered:
+            self.buffered -= 1
+        else:
+            import time
+            time.sleep(self.period)
+        return True
+
+    def retrieve(self):
+        return True, np.full((240, 320, 3), self.grabs, np.uint8)
+
+    def release(self):
+        pass
+
+
+def _driver(monkeypatch, caps):
+    from types import SimpleNamespace
+
+    import services.camera.driver as driver
+    from services.bus import InprocBus
+    from services.camera.capture import SourceError
+
+    def fake_open(source):
+        cap = caps.pop(0)
+        if cap is None:
+            raise SourceError("cannot open video source '0'")
+        return cap
+
+    monkeypatch.setattr(driver, "open_source", fake_open)
+    bus = InprocBus()
+    got = []
+    bus.subscribe(CAMERA_IMAGE, got.append)
+    ctx = SimpleNamespace(cfg=Config(), args={"source": "0"})
+    return driver.CameraDriver(ctx, bus), bus, got
+
+
+def test_a_live_source_drops_and_counts_the_frames_it_fell_behind_on(monkeypatch):
+    cam, bus, got = _driver(monkeypatch, [_FakeLive(buffered=3, period=0.02)])
+    cam.poll(0.0)
+    while bus.spin():
+        pass
+    assert cam.dropped == 3 and cam.published == 1 and len(got) == 1
+    assert frame_from_message(got[0])[0, 0] == 4   # the fresh (4th) grab, not a stale one
+
+
+def test_a_lost_device_is_reopened_with_back_off(monkeypatch):
+    import services.camera.driver as driver
+
+    caps = [_FakeLive(0, 0.01, dies_after=1), None, None, _FakeLive(0, 0.01)]
+    cam, bus, got = _driver(monkeypatch, caps)
+    assert cam.poll(0.0) == 0.0 and cam.published == 1
+    wait = cam.poll(1.0)                       # stops delivering: first wait
+    assert cam.cap is None and wait == driver.BACKOFF_MIN_S
+    waits = [cam.poll(1.0 + wait)]             # still unopenable: the wait doubles
+    waits.append(cam.poll(1.0 + wait + waits[0]))
+    assert waits == [2 * wait, 4 * wait] and cam.cap is None
+    assert cam.poll(10.0) == 0.0 and cam.reopens == 1   # back
+    cam.poll(10.0)
+    assert cam.published == 2

@@ -27,6 +27,7 @@ from services.camera.capture import SourceError, is_file, open_source, to_mono8
 log = logging.getLogger("flatnav.camera")
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.1, 5.0
 DEFAULT_FPS = 30.0
+BUFFERED_S = 0.25   # a grab back in under this fraction of a period: a buffered, stale frame
 
 
 class CameraDriver:
@@ -66,15 +67,20 @@ class CameraDriver:
         return max(0.0, due - time.monotonic())
 
     def _live_frame(self, now: float) -> float:
-        if not self.cap.grab():
-            log.warning("%s stopped delivering: reopening", self.source)
-            self.cap.release()
-            self.cap, self._retry_at = None, now + self._backoff
-            return self._backoff
-        # frames the OS buffered while we were late: drop all but the newest
-        while time.monotonic() - now > self.period and self.cap.grab():
+        """A live source's grab waits for its next frame; one that returns at once was
+        waiting in the driver's buffer while we were busy: stale, dropped (counted), and the
+        next one taken."""
+        start = time.monotonic()
+        while True:
+            if not self.cap.grab():
+                log.warning("%s stopped delivering: reopening", self.source)
+                self.cap.release()
+                self.cap, self._retry_at = None, now + self._backoff
+                return self._backoff
+            if time.monotonic() - start >= BUFFERED_S * self.period:
+                break
             self.dropped += 1
-            now = time.monotonic()
+            start = time.monotonic()
         ok, frame = self.cap.retrieve()
         if ok:
             self._publish(time.time(), frame)
