@@ -126,3 +126,36 @@ def test_hil_on_the_estimate_completes(tmp_path):
     # real time on a loaded machine: measured 0.15 m RMS on `paper`; a generous bound
     assert m["rms_xy_m"] <= 0.4 and m["estimate_rms_xy_m"] <= 0.1
     assert msgspec.json.decode(scenario.read_bytes())["control"]["state"] == "estimate"
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(900)
+def test_a_killed_estimator_puts_control_in_failsafe_and_the_flight_ends(tmp_path, monkeypatch):
+    """SIGKILL the estimator in mid-track of a lockstep flight on the estimate: the sim holds
+    until it is back; restarted without a checkpoint it says its estimates are invalid, so
+    control levels and descends (failsafe) instead of flying on a guess; nothing crashes."""
+    from services import launcher
+    from services.mcap_log import load_messages
+    from services.scenarios import scenario_path
+
+    prefix = unique_prefix()
+    monkeypatch.setenv("FLATNAV_PREFIX", prefix)
+    original = launcher.Launcher._on_truth
+    kill_t = 10.0
+
+    def kill_once(self, msg):
+        original(self, msg)
+        child = self.children["estimator"]
+        if msg.t >= kill_t and child.restarts == 0 and child.proc.poll() is None:
+            child.proc.kill()
+
+    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_once)
+    cfg = load_scenario("paper-estimate")[1]
+    m = launcher.run_zenoh(cfg, str(scenario_path("paper-estimate")), tmp_path, progress=False)
+    assert m["phase"] == "done"
+    msgs = load_messages(tmp_path / "flight.mcap", prefix)
+    after = [c for c in msgs["control/command"] if c.t > kill_t + 0.5]
+    before = [c for c in msgs["control/command"] if c.t < kill_t]
+    assert after and all(c.mode == "failsafe" for c in after)
+    assert not any(c.mode == "failsafe" for c in before)
+    assert "restarted mid-flight" in (tmp_path / "estimator.log").read_text()
