@@ -158,4 +158,4 @@ def test_a_killed_estimator_puts_control_in_failsafe_and_the_flight_ends(tmp_pat
     before = [c for c in msgs["control/command"] if c.t < kill_t]
     assert after and all(c.mode == "failsafe" for c in after)
     assert not any(c.mode == "failsafe" for c in before)
-    assert "restarted mid-flight" in (tmp_path / "estimator.log").read_text()
+    assert "started mid-flight" in (tmp_path / "estimator.log").read_text()
