@@ -272,3 +272,28 @@ def test_measurements_refused_in_a_row_invalidate_the_estimate():
         if k == 10:
             assert e.valid
     assert est.counts["gated"] == 20 and not e.valid and "altimeter refused" in e.reason
+
+
+def test_refused_inputs_make_the_estimate_invalid_and_never_crash():
+    """NaN sensor samples (refused by the decoder) degrade ``valid``; the node goes on."""
+    cfg = _cfg()
+    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
+                                                                       state="estimate"))
+    bus = InprocBus()
+    node = EstimatorNode(cfg, bus)
+    estimates = []
+    bus.subscribe(STATE_ESTIMATE, estimates.append)
+    from flatnav.messages import SENSORS_IMU, SIM_STATE
+    bus.publish(SIM_STATE, start_state(cfg))
+    for k in range(6):
+        bus.publish_raw(SENSORS_IMU.full_key(bus.prefix),
+                        b'{"t":0.001,"gyro":[NaN,0,0],"accel":[0,0,9.8]}', 0.001)
+    while bus.spin():
+        pass
+    bus.publish(CONTROL_COMMAND, _command(0.0))
+    bus.publish(SIM_STATE, VehicleState.at_rest(0.01, 0.0, 0.0, 0.0))
+    while bus.spin():
+        pass
+    assert node.invalid_inputs == 6
+    assert [e.valid for e in estimates] == [True, False]
+    assert "6 inputs refused" in estimates[-1].reason

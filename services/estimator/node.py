@@ -20,6 +20,9 @@ late and on the card's own clock, and a filter driven by the commands diverges. 
 does not depend on the estimator (``estimator_in_loop``: truth state, no wind compensation)
 the node stays idle.
 
+Inputs that do not decode (NaN, malformed) are refused by the bus and counted;
+``REFUSED_INVALID`` of them within a second and the estimates are not ``valid``.
+
 The filter has no checkpoint (its covariance and history are too large to publish at the
 control rate): an estimator restarted mid-flight says so, and every estimate it publishes
 is invalid, so control levels and descends (failsafe) rather than fly on a guess.
@@ -43,6 +46,7 @@ from flatnav.state import VehicleState
 from services.bus import Bus
 
 log = logging.getLogger("flatnav.estimator")
+REFUSED_INVALID = 5   # inputs refused (NaN, malformed) within the last second: not valid
 MODES = ("lockstep", "realtime")
 THRUST_SOURCES = {t.key: t for t in (CONTROL_COMMAND, CARD_OUTPUT)}
 _TIME_EPS = 1e-9
@@ -68,6 +72,8 @@ class EstimatorNode:
         self._last_tick: float | None = None
         self._commands: set[float] = set()     # times of the commands received, recent
         self.restarted = False   # started mid-flight: no state to go on from (no checkpoint)
+        self._refused: list[int] = []   # inputs refused since each of the last ticks (1 s)
+        self._refused_now = 0
         bus.subscribe(SIM_STATE, self.on_state)
         if not self.active:
             return
@@ -78,6 +84,7 @@ class EstimatorNode:
 
     def on_invalid(self, reason: str) -> None:
         self.invalid_inputs += 1
+        self._refused_now += 1
         if self.invalid_inputs == 1 or self.invalid_inputs % 100 == 0:
             log.warning("%d inputs refused, latest: %s", self.invalid_inputs, reason)
 
@@ -128,9 +135,15 @@ class EstimatorNode:
                 (take if e.t <= bound + _TIME_EPS else keep).append(e)
             self._pending = keep
             est = self.filter.tick(t, take)
+            self._refused.append(self._refused_now)
+            del self._refused[:-round(self.cfg.control.rate_hz)]   # the last second
+            self._refused_now = 0
             if self.restarted:
                 est = msgspec.structs.replace(est, valid=False, reason="the estimator was "
                                               "restarted mid-flight: no state to go on from")
+            elif sum(self._refused) >= REFUSED_INVALID:
+                est = msgspec.structs.replace(est, valid=False, reason=f"{sum(self._refused)} "
+                                              "inputs refused in the last second")
             self._last_tick = t
             self._commands = {c for c in self._commands if c >= t - self.period - _TIME_EPS}
             self.bus.publish(STATE_ESTIMATE, est)
