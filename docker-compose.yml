@@ -86,7 +86,7 @@ services:
   camera:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.camera, --scenario, paper, --profile, hardware, --source, '']
+    command: [python, -m, services.camera, --scenario, paper, --profile, hardware, --source, '0']
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav}
     depends_on:
       router: {condition: service_healthy}

@@ -119,6 +119,7 @@ nodes:
     delivery: queued
     profiles: [hardware]
     args: {source: ""}
+    profile_args: {hardware: {source: "0"}}   # the first video device (/dev/video0)
     devices: ["/dev/video0:/dev/video0"]
 
   recorder:
