@@ -57,7 +57,7 @@ services:
   vision:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.vision, --scenario, paper]
+    command: [python, -m, services.vision, --scenario, paper, --image, sim/camera]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: vision, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-vision}
     depends_on:
       router: {condition: service_healthy}
@@ -79,7 +79,7 @@ services:
   control:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.control, --scenario, paper]
+    command: [python, -m, services.control, --scenario, paper, --state, '']
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: control, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-control}
     depends_on:
       router: {condition: service_healthy}
@@ -87,6 +87,17 @@ services:
     stop_signal: SIGTERM
     stop_grace_period: 15s
     secrets: [flatnav-control]
+  estimator:
+    image: flatnav:latest
+    pull_policy: never
+    command: [python, -m, services.estimator, --scenario, paper, --mode, lockstep, --thrust-from, control/command]
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: estimator, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-estimator}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+    secrets: [flatnav-estimator]
   radio:
     image: flatnav:latest
     pull_policy: never
@@ -100,6 +111,19 @@ services:
     profiles: [hardware]
     devices: ['/dev/rfcomm0:/dev/rfcomm0']
     secrets: [flatnav-radio]
+  camera:
+    image: flatnav:latest
+    pull_policy: never
+    command: [python, -m, services.camera, --scenario, paper, --profile, hardware, --source, '0']
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: camera, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-camera}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+    profiles: [hardware]
+    devices: ['/dev/video0:/dev/video0']
+    secrets: [flatnav-camera]
   foxglove:
     image: flatnav:latest
     pull_policy: never
@@ -145,6 +169,8 @@ secrets:
   flatnav-vision: {file: '${FLATNAV_SECRETS:-./secrets}/vision.password'}
   flatnav-planner: {file: '${FLATNAV_SECRETS:-./secrets}/planner.password'}
   flatnav-control: {file: '${FLATNAV_SECRETS:-./secrets}/control.password'}
+  flatnav-estimator: {file: '${FLATNAV_SECRETS:-./secrets}/estimator.password'}
   flatnav-radio: {file: '${FLATNAV_SECRETS:-./secrets}/radio.password'}
+  flatnav-camera: {file: '${FLATNAV_SECRETS:-./secrets}/camera.password'}
   flatnav-foxglove: {file: '${FLATNAV_SECRETS:-./secrets}/foxglove.password'}
   flatnav-recorder: {file: '${FLATNAV_SECRETS:-./secrets}/recorder.password'}

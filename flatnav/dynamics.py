@@ -52,9 +52,10 @@ def gust_force(gust: GustConfig, t: float) -> Force:
     return (w * fx, w * fy, w * fz)
 
 
-def stepper(vehicle: VehicleConfig, thrusts: Sequence[float], dt: float
+def stepper(vehicle: VehicleConfig, thrusts: Sequence[float], dt: float, ground: bool = True
             ) -> Callable[[Sequence[float], Sequence[float]], tuple[float, ...]]:
-    """The RK4 step of eq. 1 for thrusts T1..T4 held over ``dt``: ``f(s, force) -> s'``.
+    """The RK4 step of eq. 1 for thrusts T1..T4 held over ``dt``: ``f(s, force) -> s'``;
+    ``ground`` False: no ground contact (the estimator's smooth model, flatnav/estimator.py).
 
     The inputs of eq. 2 and the drag coefficients are computed once per thrust set (one
     control period of 10 steps shares them); the arithmetic of each step is that of
@@ -78,7 +79,7 @@ def stepper(vehicle: VehicleConfig, thrusts: Sequence[float], dt: float
         ax, ay, az = fx / m, fy / m, fz / m - g
         x, y, z, vx, vy, vz, ph, th, ps, wph, wth, wps = s
 
-        if z <= 0.0 and vz <= 0.0 and u1 + az <= 0.0:
+        if ground and z <= 0.0 and vz <= 0.0 and u1 + az <= 0.0:
             # Resting on the ground (level): thrust is vertical and does not lift it.
             return (x, y, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, ps, 0.0, 0.0, 0.0)
 
@@ -120,7 +121,7 @@ def stepper(vehicle: VehicleConfig, thrusts: Sequence[float], dt: float
 
         zn = z + c * (vz + 2.0 * (vz2 + vz3) + vz4)
         vzn = vz + c * (a1z + 2.0 * (a2z + a3z) + a4z)
-        if zn < 0.0:
+        if ground and zn < 0.0:
             # Touchdown: inelastic contact, the vehicle comes to rest level on the ground.
             return (x + c * (vx + 2.0 * (vx2 + vx3) + vx4),
                     y + c * (vy + 2.0 * (vy2 + vy3) + vy4),
@@ -143,9 +144,10 @@ def stepper(vehicle: VehicleConfig, thrusts: Sequence[float], dt: float
 
 
 def step(vehicle: VehicleConfig, s: Sequence[float], thrusts: Sequence[float], dt: float,
-         force: Sequence[float] = _NO_FORCE) -> tuple[float, ...]:
-    """One RK4 step of eq. 1 from state ``s`` (12 floats) with thrusts T1..T4 held for ``dt``."""
-    return stepper(vehicle, thrusts, dt)(s, force)
+         force: Sequence[float] = _NO_FORCE, ground: bool = True) -> tuple[float, ...]:
+    """One RK4 step of eq. 1 from state ``s`` (12 floats) with thrusts T1..T4 held for ``dt``;
+    ``ground`` False: no ground contact (the estimator's smooth model)."""
+    return stepper(vehicle, thrusts, dt, ground)(s, force)
 
 
 def advance(vehicle: VehicleConfig, state: VehicleState, thrusts: Sequence[float],

@@ -40,7 +40,8 @@ nodes:
     node: services.sim.node:SimNode
     driver: services.sim.driver:SimDriver
     inputs: [control/command, card/output, mission/status, lockstep/ack]
-    outputs: [sim/state, sim/camera, sim/target_truth, sim/altimeter]
+    outputs: [sim/state, sim/camera, sim/target_truth, sim/altimeter, sensors/imu,
+              sensors/altimeter]
     delivery: direct
     lockstep: leader
     args: {mode: lockstep, thrust_from: control/command}
@@ -49,12 +50,14 @@ nodes:
 
   vision:
     node: services.vision.node:VisionNode
-    inputs: [sim/altimeter, sim/camera]
+    inputs: [sim/altimeter, sim/camera, camera/image]
     outputs: [vision/target, vision/track]
     latched: [vision/track]
     checkpoint: vision/track
     delivery: queued
     replay: true
+    args: {image: sim/camera}   # the frames' topic: the renderer's, or the camera service's
+    profile_args: {hardware: {image: camera/image}}
 
   planner:
     node: services.planner.node:PlannerNode
@@ -69,10 +72,27 @@ nodes:
 
   control:
     node: services.control.node:ControlNode
-    inputs: [sim/state, planner/plan]
+    inputs: [sim/state, planner/plan, state/estimate]
     outputs: [control/command]
     delivery: direct
     replay: true
+    args: {state: ""}   # "": control.state of the scenario (truth or estimate)
+    profile_args: {hardware: {state: estimate}}
+
+  estimator:
+    # the state estimate (flatnav/estimator.py); idle unless control depends on it
+    node: services.estimator.node:EstimatorNode
+    inputs: [sensors/imu, sensors/altimeter, control/command, card/output, vision/target,
+             sim/state]
+    outputs: [state/estimate, lockstep/ack]
+    delivery: direct
+    lockstep: member
+    replay: true
+    replay_order: time
+    args: {mode: lockstep, thrust_from: control/command}
+    # hardware in the loop: the thrusts the card drives (the sim's), on wall time
+    profile_args: {hil: {mode: realtime, thrust_from: card/output},
+                   hardware: {mode: realtime}}
 
   radio:
     driver: services.radio.driver:RadioDriver
@@ -93,6 +113,17 @@ nodes:
     profiles: [hil]
     # clock sim: off until the first sim/state, then on sim time; wall: on the bench
     args: {port: "loop://", clock: sim}
+
+  camera:
+    # a real video source (device, file, stream) on camera/image, for the real Phantom
+    driver: services.camera.driver:CameraDriver
+    inputs: []
+    outputs: [camera/image]
+    delivery: queued
+    profiles: [hardware]
+    args: {source: ""}
+    profile_args: {hardware: {source: "0"}}   # the first video device (/dev/video0)
+    devices: ["/dev/video0:/dev/video0"]
 
   foxglove:
     # the live view: the flight on a Foxglove WebSocket (only reads; nobody waits for it)

@@ -18,6 +18,10 @@ from services.mcap_log import load_messages
 from services.scenarios import load_scenario
 
 CFG = load_scenario(str(FIXTURES / "short.toml"))[1]
+# on the estimate, with the emulated sensors: every topic a simulated flight can publish
+ESTIMATE_CFG = msgspec.structs.replace(
+    CFG, control=msgspec.structs.replace(CFG.control, state="estimate"),
+    sensors=msgspec.structs.replace(CFG.sensors, imu=True, altimeter=True))
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +29,7 @@ def flight(tmp_path_factory):
     from services.inproc import run_inproc
 
     out = tmp_path_factory.mktemp("encoding")
-    metrics = run_inproc(CFG, out, progress=False)   # every publish goes through encode()
+    metrics = run_inproc(ESTIMATE_CFG, out, progress=False)   # every publish: encode()
     return metrics, load_messages(out / "flight.mcap")
 
 
@@ -91,7 +95,7 @@ def test_the_hardware_path_encodes_from_the_core_too(flight):
     from flatnav.radio_link import encode_frame, key_bytes
 
     msgs = flight[1]
-    assert set(BY_KEY) - set(msgs) <= {"card/output", "radio/status"}
+    assert set(BY_KEY) - set(msgs) <= {"card/output", "radio/status", "camera/image"}
     cmds = msgs[CONTROL_COMMAND.key]
     picked = [c for c in cmds if c.saturated][:5] + cmds[::200]
     link, card = RadioLink(CFG.radio), Card(CFG.radio)
