@@ -128,7 +128,8 @@ nodes:
   foxglove:
     # the live view: the flight on a Foxglove WebSocket (only reads; nobody waits for it)
     driver: services.foxglove.driver:FoxgloveDriver
-    inputs: [sim/state, sim/camera, vision/target, vision/track, planner/plan, mission/status]
+    inputs: [sim/state, state/estimate, sim/camera, camera/image, vision/target, vision/track,
+             planner/plan, mission/status]
     delivery: batched
     profiles: [live]
     args: {host: 127.0.0.1, port: 8765}

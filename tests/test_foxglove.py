@@ -194,7 +194,7 @@ def test_every_foxglove_message_recorded_parses_with_the_official_schema(paper_f
                 for tr in parsed.transforms:
                     r = tr.rotation
                     assert math.isclose(r.x**2 + r.y**2 + r.z**2 + r.w**2, 1.0, abs_tol=1e-9)
-                    assert tr.parent_frame_id == "world" and tr.child_frame_id in ("drone",
+                    assert tr.parent_frame_id == "world" and tr.child_frame_id in ("drone", "estimate",
                                                                                    "camera")
     expected = {(t.full_key(), t.schema_name) for t in VIEW_TOPICS}
     expected.add((SIM_CAMERA.full_key(), COMPRESSED_IMAGE))
@@ -341,3 +341,18 @@ def test_a_websocket_client_watches_a_realtime_flight_without_changing_it(tmp_pa
         and metrics["max_xy_m"] <= 0.02, metrics
     log = (tmp_path / "foxglove.log").read_text()
     assert "camera frames sent" in log and "Traceback" not in log
+
+
+def test_a_valid_estimate_is_a_frame_beside_the_truth_and_an_invalid_one_is_not():
+    from flatnav.messages import STATE_ESTIMATE, StateEstimate
+
+    s = _state(2.0, x=1.5)
+    e = StateEstimate(s.t, *s.values(), std=[0.1] * 12, force=[0.0] * 3, force_std=[0.0] * 3,
+                      force_rate=[0.0] * 3, valid=True)
+    view = FoxgloveView(CFG)
+    (key, msg, t), = view.feed(STATE_ESTIMATE.key, e)
+    tr = _parse("foxglove.FrameTransforms", msg.encode()).transforms
+    assert key == VIEW_TRANSFORMS.key and t == 2.0
+    assert [(x.child_frame_id, x.translation.x) for x in tr] == [("estimate", 1.5)]
+    import msgspec
+    assert view.feed(STATE_ESTIMATE.key, msgspec.structs.replace(e, valid=False)) == []

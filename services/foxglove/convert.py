@@ -7,7 +7,8 @@ protocol, so one layout (docs/foxglove/) shows a recording and a live flight.
 
 - ``sim/state`` -> ``view/tf`` (``foxglove.FrameTransforms``): world -> drone, the
   attitude of eq. 1 (R = Rz(psi) Ry(theta) Rx(phi)), and world -> camera, the mount of
-  flatnav/camera.py. The camera frame (x_c = u, y_c = v, z_c the optical axis) is already
+  flatnav/camera.py; ``state/estimate`` -> world -> estimate (the estimator's pose, while
+  valid), so the 3-D view shows the estimate beside the truth. The camera frame (x_c = u, y_c = v, z_c the optical axis) is already
   Foxglove's optical frame, so the image projects into the 3-D scene as it should.
 - ``planner/plan``, the target's config and the performed path -> ``view/scene``
   (``foxglove.SceneUpdate``): the target (a dark box of the robot's size), the reference
@@ -32,13 +33,14 @@ import numpy as np
 from foxglove import messages as fg
 
 from flatnav.config import Config
-from flatnav.messages import (MISSION_STATUS, PLANNER_PLAN, SIM_STATE, VIEW_ANNOTATIONS,
+from flatnav.messages import (MISSION_STATUS, PLANNER_PLAN, SIM_STATE, STATE_ESTIMATE,
+                              VIEW_ANNOTATIONS,
                               VIEW_CALIBRATION, VIEW_SCENE, VIEW_TRANSFORMS, VISION_TARGET,
                               VISION_TRACK, RawImage, Time, VisionTarget, VisionTrack, stamp)
 from flatnav.state import VehicleState
 from flatnav.tracker import TargetTracker
 
-WORLD, DRONE, CAMERA = "world", "drone", "camera"    # Foxglove frame ids
+WORLD, DRONE, CAMERA, ESTIMATE = "world", "drone", "camera", "estimate"   # frame ids
 PATH_SAMPLE_S = 0.1          # the performed path keeps one position per this much sim time
 SCENE_PERIOD_S = 0.5         # the scene (with the performed path) goes out this often
 MAX_PATH_POINTS = 300        # reference and image paths are thinned to at most this many
@@ -160,6 +162,8 @@ class FoxgloveView:
         """``key``: the topic key after the prefix (``sim/state``)."""
         if key == SIM_STATE.key:
             return self._on_state(msg)
+        if key == STATE_ESTIMATE.key:
+            return self._on_estimate(msg)
         if key == VISION_TARGET.key:
             return self._on_target(msg)
         if key == VISION_TRACK.key:
@@ -193,6 +197,16 @@ class FoxgloveView:
             out.append((VIEW_SCENE.key, self._scene(t), t))
             self._next_scene_t = t + SCENE_PERIOD_S
         return out
+
+    def _on_estimate(self, e) -> list[tuple[str, object, float]]:
+        s = e.state()
+        if not (e.valid and s.is_finite()):
+            return []
+        pose = fg.FrameTransform(timestamp=_ts(s.t), parent_frame_id=WORLD,
+                                 child_frame_id=ESTIMATE,
+                                 translation=fg.Vector3(x=s.x, y=s.y, z=s.z),
+                                 rotation=_quat(body_quaternion(s.roll, s.pitch, s.yaw)))
+        return [(VIEW_TRANSFORMS.key, fg.FrameTransforms(transforms=[pose]), s.t)]
 
     def _scene(self, t: float) -> fg.SceneUpdate:
         tc = self._cfg.target
@@ -273,5 +287,6 @@ def _box(ts, u: float, v: float, half_u: float, half_v: float, color) -> fg.Poin
                                points=[fg.Point2(x=a, y=b) for a, b in corners])
 
 
-VIEW_INPUTS = (SIM_STATE, VISION_TARGET, VISION_TRACK, PLANNER_PLAN, MISSION_STATUS)
+VIEW_INPUTS = (SIM_STATE, STATE_ESTIMATE, VISION_TARGET, VISION_TRACK, PLANNER_PLAN,
+               MISSION_STATUS)
 """The topics the view is made from (the live bridge subscribes to these and the camera)."""

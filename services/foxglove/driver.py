@@ -27,14 +27,14 @@ import foxglove
 import foxglove.channels
 from foxglove.websocket import StatusLevel
 
-from flatnav.messages import SIM_CAMERA, RawImage
+from flatnav.messages import CAMERA_IMAGE, SIM_CAMERA, RawImage
 from services.foxglove.convert import VIEW_INPUTS, FoxgloveView, compress_image
 
 log = logging.getLogger("flatnav.foxglove")
 
 BACKLOG_MESSAGES = 256    # per viewer: the SDK drops the oldest beyond this
 STATUS_EVERY_S = 5.0      # wall seconds between reports of the dropped frames
-CAMERA_TOPICS = (SIM_CAMERA,)
+CAMERA_TOPICS = (SIM_CAMERA, CAMERA_IMAGE)   # the sim's, a real capture's
 
 
 def _ns(t: float) -> int:
