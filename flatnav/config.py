@@ -203,6 +203,13 @@ class SimConfig(msgspec.Struct, **_STRUCT):
     sun_azimuth_deg: Annotated[float, _meta("deg", "direction towards the sun, from world x "
                                                    "towards world y")] = 20.0
     gust: GustConfig = msgspec.field(default_factory=GustConfig)
+    ground: Annotated[Literal["procedural", "grass", "gravel", "brick"],
+                      _meta("", "ground texture: the procedural soil, or a photograph "
+                                "scikit-image ships (flatnav/ground.py)")] = "procedural"
+    ground_photo_m: Annotated[float, _meta("m", "ground width one photograph covers (it is "
+                                                "mirrored beyond)", gt=0)] = 6.0
+    blur_sigma_px: Annotated[float, _meta("px", "Gaussian blur of the optics and the motion "
+                                                "(0: none)", ge=0)] = 0.0
 
 
 class VisionConfig(msgspec.Struct, **_STRUCT):
@@ -243,6 +250,35 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                        gt=0)] = 5.0
     lost_after_frames: Annotated[int, _meta("frames", "drop the track after this many misses",
                                             ge=1)] = 45
+    detector: Annotated[Literal["paper", "local"],
+                        _meta("", "paper: global threshold (flatnav/vision.py); local: "
+                                  "black-hat local contrast for real ground "
+                                  "(flatnav/vision_local.py)")] = "paper"
+    blackhat_m: Annotated[float, _meta("m", "local detector: ground side of the black-hat "
+                                            "square (larger than the robot's diagonal)",
+                                       gt=0)] = 1.5
+    contrast_min: Annotated[int, _meta("grey levels", "local detector: a target pixel is "
+                                                      "this much darker than its "
+                                                      "neighbourhood's closing",
+                                       ge=1, le=255)] = 55
+    min_convexity: Annotated[float, _meta("-", "local detector: smallest pixel count over the "
+                                               "count of the blob's convex hull (Pick)",
+                                          ge=0, le=1)] = 0.8
+    core_ratio: Annotated[float, _meta("-", "local detector: a core pixel is at most this "
+                                            "fraction of its neighbourhood's closing",
+                                       gt=0, le=1)] = 0.35
+    core_fraction: Annotated[float, _meta("-", "local detector: the core must cover this "
+                                               "fraction of the expected area", ge=0,
+                                          le=1)] = 0.45
+    max_row_stagger_px: Annotated[float, _meta("px", "local detector: a torn frame's rows "
+                                                     "stagger across the robot; refuse a "
+                                                     "mean best row shift above this",
+                                               ge=0)] = 1.0
+    confirm_frames: Annotated[int, _meta("frames", "a new track is tentative until this many "
+                                                   "detections in a row agree; a miss or a "
+                                                   "gated detection ends a tentative track "
+                                                   "(1: confirmed at once, the paper's)",
+                                         ge=1)] = 1
 
 
 _Volts4 = tuple[_NonNeg, _NonNeg, _NonNeg, _NonNeg]

@@ -11,7 +11,8 @@ A frame is composed of, in order:
 1. bare terrain: a seeded multi-octave value-noise texture (grey 100..210)
    precomputed over +-100 m at ~10 cm per texel, plus a 1.25 cm layer over
    +-8 m around the target (the coarse layer upsampled + finer octaves, so the
-   switch between layers only adds detail) used when the vehicle is low;
+   switch between layers only adds detail) used when the vehicle is low; or, with
+   ``sim.ground`` set, a real photograph (grass, gravel, brick: ``flatnav.ground``);
 2. the black target robot (``TargetConfig``), an oriented rectangle on the
    ground, rasterized by pixel-centre sampling (its pixel area is unbiased);
 3. the quadrotor's own shadow (section 5: the reason for the opening): body,
@@ -20,7 +21,8 @@ A frame is composed of, in order:
    the light (0.75: blades cover a small part of a disk), cast along a fixed
    sun direction (``SimConfig.sun_*``). The ~0.5 deg sun disk gives a penumbra
    of f * 0.0093 / sin(elev) ~ 2 px at every altitude, modelled as a blur;
-4. Gaussian sensor noise from the caller's generator (inverse CDF of 16-bit
+4. an optional Gaussian blur (``sim.blur_sigma_px``: optics, motion);
+5. Gaussian sensor noise from the caller's generator (inverse CDF of 16-bit
    uniforms: exact to the quantization, tails beyond 4.3 sigma cut).
 
 Deviations: the camera is rendered from at least ``MIN_HEIGHT_M`` above the
@@ -38,6 +40,7 @@ import numpy as np
 
 from flatnav.camera import body_rotation, camera_rotation, project
 from flatnav.config import CameraConfig, SimConfig, TargetConfig, VehicleConfig
+from flatnav.ground import PhotoGround, load_ground_photo
 from flatnav.state import VehicleState
 
 MIN_HEIGHT_M = 0.1
@@ -100,6 +103,24 @@ class Renderer:
         self.cam, self.target, self.sim = camera_cfg, target_cfg, sim_cfg
         self.K = np.array([[camera_cfg.focal_px, 0.0, camera_cfg.cu],
                            [0.0, camera_cfg.focal_px, camera_cfg.cv], [0.0, 0.0, 1.0]])
+        self.photo = None
+        if sim_cfg.ground != "procedural":
+            self.photo = PhotoGround(load_ground_photo(sim_cfg.ground), sim_cfg.ground_photo_m,
+                                     sim_cfg.seed)
+        else:
+            self._procedural_terrain(target_cfg, sim_cfg)
+        self._prepare_shapes(target_cfg, sim_cfg, vehicle_cfg)
+        # Gaussian noise by the inverse CDF of 16-bit uniforms (3x faster than
+        # standard_normal; tails beyond 4.3 sigma are cut).
+        self.noise_lut = None
+        if sim_cfg.image_noise_std > 0.0:
+            nd = NormalDist(0.0, sim_cfg.image_noise_std)
+            self.noise_lut = np.array([nd.inv_cdf((i + 0.5) / 65536) for i in range(65536)],
+                                      np.float32)
+        v, u = np.mgrid[0:camera_cfg.height, 0:camera_cfg.width]
+        self.pix = np.stack([u, v, np.ones_like(u)], axis=-1).astype(np.float64)
+
+    def _procedural_terrain(self, target_cfg: TargetConfig, sim_cfg: SimConfig) -> None:
         rng = np.random.default_rng([sim_cfg.seed, 0x7e44a1])
         lo, hi = SOIL_RANGE
         # Coarse: wavelengths 50 m .. 0.4 m over 200 m.
@@ -126,6 +147,9 @@ class Renderer:
         self.fine = np.clip((base + detail) * gain + offset, lo, hi).astype(np.uint8)
         self.fine_bounds = (tx - FINE_HALF_M, tx + FINE_HALF_M, ty - FINE_HALF_M, ty + FINE_HALF_M)
 
+    def _prepare_shapes(self, target_cfg: TargetConfig, sim_cfg: SimConfig,
+                        vehicle_cfg: VehicleConfig) -> None:
+        tx, ty = target_cfg.xy
         c, s = math.cos(target_cfg.yaw), math.sin(target_cfg.yaw)
         hl, hw = 0.5 * target_cfg.length_m, 0.5 * target_cfg.width_m
         self.target_corners = np.array([[tx + c * a - s * b, ty + s * a + c * b, 1.0]
@@ -138,15 +162,6 @@ class Renderer:
         el, az = math.radians(sim_cfg.sun_elevation_deg), math.radians(sim_cfg.sun_azimuth_deg)
         # Ground offset per metre of height, away from the sun.
         self.shadow_dir = -np.array([math.cos(az), math.sin(az)]) / math.tan(el)
-        # Gaussian noise by the inverse CDF of 16-bit uniforms (3x faster than
-        # standard_normal; tails beyond 4.3 sigma are cut).
-        self.noise_lut = None
-        if sim_cfg.image_noise_std > 0.0:
-            nd = NormalDist(0.0, sim_cfg.image_noise_std)
-            self.noise_lut = np.array([nd.inv_cdf((i + 0.5) / 65536) for i in range(65536)],
-                                      np.float32)
-        v, u = np.mgrid[0:camera_cfg.height, 0:camera_cfg.width]
-        self.pix = np.stack([u, v, np.ones_like(u)], axis=-1).astype(np.float64)
 
     # ---- geometry ------------------------------------------------------------------
     def ground_homography(self, state: VehicleState) -> np.ndarray:
@@ -166,6 +181,18 @@ class Renderer:
     def _terrain(self, g: np.ndarray, state: VehicleState) -> np.ndarray:
         g_inv = np.linalg.inv(g)
         corners = self._corner_ground(g_inv)
+        if self.photo is not None:
+            img = self.photo.warp(g_inv, self.cam.width, self.cam.height,
+                                  max(state.z, MIN_HEIGHT_M) / self.cam.focal_px)
+        else:
+            img = self._procedural(g_inv, corners, state)
+        if corners is None:   # part of the view is above the horizon
+            ray_z = self.pix @ g_inv[2]
+            img[ray_z <= 0.0] = SKY_GREY
+        return img
+
+    def _procedural(self, g_inv: np.ndarray, corners: np.ndarray | None,
+                    state: VehicleState) -> np.ndarray:
         tex, a = self.coarse, self.coarse_A
         if corners is not None and max(state.z, MIN_HEIGHT_M) / self.cam.focal_px < self.coarse_res:
             x0, x1, y0, y1 = self.fine_bounds
@@ -175,9 +202,6 @@ class Renderer:
         img = cv2.warpPerspective(tex, np.linalg.inv(a) @ g_inv, (self.cam.width, self.cam.height),
                                   flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                   borderMode=cv2.BORDER_REFLECT101).astype(np.float32)
-        if corners is None:   # part of the view is above the horizon
-            ray_z = self.pix @ g_inv[2]
-            img[ray_z <= 0.0] = SKY_GREY
         return img
 
     def _draw_target(self, img: np.ndarray, g: np.ndarray) -> None:
@@ -241,6 +265,8 @@ class Renderer:
         self._draw_target(img, g)
         if self.sim.shadow:
             self._apply_shadow(img, state, g)
+        if self.sim.blur_sigma_px > 0.0:
+            img = cv2.GaussianBlur(img, (0, 0), self.sim.blur_sigma_px)
         if self.noise_lut is not None:
             img += self.noise_lut[rng.integers(0, 65536, img.shape, dtype=np.uint16)]
         return np.clip(img + 0.5, 0.0, 255.0).astype(np.uint8)

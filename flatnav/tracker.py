@@ -16,6 +16,10 @@ The paper gives no model; these choices are ours:
   measurement, so frames that never arrive count as well; after
   ``lost_after_frames`` of them the track is lost and the next detection
   starts a new one;
+- a new track is tentative until ``confirm_frames`` detections agree: a miss ends it and a
+  gated detection replaces it (a first detection on a corrupted frame or on the drone's
+  shadow must not hold the zone of interest away from the target); with the default 1 a
+  track is confirmed at once (the paper's behaviour); a restored track counts as confirmed;
 - the zone of interest for a frame is centred on the prediction at its time,
   and holds the target's extent plus the gate (``gate_sigma`` times the
   innovation std): it grows while frames are missed.
@@ -47,6 +51,7 @@ class TrackEstimate:
     est_area: float | None = None
     gated: bool = False         # this frame's detection was rejected as an outlier
     misses: int = 0             # frame periods since the last accepted measurement
+    confirmed: bool = True      # False while the track is tentative (``confirm_frames``)
 
 
 def _transition(dt: float) -> np.ndarray:
@@ -79,6 +84,7 @@ class TargetTracker:
         self._t: float | None = None          # time of the last accepted step
         self._t_measured: float | None = None  # time of the last accepted measurement
         self.gated_total = 0                  # outliers rejected since construction
+        self._hits = 0                        # accepted measurements of the current track
 
     @property
     def tracking(self) -> bool:
@@ -98,6 +104,7 @@ class TargetTracker:
                         self._cfg.init_speed_px_s ** 2, det.area ** 2])
         self._kf = kf
         self._t_measured = t
+        self._hits = 1
 
     def _predicted(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(F, Q, x, P) of the prediction ``dt`` after the last step, filter untouched."""
@@ -109,7 +116,7 @@ class TargetTracker:
     def _estimate(self, t: float, gated: bool, misses: int) -> TrackEstimate:
         x = self._kf.x[:, 0]
         return TrackEstimate(t, True, True, float(x[0]), float(x[1]), max(float(x[2]), 0.0),
-                             gated, misses)
+                             gated, misses, self._hits >= self._cfg.confirm_frames)
 
     def step(self, t: float, detection: Detection | None) -> TrackEstimate:
         """Advance to frame time ``t`` (s) with this frame's detection (None: nothing detected)."""
@@ -129,6 +136,7 @@ class TargetTracker:
                 return TrackEstimate(t, True, False)
             self._start(t, detection)
             return self._estimate(t, False, 0)
+        tentative = self._hits < self._cfg.confirm_frames
 
         f, q, _, _ = self._predicted(dt)
         self._kf.predict(F=f, Q=q)
@@ -143,9 +151,16 @@ class TargetTracker:
             if d2 <= self._cfg.gate_sigma ** 2:
                 kf.update(z, R=r)
                 self._t_measured = t
+                self._hits += 1
+            elif tentative:   # the tentative track was the wrong blob: start from this one
+                self._start(t, detection)
+                return self._estimate(t, False, 0)
             else:
                 gated = True
                 self.gated_total += 1
+        if tentative and self._t_measured != t:   # a miss ends a tentative track
+            self._kf = None
+            return TrackEstimate(t, True, False)
         misses = int(round((t - self._t_measured) / self._frame_dt))
         if misses >= self._cfg.lost_after_frames:
             self._kf = None
@@ -168,6 +183,7 @@ class TargetTracker:
             kf.x = np.array(x, float).reshape(6, 1)
             kf.P = np.array(p, float)
             self._kf = kf
+            self._hits = self._cfg.confirm_frames   # a checkpointed track counts as confirmed
 
     def roi(self, t: float | None = None) -> Roi | None:
         """Zone of interest for the frame at ``t`` (default: one frame period after the last

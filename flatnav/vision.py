@@ -107,6 +107,18 @@ def _window(roi: Roi | None, width: int, height: int) -> tuple[int, int, int, in
     return c0, r0, c1, r1
 
 
+def check_inputs(frame, altitude_m, camera_cfg: CameraConfig) -> Detection | None:
+    """The refusal of a frame that is not a mono8 array of the camera's size, or of an altitude
+    that is not a positive finite number; None when both are usable."""
+    if (not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 2
+            or frame.shape != (camera_cfg.height, camera_cfg.width)):
+        return Detection(False, reason="bad_frame")
+    if (isinstance(altitude_m, bool) or not isinstance(altitude_m, numbers.Real)
+            or not (math.isfinite(altitude_m) and altitude_m > 0.0)):
+        return Detection(False, reason="bad_altitude")
+    return None
+
+
 def detect(frame: np.ndarray, altitude_m: float, cfg: VisionConfig, camera_cfg: CameraConfig,
            target_cfg: TargetConfig, roi: Roi | None = None) -> Detection:
     """Find the target in a grey frame (uint8, height x width of ``camera_cfg``).
@@ -114,13 +126,9 @@ def detect(frame: np.ndarray, altitude_m: float, cfg: VisionConfig, camera_cfg: 
     With ``roi`` only that zone is searched and the candidate closest to its
     centre wins; without, the whole frame and the area closest to the expected.
     """
-    if (not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 2
-            or frame.shape != (camera_cfg.height, camera_cfg.width)):
-        return Detection(False, reason="bad_frame")
-    if (isinstance(altitude_m, bool) or not isinstance(altitude_m, numbers.Real)
-            or not (math.isfinite(altitude_m) and altitude_m > 0.0)):
-        return Detection(False, reason="bad_altitude")
-
+    bad = check_inputs(frame, altitude_m, camera_cfg)
+    if bad is not None:
+        return bad
     dark = (frame < cfg.threshold).view(np.uint8)
     if np.count_nonzero(dark) > cfg.max_dark_fraction * dark.size:
         return Detection(False, reason="dark_frame")

@@ -2,7 +2,11 @@
 tracking, and the fields of the ``vision/target`` message (docs/conventions.md, topics).
 
 While a track exists the detector searches the zone of interest predicted for
-the frame's time (Fig. 10, red rectangle); otherwise the whole frame.
+the frame's time (Fig. 10, red rectangle); otherwise the whole frame. The detector is the
+paper's (``flatnav.vision``) or the local-contrast one for real ground
+(``flatnav.vision_local``), by ``vision.detector``. A detection the Kalman gate refuses goes
+out as ``detected: false`` (reason "gated"): the outlier is not published as the target;
+so do the detections of a tentative track (``vision.confirm_frames``, reason "tentative").
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from flatnav.config import CameraConfig, TargetConfig, VisionConfig
 from flatnav.messages import VisionTarget
 from flatnav.tracker import TargetTracker, TrackEstimate
 from flatnav.vision import Detection, detect
+from flatnav.vision_local import detect_local
 
 
 class VisionPipeline:
@@ -24,6 +29,7 @@ class VisionPipeline:
     def __init__(self, vision_cfg: VisionConfig, camera_cfg: CameraConfig, target_cfg: TargetConfig):
         self._vision, self._camera, self._target = vision_cfg, camera_cfg, target_cfg
         self.tracker = TargetTracker(vision_cfg, camera_cfg, target_cfg)
+        self._detect = detect_local if vision_cfg.detector == "local" else detect
 
     def process(self, frame: np.ndarray, t: float, altitude_m: float) -> VisionTarget | None:
         """``vision/target`` fields for the frame taken at ``t`` (s) from ``altitude_m`` (m).
@@ -36,8 +42,11 @@ class VisionPipeline:
         roi = self.tracker.roi(t)
         if self.tracker.tracking and roi is None:
             return None  # t is not after the last frame
-        detection = detect(frame, altitude_m, self._vision, self._camera, self._target, roi)
+        detection = self._detect(frame, altitude_m, self._vision, self._camera, self._target, roi)
         estimate = self.tracker.step(t, detection)
+        if estimate.gated or not estimate.confirmed:   # an outlier, or not confirmed yet
+            detection = Detection(False, candidates=detection.candidates,
+                                  reason="gated" if estimate.gated else "tentative")
         return _message(t, detection, estimate) if estimate.valid else None
 
     def predict_only(self, t: float) -> VisionTarget | None:

@@ -1,0 +1,143 @@
+"""Target detector for real ground (``vision.detector = "local"``): the paper's steps of
+section 5 (Fig. 9) with a local threshold instead of the global one.
+
+The paper binarizes with one grey level, which holds on light bare soil; on a photographed
+ground (grass, gravel, brick: ``flatnav.ground``) the gaps and shadows of the ground are as
+dark as the robot. Here:
+
+1. local contrast: the morphological black-hat (closing minus frame) with a square of
+   ``blackhat_m`` on the ground (larger than the robot's diagonal), so a pixel counts as
+   target when it is at least ``contrast_min`` grey levels darker than the closing of its
+   neighbourhood -- the ground's own brightness, exposure and a flash of the link cancel;
+2. the paper's opening (``flatnav.vision.opening_kernel_px``) against the drone's shadow;
+3. connected components and the size criterion at the known altitude (area within
+   ``area_tolerance`` of length * width * (focal / altitude)^2), the elongation limit
+   (``max_elongation``), and convexity: the pixel count over the count a convex shape with
+   the blob's convex hull would have (Pick's theorem: hull area + half its perimeter + 1) must
+   be at least ``min_convexity`` -- the robot is a rectangle, while a blob of ground gaps is
+   ragged; and a dark core: at least ``core_fraction`` of the expected area no brighter than
+   ``core_ratio`` times the closing (a ratio: the ground's exposure cancels) -- the drone's
+   shadow at 15 m is a 2 px body in a blurred penumbra, as large as the robot at
+   ``contrast_min`` but with a core of 8-14 px against the robot's 19-39 (of 36 expected);
+4. scoring: |ln(area / expected)| + (1 - convexity), plus, inside a zone of interest, the
+   distance to the prediction in units of the zone's half-size (association; the Kalman gate
+   in ``flatnav.tracker`` then refuses what is still too far);
+5. a torn frame is refused (reason "torn"): the rows across the winner must line up
+   (:func:`row_stagger` at most ``max_row_stagger_px``);
+6. the centroid of the winner with the contrast pixels within ``opening_px`` restored
+   (as in ``flatnav.vision``).
+
+Cost: the black-hat is computed on the search window (plus half a kernel) only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from flatnav.config import CameraConfig, TargetConfig, VisionConfig
+from flatnav.vision import (Detection, Roi, _elongation, _restored_centroid, _window,
+                            check_inputs, expected_area_px, opening_kernel_px)
+
+
+def blackhat_kernel_px(cfg: VisionConfig, camera_cfg: CameraConfig, altitude_m: float) -> int:
+    """Odd side of the black-hat square at ``altitude_m`` (at least 3 px, at most the frame)."""
+    side = max(3.0, cfg.blackhat_m * camera_cfg.focal_px / altitude_m)
+    side = min(side, float(min(camera_cfg.width, camera_cfg.height)))
+    return 2 * int(side // 2) + 1
+
+
+def convexity(blob: np.ndarray) -> float:
+    """Pixel count of a binary blob over the count of the convex digital shape of its hull."""
+    pts = cv2.findNonZero(blob)
+    count = float(len(pts))
+    if count < 3:
+        return 1.0
+    hull = cv2.convexHull(pts)
+    return min(1.0, count / (cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0))
+
+
+STAGGER_SEARCH_PX = 3   # the link's per-line jitter is within +-3 px (flatnav/link_faults.py)
+
+
+def row_stagger(frame: np.ndarray, left: int, top: int, width: int, height: int) -> float:
+    """Mean |sideways shift| (px) that best aligns each row of a blob's box with the next one.
+
+    A rectangle's rows line up (shift 0, or 1 along a slanted edge); the rows of a torn frame
+    are shifted one by one by the link's jitter, so across the robot they stagger."""
+    s = STAGGER_SEARCH_PX
+    h_img, w_img = frame.shape
+    c0, c1 = left - s - 2, left + width + s + 2
+    r0, r1 = max(0, top - 1), min(h_img, top + height + 1)
+    if c0 < s or c1 > w_img - s or r1 - r0 < 3:
+        return 0.0
+    rows = frame[r0:r1].astype(np.int16)
+    cost = np.stack([np.abs(rows[1:, c0:c1] - rows[:-1, c0 + d:c1 + d]).sum(axis=1)
+                     for d in range(-s, s + 1)])
+    return float(np.abs(np.argmin(cost, axis=0) - s).mean())
+
+
+def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
+                 camera_cfg: CameraConfig, target_cfg: TargetConfig,
+                 roi: Roi | None = None) -> Detection:
+    """As :func:`flatnav.vision.detect`, with the local-contrast steps above."""
+    bad = check_inputs(frame, altitude_m, camera_cfg)
+    if bad is not None:
+        return bad
+    window = _window(roi, camera_cfg.width, camera_cfg.height)
+    if window is None:
+        return Detection(False, reason="no_candidate")
+    c0, r0, c1, r1 = window
+    expected = expected_area_px(target_cfg, camera_cfg, altitude_m)
+    if not math.isfinite(expected) or (1.0 - cfg.area_tolerance) * expected > (c1 - c0) * (r1 - r0):
+        return Detection(False, reason="no_candidate")
+    kb = blackhat_kernel_px(cfg, camera_cfg, altitude_m)
+    h_img, w_img = frame.shape
+    pc0, pr0 = max(0, c0 - kb // 2), max(0, r0 - kb // 2)
+    pc1, pr1 = min(w_img, c1 + kb // 2), min(h_img, r1 + kb // 2)
+    hat = cv2.morphologyEx(frame[pr0:pr1, pc0:pc1], cv2.MORPH_BLACKHAT,
+                           cv2.getStructuringElement(cv2.MORPH_RECT, (kb, kb)),
+                           borderType=cv2.BORDER_REPLICATE)
+    hat = hat[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
+    dark = (hat >= cfg.contrast_min).view(np.uint8)
+    if np.count_nonzero(dark) > cfg.max_dark_fraction * dark.size:
+        return Detection(False, reason="dark_frame")
+    k = opening_kernel_px(cfg, camera_cfg, altitude_m)
+    mask = cv2.morphologyEx(dark, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+    _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    sized = np.flatnonzero(np.abs(stats[1:, cv2.CC_STAT_AREA] - expected)
+                           <= cfg.area_tolerance * expected) + 1
+
+    h, w = mask.shape
+    best, best_score, candidates = None, math.inf, 0
+    for i in sized:
+        left, top, bw, bh, area = (int(s) for s in stats[i])
+        if left == 0 or top == 0 or left + bw == w or top + bh == h:
+            continue  # cut by the frame or the zone of interest
+        blob = (labels[top:top + bh, left:left + bw] == i).view(np.uint8)
+        grey = frame[r0 + top:r0 + top + bh, c0 + left:c0 + left + bw][blob > 0].astype(np.int16)
+        closing = grey + hat[top:top + bh, left:left + bw][blob > 0]
+        core = np.count_nonzero(grey <= cfg.core_ratio * closing)
+        if core < cfg.core_fraction * expected:
+            continue  # no dark core: the drone's shadow (penumbra) or a shade of the ground
+        elong = _elongation(blob)
+        conv = convexity(blob)
+        if elong > cfg.max_elongation or conv < cfg.min_convexity:
+            continue
+        candidates += 1
+        score = abs(math.log(area / expected)) + (1.0 - conv)
+        if roi is not None:
+            u, v = c0 + float(centroids[i][0]), r0 + float(centroids[i][1])
+            score += math.hypot((u - roi.u) / roi.half_u, (v - roi.v) / roi.half_v)
+        if score < best_score:
+            best, best_score = i, score
+    if best is None:
+        return Detection(False, candidates=0, reason="no_candidate")
+    left, top, bw, bh, _ = (int(x) for x in stats[best])
+    if row_stagger(frame, c0 + left, r0 + top, bw, bh) > cfg.max_row_stagger_px:
+        return Detection(False, candidates=candidates, reason="torn")
+    restore = np.ones((cfg.opening_px, cfg.opening_px), np.uint8)
+    u, v, area = _restored_centroid(dark, labels, stats[best], best, restore)
+    return Detection(True, c0 + u, r0 + v, area, candidates=candidates, reason="ok")
