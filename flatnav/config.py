@@ -264,6 +264,9 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
     min_convexity: Annotated[float, _meta("-", "local detector: smallest pixel count over the "
                                                "count of the blob's convex hull (Pick)",
                                           ge=0, le=1)] = 0.8
+    dark_ratio: Annotated[float, _meta("-", "local detector: a target pixel is at most this "
+                                            "fraction of its neighbourhood's closing",
+                                       gt=0, le=1)] = 0.55
     core_ratio: Annotated[float, _meta("-", "local detector: a core pixel is at most this "
                                             "fraction of its neighbourhood's closing",
                                        gt=0, le=1)] = 0.35
@@ -273,7 +276,7 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
     max_row_stagger_px: Annotated[float, _meta("px", "local detector: a torn frame's rows "
                                                      "stagger across the robot; refuse a "
                                                      "mean best row shift above this",
-                                               ge=0)] = 1.0
+                                               ge=0)] = 0.7
     confirm_frames: Annotated[int, _meta("frames", "a new track is tentative until this many "
                                                    "detections in a row agree; a miss or a "
                                                    "gated detection ends a tentative track "
@@ -317,6 +320,35 @@ class RadioConfig(msgspec.Struct, **_STRUCT):
                                              "A..D")] = (2.0, 2.0, 2.0, 2.0)
 
 
+_Range = tuple[float, float]
+
+
+class SweepConfig(msgspec.Struct, **_STRUCT):
+    """Bounds of the random draws of ``flatnav sweep`` (flatnav/campaign.py; uniform in each
+    range) and what a successful run is."""
+    target_shift_px: Annotated[float, _meta("px", "the target's first image position moves up "
+                                                  "to this far from the scenario's (at the "
+                                                  "search altitude, any direction)", ge=0)] = 15.0
+    start_shift_m: Annotated[float, _meta("m", "take-off point moved up to this far (any "
+                                               "direction)", ge=0)] = 0.5
+    gust_force_n: Annotated[_Range, _meta("N", "horizontal peak force of the gust")] = (0.0, 0.6)
+    gust_vertical_n: Annotated[_Range, _meta("N", "vertical peak force of the gust")] = (
+        -0.5, 0.2)
+    gust_start_s: Annotated[_Range, _meta("s", "gust start (sim time; tracking is ~6-21 s)")] = (
+        8.0, 16.0)
+    gust_duration_s: Annotated[_Range, _meta("s", "gust length")] = (1.0, 3.0)
+    image_noise_std: Annotated[_Range, _meta("grey levels", "sensor noise")] = (2.0, 8.0)
+    drop_rate: Annotated[_Range, _meta("-", "frame-loss rate")] = (0.0, 0.1)
+    grounds: Annotated[tuple[Literal["procedural", "grass", "gravel", "brick"], ...],
+                       _meta("-", "ground textures drawn from (equally likely)")] = (
+        "procedural", "grass", "gravel", "brick")
+    success_final_xy_m: Annotated[float, _meta("m", "success: final horizontal tracking error "
+                                                    "at most this", gt=0)] = 0.1
+    success_lost_s: Annotated[float, _meta("s", "success: the target is never without a "
+                                                "detection longer than this once found",
+                                           gt=0)] = 1.0
+
+
 class Config(msgspec.Struct, **_STRUCT):
     """The whole configuration: one section per subsystem."""
     vehicle: VehicleConfig = msgspec.field(default_factory=VehicleConfig)
@@ -330,6 +362,7 @@ class Config(msgspec.Struct, **_STRUCT):
     sim: SimConfig = msgspec.field(default_factory=SimConfig)
     vision: VisionConfig = msgspec.field(default_factory=VisionConfig)
     radio: RadioConfig = msgspec.field(default_factory=RadioConfig)
+    sweep: SweepConfig = msgspec.field(default_factory=SweepConfig)
 
 
 # --------------------------------------------------------------------------------------

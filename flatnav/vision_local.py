@@ -8,7 +8,8 @@ dark as the robot. Here:
 1. local contrast: the morphological black-hat (closing minus frame) with a square of
    ``blackhat_m`` on the ground (larger than the robot's diagonal), so a pixel counts as
    target when it is at least ``contrast_min`` grey levels darker than the closing of its
-   neighbourhood -- the ground's own brightness, exposure and a flash of the link cancel;
+   neighbourhood and at most ``dark_ratio`` times it -- the ground's own brightness and
+   exposure cancel, and the shallow valleys of the ground's texture do not join the robot;
 2. the paper's opening (``flatnav.vision.opening_kernel_px``) against the drone's shadow;
 3. connected components and the size criterion at the known altitude (area within
    ``area_tolerance`` of length * width * (focal / altitude)^2), the elongation limit
@@ -23,7 +24,7 @@ dark as the robot. Here:
    distance to the prediction in units of the zone's half-size (association; the Kalman gate
    in ``flatnav.tracker`` then refuses what is still too far);
 5. a torn frame is refused (reason "torn"): the rows across the winner must line up
-   (:func:`row_stagger` at most ``max_row_stagger_px``);
+   (trimmed mean best row shift, :func:`row_stagger`, at most ``max_row_stagger_px``);
 6. the centroid of the winner with the contrast pixels within ``opening_px`` restored
    (as in ``flatnav.vision``).
 
@@ -60,23 +61,28 @@ def convexity(blob: np.ndarray) -> float:
 
 
 STAGGER_SEARCH_PX = 3   # the link's per-line jitter is within +-3 px (flatnav/link_faults.py)
+STAGGER_EDGE_ROWS = 2
 
 
 def row_stagger(frame: np.ndarray, left: int, top: int, width: int, height: int) -> float:
-    """Mean |sideways shift| (px) that best aligns each row of a blob's box with the next one.
+    """Mean |sideways shift| (px) that best aligns each row of a blob's box with the next,
+    without the ``STAGGER_EDGE_ROWS`` largest (the rows through the robot's top and bottom
+    edges jump when the edges are near horizontal).
 
-    A rectangle's rows line up (shift 0, or 1 along a slanted edge); the rows of a torn frame
-    are shifted one by one by the link's jitter, so across the robot they stagger."""
+    A rectangle's rows line up (shift 0, or 1 along edges at 45 deg): measured on rendered
+    photographed ground at 15 m, at most 0.75 px; the rows of a torn frame are shifted one by
+    one by the link's jitter (+-3 px each): 1.6 px median, under 0.7 px for 1 % of them."""
     s = STAGGER_SEARCH_PX
     h_img, w_img = frame.shape
     c0, c1 = left - s - 2, left + width + s + 2
     r0, r1 = max(0, top - 1), min(h_img, top + height + 1)
-    if c0 < s or c1 > w_img - s or r1 - r0 < 3:
+    if c0 < s or c1 > w_img - s or r1 - r0 < STAGGER_EDGE_ROWS + 3:
         return 0.0
     rows = frame[r0:r1].astype(np.int16)
     cost = np.stack([np.abs(rows[1:, c0:c1] - rows[:-1, c0 + d:c1 + d]).sum(axis=1)
                      for d in range(-s, s + 1)])
-    return float(np.abs(np.argmin(cost, axis=0) - s).mean())
+    shifts = np.sort(np.abs(np.argmin(cost, axis=0) - s))
+    return float(shifts[:-STAGGER_EDGE_ROWS].mean())
 
 
 def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
@@ -101,7 +107,9 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
                            cv2.getStructuringElement(cv2.MORPH_RECT, (kb, kb)),
                            borderType=cv2.BORDER_REPLICATE)
     hat = hat[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
-    dark = (hat >= cfg.contrast_min).view(np.uint8)
+    grey = frame[r0:r1, c0:c1]
+    closing = grey.astype(np.int16) + hat
+    dark = ((hat >= cfg.contrast_min) & (grey <= cfg.dark_ratio * closing)).view(np.uint8)
     if np.count_nonzero(dark) > cfg.max_dark_fraction * dark.size:
         return Detection(False, reason="dark_frame")
     k = opening_kernel_px(cfg, camera_cfg, altitude_m)
@@ -117,9 +125,9 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
         if left == 0 or top == 0 or left + bw == w or top + bh == h:
             continue  # cut by the frame or the zone of interest
         blob = (labels[top:top + bh, left:left + bw] == i).view(np.uint8)
-        grey = frame[r0 + top:r0 + top + bh, c0 + left:c0 + left + bw][blob > 0].astype(np.int16)
-        closing = grey + hat[top:top + bh, left:left + bw][blob > 0]
-        core = np.count_nonzero(grey <= cfg.core_ratio * closing)
+        inside = blob > 0
+        core = np.count_nonzero(grey[top:top + bh, left:left + bw][inside]
+                                <= cfg.core_ratio * closing[top:top + bh, left:left + bw][inside])
         if core < cfg.core_fraction * expected:
             continue  # no dark core: the drone's shadow (penumbra) or a shade of the ground
         elong = _elongation(blob)

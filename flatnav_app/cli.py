@@ -114,12 +114,24 @@ def cmd_run(args) -> int:
     from services.scenarios import load_scenario, scenario_path
 
     name, cfg = load_scenario(args.scenario)
+    scenario_file = str(scenario_path(args.scenario))
+    out = Path(args.out)
+    if args.seed is not None:   # run K of a campaign (flatnav sweep)
+        from flatnav.campaign import perturbed
+        from flatnav.config import config_to_dict
+
+        cfg, draws = perturbed(cfg, args.seed)
+        print(f"seed {args.seed}: " + ", ".join(
+            f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in draws.items()),
+            file=sys.stderr)
+        out.mkdir(parents=True, exist_ok=True)
+        scenario_file = str((out / "config.json").resolve())   # what the services load
+        (out / "config.json").write_text(json.dumps(config_to_dict(cfg)))
     if args.endpoint == "radio":
         return _fail("--endpoint radio flies the real Phantom: it needs the camera and the "
                      "state estimator services, which are not built yet (only 'sim' and 'hil')")
     if args.endpoint == "hil" and args.inproc:
         return _fail("--endpoint hil runs a real serial link between processes: drop --inproc")
-    out = Path(args.out)
     if args.inproc:
         if args.realtime:
             return _fail("--realtime runs the services on Zenoh: drop --inproc")
@@ -138,7 +150,7 @@ def cmd_run(args) -> int:
         print(f"scenario {name}: flying {len(services)} services on Zenoh, {mode} "
               f"(logs in {out}/<service>.log)", file=sys.stderr)
         try:
-            metrics = run_zenoh(cfg, str(scenario_path(args.scenario)), out, args.realtime,
+            metrics = run_zenoh(cfg, scenario_file, out, args.realtime,
                                 progress=not args.quiet, endpoint=args.endpoint)
         except LaunchError as exc:
             return _fail(f"the flight failed: {exc}", EXIT_FAILED)
@@ -186,6 +198,21 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    from flatnav_app.sweep import summary_text, sweep
+    from services.scenarios import load_scenario
+
+    if args.runs < 1 or args.jobs < 1:
+        return _fail("--runs and --jobs must be at least 1")
+    name, _ = load_scenario(args.scenario)   # a bad scenario fails here, once
+    out = Path(args.out)
+    summary = sweep(args.scenario or name, args.runs, args.jobs, args.seed, out,
+                    progress=not args.quiet)
+    print(summary_text(summary))
+    print(f"wrote {out / 'runs.csv'}, {out / 'summary.json'} and the plots in {out}")
+    return EXIT_OK
+
+
 def cmd_bench(args) -> int:
     from flatnav_app.bench import run_benchmarks
 
@@ -211,7 +238,20 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("--no-report", action="store_true",
                    help="do not draw the figures and DIR/report/index.html at the end")
+    r.add_argument("--seed", type=int, default=None,
+                   help="fly run SEED of a campaign: the scenario with that seed's random "
+                        "disturbances (flatnav sweep)")
     r.set_defaults(func=cmd_run)
+    sw = sub.add_parser("sweep", help="Monte-Carlo campaign: N in-process missions with "
+                                      "random disturbances")
+    sw.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
+    sw.add_argument("--runs", type=int, required=True, help="number of runs")
+    sw.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    sw.add_argument("--seed", type=int, default=0,
+                    help="seed of the first run; run i has seed SEED + i (default 0)")
+    sw.add_argument("--out", default="sweep", help="output folder (default: sweep)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=cmd_sweep)
     rp = sub.add_parser("replay", help="feed a recording to a fresh service, compare its outputs")
     rp.add_argument("log", help="the MCAP recording")
     rp.add_argument("--service", required=True, choices=load_manifest().replayable())

@@ -1,0 +1,69 @@
+"""Random disturbances of one campaign run (``flatnav sweep``, ``flatnav run --seed``).
+
+Pure: a run's configuration is a function of the scenario's and the run's seed only, so
+``flatnav run --scenario S --seed K`` flies run K of any ``flatnav sweep --scenario S``
+alone. The draws (uniform within the bounds of ``SweepConfig``, config.py):
+
+- the target's first image position: the target moves on the ground by up to
+  ``target_shift_px`` * altitude / focal (any direction), so the mission's first detection
+  (the path's start) moves as much in the image;
+- the take-off point: up to ``start_shift_m`` (any direction);
+- the gust: horizontal peak force and direction, vertical force, start, duration;
+- image noise, frame-loss rate, the ground texture (``sim.ground``);
+- ``sim.seed`` = the run's seed (terrain placement, per-frame noise, link faults).
+"""
+from __future__ import annotations
+
+import math
+
+import msgspec
+import numpy as np
+
+from flatnav.config import Config
+
+_SEED_TAG = 0xCA4B
+
+
+def success(cfg: Config, metrics: dict) -> bool:
+    """Mission done, final error and longest detection gap within ``cfg.sweep``'s bounds."""
+    sw = cfg.sweep
+    final = metrics.get("final_xy_m")
+    gap_s = metrics.get("max_missed_run_frames", 0) / cfg.camera.rate_hz
+    return (metrics.get("phase") == "done" and final is not None
+            and final <= sw.success_final_xy_m and gap_s <= sw.success_lost_s)
+
+
+def perturbed(cfg: Config, seed: int) -> tuple[Config, dict]:
+    """(configuration of run ``seed``, the drawn values by name)."""
+    sw = cfg.sweep
+    rng = np.random.default_rng([seed, _SEED_TAG])
+
+    def uniform(bounds: tuple[float, float]) -> float:
+        return float(rng.uniform(bounds[0], bounds[1]))
+
+    def polar(radius: float) -> tuple[float, float]:
+        r, a = radius * math.sqrt(rng.random()), rng.uniform(0.0, 2.0 * math.pi)
+        return r * math.cos(a), r * math.sin(a)
+
+    m = cfg.mission
+    shift_m = sw.target_shift_px * m.altitude_m / cfg.camera.focal_px
+    tdx, tdy = polar(shift_m)
+    sdx, sdy = polar(sw.start_shift_m)
+    force, direction = uniform(sw.gust_force_n), float(rng.uniform(0.0, 2.0 * math.pi))
+    fz = uniform(sw.gust_vertical_n)
+    g_start, g_len = uniform(sw.gust_start_s), uniform(sw.gust_duration_s)
+    noise, drop = uniform(sw.image_noise_std), uniform(sw.drop_rate)
+    ground = sw.grounds[int(rng.integers(0, len(sw.grounds)))]
+    draws = {"target_dx_m": tdx, "target_dy_m": tdy, "start_dx_m": sdx, "start_dy_m": sdy,
+             "gust_force_n": force, "gust_dir_deg": math.degrees(direction), "gust_z_n": fz,
+             "gust_start_s": g_start, "gust_duration_s": g_len, "image_noise_std": noise,
+             "drop_rate": drop, "ground": ground}
+    gust = msgspec.structs.replace(cfg.sim.gust, start_s=g_start, duration_s=g_len,
+                                   force_n=(force * math.cos(direction),
+                                            force * math.sin(direction), fz))
+    sim = msgspec.structs.replace(cfg.sim, seed=int(seed), image_noise_std=noise,
+                                  drop_rate=drop, ground=ground, gust=gust)
+    target = msgspec.structs.replace(cfg.target, xy=(cfg.target.xy[0] + tdx,
+                                                     cfg.target.xy[1] + tdy))
+    mission = msgspec.structs.replace(m, start_xy=(m.start_xy[0] + sdx, m.start_xy[1] + sdy))
+    return msgspec.structs.replace(cfg, sim=sim, target=target, mission=mission), draws

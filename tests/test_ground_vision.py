@@ -1,0 +1,96 @@
+"""Vision on photographed ground (flatnav/ground.py, flatnav/vision_local.py), at 15 m.
+
+Held out from the tuning: the local detector's defaults were tuned on grass and gravel,
+photographs 6 m wide, sequence seeds 0-5 (tests/ground_sequences.py). Here the seeds
+(100-103: other photograph placements and rotations, target poses and headings, drift and
+noise) and the photograph's width (5 m) are new, and brick was never used.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flatnav.config import config_from_dict
+from flatnav.ground import PHOTOS, PhotoGround, load_ground_photo
+from flatnav.render import Renderer
+from flatnav.state import VehicleState
+from ground_sequences import run_sequence
+
+HELD_OUT_SEEDS = (100, 101, 102, 103)
+HELD_OUT_PHOTO_M = 5.0
+
+
+@pytest.fixture(scope="module", params=PHOTOS)
+def ground_run(request):
+    runs = [run_sequence(request.param, s, photo_m=HELD_OUT_PHOTO_M, overrides={"confirm_frames": 2})
+            for s in HELD_OUT_SEEDS]
+    return request.param, runs
+
+
+def test_detects_95_percent_of_visible_frames(ground_run):
+    ground, runs = ground_run
+    visible, detected = sum(r.visible for r in runs), sum(r.detected for r in runs)
+    assert visible > 200
+    assert detected / visible >= 0.95, f"{ground}: {detected} of {visible}"
+
+
+def test_no_detection_beyond_3_px(ground_run):
+    ground, runs = ground_run
+    assert max(r.max_err_px for r in runs) <= 3.0
+    assert sum(r.corrupted_far for r in runs) == 0
+
+
+def test_torn_frames_are_never_detections(ground_run):
+    ground, runs = ground_run
+    assert sum(r.torn for r in runs) >= 10
+    assert sum(r.torn_detected for r in runs) == 0
+
+
+def test_without_the_dark_core_the_shadow_is_followed():
+    # the check can fail: the same sequences without the core criterion lock onto the
+    # drone's shadow (the paper's threshold does not meet it here: see the README)
+    runs = [run_sequence("gravel", s, photo_m=HELD_OUT_PHOTO_M,
+                         overrides={"confirm_frames": 2, "core_fraction": 0.0})
+            for s in HELD_OUT_SEEDS[:2]]
+    assert sum(r.detected for r in runs) < 0.9 * sum(r.visible for r in runs)
+    assert max(r.max_err_px for r in runs) > 3.0
+
+
+def test_photographs_are_bundled_and_unknown_kinds_refused():
+    for kind in PHOTOS:
+        photo = load_ground_photo(kind)
+        assert photo.dtype == np.uint8 and photo.ndim == 2 and photo.std() > 10
+    with pytest.raises(ValueError, match="unknown ground photograph"):
+        load_ground_photo("moon")
+
+
+def test_pyramid_level_follows_the_pixel_footprint():
+    g = PhotoGround(load_ground_photo("grass"), 6.0, 1)
+    texel = 6.0 / 512
+    assert g.level_for(texel / 4) == 0
+    assert g.level_for(texel) == 0
+    assert g.level_for(8 * texel) == 3
+    assert g.level_for(1e3) == len(g.levels) - 1
+
+
+def test_placement_depends_on_the_seed_and_is_repeatable():
+    def frame(seed):
+        cfg = config_from_dict({"sim": {"ground": "gravel", "seed": seed, "image_noise_std": 0.0}})
+        r = Renderer(cfg.camera, cfg.target, cfg.sim, cfg.vehicle)
+        return r.render(VehicleState.at_rest(0.0, 0.0, 0.0, 15.0), np.random.default_rng(0))
+    a, b, c = frame(1), frame(1), frame(2)
+    assert np.array_equal(a, b)
+    assert np.abs(a.astype(int) - c.astype(int)).mean() > 5.0
+
+
+def test_blur_smooths_the_frame():
+    def frame(blur):
+        cfg = config_from_dict({"sim": {"ground": "grass", "blur_sigma_px": blur,
+                                        "image_noise_std": 0.0}})
+        r = Renderer(cfg.camera, cfg.target, cfg.sim, cfg.vehicle)
+        return r.render(VehicleState.at_rest(0.0, 8.0, -6.0, 15.0), np.random.default_rng(0))
+    sharp, blurred = frame(0.0).astype(float), frame(1.5).astype(float)
+    assert np.abs(np.diff(blurred, axis=1)).mean() < 0.7 * np.abs(np.diff(sharp, axis=1)).mean()
+    assert math.isclose(blurred.mean(), sharp.mean(), rel_tol=0.02)
