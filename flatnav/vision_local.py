@@ -37,6 +37,7 @@ import math
 
 import cv2
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
 from flatnav.vision import (Detection, Roi, _elongation, _restored_centroid, _window,
@@ -79,9 +80,10 @@ def row_stagger(frame: np.ndarray, left: int, top: int, width: int, height: int)
     if c0 < s or c1 > w_img - s or r1 - r0 < STAGGER_EDGE_ROWS + 3:
         return 0.0
     rows = frame[r0:r1].astype(np.int16)
-    cost = np.stack([np.abs(rows[1:, c0:c1] - rows[:-1, c0 + d:c1 + d]).sum(axis=1)
-                     for d in range(-s, s + 1)])
-    shifts = np.sort(np.abs(np.argmin(cost, axis=0) - s))
+    # shifted[r, c, k] = rows[r, c0 + c + k - s]: every candidate shift at once
+    shifted = sliding_window_view(rows[:-1, c0 - s:c1 + s], 2 * s + 1, axis=1)
+    cost = np.abs(rows[1:, c0:c1, None] - shifted).sum(axis=1)
+    shifts = np.sort(np.abs(np.argmin(cost, axis=1) - s))
     return float(shifts[:-STAGGER_EDGE_ROWS].mean())
 
 
@@ -108,8 +110,10 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
                            borderType=cv2.BORDER_REPLICATE)
     hat = hat[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
     grey = frame[r0:r1, c0:c1]
-    closing = grey.astype(np.int16) + hat
-    dark = ((hat >= cfg.contrast_min) & (grey <= cfg.dark_ratio * closing)).view(np.uint8)
+    closing = cv2.add(grey, hat)   # exact: hat = closing - grey >= 0
+    dark = (cv2.compare(hat, cfg.contrast_min, cv2.CMP_GE)
+            & cv2.compare(grey, cv2.multiply(closing, cfg.dark_ratio, dtype=cv2.CV_8U),
+                          cv2.CMP_LE)) // 255
     if np.count_nonzero(dark) > cfg.max_dark_fraction * dark.size:
         return Detection(False, reason="dark_frame")
     k = opening_kernel_px(cfg, camera_cfg, altitude_m)

@@ -123,12 +123,48 @@ def bench_codec(repeat: int) -> list[dict]:
     return out
 
 
+def bench_vision_local(repeat: int) -> list[dict]:
+    """The local detector on photographed gravel at 15 m (scenario ground-gravel): per frame
+    through the pipeline while tracking (zone of interest), and over the whole frame."""
+    import numpy as np
+
+    from flatnav.render import Renderer
+    from flatnav.state import VehicleState
+    from flatnav.vision_local import detect_local
+    from flatnav.vision_pipeline import VisionPipeline
+    from services.scenarios import load_scenario
+
+    _, cfg = load_scenario("ground-gravel")
+    renderer = Renderer(cfg.camera, cfg.target, cfg.sim, cfg.vehicle)
+    (tx, ty), n = cfg.target.xy, 60
+    frames = [renderer.render(VehicleState.at_rest(k / 15, tx - 4.0 + 0.05 * k, ty - 2.0, 15.0),
+                              np.random.default_rng(k)) for k in range(n)]
+
+    def tracked() -> None:
+        pipeline = VisionPipeline(cfg.vision, cfg.camera, cfg.target)
+        for k, f in enumerate(frames):
+            pipeline.process(f, k / 15, 15.0)
+
+    def whole() -> None:
+        for f in frames:
+            detect_local(f, 15.0, cfg.vision, cfg.camera, cfg.target)
+
+    per_tracked, per_whole = _median_ms(tracked, repeat) / n, _median_ms(whole, repeat) / n
+    return [{"name": "vision_local_tracked_frame", "value": round(per_tracked, 3), "unit": "ms",
+             "target": "<= 0.5", "ok": per_tracked <= 0.5, "runs": repeat,
+             "detail": "VisionPipeline.process with the local detector, photographed gravel, "
+                       "15 m, in the zone of interest (Kalman included), per frame"},
+            {"name": "vision_local_whole_frame", "value": round(per_whole, 3), "unit": "ms",
+             "target": None, "ok": None, "runs": repeat,
+             "detail": "detect_local over the whole 320x240 frame (search, no track), per frame"}]
+
+
 def _met(r: dict) -> str:
     return {True: "ok", False: "MISSED", None: "-"}[r["ok"]]
 
 
 BENCHMARKS = (bench_codec, bench_planner, bench_mission_inproc, bench_mission_zenoh,
-              bench_round_trip)
+              bench_round_trip, bench_vision_local)
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> int:
