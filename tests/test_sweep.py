@@ -1,0 +1,93 @@
+"""Monte-Carlo campaigns: the draws (flatnav/campaign.py), the success rule, the summary,
+and a small ``flatnav sweep`` whose runs ``flatnav run --seed`` reproduces alone."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import pytest
+
+from flatnav.campaign import perturbed, success
+from flatnav_app import cli
+from flatnav_app.sweep import summarize, sweep
+from services.scenarios import load_scenario
+
+
+@pytest.fixture(scope="module")
+def gust():
+    return load_scenario("gust")[1]
+
+
+def test_draws_are_repeatable_and_within_the_stated_bounds(gust):
+    sw = gust.sweep
+    seen_grounds = set()
+    for seed in range(60):
+        cfg, d = perturbed(gust, seed)
+        assert perturbed(gust, seed) == (cfg, d)
+        assert cfg.sim.seed == seed
+        shift = math.hypot(cfg.target.xy[0] - gust.target.xy[0], cfg.target.xy[1] - gust.target.xy[1])
+        assert shift <= sw.target_shift_px * gust.mission.altitude_m / gust.camera.focal_px + 1e-12
+        assert math.hypot(d["start_dx_m"], d["start_dy_m"]) <= sw.start_shift_m + 1e-12
+        fx, fy, fz = cfg.sim.gust.force_n
+        assert sw.gust_force_n[0] <= math.hypot(fx, fy) <= sw.gust_force_n[1] + 1e-12
+        assert sw.gust_vertical_n[0] <= fz <= sw.gust_vertical_n[1]
+        assert sw.gust_start_s[0] <= cfg.sim.gust.start_s <= sw.gust_start_s[1]
+        assert sw.gust_duration_s[0] <= cfg.sim.gust.duration_s <= sw.gust_duration_s[1]
+        assert sw.image_noise_std[0] <= cfg.sim.image_noise_std <= sw.image_noise_std[1]
+        assert sw.drop_rate[0] <= cfg.sim.drop_rate <= sw.drop_rate[1]
+        seen_grounds.add(cfg.sim.ground)
+        # what is not drawn is the scenario's
+        assert cfg.vision == gust.vision and cfg.path == gust.path
+        assert cfg.sim.corrupt_rate == gust.sim.corrupt_rate
+    assert seen_grounds == set(sw.grounds)
+    assert perturbed(gust, 1)[0] != perturbed(gust, 2)[0]
+
+
+def test_success_needs_done_final_error_and_no_long_gap(gust):
+    ok = {"phase": "done", "final_xy_m": 0.05, "max_missed_run_frames": 15}
+    assert success(gust, ok)
+    assert not success(gust, {**ok, "phase": "abort"})
+    assert not success(gust, {**ok, "final_xy_m": 0.11})
+    assert not success(gust, {**ok, "final_xy_m": None})
+    assert not success(gust, {**ok, "max_missed_run_frames": 16})   # 16 frames > 1 s at 15 Hz
+
+
+def test_summary_has_the_wilson_interval():
+    rows = [{"seed": i, "success": i < 8, "phase": "done", "final_xy_m": 0.01 * i,
+             "rms_xy_m": 0.1, "vision_max_px": 1.0, "max_missed_run_frames": 0}
+            for i in range(10)]
+    s = summarize(rows, "gust", 2, 60.0)
+    assert s["success_rate"] == 0.8
+    assert s["success_ci95_wilson"] == pytest.approx([0.4902, 0.9433], abs=1e-3)
+    assert s["final_xy_m"]["p100"] == pytest.approx(0.09)
+    assert s["runs_per_minute"] == 10.0
+    assert [w["seed"] for w in s["worst"][:2]] == [9, 8]   # failures first, largest error first
+    assert s["worst"][0]["reproduce"] == "flatnav run --inproc --scenario gust --seed 9"
+
+
+@pytest.mark.timeout(600)
+def test_small_sweep_and_a_run_reproduced_alone(tmp_path, capsys):
+    summary = sweep("gust", 2, 2, 41, tmp_path / "sw", progress=False)
+    with open(tmp_path / "sw" / "runs.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["seed"]) for r in rows] == [41, 42]
+    assert summary["runs"] == 2 and 0.0 <= summary["success_ci95_wilson"][0] <= 1.0
+    assert json.loads((tmp_path / "sw" / "summary.json").read_text())["runs"] == 2
+    for name in ("histograms.png", "error_vs_disturbance.png"):
+        assert (tmp_path / "sw" / name).stat().st_size > 1000
+    out = tmp_path / "alone"
+    code = cli.main(["run", "--inproc", "--scenario", "gust", "--seed", "42", "--out", str(out),
+                     "--quiet", "--no-report"])
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert code == (0 if metrics["phase"] == "done" else 3)
+    assert float(rows[1]["final_xy_m"]) == metrics["final_xy_m"]
+    assert float(rows[1]["rms_xy_m"]) == metrics["rms_xy_m"]
+    # the services of a Zenoh flight load this file: the same configuration
+    assert load_scenario(str(out / "config.json"))[1] == perturbed(load_scenario("gust")[1], 42)[0]
+
+
+def test_bad_counts_are_usage_errors(capsys):
+    assert cli.main(["sweep", "--scenario", "gust", "--runs", "0"]) == 2
+    assert "at least 1" in capsys.readouterr().err
+    assert cli.main(["sweep", "--scenario", "nope", "--runs", "2"]) == 2
