@@ -23,6 +23,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
+from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 from scipy.stats import binomtest
 
@@ -124,7 +125,7 @@ def sweep(scenario: str, runs: int, jobs: int, seed: int, out: Path,
     columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
                TimeRemainingColumn())
     with ProcessPoolExecutor(max_workers=jobs) as pool, \
-            Progress(*columns, disable=not progress, transient=False) as bar:
+            Progress(*columns, console=Console(stderr=True), disable=not progress) as bar:
         task = bar.add_task(f"sweep {scenario}", total=runs)
         futures = [pool.submit(run_one, scenario, s) for s in range(seed, seed + runs)]
         for fut in as_completed(futures):

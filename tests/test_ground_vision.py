@@ -24,8 +24,8 @@ HELD_OUT_PHOTO_M = 5.0
 
 @pytest.fixture(scope="module", params=PHOTOS)
 def ground_run(request):
-    runs = [run_sequence(request.param, s, photo_m=HELD_OUT_PHOTO_M, overrides={"confirm_frames": 2})
-            for s in HELD_OUT_SEEDS]
+    runs = [run_sequence(request.param, s, photo_m=HELD_OUT_PHOTO_M,
+                         overrides={"confirm_frames": 2}) for s in HELD_OUT_SEEDS]
     return request.param, runs
 
 

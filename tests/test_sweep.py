@@ -26,7 +26,8 @@ def test_draws_are_repeatable_and_within_the_stated_bounds(gust):
         cfg, d = perturbed(gust, seed)
         assert perturbed(gust, seed) == (cfg, d)
         assert cfg.sim.seed == seed
-        shift = math.hypot(cfg.target.xy[0] - gust.target.xy[0], cfg.target.xy[1] - gust.target.xy[1])
+        shift = math.hypot(cfg.target.xy[0] - gust.target.xy[0],
+                           cfg.target.xy[1] - gust.target.xy[1])
         assert shift <= sw.target_shift_px * gust.mission.altitude_m / gust.camera.focal_px + 1e-12
         assert math.hypot(d["start_dx_m"], d["start_dy_m"]) <= sw.start_shift_m + 1e-12
         fx, fy, fz = cfg.sim.gust.force_n
