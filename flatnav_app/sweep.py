@@ -29,7 +29,7 @@ from scipy.stats import binomtest
 
 from flatnav.campaign import perturbed, success
 
-METRICS = ("phase", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_image_px", "vision_rms_px",
+METRICS = ("phase", "phase_detail", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_image_px", "vision_rms_px",
            "vision_max_px", "detection_rate_in_view", "max_missed_run_frames", "max_tilt_deg",
            "saturated_commands", "failsafe_commands", "wall_s")
 PERCENTILES = (50, 90, 95, 99, 100)
