@@ -25,10 +25,11 @@ _SEED_TAG = 0xCA4B
 
 
 def success(cfg: Config, metrics: dict) -> bool:
-    """Mission done, final error and longest detection gap within ``cfg.sweep``'s bounds."""
+    """Mission done, final horizontal error and the longest run of frames without a detection
+    while the plan is flown (the target in view) within ``cfg.sweep``'s bounds."""
     sw = cfg.sweep
     final = metrics.get("final_xy_m")
-    gap_s = metrics.get("max_missed_run_frames", 0) / cfg.camera.rate_hz
+    gap_s = metrics.get("max_missed_run_tracking_frames", 0) / cfg.camera.rate_hz
     return (metrics.get("phase") == "done" and final is not None
             and final <= sw.success_final_xy_m and gap_s <= sw.success_lost_s)
 

@@ -344,8 +344,9 @@ class SweepConfig(msgspec.Struct, **_STRUCT):
         "procedural", "grass", "gravel", "brick")
     success_final_xy_m: Annotated[float, _meta("m", "success: final horizontal tracking error "
                                                     "at most this", gt=0)] = 0.1
-    success_lost_s: Annotated[float, _meta("s", "success: the target is never without a "
-                                                "detection longer than this once found",
+    success_lost_s: Annotated[float, _meta("s", "success: while the plan is flown, the "
+                                                "target is never without a detection "
+                                                "longer than this",
                                            gt=0)] = 1.0
 
 

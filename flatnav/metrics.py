@@ -141,6 +141,9 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     flags = [not detected_at.get(m.t, False) for m in truth if first is not None
              and m.t >= first and m.visible]
     out["max_missed_run_frames"] = _longest_run(flags)
+    # the same while the plan is flown (t_i to the end): what a campaign's success counts
+    out["max_missed_run_tracking_frames"] = _longest_run(
+        [not detected_at.get(m.t, False) for m in truth if m.t >= track_start and m.visible])
     out["out_of_view_frames_after_plan"] = sum(1 for m in truth if m.t >= track_start
                                                and not m.visible)
 

@@ -29,8 +29,9 @@ from scipy.stats import binomtest
 
 from flatnav.campaign import perturbed, success
 
-METRICS = ("phase", "phase_detail", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_image_px", "vision_rms_px",
-           "vision_max_px", "detection_rate_in_view", "max_missed_run_frames", "max_tilt_deg",
+METRICS = ("phase", "phase_detail", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_image_px",
+           "vision_rms_px", "vision_max_px", "detection_rate_in_view", "max_missed_run_frames",
+           "max_missed_run_tracking_frames", "max_tilt_deg",
            "saturated_commands", "failsafe_commands", "wall_s")
 PERCENTILES = (50, 90, 95, 99, 100)
 WORST_SHOWN = 5
@@ -74,7 +75,7 @@ def summarize(rows: list[dict], scenario: str, jobs: int, wall_s: float) -> dict
         "runs_per_minute": round(60.0 * n / wall_s, 1) if wall_s > 0 else None,
         "worst": [{"seed": r["seed"], "success": r["success"], "phase": r["phase"],
                    "final_xy_m": r["final_xy_m"],
-                   "max_missed_run_frames": r["max_missed_run_frames"],
+                   "max_missed_run_tracking_frames": r["max_missed_run_tracking_frames"],
                    "reproduce": f"flatnav run --inproc --scenario {scenario} --seed {r['seed']}"}
                   for r in worst[:WORST_SHOWN]],
     }

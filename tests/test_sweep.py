@@ -46,17 +46,18 @@ def test_draws_are_repeatable_and_within_the_stated_bounds(gust):
 
 
 def test_success_needs_done_final_error_and_no_long_gap(gust):
-    ok = {"phase": "done", "final_xy_m": 0.05, "max_missed_run_frames": 15}
+    ok = {"phase": "done", "final_xy_m": 0.05, "max_missed_run_tracking_frames": 15}
     assert success(gust, ok)
     assert not success(gust, {**ok, "phase": "abort"})
     assert not success(gust, {**ok, "final_xy_m": 0.11})
     assert not success(gust, {**ok, "final_xy_m": None})
-    assert not success(gust, {**ok, "max_missed_run_frames": 16})   # 16 frames > 1 s at 15 Hz
+    assert not success(gust, {**ok, "max_missed_run_tracking_frames": 16})   # > 1 s at 15 Hz
+    assert success(gust, {**ok, "max_missed_run_frames": 45})   # lost in the climb: no matter
 
 
 def test_summary_has_the_wilson_interval():
     rows = [{"seed": i, "success": i < 8, "phase": "done", "final_xy_m": 0.01 * i,
-             "rms_xy_m": 0.1, "vision_max_px": 1.0, "max_missed_run_frames": 0}
+             "rms_xy_m": 0.1, "vision_max_px": 1.0, "max_missed_run_tracking_frames": 0}
             for i in range(10)]
     s = summarize(rows, "gust", 2, 60.0)
     assert s["success_rate"] == 0.8
