@@ -210,6 +210,9 @@ class SimConfig(msgspec.Struct, **_STRUCT):
                                                 "mirrored beyond)", gt=0)] = 6.0
     blur_sigma_px: Annotated[float, _meta("px", "Gaussian blur of the optics and the motion "
                                                 "(0: none)", ge=0)] = 0.0
+    ground_exposure: Annotated[float, _meta("-", "gain on the photograph's grey levels "
+                                                 "(< 1: a darker ground; the robot stays "
+                                                 "black)", gt=0)] = 1.0
 
 
 class VisionConfig(msgspec.Struct, **_STRUCT):

@@ -6,7 +6,8 @@ Placement: the 512 x 512 photograph covers ``sim.ground_photo_m`` metres and is 
 mirror-wise (OpenCV's BORDER_REFLECT101) over the whole plane, rotated by an angle and
 shifted by an offset drawn from ``sim.seed`` -- so two seeds see different parts of the
 photograph under the target and the vehicle. A per-seed gain and offset on the grey
-levels (``GREY_GAIN``, ``GREY_SHIFT``) imitates the exposure of another day.
+levels (``GREY_GAIN``, ``GREY_SHIFT``) imitates the exposure of another day; the scenario's
+``sim.ground_exposure`` scales it (a darker ground: wet soil, dusk; the robot stays black).
 
 Sampling: a Gaussian pyramid (cv2.pyrDown) of the photograph; each frame is warped from the
 level whose texel is closest (in log scale) to the ground footprint of one pixel at the
@@ -47,10 +48,10 @@ def load_ground_photo(kind: str) -> np.ndarray:
 class PhotoGround:
     """One placement of a photograph on the ground."""
 
-    def __init__(self, photo: np.ndarray, photo_m: float, seed: int):
+    def __init__(self, photo: np.ndarray, photo_m: float, seed: int, exposure: float = 1.0):
         rng = np.random.default_rng([seed, _SEED_TAG])
         angle, ox, oy = rng.uniform(0.0, 2.0 * math.pi), *rng.uniform(-photo_m, photo_m, 2)
-        gain, shift = rng.uniform(*GREY_GAIN), rng.uniform(*GREY_SHIFT)
+        gain, shift = exposure * rng.uniform(*GREY_GAIN), rng.uniform(*GREY_SHIFT)
         base = np.clip(photo.astype(np.float32) * gain + shift, 0.0, 255.0)
         self.levels = [base]
         for _ in range(PYRAMID_LEVELS - 1):

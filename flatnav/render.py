@@ -106,7 +106,7 @@ class Renderer:
         self.photo = None
         if sim_cfg.ground != "procedural":
             self.photo = PhotoGround(load_ground_photo(sim_cfg.ground), sim_cfg.ground_photo_m,
-                                     sim_cfg.seed)
+                                     sim_cfg.seed, sim_cfg.ground_exposure)
         else:
             self._procedural_terrain(target_cfg, sim_cfg)
         self._prepare_shapes(target_cfg, sim_cfg, vehicle_cfg)

@@ -44,12 +44,13 @@ def tear(frame: np.ndarray, rng: np.random.Generator, r0: int) -> np.ndarray:
 def run_sequence(ground: str, seed: int, altitude: float = 15.0, frames: int = 82,
                  photo_m: float = 6.0, noise: float = 6.0, blur: float = 0.7,
                  corrupt_rate: float = 0.1, tear_rate: float = 0.1,
-                 detector: str = "local", overrides: dict | None = None) -> SequenceResult:
+                 detector: str = "local", overrides: dict | None = None,
+                 exposure: float = 1.0) -> SequenceResult:
     rng = np.random.default_rng([seed, 0x5E9])
     yaw_t = float(rng.uniform(-math.pi, math.pi))
     cfg = config_from_dict({
         "sim": {"ground": ground, "ground_photo_m": photo_m, "seed": seed,
-                "image_noise_std": noise, "blur_sigma_px": blur},
+                "image_noise_std": noise, "blur_sigma_px": blur, "ground_exposure": exposure},
         "target": {"xy": [float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5))], "yaw": yaw_t,
                    "length_m": 0.5, "width_m": 0.4},
         "vision": {"detector": detector, **(overrides or {})}})
