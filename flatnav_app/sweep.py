@@ -100,11 +100,13 @@ def _plots(rows: list[dict], out: Path) -> list[Path]:
     fig.savefig(hist, dpi=110)
     plt.close(fig)
 
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
-    for ax, key, label in ((axes[0], "gust_force_n", "gust horizontal peak [N]"),
-                           (axes[1], "image_noise_std", "image noise std [grey]"),
-                           (axes[2], "drop_rate", "frame-loss rate")):
-        x = np.array([r[key] for r in rows], float)
+    fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
+    gust_end = np.array([r["gust_start_s"] + r["gust_duration_s"] for r in rows], float)
+    for ax, x, label in ((axes[0], [r["gust_force_n"] for r in rows], "gust horizontal peak [N]"),
+                         (axes[1], gust_end, "gust end [s]"),
+                         (axes[2], [r["image_noise_std"] for r in rows], "image noise std [grey]"),
+                         (axes[3], [r["drop_rate"] for r in rows], "frame-loss rate")):
+        x = np.asarray(x, float)
         ax.scatter(x[ok], final[ok], s=10, label="success")
         ax.scatter(x[~ok], final[~ok], s=14, color="tab:red", marker="x", label="failure")
         ax.set_xlabel(label)
