@@ -28,7 +28,8 @@ dark as the robot. Here:
 6. the centroid of the winner with the contrast pixels within ``opening_px`` restored
    (as in ``flatnav.vision``).
 
-Cost: the black-hat is computed on the search window (plus half a kernel) only.
+Cost: the black-hat is computed on the search window (plus half a kernel) only: 0.43-0.47 ms
+per tracked frame with the Kalman filter (``flatnav_app/bench.py``, ``vision_local_*``).
 """
 
 from __future__ import annotations
