@@ -280,6 +280,10 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                                      "stagger across the robot; refuse a "
                                                      "mean best row shift above this",
                                                ge=0)] = 0.7
+    reacquire_s: Annotated[_Pos | None, _meta("s", "local detector: while tracking, search "
+                                                   "the whole frame this often and move the "
+                                                   "track to a better blob outside the zone "
+                                                   "of interest; none: never")] = None
     confirm_frames: Annotated[int, _meta("frames", "a new track is tentative until this many "
                                                    "detections in a row agree; a miss or a "
                                                    "gated detection ends a tentative track "

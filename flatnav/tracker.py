@@ -167,6 +167,10 @@ class TargetTracker:
             return TrackEstimate(t, True, False, gated=gated, misses=misses)
         return self._estimate(t, gated, misses)
 
+    def reset(self) -> None:
+        """Forget the track (the next detection starts a new one)."""
+        self._kf = None
+
     def checkpoint(self) -> tuple:
         """(t, x, P, t_measured, gated_total): with :meth:`restore`, the whole tracker state
         (x and P as lists; None without a track)."""

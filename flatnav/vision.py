@@ -64,6 +64,7 @@ class Detection:
     v: float | None = None
     area: float | None = None
     candidates: int = 0   # blobs that passed the size and shape criteria
+    score: float = 0.0    # local detector: the winner's score without the distance term
     reason: str = ""      # "ok", "bad_frame", "bad_altitude", "dark_frame", "no_candidate"
 
 

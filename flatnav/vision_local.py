@@ -20,7 +20,8 @@ dark as the robot. Here:
    ``core_ratio`` times the closing (a ratio: the ground's exposure cancels) -- the drone's
    shadow at 15 m is a 2 px body in a blurred penumbra, as large as the robot at
    ``contrast_min`` but with a core of 8-14 px against the robot's 19-39 (of 36 expected);
-4. scoring: |ln(area / expected)| + (1 - convexity), plus, inside a zone of interest, the
+4. scoring: |ln(area / expected)| + (1 - convexity) + the core's deficit (1 - core / expected,
+   at least 0), plus, inside a zone of interest, the
    distance to the prediction in units of the zone's half-size (association; the Kalman gate
    in ``flatnav.tracker`` then refuses what is still too far);
 5. a torn frame is refused (reason "torn"): the rows across the winner must line up
@@ -140,12 +141,13 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
         if elong > cfg.max_elongation or conv < cfg.min_convexity:
             continue
         candidates += 1
-        score = abs(math.log(area / expected)) + (1.0 - conv)
+        own = abs(math.log(area / expected)) + (1.0 - conv) + max(0.0, 1.0 - core / expected)
+        score = own
         if roi is not None:
             u, v = c0 + float(centroids[i][0]), r0 + float(centroids[i][1])
             score += math.hypot((u - roi.u) / roi.half_u, (v - roi.v) / roi.half_v)
         if score < best_score:
-            best, best_score = i, score
+            best, best_score, best_own = i, score, own
     if best is None:
         return Detection(False, candidates=0, reason="no_candidate")
     left, top, bw, bh, _ = (int(x) for x in stats[best])
@@ -153,4 +155,5 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
         return Detection(False, candidates=candidates, reason="torn")
     restore = np.ones((cfg.opening_px, cfg.opening_px), np.uint8)
     u, v, area = _restored_centroid(dark, labels, stats[best], best, restore)
-    return Detection(True, c0 + u, r0 + v, area, candidates=candidates, reason="ok")
+    return Detection(True, c0 + u, r0 + v, area, candidates=candidates, reason="ok",
+                     score=best_own)

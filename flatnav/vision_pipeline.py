@@ -30,6 +30,7 @@ class VisionPipeline:
         self._vision, self._camera, self._target = vision_cfg, camera_cfg, target_cfg
         self.tracker = TargetTracker(vision_cfg, camera_cfg, target_cfg)
         self._detect = detect_local if vision_cfg.detector == "local" else detect
+        self._last_search: float | None = None   # time of the last whole-frame search
 
     def process(self, frame: np.ndarray, t: float, altitude_m: float) -> VisionTarget | None:
         """``vision/target`` fields for the frame taken at ``t`` (s) from ``altitude_m`` (m).
@@ -43,11 +44,34 @@ class VisionPipeline:
         if self.tracker.tracking and roi is None:
             return None  # t is not after the last frame
         detection = self._detect(frame, altitude_m, self._vision, self._camera, self._target, roi)
+        if roi is not None and self._reacquire_due(t):
+            detection = self._reacquire(frame, altitude_m, detection, roi)
         estimate = self.tracker.step(t, detection)
         if estimate.gated or not estimate.confirmed:   # an outlier, or not confirmed yet
             detection = Detection(False, candidates=detection.candidates,
                                   reason="gated" if estimate.gated else "tentative")
         return _message(t, detection, estimate) if estimate.valid else None
+
+    def _reacquire_due(self, t: float) -> bool:
+        every = self._vision.reacquire_s
+        if every is None or self._detect is not detect_local:
+            return False
+        if self._last_search is None or t - self._last_search >= every:
+            self._last_search = t
+            return True
+        return False
+
+    def _reacquire(self, frame: np.ndarray, altitude_m: float, detection: Detection,
+                   roi) -> Detection:
+        """A whole-frame search while tracking: a better blob outside the zone of interest
+        (the robot, while the track holds the drone's shadow) replaces the track."""
+        wide = detect_local(frame, altitude_m, self._vision, self._camera, self._target)
+        outside = wide.detected and (abs(wide.u - roi.u) > roi.half_u
+                                     or abs(wide.v - roi.v) > roi.half_v)
+        if outside and (not detection.detected or wide.score < detection.score):
+            self.tracker.reset()
+            return wide
+        return detection
 
     def predict_only(self, t: float) -> VisionTarget | None:
         """Fields for a frame known to be lost at ``t``: no detection, the Kalman prediction."""

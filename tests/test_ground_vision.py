@@ -49,10 +49,10 @@ def test_torn_frames_are_never_detections(ground_run):
 
 
 def test_without_the_dark_core_the_shadow_is_followed():
-    # the check can fail: the same sequences without the core criterion lock onto the
-    # drone's shadow (the paper's threshold does not meet it here: see the README)
+    # the check can fail: the same sequences without the core (every blob pixel counts as
+    # core: neither its gate nor its score tell) lock onto the drone's shadow
     runs = [run_sequence("gravel", s, photo_m=HELD_OUT_PHOTO_M,
-                         overrides={"confirm_frames": 2, "core_fraction": 0.0})
+                         overrides={"confirm_frames": 2, "core_ratio": 1.0})
             for s in HELD_OUT_SEEDS[:2]]
     assert sum(r.detected for r in runs) < 0.9 * sum(r.visible for r in runs)
     assert max(r.max_err_px for r in runs) > 3.0
