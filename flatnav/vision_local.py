@@ -39,7 +39,7 @@ import math
 
 import cv2
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
+from numpy.lib.stride_tricks import as_strided
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
 from flatnav.vision import (Detection, Roi, _elongation, _restored_centroid, _window,
@@ -82,8 +82,10 @@ def row_stagger(frame: np.ndarray, left: int, top: int, width: int, height: int)
     if c0 < s or c1 > w_img - s or r1 - r0 < STAGGER_EDGE_ROWS + 3:
         return 0.0
     rows = frame[r0:r1].astype(np.int16)
-    # shifted[r, c, k] = rows[r, c0 + c + k - s]: every candidate shift at once
-    shifted = sliding_window_view(rows[:-1, c0 - s:c1 + s], 2 * s + 1, axis=1)
+    # shifted[r, c, k] = rows[r, c0 + c + k - s]: every candidate shift at once (a view)
+    base = rows[:-1, c0 - s:]
+    shifted = as_strided(base, (base.shape[0], c1 - c0, 2 * s + 1),
+                         (base.strides[0], base.strides[1], base.strides[1]), writeable=False)
     cost = np.abs(rows[1:, c0:c1, None] - shifted).sum(axis=1)
     shifts = np.sort(np.abs(np.argmin(cost, axis=1) - s))
     return float(shifts[:-STAGGER_EDGE_ROWS].mean())
