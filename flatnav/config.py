@@ -210,6 +210,16 @@ class SimConfig(msgspec.Struct, **_STRUCT):
     sun_azimuth_deg: Annotated[float, _meta("deg", "direction towards the sun, from world x "
                                                    "towards world y")] = 20.0
     gust: GustConfig = msgspec.field(default_factory=GustConfig)
+    ground: Annotated[Literal["procedural", "grass", "gravel", "brick"],
+                      _meta("", "ground texture: the procedural soil, or a photograph "
+                                "scikit-image ships (flatnav/ground.py)")] = "procedural"
+    ground_photo_m: Annotated[float, _meta("m", "ground width one photograph covers (it is "
+                                                "mirrored beyond)", gt=0)] = 6.0
+    blur_sigma_px: Annotated[float, _meta("px", "Gaussian blur of the optics and the motion "
+                                                "(0: none)", ge=0)] = 0.0
+    ground_exposure: Annotated[float, _meta("-", "gain on the photograph's grey levels "
+                                                 "(< 1: a darker ground; the robot stays "
+                                                 "black)", gt=0)] = 1.0
 
 
 class SensorsConfig(msgspec.Struct, **_STRUCT):
@@ -312,6 +322,42 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                        gt=0)] = 5.0
     lost_after_frames: Annotated[int, _meta("frames", "drop the track after this many misses",
                                             ge=1)] = 45
+    detector: Annotated[Literal["paper", "local"],
+                        _meta("", "paper: global threshold (flatnav/vision.py); local: "
+                                  "black-hat local contrast for real ground "
+                                  "(flatnav/vision_local.py)")] = "paper"
+    blackhat_m: Annotated[float, _meta("m", "local detector: ground side of the black-hat "
+                                            "square (larger than the robot's diagonal)",
+                                       gt=0)] = 1.5
+    contrast_min: Annotated[int, _meta("grey levels", "local detector: a target pixel is "
+                                                      "this much darker than its "
+                                                      "neighbourhood's closing",
+                                       ge=1, le=255)] = 55
+    min_convexity: Annotated[float, _meta("-", "local detector: smallest pixel count over the "
+                                               "count of the blob's convex hull (Pick)",
+                                          ge=0, le=1)] = 0.8
+    dark_ratio: Annotated[float, _meta("-", "local detector: a target pixel is at most this "
+                                            "fraction of its neighbourhood's closing",
+                                       gt=0, le=1)] = 0.55
+    core_ratio: Annotated[float, _meta("-", "local detector: a core pixel is at most this "
+                                            "fraction of its neighbourhood's closing",
+                                       gt=0, le=1)] = 0.35
+    core_fraction: Annotated[float, _meta("-", "local detector: the core must cover this "
+                                               "fraction of the expected area", ge=0,
+                                          le=1)] = 0.45
+    max_row_stagger_px: Annotated[float, _meta("px", "local detector: a torn frame's rows "
+                                                     "stagger across the robot; refuse a "
+                                                     "mean best row shift above this",
+                                               ge=0)] = 0.7
+    reacquire_s: Annotated[_Pos | None, _meta("s", "local detector: while tracking, search "
+                                                   "the whole frame this often and move the "
+                                                   "track to a better blob outside the zone "
+                                                   "of interest; none: never")] = None
+    confirm_frames: Annotated[int, _meta("frames", "a new track is tentative until this many "
+                                                   "detections in a row agree; a miss or a "
+                                                   "gated detection ends a tentative track "
+                                                   "(1: confirmed at once, the paper's)",
+                                         ge=1)] = 1
 
 
 _Volts4 = tuple[_NonNeg, _NonNeg, _NonNeg, _NonNeg]
@@ -350,6 +396,36 @@ class RadioConfig(msgspec.Struct, **_STRUCT):
                                              "A..D")] = (2.0, 2.0, 2.0, 2.0)
 
 
+_Range = tuple[float, float]
+
+
+class SweepConfig(msgspec.Struct, **_STRUCT):
+    """Bounds of the random draws of ``flatnav sweep`` (flatnav/campaign.py; uniform in each
+    range) and what a successful run is."""
+    target_shift_px: Annotated[float, _meta("px", "the target's first image position moves up "
+                                                  "to this far from the scenario's (at the "
+                                                  "search altitude, any direction)", ge=0)] = 15.0
+    start_shift_m: Annotated[float, _meta("m", "take-off point moved up to this far (any "
+                                               "direction)", ge=0)] = 0.5
+    gust_force_n: Annotated[_Range, _meta("N", "horizontal peak force of the gust")] = (0.0, 0.6)
+    gust_vertical_n: Annotated[_Range, _meta("N", "vertical peak force of the gust")] = (
+        -0.5, 0.2)
+    gust_start_s: Annotated[_Range, _meta("s", "gust start (sim time; tracking is ~6-21 s)")] = (
+        8.0, 16.0)
+    gust_duration_s: Annotated[_Range, _meta("s", "gust length")] = (1.0, 3.0)
+    image_noise_std: Annotated[_Range, _meta("grey levels", "sensor noise")] = (2.0, 8.0)
+    drop_rate: Annotated[_Range, _meta("-", "frame-loss rate")] = (0.0, 0.1)
+    grounds: Annotated[tuple[Literal["procedural", "grass", "gravel", "brick"], ...],
+                       _meta("-", "ground textures drawn from (equally likely)")] = (
+        "procedural", "grass", "gravel", "brick")
+    success_final_xy_m: Annotated[float, _meta("m", "success: final horizontal tracking error "
+                                                    "at most this", gt=0)] = 0.1
+    success_lost_s: Annotated[float, _meta("s", "success: while the plan is flown, the "
+                                                "target is never without a detection "
+                                                "longer than this",
+                                           gt=0)] = 1.0
+
+
 class Config(msgspec.Struct, **_STRUCT):
     """The whole configuration: one section per subsystem."""
     vehicle: VehicleConfig = msgspec.field(default_factory=VehicleConfig)
@@ -365,6 +441,7 @@ class Config(msgspec.Struct, **_STRUCT):
     radio: RadioConfig = msgspec.field(default_factory=RadioConfig)
     sensors: SensorsConfig = msgspec.field(default_factory=SensorsConfig)
     estimator: EstimatorConfig = msgspec.field(default_factory=EstimatorConfig)
+    sweep: SweepConfig = msgspec.field(default_factory=SweepConfig)
 
 
 # --------------------------------------------------------------------------------------

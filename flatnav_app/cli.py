@@ -138,6 +138,17 @@ def cmd_run(args) -> int:
     from services.scenarios import load_scenario, scenario_path
 
     name, cfg = load_scenario(args.scenario)
+    scenario = str(scenario_path(args.scenario))
+    out = Path(args.out)
+    if args.seed is not None:   # run K of a campaign (flatnav sweep)
+        from flatnav.campaign import perturbed
+
+        cfg, draws = perturbed(cfg, args.seed)
+        print(f"seed {args.seed}: " + ", ".join(
+            f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in draws.items()),
+            file=sys.stderr)
+    if args.state is not None or args.sensors is not None:
+        cfg = _with_state(cfg, args.state, args.sensors)
     if args.endpoint == "radio":
         from flatnav_app.radio_endpoint import run_radio
 
@@ -148,14 +159,11 @@ def cmd_run(args) -> int:
         return _fail("--live serves the bus to Foxglove from a service: drop --inproc")
     if args.endpoint == "hil" and args.inproc:
         return _fail("--endpoint hil runs a real serial link between processes: drop --inproc")
-    out = Path(args.out)
-    scenario = str(scenario_path(args.scenario))
-    if args.state is not None or args.sensors is not None:
+    if args.seed is not None or args.state is not None or args.sensors is not None:
         from flatnav.config import config_to_dict
 
-        cfg = _with_state(cfg, args.state, args.sensors)
         out.mkdir(parents=True, exist_ok=True)
-        scenario = str((out / "scenario.json").resolve())   # what the services load
+        scenario = str((out / "scenario.json").resolve())   # the config the services load
         Path(scenario).write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
     if args.inproc:
         if args.realtime:
@@ -252,6 +260,21 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    from flatnav_app.sweep import summary_text, sweep
+    from services.scenarios import load_scenario
+
+    if args.runs < 1 or args.jobs < 1:
+        return _fail("--runs and --jobs must be at least 1")
+    name, _ = load_scenario(args.scenario)   # a bad scenario fails here, once
+    out = Path(args.out)
+    summary = sweep(args.scenario or name, args.runs, args.jobs, args.seed, out,
+                    progress=not args.quiet)
+    print(summary_text(summary))
+    print(f"wrote {out / 'runs.csv'}, {out / 'summary.json'} and the plots in {out}")
+    return EXIT_OK
+
+
 def cmd_bench(args) -> int:
     from flatnav_app.bench import run_benchmarks
 
@@ -290,6 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(default {LIVE_PORT}; 0: a free port, named in foxglove.log)")
     r.add_argument("--no-report", action="store_true",
                    help="do not draw the figures and DIR/report/index.html at the end")
+    r.add_argument("--seed", type=int, default=None,
+                   help="fly run SEED of a campaign: the scenario with that seed's random "
+                        "disturbances (flatnav sweep)")
     r.set_defaults(func=cmd_run)
     w = sub.add_parser("watch", help="follow a flight run elsewhere (docker compose, several "
                                      "hosts) on the router of ZENOH_CONNECT, to its end")
@@ -300,6 +326,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds for every service to come up (default: 180)")
     w.add_argument("--quiet", action="store_true", help="no progress lines")
     w.set_defaults(func=cmd_watch)
+    sw = sub.add_parser("sweep", help="Monte-Carlo campaign: N in-process missions with "
+                                      "random disturbances")
+    sw.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
+    sw.add_argument("--runs", type=int, required=True, help="number of runs")
+    sw.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    sw.add_argument("--seed", type=int, default=0,
+                    help="seed of the first run; run i has seed SEED + i (default 0)")
+    sw.add_argument("--out", default="sweep", help="output folder (default: sweep)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=cmd_sweep)
     rp = sub.add_parser("replay", help="feed a recording to a fresh service, compare its outputs")
     rp.add_argument("log", help="the MCAP recording")
     rp.add_argument("--service", required=True, choices=load_manifest().replayable())
