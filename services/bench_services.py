@@ -28,7 +28,7 @@ from pathlib import Path
 import zenoh
 
 from flatnav.config import Config
-from flatnav.messages import SIM_STATE, liveliness_key
+from flatnav.messages import SIM_STATE, liveliness_key, topic_for_key
 from services.launcher import Launcher
 from services.manifest import load_manifest
 from services.mcap_log import read_log
@@ -42,6 +42,10 @@ conf = zenoh.Config()
 conf.insert_json5("mode", '"client"')
 conf.insert_json5("scouting/multicast/enabled", "false")
 conf.insert_json5("connect/endpoints", '["%s"]' % os.environ["ZENOH_CONNECT"])
+if os.environ.get("ZENOH_USER"):   # the router's access control, as for any client
+    with open(os.environ["ZENOH_PASSWORD_FILE"]) as f:
+        conf.insert_json5("transport/auth/usrpwd", '{"user": "%s", "password": "%s"}'
+                          % (os.environ["ZENOH_USER"], f.read().strip()))
 session = zenoh.open(conf)
 token = session.liveliness().declare_token(sys.argv[1])
 stop = threading.Event()
@@ -177,7 +181,9 @@ def timer_jitter(period_s: float, duration_s: float) -> dict:
 def recorder_load(recording: Path, speed: float, out: Path) -> dict:
     """Publish the payloads of ``recording`` to the recorder service at ``speed`` times their
     real-time rate; messages offered and recorded, rates, drops."""
-    records = [(k, p, t) for k, p, t, _ in read_log(recording).records]
+    # the bus's messages (not the Foxglove views the recorder derives from them)
+    records = [(k, p, t) for k, p, t, _ in read_log(recording).records
+               if topic_for_key(k, k.split("/", 1)[0]) is not None]
     prefix = records[0][0].split("/", 1)[0]
     harness = Harness(clean_env(os.environ), prefix, "bench")
     target = out / "load.mcap"
@@ -206,7 +212,7 @@ def recorder_load(recording: Path, speed: float, out: Path) -> dict:
             bus.close()
         stop_process(proc)
         harness.close()
-    recorded = len(read_log(target).records)
+    recorded = sum(1 for k, *_ in read_log(target).records if topic_for_key(k, prefix) is not None)
     span = (records[-1][2] - t_first) / speed
     return {"offered": len(records), "recorded": recorded, "drops": len(records) - recorded,
             "offered_per_s": len(records) / span if span > 0 else float("nan"),

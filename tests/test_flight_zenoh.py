@@ -12,7 +12,8 @@ import pytest
 from services.manifest import load_manifest
 from conftest import FIXTURES, flatnav_argv, processes_with, unique_prefix, wait_until
 from flatnav_app.cli import main as flatnav_main
-from flatnav.messages import CONTROL_COMMAND, SIM_CAMERA, SIM_STATE, TOPICS
+from flatnav.messages import (CONTROL_COMMAND, SENSORS_ALTIMETER, SENSORS_IMU, SIM_CAMERA, SIM_STATE,
+                              STATE_ESTIMATE, TOPICS, VIEW_TOPICS)
 from services.mcap_log import McapLog, read_log, recorded_config
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.integration]
@@ -69,8 +70,12 @@ def test_every_topic_is_recorded_with_its_schema(paper_flights):
     manifest = load_manifest()   # what the nodes of the sim endpoint publish, and nothing else
     keys = {k for e in manifest.nodes.values() for k in e.outputs}
     expected = {t.full_key(prefix): t.schema_name for t in TOPICS if t.key in keys}
-    assert schemas == expected and len(expected) == 11
-    assert schemas[SIM_CAMERA.full_key(prefix)] == "foxglove.RawImage"
+    # a flight on the truth: no sensors, and the estimator idle (it publishes nothing)
+    idle = {SENSORS_IMU, SENSORS_ALTIMETER, STATE_ESTIMATE}
+    expected = {k: v for k, v in expected.items() if k not in {t.full_key(prefix) for t in idle}}
+    views = {t.full_key(prefix): t.schema_name for t in VIEW_TOPICS}   # the Foxglove views
+    assert schemas == {**expected, **views} and len(expected) == 11
+    assert schemas[SIM_CAMERA.full_key(prefix)] == "foxglove.RawImage"   # read back as sent
     assert recorded_config(log)[1] == prefix
 
 
