@@ -85,6 +85,7 @@ nodes:
     inputs: [sensors/imu, sensors/altimeter, control/command, card/output, vision/target,
              sim/state]
     outputs: [state/estimate, lockstep/ack]
+    latched: [lockstep/ack]   # a restarted sim takes over every member's latest ack
     delivery: direct
     lockstep: member
     replay: true

@@ -85,6 +85,19 @@ class NodeDriver:
             pass
 
 
+def latest_of_each(topic, msgs: list) -> list:
+    """What a starting node takes over of a latched input: its latest message, or, on a key
+    several services publish to (``lockstep/ack``: a message naming its ``service``), the
+    latest of each, in time order (a restarted sim's barrier needs every member's)."""
+    if "service" not in topic.type.__struct_fields__:
+        return [max(msgs, key=lambda m: m.time_s())] if msgs else []
+    latest = {}
+    for m in msgs:
+        if m.service not in latest or m.time_s() > latest[m.service].time_s():
+            latest[m.service] = m
+    return sorted(latest.values(), key=lambda m: m.time_s())
+
+
 def _arg_type(default):
     if isinstance(default, bool):
         return lambda s: s.lower() in ("1", "true", "yes", "on")
@@ -171,8 +184,7 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         for key in entry.latched:
             bus.serve_latest(BY_KEY[key])
         for topic in manifest.latched_inputs(name):
-            msg = bus.fetch_latest(topic)
-            if msg is not None:
+            for msg in latest_of_each(topic, bus.fetch_each(topic)):
                 log.info("took over the latest %s (t = %.3f s)", topic.key, msg.time_s())
                 with bus.lock:
                     bus.deliver(topic, msg)

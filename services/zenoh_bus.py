@@ -321,20 +321,22 @@ class ZenohBus(Bus):
     def fetch_latest(self, topic: Topic, timeout_s: float = 2.0) -> Message | None:
         """The latest message any ``serve_latest`` or ``serve_store`` peer holds for ``topic``
         (the one with the greatest time; None: none, or none valid)."""
-        best = None
+        return max(self.fetch_each(topic, timeout_s), key=lambda m: m.time_s(), default=None)
+
+    def fetch_each(self, topic: Topic, timeout_s: float = 2.0) -> list[Message]:
+        """Every valid message the ``serve_latest`` and ``serve_store`` peers hold for
+        ``topic`` (one per peer that answers)."""
+        out = []
         for reply in self._session.get(topic.full_key(self.prefix), timeout=timeout_s,
                                        target=zenoh.QueryTarget.ALL,
                                        consolidation=zenoh.ConsolidationMode.NONE):
             if reply.ok is None:
                 continue
             try:
-                msg = decode(topic, reply.ok.payload.to_bytes())
+                out.append(decode(topic, reply.ok.payload.to_bytes()))
             except DecodeError as exc:
                 self.drops.drop(topic.key, str(exc))
-                continue
-            if best is None or msg.time_s() > best.time_s():
-                best = msg
-        return best
+        return out
 
     # -- liveliness -----------------------------------------------------------------
     def declare_alive(self, service: str) -> None:
