@@ -51,24 +51,25 @@ def _compose_cli() -> list[str]:
 
 @pytest.fixture(scope="module")
 def docker():
-    """A running Docker daemon (started by docker-offline if none runs); stopped at the
-    end if this fixture started it."""
-    started = False
-    if not _docker_up():
-        tool = os.environ.get("FLATNAV_DOCKER_OFFLINE") or str(TOOL)
-        if not os.path.isfile(tool):
-            pytest.fail(f"Docker is not running and {tool} (docker-offline, from shared/tools "
-                        "beside the clone) is missing: set FLATNAV_DOCKER_OFFLINE to it")
+    """A running Docker daemon and a base image whose offline wheels match pyproject.toml:
+    docker-offline start (idempotent: it starts the daemon if none runs and remakes the
+    base image when the dependencies changed). Stopped at the end if this fixture started
+    it. Without the tool, a daemon that already runs is used as it is."""
+    was_up = _docker_up()
+    tool = os.environ.get("FLATNAV_DOCKER_OFFLINE") or str(TOOL)
+    if os.path.isfile(tool):
         proc = _run(["bash", tool, "start"], START_TIMEOUT_S, text=True)
         if proc.returncode != 0 or not _docker_up():
             pytest.fail(f"Docker could not be started by {tool} start (exit {proc.returncode}): "
                         f"{(proc.stdout + proc.stderr).strip()[-1500:]}")
-        started = True
+    elif not was_up:
+        pytest.fail(f"Docker is not running and {tool} (docker-offline, from shared/tools "
+                    "beside the clone) is missing: set FLATNAV_DOCKER_OFFLINE to it")
     try:
         yield _compose_cli()
     finally:
-        if started:
-            _run(["bash", os.environ.get("FLATNAV_DOCKER_OFFLINE") or str(TOOL), "stop"], 120)
+        if not was_up:
+            _run(["bash", tool, "stop"], 120)
 
 
 def _volume_file(volume: str, path: str, dest) -> None:
