@@ -278,7 +278,7 @@ def bench_codec(repeat: int, ctx: dict) -> list[dict]:
     return out
 
 
-def bench_vision_local(repeat: int) -> list[dict]:
+def bench_vision_local(repeat: int, ctx: dict) -> list[dict]:
     """The local detector on photographed gravel at 15 m (scenario ground-gravel): per frame
     through the pipeline while tracking (zone of interest), and over the whole frame."""
     import numpy as np

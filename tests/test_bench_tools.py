@@ -112,3 +112,12 @@ def test_startup_times_cover_every_service_and_the_bare_child():
     assert {BARE_NAME, "sim", "vision", "planner", "control", "recorder"} <= set(r["startup_s"])
     assert all(0.0 < s < 60.0 for s in r["startup_s"].values())
     assert r["bare_rss_mib"] > 1.0
+
+
+def test_every_benchmark_takes_the_repetitions_and_the_shared_context():
+    import inspect
+
+    from flatnav_app.bench import BENCHMARKS
+
+    for bench in BENCHMARKS:
+        assert list(inspect.signature(bench).parameters)[:2] == ["repeat", "ctx"], bench.__name__
