@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from flatnav.config import config_from_dict  # noqa: E402
 from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, PLANNER_PLAN, SIM_CAMERA,  # noqa: E402
                               SIM_STATE, VISION_TARGET, VISION_TRACK)
-from flatnav.tracker import TargetTracker  # noqa: E402
+from services.foxglove.convert import zone_of_interest  # noqa: E402
 from services.mcap_log import load_messages, read_log, recorded_config  # noqa: E402
 
 STRIP_FRAMES = 6   # camera frames in the strip, evenly spread over the tracked path
@@ -202,16 +202,11 @@ def _camera_strip(cfg, msgs, in_path, desired, out: Path) -> Path:
         ax.imshow(np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width),
                   cmap="gray", vmin=0, vmax=255)
         ax.plot(*desired, "y-", lw=1)
-        before = [m for m in tracks if m.t < target.t]
-        if before:   # the zone of interest the tracker searched for this frame
-            tracker = TargetTracker(cfg.vision, cfg.camera, cfg.target)
-            b = before[-1]
-            tracker.restore(b.t, b.x, b.p, b.t_measured, b.gated_total)
-            roi = tracker.roi(target.t)
-            if roi is not None:
-                ax.add_patch(plt.Rectangle((roi.u - roi.half_u, roi.v - roi.half_v),
-                                           2 * roi.half_u, 2 * roi.half_v, fill=False,
-                                           color="red", lw=1))
+        roi = zone_of_interest(cfg, tracks, target.t)
+        if roi is not None:
+            ax.add_patch(plt.Rectangle((roi.u - roi.half_u, roi.v - roi.half_v),
+                                       2 * roi.half_u, 2 * roi.half_v, fill=False,
+                                       color="red", lw=1))
         if target.detected:
             side = math.sqrt(target.area)
             ax.add_patch(plt.Rectangle((target.u - side / 2, target.v - side / 2), side, side,

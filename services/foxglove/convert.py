@@ -237,7 +237,7 @@ class FoxgloveView:
     def _on_target(self, m: VisionTarget) -> list[tuple[str, object, float]]:
         ts = _ts(m.t)
         boxes = []
-        roi = self.zone_of_interest(m.t)
+        roi = zone_of_interest(self._cfg, self._tracks, m.t)
         if roi is not None:
             boxes.append(_box(ts, roi.u, roi.v, roi.half_u, roi.half_v, RED))
         if m.detected and m.u is not None and m.area is not None and m.area >= 0:
@@ -257,18 +257,6 @@ class FoxgloveView:
                                                            texts=[label]), m.t),
                 (VIEW_CALIBRATION.key, calibration, m.t)]
 
-    def zone_of_interest(self, t: float):
-        """The zone the tracker searched for the frame at ``t``: its state after the frame
-        before (the latest ``vision/track`` older than ``t``), predicted to ``t``; None
-        while searching the whole frame."""
-        before = [k for k in self._tracks if k.t < t]
-        if not before:
-            return None
-        tracker = TargetTracker(self._cfg.vision, self._cfg.camera, self._cfg.target)
-        b = before[-1]
-        tracker.restore(b.t, b.x, b.p, b.t_measured, b.gated_total)
-        return tracker.roi(t)
-
     def calibration(self, t: float) -> fg.CameraCalibration:
         c = self._cfg.camera
         f = c.focal_px
@@ -277,6 +265,19 @@ class FoxgloveView:
             distortion_model="plumb_bob", D=[0.0] * 5, K=[f, 0.0, c.cu, 0.0, f, c.cv, 0.0, 0.0, 1.0],
             R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
             P=[f, 0.0, c.cu, 0.0, 0.0, f, c.cv, 0.0, 0.0, 0.0, 1.0, 0.0])
+
+
+def zone_of_interest(cfg: Config, tracks, t: float):
+    """The zone the tracker searched for the frame at ``t``: its state after the frame before
+    (the latest of ``tracks``, ``vision/track`` messages in time order, older than ``t``),
+    predicted to ``t``; None while it searched the whole frame (Fig. 10's red box)."""
+    before = [k for k in tracks if k.t < t]
+    if not before:
+        return None
+    tracker = TargetTracker(cfg.vision, cfg.camera, cfg.target)
+    b = before[-1]
+    tracker.restore(b.t, b.x, b.p, b.t_measured, b.gated_total)
+    return tracker.roi(t)
 
 
 def _box(ts, u: float, v: float, half_u: float, half_v: float, color) -> fg.PointsAnnotation:
