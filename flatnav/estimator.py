@@ -10,8 +10,9 @@ and its rate f' (3): f is integrated from f', f' is a random walk (``force_rate_
 
 Prediction: eq. 1 itself (``dynamics.step`` without the ground contact, RK4, sub-steps of at
 most ``MAX_STEP_S``) driven by the *commanded* thrusts (``control/command``, zero-order hold
-from each command's time; in hardware in the loop the card's), with the Jacobian by finite
-differences (on the ground with a thrust short of the weight the state is held instead);
+from each command's time; in hardware in the loop the card's), with analytic Jacobians
+(flatnav/estimator_jacobians.py; the image's by finite differences) (on the ground with a
+thrust short of the weight the state is held instead);
 white process noise on the accelerations, random walks on the biases and the force.
 
 Corrections (each optional, whatever arrives):
@@ -57,6 +58,7 @@ from flatnav.camera import project
 from flatnav.config import Config
 from flatnav.control import wrap_angle
 from flatnav.dynamics import step
+from flatnav.estimator_jacobians import imu_jacobian, transition
 from flatnav.messages import ImuSample, StateEstimate, VisionTarget
 from flatnav.sensors import body_rates, specific_force
 from flatnav.state import VehicleState
@@ -67,9 +69,6 @@ BG, BA, F, FR = slice(12, 15), slice(15, 18), slice(18, 21), slice(21, 24)
 MAX_STEP_S = 0.005             # prediction sub-step (RK4)
 _EPS = 1e-6                    # finite-difference step of the Jacobians
 _YAW = 8
-_DYNAMIC = list(range(12)) + list(range(18, 24))   # the columns the prediction depends on
-_IMU_COLS = list(range(2, 21))      # attitude, rates, biases, force (and z, v: the ground)
-_ALTIMETER_COLS = [2]
 _VISION_COLS = [0, 1, 2, 6, 7, 8]   # position and attitude (eq. 5)
 # The take-off state is at rest on the ground: its speeds and rates are known to be zero,
 # so the first gyro and accelerometer samples are their biases, not a motion.
@@ -222,9 +221,6 @@ class Estimator:
         while t - self.t > 1e-12:
             dt = min(MAX_STEP_S, t - self.t)
             model = self._model(self.thrust)
-            _, J = _jacobian(lambda x: model(x, dt), self.kf.x, _DYNAMIC)
-            for j in range(12, 18):
-                J[j, j] = 1.0
             ec = self.ec
             q = np.zeros(N)
             q[3:6] = ec.accel_process_std ** 2 * dt
@@ -232,7 +228,8 @@ class Estimator:
             q[12:18] = ec.bias_walk_std ** 2 * dt
             q[F] = ec.force_walk_std ** 2 * dt
             q[FR] = ec.force_rate_walk_std ** 2 * dt
-            self.kf.F, self.kf.Q = J, np.diag(q)
+            self.kf.F = transition(self.v, self.kf.x, self.thrust, dt)
+            self.kf.Q = np.diag(q)
             self.kf.predict(u=(model, dt))
             self.t += dt
         if t > self.t - 1e-9:
@@ -249,8 +246,10 @@ class Estimator:
             self._imu(e.data)
         elif e.kind == "altimeter":
             std = self.ec.altimeter_std or self.cfg.sensors.altimeter_noise_std
-            self._update(np.array([e.data.z]), lambda x: x[2:3], np.array([[std ** 2 + 1e-6]]),
-                         _ALTIMETER_COLS)
+            H = np.zeros((1, N))
+            H[0, 2] = 1.0
+            self._update(np.array([e.data.z]), self.kf.x[2:3].copy(), H,
+                         np.array([[std ** 2 + 1e-6]]))
         elif e.kind == "vision":
             self._vision(e.data)
 
@@ -258,13 +257,12 @@ class Estimator:
         sc = self.cfg.sensors
         u1 = sum(self.thrust) / self.v.m
 
-        def h(x):
-            g = np.array(body_rates(x[6], x[7], x[9:12])) + x[BG]
-            a = specific_force(self.v, x[:12], u1, x[F]) + x[BA]
-            return np.concatenate([g, a])
+        x = self.kf.x
+        hx = np.concatenate([np.array(body_rates(x[6], x[7], x[9:12])) + x[BG],
+                             specific_force(self.v, x[:12], u1, x[F]) + x[BA]])
         accel_std = self.ec.accel_std or sc.accel_noise_std
         r = np.diag([sc.gyro_noise_std ** 2 + 1e-8] * 3 + [accel_std ** 2 + 1e-6] * 3)
-        self._update(np.array([*m.gyro, *m.accel]), h, r, _IMU_COLS)
+        self._update(np.array([*m.gyro, *m.accel]), hx, imu_jacobian(self.v, x, u1), r)
 
     def _vision(self, m: VisionTarget) -> None:
         if not m.detected or m.u is None or m.v is None:
@@ -280,13 +278,12 @@ class Estimator:
             return np.array(out)
         z = [m.u, m.v] + ([m.area] if with_area else [])
         r = [ec.pixel_std ** 2] * 2 + ([(ec.area_std_frac * m.area) ** 2] if with_area else [])
-        self._update(np.array(z), h, np.diag(r), _VISION_COLS)
+        # the columns h depends on (position and attitude); the others are zero
+        self._update(np.array(z), *_jacobian(h, self.kf.x, _VISION_COLS), np.diag(r))
 
-    def _update(self, z: np.ndarray, h, r: np.ndarray, cols) -> None:
-        """Correct with measurement ``z`` = h(x) + noise of covariance ``r``; ``cols``: the
-        states h depends on (the other columns of its Jacobian are zero)."""
-        x = self.kf.x
-        hx, H = _jacobian(h, x, cols)
+    def _update(self, z: np.ndarray, hx: np.ndarray, H: np.ndarray, r: np.ndarray) -> None:
+        """Correct with measurement ``z`` = h(x) + noise of covariance ``r``, h(x) = ``hx``
+        and dh/dx = ``H`` at the current state."""
         y = z - hx
         if not np.all(np.isfinite(y)) or not np.all(np.isfinite(H)):
             self._count("not_finite")

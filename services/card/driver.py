@@ -3,9 +3,10 @@
 ``--port`` is a pyserial URL (``/dev/ttyUSB0``, ``socket://host:port``, ``loop://``) or
 ``fd:N``, a file descriptor already open in this process (the master side of the
 pseudo-terminal pair the launcher made for hardware-in-the-loop; it is set raw, so
-that no line discipline rewrites a byte). A reader thread reads the port and queues
-what it reads; ``poll`` hands it to the card on the service's thread and runs the
-card's watchdog. A lost port (EIO on a pseudo-terminal whose other side is closed,
+that no line discipline rewrites a byte). A reader thread reads the port and hands what it
+reads to the card at once (a frame drives the outputs as soon as it is read, like the
+firmware's interrupt; handing it to the service's thread added up to ``POLL_S`` to every
+command's way to the vehicle); ``poll`` runs the card's watchdog, under the same lock. A lost port (EIO on a pseudo-terminal whose other side is closed,
 end of file, a vanished serial device) is retried every ``RETRY_S``, reopened when it
 is a URL; the card's watchdog meanwhile goes to neutral. The arg ``clock`` (``sim``
 when the manifest gives none) picks the card's clock (services/card/node.py). On stop,
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import os
-import queue
 import select
 import threading
 import time
@@ -31,8 +31,8 @@ log = logging.getLogger("flatnav.card")
 READ_TIMEOUT_S = 0.05   # a read waits this long at most, so the thread sees a stop promptly
 READ_SIZE = 4096
 RETRY_S = 0.05          # between two attempts on a lost port
-POLL_S = 0.002          # bytes wait this long at most before the card sees them (~ one
-                        # frame's time on the wire at 115200 baud)
+POLL_S = 0.002          # the card's watchdog runs this often (~ one frame's time on the wire
+                        # at 115200 baud)
 
 
 class FdPort:
@@ -95,7 +95,7 @@ class CardDriver:
         self.port = open_port(ctx.args["port"], ctx.cfg.radio.baud)
         self.port_name = ctx.args["port"]
         self.start = time.monotonic()
-        self.inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self._card = threading.Lock()   # the reader's frames and poll's watchdog, one at a time
         self.port_errors = 0
         self.bytes_read = 0
         self._stop = threading.Event()
@@ -120,27 +120,18 @@ class CardDriver:
                 if down:
                     log.info("%s back", self.port_name)
                 down = False
-                self.inbox.put(data)
-
-    def _drain(self, wall_s: float) -> None:
-        while True:
-            try:
-                data = self.inbox.get_nowait()
-            except queue.Empty:
-                return
-            self.bytes_read += len(data)
-            self.node.feed(data, wall_s)
+                with self._card:
+                    self.bytes_read += len(data)
+                    self.node.feed(data, time.monotonic() - self.start)
 
     def poll(self, now: float) -> float:
-        wall_s = now - self.start
-        self._drain(wall_s)
-        self.node.tick(wall_s)
+        with self._card:
+            self.node.tick(now - self.start)
         return POLL_S
 
     def finish(self) -> None:
         self._stop.set()
         self._reader.join(timeout=1.0)
-        self._drain(time.monotonic() - self.start)
         self.port.close()
         log.info("%s: %d bytes read (%d before the card was on), %d port errors; card %s",
                  self.port_name, self.bytes_read, self.node.unpowered_bytes, self.port_errors,
