@@ -224,6 +224,23 @@ def cmd_watch(args) -> int:
         f"mission ended in phase {metrics['phase']}: {metrics['phase_detail']}", EXIT_INFEASIBLE)
 
 
+def cmd_phantom(args) -> int:
+    import signal
+    import threading
+
+    from flatnav_app.phantom import run_phantom
+    from services.scenarios import load_scenario
+
+    _, cfg = load_scenario(args.scenario)
+    if args.duration is not None and args.duration <= 0:
+        return _fail("--duration must be > 0 s")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    summary = run_phantom(cfg, Path(args.out), args.port, args.camera_port, args.duration, stop)
+    return _fail("the phantom's state diverged", EXIT_FAILED) if summary["diverged"] else EXIT_OK
+
+
 def cmd_replay(args) -> int:
     from services.replay import ReplayError, replay
 
@@ -336,6 +353,20 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", default="sweep", help="output folder (default: sweep)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=cmd_sweep)
+    ph = sub.add_parser("phantom", help="a stand-in for the Phantom beyond the radio: the "
+                                        "card's firmware, eq. 1 and the camera's stream, for "
+                                        "flying --endpoint radio without hardware")
+    ph.add_argument("--scenario", default=None,
+                    help="vehicle, target and ground (default: paper)")
+    ph.add_argument("--port", default=None,
+                    help="pyserial URL of the link (default: a new pseudo-terminal, printed)")
+    ph.add_argument("--camera-port", type=int, default=0,
+                    help="the camera stream's HTTP port on 127.0.0.1 (default 0: a free one, "
+                         "printed)")
+    ph.add_argument("--duration", type=float, default=None,
+                    help="stop after this many seconds (default: at SIGINT/SIGTERM)")
+    ph.add_argument("--out", default="phantom", help="the truth's folder (default: phantom)")
+    ph.set_defaults(func=cmd_phantom)
     rp = sub.add_parser("replay", help="feed a recording to a fresh service, compare its outputs")
     rp.add_argument("log", help="the MCAP recording")
     rp.add_argument("--service", required=True, choices=load_manifest().replayable())

@@ -38,7 +38,7 @@ def _resolve(spec: str, relative_to: Path | None = None) -> Path:
     p = Path(spec)
     if relative_to is not None and p.suffix == ".toml" and not p.is_absolute():
         p = relative_to / p
-    if p.suffix in (".toml", ".json") or p.exists():
+    if p.suffix in (".toml", ".json") or p.is_file():   # a folder of that name is not one
         if not p.is_file():
             raise ConfigError(f"scenario file {spec} does not exist")
         return p
