@@ -17,6 +17,7 @@ Every child is stopped by pid (services/processes.py) on every path.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import statistics
@@ -33,6 +34,7 @@ from services.launcher import Launcher
 from services.manifest import load_manifest
 from services.mcap_log import read_log
 from services.processes import Harness, clean_env, service_argv, stop_process
+from services.bench_probe import PROBE
 from services.zenoh_bus import ZenohBus, ZenohSettings, open_session
 
 READY_TIMEOUT_S = 60.0
@@ -123,22 +125,27 @@ def startup_times(repeat: int = 3) -> dict:
 
 def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
     """One flight of ``scenario`` over Zenoh; wall and sim time, peak RSS and CPU per service,
-    wall arrival times of ``sim/state``, the sim's late steps and slips (real time)."""
-    harness = Harness(clean_env(os.environ), f"benchfly{os.getpid()}", "bench")
-    session = open_session(ZenohSettings.from_env(harness.env))
-    arrivals: list[float] = []
+    wall arrival times of ``sim/state`` (services/bench_probe.py), the sim's late steps and
+    slips (real time). The router is its own process, as in ``flatnav run``."""
+    out.mkdir(parents=True, exist_ok=True)
+    harness = Harness(clean_env(os.environ), f"benchfly{os.getpid()}", "bench",
+                      out / "bench-router.log", router_process=True)
     cpu0: dict[str, float | None] = {}   # at the first state: start-up excluded
     launcher = Launcher(cfg, scenario, out, realtime, harness.env, prefix=harness.bus_prefix,
                         progress=False)
 
     def on_state(_sample) -> None:
-        if not arrivals:
+        if not cpu0:
             cpu0.update({n: cpu_s(c.proc.pid) for n, c in launcher.children.items() if c.proc})
-        arrivals.append(time.perf_counter())
 
+    session = open_session(ZenohSettings.from_env(harness.env))
     sub = session.declare_subscriber(SIM_STATE.full_key(harness.bus_prefix),
                                      zenoh.handlers.Callback(on_state, indirect=False))
+    probe_out = out / "arrivals.json"
+    probe = harness.spawn([sys.executable, "-m", "services.bench_probe", harness.bus_prefix,
+                           str(probe_out)], stderr=subprocess.DEVNULL)
     try:
+        harness.wait_alive([PROBE], READY_TIMEOUT_S)
         wall = launcher.run()
         procs = {name: c.proc.pid for name, c in launcher.children.items() if c.proc}
         rss = {name: peak_rss_mib(pid) for name, pid in procs.items()}
@@ -148,9 +155,11 @@ def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
         try:
             launcher.close()
         finally:
+            stop_process(probe)
             sub.undeclare()
             session.close()
             harness.close()
+    arrivals = json.loads(probe_out.read_text())
     late = _LATE_RE.search((out / "sim.log").read_text()) if (out / "sim.log").exists() else None
     return {"wall_s": wall, "sim_s": sim_t, "prefix": harness.bus_prefix, "rss_mib": rss,
             "cpu_s": cpu, "arrivals": arrivals,

@@ -34,6 +34,10 @@
 #   profile_args  args an endpoint overrides
 #   compose_args  args a docker compose container overrides
 #   ports      docker compose ports (host:container), published on the host's loopback
+#   priority   real-time scheduling (SCHED_FIFO, 1-99) of its process, for the nodes on the
+#              loop's critical path (state -> command -> vehicle): vision, the recorder and
+#              the rest never delay a step; without the right (CAP_SYS_NICE) or with
+#              FLATNAV_REALTIME_PRIORITY=0 it runs at normal priority (services/runtime.py)
 
 nodes:
   sim:
@@ -43,6 +47,7 @@ nodes:
     outputs: [sim/state, sim/camera, sim/target_truth, sim/altimeter, sensors/imu,
               sensors/altimeter]
     delivery: direct
+    priority: 50
     lockstep: leader
     args: {mode: lockstep, thrust_from: control/command}
     # hardware in the loop: the thrusts are what the card drives, on wall time
@@ -75,6 +80,7 @@ nodes:
     inputs: [sim/state, planner/plan, state/estimate]
     outputs: [control/command]
     delivery: direct
+    priority: 50
     replay: true
     args: {state: ""}   # "": control.state of the scenario (truth or estimate)
     profile_args: {hardware: {state: estimate}}
@@ -87,6 +93,7 @@ nodes:
     outputs: [state/estimate, lockstep/ack]
     latched: [lockstep/ack]   # a restarted sim takes over every member's latest ack
     delivery: direct
+    priority: 50
     lockstep: member
     replay: true
     replay_order: time
@@ -100,6 +107,7 @@ nodes:
     inputs: [control/command]
     outputs: [radio/status]
     delivery: queued
+    priority: 50
     profiles: [hil, hardware]
     args: {port: ""}   # "": radio.port of the scenario
     profile_args: {hardware: {port: /dev/rfcomm0}}
@@ -111,6 +119,7 @@ nodes:
     inputs: [sim/state]
     outputs: [card/output]
     delivery: queued
+    priority: 50
     profiles: [hil]
     # clock sim: off until the first sim/state, then on sim time; wall: on the bench
     args: {port: "loop://", clock: sim}

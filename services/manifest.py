@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 import sys
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import msgspec
 import yaml
@@ -50,6 +50,7 @@ class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     profile_args: dict[str, dict[str, Arg]] = {}   # args that an endpoint overrides
     compose_args: dict[str, Arg] = {}  # args a container overrides (docker compose)
     ports: list[str] = []              # docker compose ports (host:container), on loopback
+    priority: Annotated[int, msgspec.Meta(ge=0, le=99)] = 0   # SCHED_FIFO (1-99): the loop's path
 
 
 def load_class(path: str) -> type:

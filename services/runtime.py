@@ -48,6 +48,7 @@ from flatnav.config import Config, ConfigError
 from flatnav.messages import BY_KEY, DEFAULT_PREFIX
 from services.manifest import (Manifest, ManifestError, NodeEntry, arg_flag, load_class,
                                load_manifest)
+from services.priority import set_priority
 from services.scenarios import load_scenario
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
 
@@ -154,6 +155,7 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         log.error("%s", exc)
         return EXIT_CONFIG
     prefix = args.prefix or env.get("FLATNAV_PREFIX") or DEFAULT_PREFIX
+    set_priority(entry.priority, env, log)
     try:
         session = open_session(settings)
     except ZenohConfigError as exc:

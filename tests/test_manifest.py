@@ -147,3 +147,33 @@ def test_a_new_node_gets_a_compose_service(heartbeat):
     assert services["heartbeat"]["command"] == ["python", "-m", "heartbeat_svc", "--scenario",
                                                 "paper", "--every-s", "1.0"]
     assert services["heartbeat"]["depends_on"] == {"router": {"condition": "service_healthy"}}
+
+
+def test_a_priority_beyond_sched_fifos_range_is_refused(tmp_path):
+    data = yaml.safe_load((ROOT / "services" / "dataflow.yml").read_text())
+    data["nodes"]["control"]["priority"] = 100
+    bad = tmp_path / "dataflow.yml"
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ManifestError, match="priority"):
+        load_manifest(bad)
+
+
+def test_the_critical_path_runs_at_real_time_priority_unless_told_not_to():
+    """set_priority in a child process (never in the test's own): SCHED_FIFO when the
+    process may (root, CAP_SYS_NICE), else a log line and normal priority; never with
+    FLATNAV_REALTIME_PRIORITY=0."""
+    import subprocess
+    import sys
+
+    m = load_manifest(None, "hil")
+    assert all(m.nodes[n].priority > 0 for n in ("sim", "estimator", "control", "radio", "card"))
+    assert all(m.nodes[n].priority == 0 for n in ("vision", "planner", "recorder"))
+    code = ("import logging, os, sys; from services.priority import set_priority; "
+            "ok = set_priority(40, os.environ, logging.getLogger('t')); "
+            "print(ok, os.sched_getscheduler(0) == os.SCHED_FIFO)")
+    for env_value, allowed in (("", True), ("0", False)):
+        env = {**os.environ, "FLATNAV_REALTIME_PRIORITY": env_value}
+        out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, text=True,
+                             capture_output=True, timeout=60).stdout.split()
+        may = os.geteuid() == 0
+        assert out == ([str(allowed and may)] * 2), out

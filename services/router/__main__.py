@@ -25,6 +25,8 @@ import signal
 import sys
 import threading
 
+from services.manifest import load_manifest
+from services.priority import router_priority, set_priority
 from services.runtime import EXIT_BUS, EXIT_CONFIG, EXIT_OK
 from services.zenoh_bus import ZenohConfigError, ZenohSettings, open_session
 
@@ -55,6 +57,8 @@ def main(argv: list[str] | None = None, env=os.environ) -> int:
         go.wait()
         if stop.is_set():
             return EXIT_OK
+    set_priority(router_priority(load_manifest(env.get("FLATNAV_MANIFEST"), everything=True)),
+                 env, log)   # it carries the loop's messages (services/priority.py)
     try:
         session = open_session(settings)
     except ZenohConfigError as exc:
