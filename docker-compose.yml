@@ -68,7 +68,7 @@ services:
   planner:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.planner, --scenario, paper]
+    command: [python, -m, services.planner, --scenario, paper, --state, sim/state]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: planner, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-planner}
     depends_on:
       router: {condition: service_healthy}
@@ -90,7 +90,8 @@ services:
   estimator:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.estimator, --scenario, paper, --mode, lockstep, --thrust-from, control/command]
+    command: [python, -m, services.estimator, --scenario, paper, --mode, lockstep, --thrust-from, control/command,
+      --clock, sim]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: estimator, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-estimator}
     depends_on:
       router: {condition: service_healthy}

@@ -14,6 +14,10 @@ and returns numbers. Windows:
   ``estimate_rms_z_m``), and the estimate against the reference (``estimate_track_rms_xy_m``:
   the error control sees), from t_i to the end; ``estimate_invalid`` counts the estimates
   not ``valid`` over the whole flight.
+
+Without ``sim/state`` (the radio endpoint: the real Phantom, no simulator) every figure that
+compares with the truth is None (n/a), ``sim_s`` too, and ``flight_s`` is the time the
+estimates covered.
 """
 
 from __future__ import annotations
@@ -95,8 +99,14 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     plans, statuses = msgs.get(PLANNER_PLAN.key, []), msgs.get(MISSION_STATUS.key, [])
     frames = msgs.get(SIM_CAMERA.key, [])
     plan = plans[0] if plans else None
-    out: dict = {"sim_s": states[-1].t if states else 0.0, "wall_s": round(wall_s, 3)}
-    out["realtime_factor"] = round(out["sim_s"] / wall_s, 1) if wall_s > 0 else None
+    estimates = msgs.get(STATE_ESTIMATE.key, [])
+    hardware = not states and bool(estimates)   # no simulator: nothing to compare with
+    out: dict = {"sim_s": None if hardware else states[-1].t if states else 0.0,
+                 "wall_s": round(wall_s, 3)}
+    if hardware:
+        out["flight_s"] = estimates[-1].t
+    out["realtime_factor"] = (round(out["sim_s"] / wall_s, 1) if wall_s > 0 and not hardware
+                              else None)
     out["phase"] = statuses[-1].phase if statuses else None
     out["phase_detail"] = statuses[-1].detail if statuses else None
     out["feasible"] = plan.feasible if plan else None
@@ -166,7 +176,7 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     out["out_of_view_frames_after_plan"] = sum(1 for m in truth if m.t >= track_start
                                                and not m.visible)
 
-    out.update(_estimate_metrics(msgs.get(STATE_ESTIMATE.key, []), states, ref_at, track_start))
+    out.update(_estimate_metrics(estimates, states, ref_at, track_start))
     out.update(_link_metrics(msgs.get(RADIO_STATUS.key, []), msgs.get(CARD_OUTPUT.key, [])))
     if states:
         s = states[-1]

@@ -83,6 +83,7 @@ SUMMARY_KEYS = (("rms_xy_m", "m", "horizontal tracking error, RMS"),
                 ("detection_rate_in_view", "", "frames detected while in view"),
                 ("frames", "", "camera frames delivered"),
                 ("sim_s", "s", "simulated time"),
+                ("flight_s", "s", "flight time of the estimates (radio)"),
                 ("wall_s", "s", "wall time"),
                 ("realtime_factor", "x", "faster than real time"),
                 ("radio_frames_sent", "", "frames the radio wrote (hil)"),
@@ -93,7 +94,7 @@ SUMMARY_KEYS = (("rms_xy_m", "m", "horizontal tracking error, RMS"),
 def _summary(name: str, metrics: dict) -> str:
     lines = [f"scenario {name}: mission {metrics['phase']} ({metrics['phase_detail']})"]
     for key, unit, what in SUMMARY_KEYS:
-        if key.startswith(("radio_", "card_", "estimate_")) and key not in metrics:
+        if key.startswith(("radio_", "card_", "estimate_", "flight_")) and key not in metrics:
             continue
         v = metrics.get(key)
         text = "n/a" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
@@ -150,10 +151,12 @@ def cmd_run(args) -> int:
     if args.state is not None or args.sensors is not None:
         cfg = _with_state(cfg, args.state, args.sensors)
     if args.endpoint == "radio":
-        from flatnav_app.radio_endpoint import run_radio
+        from flatnav_app.radio_endpoint import refusal
 
-        return run_radio(args, cfg)
-    if args.port or args.camera:
+        why = refusal(args, cfg)
+        if why:
+            return _fail(why)
+    elif args.port or args.camera:
         return _fail("--port and --camera are for --endpoint radio")
     if args.live is not None and args.inproc:
         return _fail("--live serves the bus to Foxglove from a service: drop --inproc")
@@ -176,7 +179,7 @@ def cmd_run(args) -> int:
     else:
         from services.launcher import LaunchError, run_zenoh
 
-        mode = "real time" if args.realtime or args.endpoint == "hil" else "lockstep"
+        mode = "real time" if args.realtime or args.endpoint != "sim" else "lockstep"
         from services.launcher import flight_profile
 
         services = load_manifest(profile=flight_profile(args.endpoint, args.live is not None)).names
@@ -185,15 +188,17 @@ def cmd_run(args) -> int:
         try:
             metrics = run_zenoh(cfg, scenario, out, args.realtime,
                                 progress=not args.quiet, endpoint=args.endpoint,
-                                live_port=args.live)
+                                live_port=args.live, port=args.port, camera=args.camera)
         except LaunchError as exc:
             return _fail(f"the flight failed: {exc}", EXIT_FAILED)
     print(_summary(name, metrics))
     print(f"wrote {out / 'flight.mcap'} and {out / 'metrics.json'}")
     if not args.no_report:
         _report(out, metrics)
+    ended = f" ({metrics['ended_by']})" if metrics.get("ended_by") else ""
     return EXIT_OK if metrics["phase"] == "done" else _fail(
-        f"mission ended in phase {metrics['phase']}: {metrics['phase_detail']}", EXIT_INFEASIBLE)
+        f"mission ended{ended} in phase {metrics['phase']}: {metrics['phase_detail']}",
+        EXIT_INFEASIBLE)
 
 
 def cmd_watch(args) -> int:

@@ -4,24 +4,20 @@ Before anything starts, the two things the flight cannot do without are checked,
 refusal one line (exit 2): the radio's serial port (a pyserial URL: /dev/rfcomm0,
 /dev/ttyUSB0, socket://host:port) must open, and the video source (a device index, a
 file, a stream URL) must open and deliver a frame. Then the manifest's ``hardware``
-profile flies: the camera service on ``SRC``, vision on ``camera/image``, the estimator
-and control on ``state/estimate`` (services/dataflow.yml).
+profile flies, with no simulator (services/dataflow.yml, services/launcher.py): the camera
+service on ``SRC`` -> vision on ``camera/image`` -> the estimator (camera only unless a
+``sensors/*`` topic arrives; thrusts from ``control/command``; on the wall clock, from the
+camera's first frame) -> the planner and control on ``state/estimate`` -> the radio on
+``URL`` (the RN42) -> the joystick card. The recorder records everything. Options that
+only mean something with a simulator are refused: ``--inproc``, ``--state truth``,
+``--sensors`` (the hardware's sensors are what it publishes) and ``--seed``.
 """
 
 from __future__ import annotations
 
-import sys
-
 import serial
 
 from flatnav.config import Config
-
-EXIT_USAGE = 2
-
-
-def _refuse(message: str) -> int:
-    print(f"flatnav: error: {message}", file=sys.stderr)
-    return EXIT_USAGE
 
 
 def check_port(url: str, baud: int) -> str:
@@ -64,13 +60,16 @@ def preflight(cfg: Config, port: str | None, camera: str | None) -> str:
     return ""
 
 
-def run_radio(args, cfg: Config) -> int:
+def refusal(args, cfg: Config) -> str:
+    """Why ``flatnav run --endpoint radio`` with these options cannot fly, or ''."""
     if args.inproc:
-        return _refuse("--endpoint radio drives real hardware from separate processes: "
-                       "drop --inproc")
-    why = preflight(cfg, args.port, args.camera)
-    if why:
-        return _refuse(why)
-    return _refuse("--endpoint radio: the port and the camera are ready, but the mission "
-                   "logic (planner) still runs on the simulator's sim/state: flying the "
-                   "real Phantom is not available yet")
+        return "--endpoint radio drives real hardware from separate processes: drop --inproc"
+    if args.state == "truth":
+        return "--endpoint radio flies on the estimate (there is no simulator's truth): " \
+               "drop --state truth"
+    if args.sensors is not None:
+        return "--sensors sets the simulator's emulated sensors: the real Phantom's are the " \
+               "sensors/* topics its bridge publishes; drop --sensors"
+    if args.seed is not None:
+        return "--seed perturbs a simulated flight: drop it with --endpoint radio"
+    return preflight(cfg, args.port, args.camera)

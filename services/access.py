@@ -55,7 +55,8 @@ class Role:
 
 
 # the launcher's harness: the flight's progress, its end, and who is alive
-LAUNCHER = Role(subscribe=("sim/target_truth", "mission/status"), watch=True)
+LAUNCHER = Role(subscribe=("sim/target_truth", "mission/status",
+                           "state/estimate", "radio/status"), watch=True)   # + the radio endpoint
 # `flatnav watch` (the mission service of docker compose): what the summary is made of, and
 # who is alive; not control/command (only the nodes that act on it, and the recorder, get it)
 WATCH = "watch"

@@ -31,6 +31,7 @@
 #   profiles   endpoints the node flies with (flatnav run --endpoint hil|radio: profiles
 #              hil|hardware; --live: live); without: every flight. docker compose offers
 #              hardware and live.
+#   without    endpoints the node does not fly with (the sim: not with the real Phantom)
 #   profile_args  args an endpoint overrides
 #   compose_args  args a docker compose container overrides
 #   ports      docker compose ports (host:container), published on the host's loopback
@@ -44,6 +45,7 @@ nodes:
               sensors/altimeter]
     delivery: direct
     lockstep: leader
+    without: [hardware]   # the real Phantom: no simulator, everything on wall time
     args: {mode: lockstep, thrust_from: control/command}
     # hardware in the loop: the thrusts are what the card drives, on wall time
     profile_args: {hil: {mode: realtime, thrust_from: card/output}}
@@ -61,7 +63,7 @@ nodes:
 
   planner:
     node: services.planner.node:PlannerNode
-    inputs: [vision/target, sim/state]
+    inputs: [vision/target, sim/state, state/estimate]
     outputs: [planner/plan, mission/status, lockstep/ack, planner/state]
     latched: [planner/plan, mission/status, lockstep/ack, planner/state]
     checkpoint: planner/state
@@ -69,6 +71,8 @@ nodes:
     lockstep: member
     replay: true
     replay_order: time
+    args: {state: sim/state}   # the vehicle state the mission logic reads
+    profile_args: {hardware: {state: state/estimate}}
 
   control:
     node: services.control.node:ControlNode
@@ -82,6 +86,7 @@ nodes:
   estimator:
     # the state estimate (flatnav/estimator.py); idle unless control depends on it
     node: services.estimator.node:EstimatorNode
+    driver: services.estimator.driver:EstimatorDriver
     inputs: [sensors/imu, sensors/altimeter, control/command, card/output, vision/target,
              sim/state]
     outputs: [state/estimate, lockstep/ack]
@@ -90,10 +95,12 @@ nodes:
     lockstep: member
     replay: true
     replay_order: time
-    args: {mode: lockstep, thrust_from: control/command}
+    # clock sim: ticks on sim/state's times; wall: at the control rate of wall time from
+    # the first target (the camera's time base; no simulator)
+    args: {mode: lockstep, thrust_from: control/command, clock: sim}
     # hardware in the loop: the thrusts the card drives (the sim's), on wall time
     profile_args: {hil: {mode: realtime, thrust_from: card/output},
-                   hardware: {mode: realtime}}
+                   hardware: {mode: realtime, clock: wall}}
 
   radio:
     driver: services.radio.driver:RadioDriver

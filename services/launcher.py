@@ -21,6 +21,18 @@ emulator join, linked by a real pseudo-terminal pair the launcher opens (the car
 the master side, handed over as ``--port fd:N``; the radio writes to the slave device),
 and the sim takes its thrusts from ``card/output`` in real time.
 
+With ``--endpoint radio`` (the real Phantom) the ``hardware`` profile flies, without a
+simulator: nothing is lockstep, everything runs on wall time. The camera (on ``camera``,
+the video source) is the flight's clock, so it starts last, once every other node is
+alive: its first frame is t = 0, and the estimator's ticks start from it
+(services/estimator/node.py). The radio writes to ``port``. Progress comes from
+``state/estimate`` (nothing new for ``REALTIME_TIMEOUT_S``: stalled); the flight ends when
+the mission is done or aborted, when the camera exits 0 (the end of a video file), or on
+Ctrl-C / SIGTERM (``ended_by`` in the metrics says which). Then the vehicle is put in
+failsafe before anything else stops: control first, then the radio once it sends failsafe
+frames (its watchdog: no command for ``radio.command_timeout_s``; level and descend),
+within ``FAILSAFE_WAIT_S``; the card goes neutral by itself after ``radio.card_timeout_s``.
+
 5. Stop on every path (done, error, Ctrl-C, SIGTERM): by the manifest's stop
    groups (the flight nodes, then the recorder, which drains and finishes the
    file), SIGKILL after ``STOP_TIMEOUT_S``; the router last.
@@ -41,7 +53,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from flatnav.config import Config
-from flatnav.messages import DEFAULT_PREFIX, MISSION_STATUS, SIM_TARGET_TRUTH, MissionStatus
+from flatnav.messages import (DEFAULT_PREFIX, MISSION_STATUS, RADIO_STATUS, SIM_TARGET_TRUTH,
+                              STATE_ESTIMATE, MissionStatus, RadioStatus)
 from flatnav.metrics import compute_metrics
 from services.access import LAUNCHER
 from services.inproc import Progress
@@ -54,11 +67,13 @@ log = logging.getLogger("flatnav.launcher")
 
 LOCKSTEP_TIMEOUT_S = 20.0   # nothing new from the sim for this long in lockstep: stalled
 REALTIME_TIMEOUT_S = 5.0    # the same in real time (the sim steps by itself)
+FAILSAFE_WAIT_S = 2.0       # radio endpoint, at the end: longest wait for failsafe frames
 WATCH_S = 0.1               # launcher loop period
 RECORDER = "recorder"
 ROUTER_RESTARTS = 3         # the router process (started here unless ZENOH_* names one)
 PROFILES = {"sim": None, "hil": "hil", "radio": "hardware"}   # endpoint -> manifest profile
 LIVE_PROFILE = "live"       # the Foxglove live view (flatnav run --live)
+CAMERA, RADIO, CONTROL = "camera", "radio", "control"
 
 
 def flight_profile(endpoint: str, live: bool = False) -> str | None:
@@ -96,12 +111,20 @@ class Launcher:
     def __init__(self, cfg: Config, scenario: str, out: Path, realtime: bool,
                  env: dict[str, str], manifest: Manifest | None = None,
                  prefix: str | None = None, progress: bool = True, endpoint: str = "sim",
-                 live_port: int | None = None):
+                 live_port: int | None = None, port: str | None = None,
+                 camera: str | None = None):
+        """``port``, ``camera``: the radio endpoint's serial port and video source."""
         self.endpoint = endpoint
+        self.hardware = endpoint == "radio"
+        self.devices = {RADIO: {"port": port}, CAMERA: {"source": camera}} if self.hardware else {}
+        self.failsafe_s = cfg.radio.command_timeout_s
+        self.ended_by = ""
+        self.radio_failsafe = False
         self.profile = flight_profile(endpoint, live=live_port is not None)
         self.live_port = live_port
         self.out, self.progress = out, progress
-        self.realtime = realtime or endpoint == "hil"   # a serial link runs on wall time
+        # a serial link runs on wall time; the real Phantom has nothing else
+        self.realtime = realtime or endpoint in ("hil", "radio")
         self.manifest = manifest or load_manifest(env.get("FLATNAV_MANIFEST"), self.profile)
         self.serial: SerialPair | None = None
         self.frame_period = 1.0 / cfg.camera.rate_hz
@@ -130,6 +153,7 @@ class Launcher:
             args["out"] = str(part)
         if name == "foxglove" and self.live_port is not None:
             args["port"] = self.live_port
+        args.update({k: v for k, v in self.devices.get(name, {}).items() if v})
         if self.serial is not None and name in ("radio", "card"):
             args["port"] = (self.serial.device if name == "radio"
                             else f"fd:{self.serial.master}")
@@ -165,8 +189,8 @@ class Launcher:
         self._check_router()
         for child in self.children.values():
             code = child.proc.poll()
-            if code is None:
-                continue
+            if code is None or code == 0 and self.hardware and child.name == CAMERA:
+                continue   # the camera at the end of its video file: the flight ends
             limit = self.manifest.nodes[child.name].restart
             if child.restarts >= limit:
                 raise LaunchError(f"{child.name} exited with code {code} and was restarted "
@@ -177,12 +201,34 @@ class Launcher:
             print(f"  {child.name} exited with code {code}: restarted", file=sys.stderr)
             self._spawn(child.name)
 
+    def _stop(self, names) -> None:
+        stop_all([c.proc for n, c in self.children.items() if n in names and c.proc],
+                 STOP_TIMEOUT_S,
+                 lambda p: log.error("pid %d did not stop on SIGTERM: killing it", p.pid))
+
     def stop(self) -> None:
-        """By the manifest's stop groups; SIGKILL what does not exit in time."""
+        """By the manifest's stop groups; SIGKILL what does not exit in time. The radio
+        endpoint first puts the vehicle in failsafe (:meth:`_failsafe`)."""
+        if self.hardware and self.harness is not None and RADIO in self.children:
+            self._failsafe()
         for group in self.manifest.stop_groups():
-            stop_all([c.proc for n, c in self.children.items() if n in group and c.proc],
-                     STOP_TIMEOUT_S,
-                     lambda p: log.error("pid %d did not stop on SIGTERM: killing it", p.pid))
+            self._stop(group)
+
+    def _failsafe(self) -> None:
+        """Control stops; the radio, left alone, sends failsafe frames once no command came
+        for ``radio.command_timeout_s``: wait for its status saying so, then stop it."""
+        self._stop([CONTROL])
+        deadline = time.monotonic() + self.failsafe_s + FAILSAFE_WAIT_S
+        self.radio_failsafe = False
+        while not self.radio_failsafe and time.monotonic() < deadline \
+                and self.children[RADIO].proc.poll() is None:
+            self.harness.bus.spin(timeout=WATCH_S)
+        if self.radio_failsafe:
+            log.info("the radio sends failsafe frames: stopping it")
+        else:
+            log.warning("the radio did not report failsafe frames within %g s",
+                        self.failsafe_s + FAILSAFE_WAIT_S)
+        self._stop([RADIO])
 
     # -- the run --------------------------------------------------------------------
     def _on_truth(self, msg) -> None:
@@ -192,8 +238,20 @@ class Launcher:
     def _on_status(self, msg: MissionStatus) -> None:
         self.phase = msg
 
+    def _on_radio(self, msg: RadioStatus) -> None:
+        self.radio_failsafe = msg.failsafe
+
     def _finished(self) -> bool:
-        return mission_over(self.phase, self.sim_t, self.frame_period)
+        if not self.hardware:
+            return mission_over(self.phase, self.sim_t, self.frame_period)
+        if self.phase.phase in ("done", "abort"):
+            self.ended_by = f"mission {self.phase.phase}"
+        camera = self.children[CAMERA].proc
+        if not self.ended_by and camera.poll() == 0:
+            self.ended_by = "the video source ended"
+            log.info("the camera's source %s ended: stopping the flight", self.devices[CAMERA])
+            print(f"  the video source ended: failsafe and stop", file=sys.stderr)
+        return bool(self.ended_by)
 
     def run(self) -> float:
         """Fly the mission; returns the wall time of the flight (start to end)."""
@@ -203,28 +261,41 @@ class Launcher:
         self.harness = Harness(self.env, self.prefix, "launcher", self.out / "router.log",
                                router_process=True, role=LAUNCHER)
         bus = self.harness.bus
-        bus.subscribe(SIM_TARGET_TRUTH, self._on_truth)
+        bus.subscribe(STATE_ESTIMATE if self.hardware else SIM_TARGET_TRUTH, self._on_truth)
         bus.subscribe(MISSION_STATUS, self._on_status)
-        for name in self.manifest.names:
-            self._spawn(name)
+        if self.hardware:
+            bus.subscribe(RADIO_STATUS, self._on_radio)
+        # the radio endpoint's clock, the camera, starts once the others are alive
+        stages = ([[n for n in self.manifest.names if n != CAMERA], [CAMERA]] if self.hardware
+                  else [self.manifest.names])
         try:
-            self.harness.wait_alive(self.manifest.names, check=self._check_children)
+            for stage in stages:
+                for name in stage:
+                    self._spawn(name)
+                self.harness.wait_alive(stage, check=self._check_children)
         except StartupError as exc:
             raise LaunchError(str(exc)) from None
         wall0 = self._last_sim_wall = time.monotonic()
         bar = Progress(self.progress)
         stall_s = REALTIME_TIMEOUT_S if self.realtime else LOCKSTEP_TIMEOUT_S
-        while not self._finished():
-            bus.spin(timeout=WATCH_S)
-            self._check_children()
-            now = time.monotonic()
-            if now - self._last_sim_wall > stall_s:
-                raise LaunchError(f"nothing new from the sim for {stall_s:g} s: the mission "
-                                  f"stalled at t = {self.sim_t:.3f} s in phase "
-                                  f"{self.phase.phase}")
-            bar.show(max(self.sim_t, 0.0), self.phase.phase, now - wall0)
+        source = "the estimator" if self.hardware else "the sim"
+        try:
+            while not self._finished():
+                bus.spin(timeout=WATCH_S)
+                self._check_children()
+                now = time.monotonic()
+                if now - self._last_sim_wall > stall_s:
+                    raise LaunchError(f"nothing new from {source} for {stall_s:g} s: the "
+                                      f"mission stalled at t = {self.sim_t:.3f} s in phase "
+                                      f"{self.phase.phase}")
+                bar.show(max(self.sim_t, 0.0), self.phase.phase, now - wall0)
+        except KeyboardInterrupt:
+            if not self.hardware:
+                raise
+            self.ended_by = "interrupted (Ctrl-C or SIGTERM)"
+            print(f"  {self.ended_by}: failsafe and stop", file=sys.stderr)
         wall = time.monotonic() - wall0
-        bar.show(self.sim_t, self.phase.phase, wall, force=True)
+        bar.show(max(self.sim_t, 0.0), self.phase.phase, wall, force=True)
         return wall
 
     def close(self) -> None:
@@ -251,11 +322,13 @@ def _raise_interrupt(signum, frame):
 def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
               progress: bool = True, env: dict[str, str] | None = None,
               manifest: Manifest | None = None, endpoint: str = "sim",
-              live_port: int | None = None) -> dict:
-    """``live_port``: also serve the Foxglove live view there (services/foxglove)."""
+              live_port: int | None = None, port: str | None = None,
+              camera: str | None = None) -> dict:
+    """``live_port``: also serve the Foxglove live view there (services/foxglove);
+    ``port``, ``camera``: the radio endpoint's serial port and video source."""
     launcher = Launcher(cfg, scenario, out, realtime, dict(os.environ if env is None else env),
                         manifest=manifest, progress=progress, endpoint=endpoint,
-                        live_port=live_port)
+                        live_port=live_port, port=port, camera=camera)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         wall = launcher.run()
@@ -274,6 +347,8 @@ def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
     metrics["transport"] = "zenoh"
     metrics["mode"] = "realtime" if launcher.realtime else "lockstep"
     metrics["endpoint"] = endpoint
+    if launcher.hardware:
+        metrics["ended_by"] = launcher.ended_by
     metrics["restarts"] = {n: c.restarts for n, c in launcher.children.items() if c.restarts}
     if launcher.router_restarts:
         metrics["restarts"]["router"] = launcher.router_restarts

@@ -47,6 +47,7 @@ class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     volumes: list[str] = []
     devices: list[str] = []            # docker compose devices (host:container), hardware
     profiles: list[str] = []           # runs only with one of these endpoints (none: always)
+    without: list[str] = []            # ... and never with these (the sim: not on hardware)
     profile_args: dict[str, dict[str, Arg]] = {}   # args that an endpoint overrides
     compose_args: dict[str, Arg] = {}  # args a container overrides (docker compose)
     ports: list[str] = []              # docker compose ports (host:container), on loopback
@@ -62,12 +63,15 @@ def load_class(path: str) -> type:
 
 
 class Manifest:
-    def __init__(self, nodes: dict[str, NodeEntry], path: Path | None = None):
+    def __init__(self, nodes: dict[str, NodeEntry], path: Path | None = None,
+                 selected: bool = False):
+        """``selected``: the nodes of one endpoint (:meth:`select`), which may have no
+        lockstep leader (the real Phantom: no simulator, everything on wall time)."""
         self.nodes = nodes
         self.path = path
-        self._check()
+        self._check(selected)
 
-    def _check(self) -> None:
+    def _check(self, selected: bool) -> None:
         for name, e in self.nodes.items():
             for field in ("inputs", "outputs", "latched"):
                 for key in getattr(e, field):
@@ -86,7 +90,7 @@ class Manifest:
                 if value is not None and ":" not in value:
                     raise ManifestError(f"{name}.{field}: expected module:Class, got {value!r}")
         leaders = [n for n, e in self.nodes.items() if e.lockstep == "leader"]
-        if len(leaders) != 1:
+        if len(leaders) > 1 or not (leaders or selected):
             raise ManifestError(f"exactly one node must be the lockstep leader, got {leaders}")
 
     def select(self, profile: str | None) -> "Manifest":
@@ -95,13 +99,13 @@ class Manifest:
         chosen = [p for p in (profile or "").split(",") if p]
         nodes = {}
         for name, e in self.nodes.items():
-            if e.profiles and not set(chosen) & set(e.profiles):
+            if e.profiles and not set(chosen) & set(e.profiles) or set(chosen) & set(e.without):
                 continue
             args = dict(e.args)
             for p in chosen:
                 args.update(e.profile_args.get(p, {}))
             nodes[name] = msgspec.structs.replace(e, args=args)
-        return Manifest(nodes, self.path)
+        return Manifest(nodes, self.path, selected=True)
 
     # -- derived views ---------------------------------------------------------------
     @property
@@ -112,8 +116,9 @@ class Manifest:
         return self.nodes[name].module or f"services.{name}"
 
     @property
-    def leader(self) -> str:
-        return next(n for n, e in self.nodes.items() if e.lockstep == "leader")
+    def leader(self) -> str | None:
+        """The lockstep leader (the sim); None on an endpoint without one (hardware)."""
+        return next((n for n, e in self.nodes.items() if e.lockstep == "leader"), None)
 
     def lockstep_members(self) -> tuple[str, ...]:
         return tuple(n for n, e in self.nodes.items() if e.lockstep == "member")

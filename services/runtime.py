@@ -20,7 +20,8 @@ towards the climb's reference (measured: three hover commands to the take-off po
 
 The loop delivers bus messages on the main thread and calls ``driver.poll(now)``
 (monotonic wall seconds; returns how long it may sleep, or None) between
-deliveries, until SIGTERM or SIGINT; then ``driver.finish()`` (a node first
+deliveries, until SIGTERM or SIGINT, or until the driver's ``done`` is true (its work is
+over: the camera at the end of a video file); then ``driver.finish()`` (a node first
 handles the messages already received, so the log is complete) and the session
 is closed. Configuration: ``--scenario`` (name, TOML or JSON path, default
 ``paper``), ``--manifest``, one ``--<arg>`` per manifest arg, and the environment,
@@ -199,7 +200,7 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         bus.declare_alive(name)
         log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
         batched = entry.delivery == "batched"
-        while not stop.is_set():
+        while not stop.is_set() and not getattr(driver, "done", False):
             with bus.lock:   # a direct bus delivers under it: the node is never entered twice
                 wait = driver.poll(time.monotonic())
             if batched:   # not on the critical path: wake once per batch, not per message

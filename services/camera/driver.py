@@ -3,14 +3,16 @@ endpoint (vision reads ``camera/image`` there instead of the renderer's ``sim/ca
 
 ``--source``: a device index, a video file or a stream URL (OpenCV ``VideoCapture``).
 Each frame is converted to mono8 at ``camera.width`` x ``camera.height`` and published as a
-``foxglove.RawImage`` stamped with its capture time: for a file, the file's own timing
-(``CAP_PROP_POS_MSEC``), paced at that timing, every frame once and in order; for a
-device or a stream, the wall clock when it was read. A live source that runs ahead of
+``foxglove.RawImage`` stamped with its capture time, in seconds from the first frame (the
+flight's time base on the radio endpoint, which the estimator's clock starts from:
+services/estimator/node.py): for a file, the file's own timing (``CAP_PROP_POS_MSEC``),
+paced at that timing, every frame once and in order; for a device or a stream, the
+monotonic clock when it was read. A live source that runs ahead of
 the service (vision or the bus slower than the camera) has its late frames grabbed and
 dropped, and counted, rather than queued. A device or stream that stops delivering is
 reopened with exponential back-off (``BACKOFF_MIN_S`` to ``BACKOFF_MAX_S``); the end of a
-file ends the service. An unopenable source at start: exit 2, one line
-(services/camera/__main__.py).
+file ends the service (``done``: it exits 0, and the radio endpoint's flight ends with
+it). An unopenable source at start: exit 2, one line (services/camera/__main__.py).
 """
 
 from __future__ import annotations
@@ -39,14 +41,12 @@ class CameraDriver:
         fps = self.cap.get(cv2.CAP_PROP_FPS)
         self.period = 1.0 / (fps if fps and fps > 0 else DEFAULT_FPS)
         self.published = self.dropped = self.reopens = 0
-        self.ended = False
+        self.done = False
         self._t0_wall: float | None = None
         self._backoff = BACKOFF_MIN_S
         self._retry_at: float | None = None
 
     def poll(self, now: float) -> float | None:
-        if self.ended:
-            return 1.0
         if self.cap is None:
             return self._reopen(now)
         if self.file:
@@ -56,9 +56,9 @@ class CameraDriver:
     def _file_frame(self, now: float) -> float:
         ok, frame = self.cap.read()
         if not ok:
-            self.ended = True
+            self.done = True
             log.info("end of %s: %d frames published", self.source, self.published)
-            return 1.0
+            return 0.0
         t = self.cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
         if self._t0_wall is None:
             self._t0_wall = now - t
@@ -77,13 +77,16 @@ class CameraDriver:
                 self.cap.release()
                 self.cap, self._retry_at = None, now + self._backoff
                 return self._backoff
-            if time.monotonic() - start >= BUFFERED_S * self.period:
+            captured = time.monotonic()
+            if captured - start >= BUFFERED_S * self.period:
                 break
             self.dropped += 1
-            start = time.monotonic()
+            start = captured
         ok, frame = self.cap.retrieve()
         if ok:
-            self._publish(time.time(), frame)
+            if self._t0_wall is None:
+                self._t0_wall = captured
+            self._publish(captured - self._t0_wall, frame)
         return 0.0
 
     def _reopen(self, now: float) -> float:

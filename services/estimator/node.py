@@ -1,9 +1,17 @@
 """estimator service: sensors, commands and targets in, ``state/estimate`` out
 (flatnav/estimator.py).
 
-The loop's clock is ``sim/state``'s time only (its values are never read): one estimate per
-control tick, at the tick's time, so that control's command carries the state's time as
-the lockstep sim expects. Which inputs a tick at t applies:
+The loop's clock (``clock``): ``sim``, ``sim/state``'s time only (its values are never read):
+one estimate per control tick, at the tick's time, so that control's command carries the
+state's time as the lockstep sim expects; or ``wall`` (the real Phantom: no simulator, the
+``hardware`` profile), ticks at ``CONTROL_RATE_HZ`` of wall time that the service's driver
+reads and hands to :meth:`EstimatorNode.tick` (services/estimator/driver.py). On the wall
+clock the flight's time is the camera's: seconds since the camera service's start
+(services/camera/driver.py), and the estimator's time starts at the first target (the first
+frame, t ~ 0): from then on t = its time + the wall time since it arrived (the first frame's
+latency, a few ms, is the clocks' offset; a later target that comes ahead of the tick waits
+for it). An estimator whose first target is later than ``FIRST_FRAME_WITHIN_S`` joined a
+flight under way: restarted, as below. Which inputs a tick at t applies:
 
 - the IMU and altimeter samples up to t (the sim publishes them before the state);
 - the commands and the targets up to the previous tick: in ``lockstep`` the tick waits for
@@ -48,21 +56,29 @@ from services.bus import Bus
 log = logging.getLogger("flatnav.estimator")
 REFUSED_INVALID = 5   # inputs refused (NaN, malformed) within the last second: not valid
 MODES = ("lockstep", "realtime")
+CLOCKS = ("sim", "wall")
+FIRST_FRAME_WITHIN_S = 2.0   # a camera's first frame comes within this of its start
 THRUST_SOURCES = {t.key: t for t in (CONTROL_COMMAND, CARD_OUTPUT)}
 _TIME_EPS = 1e-9
 
 
 class EstimatorNode:
     def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep",
-                 thrust_from: str = CONTROL_COMMAND.key, service: str = ESTIMATOR):
+                 thrust_from: str = CONTROL_COMMAND.key, service: str = ESTIMATOR,
+                 clock: str = "sim"):
+        if clock not in CLOCKS:
+            raise ValueError(f"estimator clock {clock!r} is not one of {CLOCKS}")
+        if clock == "wall" and mode != "realtime":
+            raise ValueError("the wall clock (no simulator) needs mode realtime")
         if mode not in MODES:
             raise ValueError(f"estimator mode {mode!r} is not one of {MODES}")
         if thrust_from not in THRUST_SOURCES:
             raise ValueError(f"thrust_from {thrust_from!r} is not one of {list(THRUST_SOURCES)}")
         if thrust_from == CARD_OUTPUT.key and mode != "realtime":
             raise ValueError("thrusts from card/output (hardware in the loop) need mode realtime")
-        self.cfg, self.bus, self.mode = cfg, bus, mode
-        self.active = estimator_in_loop(cfg)
+        self.cfg, self.bus, self.mode, self.clock = cfg, bus, mode, clock
+        # without a simulator control flies on the estimate: the estimator is always needed
+        self.active = estimator_in_loop(cfg) or clock == "wall"
         self.lockstep = Member(service)
         self.filter = Estimator(cfg, start_state(cfg))
         self.period = 1.0 / cfg.control.rate_hz
@@ -74,7 +90,9 @@ class EstimatorNode:
         self.restarted = False   # started mid-flight: no state to go on from (no checkpoint)
         self._refused: list[int] = []   # inputs refused since each of the last ticks (1 s)
         self._refused_now = 0
-        bus.subscribe(SIM_STATE, self.on_state)
+        self.first_target_t: float | None = None   # the wall clock's start (clock wall)
+        if clock == "sim":
+            bus.subscribe(SIM_STATE, self.on_state)
         if not self.active:
             return
         bus.subscribe(SENSORS_IMU, self.on_imu, on_invalid=self.on_invalid)
@@ -103,6 +121,10 @@ class EstimatorNode:
         self._run()
 
     def on_target(self, msg: VisionTarget) -> None:
+        if self.first_target_t is None:
+            self.first_target_t = msg.t
+            if self.clock == "wall" and msg.t > FIRST_FRAME_WITHIN_S:
+                self._restarted(msg.t)
         if not self.lockstep.acknowledged(VISION_TARGET.key, msg.t):
             self._add("vision", msg.t, msg)
         self.bus.publish(LOCKSTEP_ACK, self.lockstep.ack(VISION_TARGET.key, msg.t, msg.t, None))
@@ -115,10 +137,18 @@ class EstimatorNode:
                 or msg.t in self._ticks:
             return
         if self._last_tick is None and not self._ticks and msg.t > 0.0:
-            self.restarted = True
-            log.error("started mid-flight (t = %.3f s): no checkpoint to go on from, every "
-                      "estimate is invalid (control goes to failsafe)", msg.t)
-        self._ticks.append(msg.t)
+            self._restarted(msg.t)
+        self.tick(msg.t)
+
+    def _restarted(self, t: float) -> None:
+        self.restarted = True
+        log.error("started mid-flight (t = %.3f s): no checkpoint to go on from, every "
+                  "estimate is invalid (control goes to failsafe)", t)
+
+    def tick(self, t: float) -> None:
+        """An estimate at ``t`` (a state's time, or the wall clock's tick), once its inputs
+        are there (see the module docstring)."""
+        self._ticks.append(t)
         self._run()
 
     def _ready(self, t: float) -> bool:

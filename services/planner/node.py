@@ -14,6 +14,12 @@ restarted planner is built from the latest checkpoint on the bus (the manifest's
 the mission goes on as if nothing had happened, instead of starting over. An input it
 has already acknowledged (sent again after a lost ack: a router restart) is acknowledged
 again, not handled twice.
+
+The vehicle state the mission logic reads (its time, and the position and yaw a plan
+starts from) comes from ``state`` (a manifest arg): the simulator's ``sim/state`` by default,
+the estimator's ``state/estimate`` on the real Phantom (the ``hardware`` profile: no
+simulator), whose time is then the mission's clock; an estimate not ``valid`` still moves
+the mission's time on (control flies it as failsafe).
 """
 
 from __future__ import annotations
@@ -23,18 +29,23 @@ import msgspec
 from flatnav.config import Config
 from flatnav.lockstep import Member
 from flatnav.messages import (LOCKSTEP_ACK, MISSION_STATUS, PLANNER_PLAN, PLANNER_STATE,
-                              SIM_STATE, VISION_TARGET, MissionStatus, PlannerState, Topic,
-                              VisionTarget)
+                              SIM_STATE, STATE_ESTIMATE, VISION_TARGET, MissionStatus,
+                              PlannerState, StateEstimate, Topic, VisionTarget)
 from flatnav.mission import TARGET_PHASES, Mission, PlanWindow
 from flatnav.planner import PlanRequest, plan, plan_message
 from flatnav.state import VehicleState
 from services.bus import Bus
 
+STATE_TOPICS = {t.key: t for t in (SIM_STATE, STATE_ESTIMATE)}
+
 
 class PlannerNode:
     def __init__(self, cfg: Config, bus: Bus, service: str = "planner",
-                 restore: PlannerState | None = None):
+                 restore: PlannerState | None = None, state: str = SIM_STATE.key):
+        if state not in STATE_TOPICS:
+            raise ValueError(f"planner state {state!r} is not one of {sorted(STATE_TOPICS)}")
         self.cfg, self.bus = cfg, bus
+        self.state_topic = STATE_TOPICS[state]
         self.mission = Mission(cfg.mission)
         self.lockstep = Member(service)
         self.state: VehicleState | None = None
@@ -43,7 +54,7 @@ class PlannerNode:
         self._checkpoint: PlannerState | None = None
         if restore is not None:
             self._restore(restore)
-        bus.subscribe(SIM_STATE, self.on_state)
+        bus.subscribe(self.state_topic, self.on_state)
         bus.subscribe(VISION_TARGET, self.on_target)
 
     def checkpoint(self) -> PlannerState:
@@ -65,7 +76,7 @@ class PlannerNode:
     def catch_up(self, latest: dict) -> None:
         """After a restore: the latest state and target on the bus (by key), which the dead
         node may not have handled; in lockstep the sim is waiting for exactly these."""
-        state, target = latest.get(SIM_STATE.key), latest.get(VISION_TARGET.key)
+        state, target = latest.get(self.state_topic.key), latest.get(VISION_TARGET.key)
         if state is not None and (self.state is None or state.t > self.state.t):
             self.on_state(state)
         if target is not None and not self.lockstep.acknowledged(VISION_TARGET.key, target.t):
@@ -87,13 +98,14 @@ class PlannerNode:
         self.bus.publish(LOCKSTEP_ACK, self.lockstep.ack(topic.key, t, self.now,
                                                          self.mission.next_change_t()))
 
-    def on_state(self, msg: VehicleState) -> None:
+    def on_state(self, msg: VehicleState | StateEstimate) -> None:
         if msg.t == self.lockstep.acked.get(SIM_STATE.key):
             self._ack(SIM_STATE, msg.t)   # sent again (its ack was lost): acknowledge again
             return
-        self.state = msg
+        self.state = msg.state() if isinstance(msg, StateEstimate) else msg
         self.now = max(self.now, msg.t)
-        awaited = self.lockstep.state_awaited(msg.t)
+        # the lockstep sim's barrier waits for its states; an estimate has none (no sim)
+        awaited = self.state_topic is SIM_STATE and self.lockstep.state_awaited(msg.t)
         if self.mission.on_time(msg.t) or not self._announced:
             self._announced = True
             self._status()

@@ -1,0 +1,323 @@
+"""``flatnav run --endpoint radio``: the real Phantom's chain with no simulator (the ``hardware``
+profile), and its parts: the estimator's wall clock, the planner on ``state/estimate``, the
+manifest without a sim, the metrics without ``sim/state``.
+
+The flight test is real: a pseudo-terminal pair is the radio's port (the radio writes to the
+slave device, the test reads the master and decodes what arrives with the card emulator,
+flatnav/card.py), and a video file written here with OpenCV from rendered frames
+(flatnav/render.py) is the camera."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tty
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import ROOT, processes_with, unique_prefix, wait_until
+from flatnav.card import Card
+from flatnav.config import Config
+from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, MISSION_PHASES, STATE_ESTIMATE,
+                              VISION_TARGET, MissionStatus, StateEstimate, VisionTarget)
+from flatnav.metrics import compute_metrics
+from flatnav.radio_link import neutral_codes
+from flatnav.reference import climb_profile, climb_reference
+from flatnav.render import Renderer
+from flatnav.state import VehicleState
+from services.bus import InprocBus
+from services.estimator.driver import EstimatorDriver
+from services.estimator.node import EstimatorNode
+from services.manifest import ManifestError, load_manifest
+from services.mcap_log import load_messages, read_log
+from services.planner.node import PlannerNode
+from services.processes import clean_env, stop_process
+
+FPS = 15.0
+PERIOD = 0.01   # 1 / control.rate_hz of the default config
+
+
+# -- the manifest --------------------------------------------------------------------------
+
+def test_the_hardware_profile_flies_without_the_sim():
+    m = load_manifest(profile="hardware")
+    assert "sim" not in m.names and m.leader is None
+    assert {"camera", "vision", "estimator", "planner", "control", "radio", "recorder"} <= set(m.names)
+    assert m.nodes["estimator"].args["clock"] == "wall"
+    assert m.nodes["planner"].args["state"] == STATE_ESTIMATE.key
+    assert m.nodes["control"].args["state"] == "estimate"
+    assert m.nodes["vision"].args["image"] == "camera/image"
+    for profile in (None, "hil"):   # the simulated endpoints keep their sim and defaults
+        m = load_manifest(profile=profile)
+        assert m.leader == "sim" and m.nodes["estimator"].args["clock"] == "sim"
+        assert m.nodes["planner"].args["state"] == "sim/state"
+
+
+def test_the_whole_manifest_still_needs_its_one_leader(tmp_path):
+    text = (ROOT / "services" / "dataflow.yml").read_text()
+    path = tmp_path / "dataflow.yml"
+    path.write_text(text.replace("    lockstep: leader\n", ""))
+    with pytest.raises(ManifestError, match="exactly one node must be the lockstep leader"):
+        load_manifest(path)
+
+
+# -- the estimator's wall clock -----------------------------------------------------------
+
+class _Ctx:
+    def __init__(self, cfg):
+        self.cfg = cfg
+
+
+def _target(t: float) -> VisionTarget:
+    return VisionTarget(t=t, detected=False, u=None, v=None, area=None, est_u=None,
+                        est_v=None, est_area=None)
+
+
+def _wall_estimator(cfg: Config):
+    bus = InprocBus()
+    node = EstimatorNode(cfg, bus, mode="realtime", clock="wall")
+    got: list[StateEstimate] = []
+    bus.subscribe(STATE_ESTIMATE, got.append)
+    return bus, node, EstimatorDriver(_Ctx(cfg), bus, node), got
+
+
+def test_the_wall_clock_waits_for_the_first_target_then_ticks_at_the_control_rate():
+    cfg = Config()
+    bus, node, driver, got = _wall_estimator(cfg)
+    w0 = 1000.0   # monotonic seconds, as the runtime hands them to poll
+    for k in range(5):   # no frame yet: nothing estimated, whatever the wall time
+        assert driver.poll(w0 + 0.05 * k) == pytest.approx(PERIOD)
+    bus.spin()
+    assert got == []
+    bus.publish(VISION_TARGET, _target(0.0))
+    bus.spin()
+    assert node.first_target_t == 0.0
+    wall = w0 + 0.3   # the first target arrives: the flight's t = 0 is now
+    times = []
+    while wall < w0 + 0.3 + 0.5:
+        wait = driver.poll(wall)
+        bus.spin()
+        times.append(wall)
+        wall += max(wait, 1e-4)
+    ts = [e.t for e in got]
+    assert ts == pytest.approx([k * PERIOD for k in range(len(ts))])   # on the grid, from 0
+    assert 49 <= len(ts) <= 51
+    assert not node.restarted and all(e.valid for e in got)
+
+
+def test_the_wall_clock_slips_rather_than_bursts_after_a_stall():
+    bus, node, driver, got = _wall_estimator(Config())
+    bus.publish(VISION_TARGET, _target(0.0))
+    bus.spin()
+    driver.poll(10.0)        # t = 0
+    driver.poll(10.0 + 0.5)  # stalled for half a second: one estimate, then from the next due
+    bus.spin()
+    assert [e.t for e in got] == pytest.approx([0.0, PERIOD])
+    assert driver.slips == 1
+    assert driver.poll(10.5 + 1e-4) == pytest.approx(0.51 - 0.5 - 1e-4, abs=1e-6)
+
+
+def test_a_first_target_long_after_the_start_means_a_restarted_estimator():
+    bus, node, driver, got = _wall_estimator(Config())
+    bus.publish(VISION_TARGET, _target(30.0))
+    bus.spin()
+    driver.poll(5.0)
+    bus.spin()
+    assert node.restarted and got and not got[0].valid
+    assert got[0].t == pytest.approx(30.0)
+
+
+def test_the_wall_clock_needs_real_time():
+    with pytest.raises(ValueError, match="needs mode realtime"):
+        EstimatorNode(Config(), InprocBus(), mode="lockstep", clock="wall")
+
+
+# -- the planner on the estimate ----------------------------------------------------------
+
+def _estimate(t: float, z: float = 15.0, valid: bool = True) -> StateEstimate:
+    s = VehicleState.at_rest(t, 0.0, 0.0, z)
+    return StateEstimate(t, *s.values(), std=[0.1] * 12, force=[0.0] * 3, force_std=[0.0] * 3,
+                         force_rate=[0.0] * 3, valid=valid)
+
+
+def _phases(state_topic: str):
+    cfg = Config()
+    bus = InprocBus()
+    PlannerNode(cfg, bus, state=state_topic)
+    status: list[MissionStatus] = []
+    bus.subscribe(MISSION_STATUS, status.append)
+    for k in range(0, 700, 10):   # 0 to 7 s of estimates
+        bus.publish(STATE_ESTIMATE, _estimate(k * PERIOD, valid=k % 20 != 0))
+        bus.spin()
+    return status
+
+
+def test_the_planner_runs_the_mission_on_the_estimate_when_told():
+    status = _phases(STATE_ESTIMATE.key)
+    assert [s.phase for s in status][:2] == ["climb", "search"]
+    assert status[1].t == pytest.approx(Config().mission.search_after_s)
+    assert _phases("sim/state") == []   # by default it reads sim/state only
+
+
+def test_the_planner_refuses_an_unknown_state_topic():
+    with pytest.raises(ValueError, match="planner state"):
+        PlannerNode(Config(), InprocBus(), state="control/command")
+
+
+# -- metrics without sim/state -------------------------------------------------------------
+
+def test_metrics_without_the_simulator_are_n_a_not_a_crash():
+    cfg = Config()
+    msgs = {STATE_ESTIMATE.key: [_estimate(k * PERIOD) for k in range(300)],
+            MISSION_STATUS.key: [MissionStatus(t=0.0, phase="climb", detail="")]}
+    m = compute_metrics(cfg, msgs, 3.5)
+    assert m["sim_s"] is None and m["realtime_factor"] is None
+    assert m["flight_s"] == pytest.approx(2.99)
+    assert m["rms_xy_m"] is None and m["estimate_rms_xy_m"] is None
+    assert m["estimate_invalid"] == 0
+
+
+# -- the flight ----------------------------------------------------------------------------
+
+def _video(path: Path, cfg: Config, seconds: float) -> int:
+    """A 640 x 480 MJPG file of rendered frames: the take-off's climb above the start, then
+    the hover at the search altitude (the target comes into view at ~12 m)."""
+    renderer = Renderer(cfg.camera, cfg.target, cfg.sim, cfg.vehicle)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), FPS, (640, 480))
+    assert writer.isOpened()
+    profile = climb_profile(cfg.mission)
+    n = int(seconds * FPS)
+    for k in range(n):
+        t = k / FPS
+        z = max(0.05, climb_reference(cfg.mission, profile, t).z[0])
+        grey = renderer.render(VehicleState.at_rest(t, *cfg.mission.start_xy, z),
+                               np.random.default_rng(k))
+        writer.write(cv2.cvtColor(cv2.resize(grey, (640, 480)), cv2.COLOR_GRAY2BGR))
+    writer.release()
+    return n
+
+
+class PtyReader:
+    """The far end of the radio's port: reads the pty's master, decodes with the card."""
+
+    def __init__(self, cfg: Config):
+        self.master, self.slave = os.openpty()
+        for fd in (self.master, self.slave):
+            tty.setraw(fd)
+        self.device = os.ttyname(self.slave)
+        self.card = Card(cfg.radio)
+        self.outputs = []
+        self.stopping = threading.Event()
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+
+    def _read(self) -> None:
+        import select
+
+        while not self.stopping.is_set():
+            ready, _, _ = select.select([self.master], [], [], 0.05)
+            if ready:
+                try:
+                    data = os.read(self.master, 4096)
+                except OSError:
+                    return
+                self.outputs.extend(self.card.feed(data, time.monotonic()))
+
+    def close(self) -> None:
+        self.stopping.set()
+        self.thread.join(5.0)
+        for fd in (self.master, self.slave):
+            os.close(fd)
+
+
+def _fly(tmp_path: Path, seconds: float, interrupt_after_s: float | None = None):
+    cfg = Config()
+    video = tmp_path / "camera.avi"
+    _video(video, cfg, seconds)
+    out = tmp_path / "flight"
+    prefix = unique_prefix()
+    env = {**clean_env(os.environ), "FLATNAV_PREFIX": prefix}
+    reader = PtyReader(cfg)
+    proc = subprocess.Popen([sys.executable, "-m", "flatnav_app.cli", "run", "--endpoint",
+                             "radio", "--port", reader.device, "--camera", str(video),
+                             "--out", str(out), "--quiet", "--no-report"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        if interrupt_after_s is not None:
+            assert wait_until(lambda: (out / "estimator.log").exists() and "wall clock started"
+                              in (out / "estimator.log").read_text(), 90.0, 0.2)
+            time.sleep(interrupt_after_s)   # the flight under way, then Ctrl-C
+            proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            stop_process(proc)
+        reader.close()
+    assert wait_until(lambda: processes_with(prefix) == [], 15.0)
+    return cfg, out, prefix, reader, proc.returncode, stdout, stderr
+
+
+def _check_flight(cfg, out, prefix, reader):
+    log = read_log(out / "flight.mcap")
+    assert not log.truncated
+    msgs = load_messages(out / "flight.mcap", prefix)
+    assert "sim/state" not in msgs   # no simulator
+    estimates = msgs[STATE_ESTIMATE.key]
+    assert len(estimates) > 100
+    phases = [s.phase for s in msgs[MISSION_STATUS.key]]
+    assert phases[0] == "climb" and any(MISSION_PHASES.index(p) > 0 for p in phases), phases
+    commands = msgs[CONTROL_COMMAND.key]
+    assert commands and {c.t for c in commands} <= {e.t for e in estimates}
+    # what reached the far end of the port: valid frames, thrusts not all neutral
+    applied = [o for o in reader.outputs if not o.failsafe]
+    assert len(applied) > 100, reader.card.summary()
+    assert any(tuple(o.codes) != neutral_codes(cfg.radio) for o in applied)
+    assert sum(reader.card.rejected.values()) == 0, reader.card.rejected
+    return msgs, phases
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_a_flight_on_a_video_file_and_a_serial_port_stops_when_the_video_ends(tmp_path):
+    cfg, out, prefix, reader, code, stdout, stderr = _fly(tmp_path, 10.0)
+    assert code in (0, 3), stderr   # 3: the mission was not done when the video ended
+    assert "the video source ended" in stderr, stderr
+    msgs, phases = _check_flight(cfg, out, prefix, reader)
+    assert "search" in phases
+    # the last frames the card saw were failsafe ones (level and descend), then nothing
+    assert reader.outputs[-1].failsafe, reader.card.summary()
+    assert "sim_s" in stdout and "n/a" in stdout
+    print(stdout, stderr, phases)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_ctrl_c_ends_a_flight_cleanly_with_a_readable_recording(tmp_path):
+    cfg, out, prefix, reader, code, stdout, stderr = _fly(tmp_path, 60.0, interrupt_after_s=6.0)
+    assert code == 3, stderr   # the mission was not done: interrupted
+    assert "interrupted" in stderr, stderr
+    _check_flight(cfg, out, prefix, reader)
+    assert reader.outputs[-1].failsafe, reader.card.summary()
+
+
+@pytest.mark.parametrize("extra, message", [
+    ([], "needs --port"),
+    (["--port", "/dev/no-such-port"], "needs --camera"),
+    (["--port", "/dev/no-such-port", "--camera", "0"], "the radio port /dev/no-such-port"),
+    (["--port", "loop://", "--camera", "/no/such/video.avi"], "the camera cannot be used"),
+    (["--port", "loop://", "--camera", "x", "--state", "truth"], "drop --state truth"),
+    (["--port", "loop://", "--camera", "x", "--inproc"], "drop --inproc"),
+])
+def test_the_radio_endpoint_refuses_with_one_line(extra, message, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "flatnav_app.cli", "run", "--endpoint", "radio",
+                           "--out", str(tmp_path), *extra], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and message in lines[0], proc.stderr
