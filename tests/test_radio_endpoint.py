@@ -236,7 +236,9 @@ class PtyReader:
             os.close(fd)
 
 
-def _fly(tmp_path: Path, seconds: float, interrupt_after_s: float | None = None):
+def _fly(tmp_path: Path, seconds: float, interrupt_after: int | None = None):
+    """The flight on a video of ``seconds``; ``interrupt_after``: SIGINT (Ctrl-C) once the card
+    has applied this many commands (at the control rate: a flight well under way)."""
     cfg = Config()
     video = tmp_path / "camera.avi"
     _video(video, cfg, seconds)
@@ -250,10 +252,9 @@ def _fly(tmp_path: Path, seconds: float, interrupt_after_s: float | None = None)
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
-        if interrupt_after_s is not None:
-            assert wait_until(lambda: (out / "estimator.log").exists() and "wall clock started"
-                              in (out / "estimator.log").read_text(), 90.0, 0.2)
-            time.sleep(interrupt_after_s)   # the flight under way, then Ctrl-C
+        if interrupt_after is not None:
+            assert wait_until(lambda: sum(not o.failsafe for o in reader.outputs)
+                              >= interrupt_after, 120.0, 0.1), reader.card.summary()
             proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=180)
     finally:
@@ -291,16 +292,20 @@ def test_a_flight_on_a_video_file_and_a_serial_port_stops_when_the_video_ends(tm
     assert "the video source ended" in stderr, stderr
     msgs, phases = _check_flight(cfg, out, prefix, reader)
     assert "search" in phases
+    # one time base: the camera played the file at its timing, and the estimator's wall
+    # clock, started at the first frame, ran alongside it to the end
+    frames = [m.time_s() for m in msgs["camera/image"]]
+    assert len(frames) == 150 and frames[-1] == pytest.approx(149 / FPS, abs=1e-3)
+    assert msgs[STATE_ESTIMATE.key][-1].t == pytest.approx(frames[-1], abs=0.6)
     # the last frames the card saw were failsafe ones (level and descend), then nothing
     assert reader.outputs[-1].failsafe, reader.card.summary()
     assert "sim_s" in stdout and "n/a" in stdout
-    print(stdout, stderr, phases)
 
 
 @pytest.mark.integration
 @pytest.mark.timeout(300)
 def test_ctrl_c_ends_a_flight_cleanly_with_a_readable_recording(tmp_path):
-    cfg, out, prefix, reader, code, stdout, stderr = _fly(tmp_path, 60.0, interrupt_after_s=6.0)
+    cfg, out, prefix, reader, code, stdout, stderr = _fly(tmp_path, 40.0, interrupt_after=700)
     assert code == 3, stderr   # the mission was not done: interrupted
     assert "interrupted" in stderr, stderr
     _check_flight(cfg, out, prefix, reader)

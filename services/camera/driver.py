@@ -43,6 +43,7 @@ class CameraDriver:
         self.published = self.dropped = self.reopens = 0
         self.done = False
         self._t0_wall: float | None = None
+        self._due = 0.0   # a file: when its next frame is due (monotonic)
         self._backoff = BACKOFF_MIN_S
         self._retry_at: float | None = None
 
@@ -54,6 +55,8 @@ class CameraDriver:
         return self._live_frame(now)
 
     def _file_frame(self, now: float) -> float:
+        if now < self._due:   # woken early (the runtime's loop caps its waits): not yet
+            return self._due - now
         ok, frame = self.cap.read()
         if not ok:
             self.done = True
@@ -63,8 +66,8 @@ class CameraDriver:
         if self._t0_wall is None:
             self._t0_wall = now - t
         self._publish(t, frame)
-        due = self._t0_wall + t + self.period   # the next frame at the file's timing
-        return max(0.0, due - time.monotonic())
+        self._due = self._t0_wall + t + self.period   # the next frame at the file's timing
+        return max(0.0, self._due - time.monotonic())
 
     def _live_frame(self, now: float) -> float:
         """A live source's grab waits for its next frame; one that returns at once was
