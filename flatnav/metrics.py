@@ -27,9 +27,9 @@ import math
 import numpy as np
 
 from flatnav.config import Config
-from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, MISSION_STATUS, PLANNER_PLAN,
-                              RADIO_STATUS, SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH,
-                              STATE_ESTIMATE, VISION_TARGET)
+from flatnav.messages import (CAMERA_IMAGE, CARD_OUTPUT, CONTROL_COMMAND, MISSION_STATUS,
+                              PLANNER_PLAN, RADIO_STATUS, SIM_CAMERA, SIM_STATE,
+                              SIM_TARGET_TRUTH, STATE_ESTIMATE, VISION_TARGET)
 
 
 def _rms(a) -> float | None:
@@ -97,7 +97,7 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     states, commands = msgs.get(SIM_STATE.key, []), msgs.get(CONTROL_COMMAND.key, [])
     targets, truth = msgs.get(VISION_TARGET.key, []), msgs.get(SIM_TARGET_TRUTH.key, [])
     plans, statuses = msgs.get(PLANNER_PLAN.key, []), msgs.get(MISSION_STATUS.key, [])
-    frames = msgs.get(SIM_CAMERA.key, [])
+    frames = msgs.get(SIM_CAMERA.key) or msgs.get(CAMERA_IMAGE.key, [])   # rendered, or real
     plan = plans[0] if plans else None
     estimates = msgs.get(STATE_ESTIMATE.key, [])
     hardware = not states and bool(estimates)   # no simulator: nothing to compare with

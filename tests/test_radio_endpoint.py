@@ -8,6 +8,7 @@ flatnav/card.py), and a video file written here with OpenCV from rendered frames
 (flatnav/render.py) is the camera."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -300,6 +301,9 @@ def test_a_flight_on_a_video_file_and_a_serial_port_stops_when_the_video_ends(tm
     # the last frames the card saw were failsafe ones (level and descend), then nothing
     assert reader.outputs[-1].failsafe, reader.card.summary()
     assert "sim_s" in stdout and "n/a" in stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["ended_by"] == "the video source ended" and m["sim_s"] is None
+    assert m["frames"] == 150 and m["flight_s"] == pytest.approx(frames[-1], abs=0.6)
 
 
 @pytest.mark.integration
