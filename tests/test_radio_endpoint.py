@@ -239,7 +239,8 @@ class PtyReader:
 
 def _fly(tmp_path: Path, seconds: float, interrupt_after: int | None = None):
     """The flight on a video of ``seconds``; ``interrupt_after``: SIGINT (Ctrl-C) once the card
-    has applied this many commands (at the control rate: a flight well under way)."""
+    has accepted this many frames after the estimator's clock started (at most the control
+    rate: a flight that many periods under way, at least)."""
     cfg = Config()
     video = tmp_path / "camera.avi"
     _video(video, cfg, seconds)
@@ -254,8 +255,12 @@ def _fly(tmp_path: Path, seconds: float, interrupt_after: int | None = None):
                             text=True)
     try:
         if interrupt_after is not None:
-            assert wait_until(lambda: sum(not o.failsafe for o in reader.outputs)
-                              >= interrupt_after, 120.0, 0.1), reader.card.summary()
+            estimator_log = out / "estimator.log"
+            assert wait_until(lambda: estimator_log.exists() and "wall clock started"
+                              in estimator_log.read_text(), 120.0, 0.1)
+            started = len(reader.outputs)
+            assert wait_until(lambda: len(reader.outputs) - started >= interrupt_after, 120.0,
+                              0.1), reader.card.summary()
             proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=180)
     finally:
@@ -304,16 +309,19 @@ def test_a_flight_on_a_video_file_and_a_serial_port_stops_when_the_video_ends(tm
     m = json.loads((out / "metrics.json").read_text())
     assert m["ended_by"] == "the video source ended" and m["sim_s"] is None
     assert m["frames"] == 150 and m["flight_s"] == pytest.approx(frames[-1], abs=0.6)
+    print(stdout, phases)   # the figures of the README (pytest -s)
 
 
 @pytest.mark.integration
 @pytest.mark.timeout(300)
 def test_ctrl_c_ends_a_flight_cleanly_with_a_readable_recording(tmp_path):
-    cfg, out, prefix, reader, code, stdout, stderr = _fly(tmp_path, 40.0, interrupt_after=700)
+    cfg, out, prefix, reader, code, stdout, stderr = _fly(tmp_path, 40.0, interrupt_after=800)
     assert code == 3, stderr   # the mission was not done: interrupted
     assert "interrupted" in stderr, stderr
-    _check_flight(cfg, out, prefix, reader)
+    msgs, phases = _check_flight(cfg, out, prefix, reader)
     assert reader.outputs[-1].failsafe, reader.card.summary()
+    assert json.loads((out / "metrics.json").read_text())["ended_by"].startswith("interrupted")
+    print(stdout, phases)
 
 
 @pytest.mark.parametrize("extra, message", [
