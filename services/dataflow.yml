@@ -128,6 +128,7 @@ nodes:
     inputs: []
     outputs: [camera/image]
     delivery: queued
+    restart: 0   # its first frame is the flight's t = 0: a restart would start time over
     profiles: [hardware]
     args: {source: ""}
     profile_args: {hardware: {source: "0"}}   # the first video device (/dev/video0)

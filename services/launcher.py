@@ -250,7 +250,7 @@ class Launcher:
         if not self.ended_by and camera.poll() == 0:
             self.ended_by = "the video source ended"
             log.info("the camera's source %s ended: stopping the flight", self.devices[CAMERA])
-            print(f"  the video source ended: failsafe and stop", file=sys.stderr)
+            print("  the video source ended: failsafe and stop", file=sys.stderr)
         return bool(self.ended_by)
 
     def run(self) -> float:

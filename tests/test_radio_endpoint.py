@@ -54,6 +54,7 @@ def test_the_hardware_profile_flies_without_the_sim():
     assert m.nodes["planner"].args["state"] == STATE_ESTIMATE.key
     assert m.nodes["control"].args["state"] == "estimate"
     assert m.nodes["vision"].args["image"] == "camera/image"
+    assert m.nodes["camera"].restart == 0   # its first frame is t = 0: never started over
     for profile in (None, "hil"):   # the simulated endpoints keep their sim and defaults
         m = load_manifest(profile=profile)
         assert m.leader == "sim" and m.nodes["estimator"].args["clock"] == "sim"
