@@ -101,11 +101,9 @@ def test_the_wall_clock_waits_for_the_first_target_then_ticks_at_the_control_rat
     bus.spin()
     assert node.first_target_t == 0.0
     wall = w0 + 0.3   # the first target arrives: the flight's t = 0 is now
-    times = []
     while wall < w0 + 0.3 + 0.5:
         wait = driver.poll(wall)
         bus.spin()
-        times.append(wall)
         wall += max(wait, 1e-4)
     ts = [e.t for e in got]
     assert ts == pytest.approx([k * PERIOD for k in range(len(ts))])   # on the grid, from 0
