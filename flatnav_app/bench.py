@@ -254,6 +254,69 @@ def bench_realtime(repeat: int, ctx: dict) -> list[dict]:
     return rows
 
 
+SCALE_K = (1, 2, 4, 6, 8)   # vehicles on one router (issue 13, item 6); --quick: 1 and 2
+SCALE_K_QUICK = (1, 2)
+SCALE_ALWAYS = 4            # flown whatever the late share: the growth needs a few points
+SCALE_BREAK = 0.05          # past it, a late share far above 1 %: the sweep stops there
+SHORT = Path(__file__).resolve().parent.parent / "tests" / "fixtures" / "short.toml"
+
+
+def bench_scale(repeat: int, ctx: dict) -> list[dict]:
+    """K whole flights in --realtime at once, each under its own prefix, on one router
+    process (services/bench_scale.py): late steps, state -> command round trip and the
+    router's CPU per K, then the largest K within 1 % and the cost per vehicle (fits)."""
+    from services.bench_scale import linear_fit, scale_sweep
+    from services.scenarios import load_scenario, scenario_path
+
+    quick = ctx.get("quick", False)
+    spec = str(SHORT) if quick else "paper"
+    name, cfg = load_scenario(spec)
+    runs = scale_sweep(cfg, str(scenario_path(spec)), ctx["tmp"] / "scale",
+                       SCALE_K_QUICK if quick else SCALE_K, SCALE_BREAK,
+                       SCALE_K_QUICK[-1] if quick else SCALE_ALWAYS)
+    rows = []
+    for r in runs:
+        k, rt, late = r["k"], r["round_trip_ms"], r["late_share"]
+        what = (f"{k} vehicle{'s' * (k > 1)} on one router, --realtime {name} at "
+                f"{r['rate_hz']:g} Hz ({r['completed']} of {k} flights done"
+                + (f"; failed: {'; '.join(r['errors'])}" if r["errors"] else "") + ")")
+        rows += [
+            _row(f"scale_k{k}_late_steps", (late if late is not None else math.nan) * 100, "%",
+                 "<= 1", late is not None and late <= 0.01 and not r["errors"], r["steps"],
+                 f"{what}: steps flown on an older command, summed over the sims' logs "
+                 f"({r['late_steps']} of {r['steps']}; {r['slips']} slips of the sims' clocks); "
+                 f"the sims started within {(r['start_spread_s'] or 0) * 1e3:.0f} ms", 2),
+            _row(f"scale_k{k}_round_trip", rt["p50"] * 1e3, "us", None, None, rt["n"],
+                 f"{what}: sim/state of t -> control/command of t at one subscriber on the "
+                 f"router, median over all vehicles (p99 {rt['p99']:.2f} ms)", 0),
+            _row(f"scale_k{k}_router_cpu", (r["router_cpu_share"] or math.nan) * 100,
+                 "% core", None, None, 1,
+                 f"{what}: the router process's CPU seconds / wall seconds over the flights "
+                 f"({r['router_cpu_s']:.2f} s in {r['wall_s']:.1f} s)", 1)]
+    flown = [r for r in runs if not r["errors"] and r["late_share"] is not None
+             and r["router_cpu_share"] is not None]
+    held = [r["k"] for r in flown if r["late_share"] <= 0.01]
+    tried = ", ".join(str(r["k"]) for r in runs)
+    rows.append(_row("scale_max_k_within_1pct", max(held, default=0), "vehicles", None, None,
+                     len(runs), f"the largest K with <= 1 % late steps, of K = {tried} "
+                     f"(past K = {SCALE_ALWAYS}, the sweep stops at the first K above "
+                     f"{SCALE_BREAK:.0%}, or at {SCALE_K[-1]}); 0: not even one", 0))
+    if len(flown) >= 2:
+        ks = [r["k"] for r in flown]
+        fitted = ", ".join(map(str, ks))
+        cpu, _ = linear_fit(ks, [r["router_cpu_share"] * 100 for r in flown])
+        p50, _ = linear_fit(ks, [r["round_trip_ms"]["p50"] * 1e3 for r in flown])
+        p99, _ = linear_fit(ks, [r["round_trip_ms"]["p99"] * 1e3 for r in flown])
+        late, _ = linear_fit(ks, [r["late_share"] * 100 for r in flown])
+        rows += [_row("scale_router_cpu_per_vehicle", cpu, "% core", None, None, len(flown),
+                      f"slope of a least-squares line through the router's CPU over K = "
+                      f"{fitted}", 2),
+                 _row("scale_round_trip_per_vehicle", p50, "us", None, None, len(flown),
+                      f"slope of the median round trip over K = {fitted} (p99: {p99:.0f} us "
+                      f"per vehicle; late steps: {late:.2f} % per vehicle)", 0)]
+    return rows
+
+
 def _codec_us(fn) -> float:
     return min(timeit.repeat(fn, number=CODEC_CALLS, repeat=5)) / CODEC_CALLS * 1e6
 
@@ -322,7 +385,7 @@ def _met(r: dict) -> str:
 # measures the bare process whose RSS the services' peak RSS is compared with
 BENCHMARKS = (bench_codec, bench_planner, bench_mission_inproc, bench_vision, bench_vision_local,
               bench_startup, bench_mission_zenoh, bench_rss, bench_round_trip, bench_recorder,
-              bench_realtime)
+              bench_realtime, bench_scale)
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> int:
@@ -332,7 +395,7 @@ def run_benchmarks(out: Path, quick: bool = False) -> int:
     results = []
     load0 = [round(x, 2) for x in os.getloadavg()]   # 1, 5, 15 min: how shared the machine was
     with tempfile.TemporaryDirectory() as tmp:
-        ctx = {"tmp": Path(tmp)}
+        ctx = {"tmp": Path(tmp), "quick": quick}
         for bench in BENCHMARKS:
             got = bench(repeat, ctx)
             for r in got if isinstance(got, list) else [got]:

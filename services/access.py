@@ -31,7 +31,7 @@ import secrets
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import Iterable, Mapping, Sequence
 
 from services.manifest import ROUTER_PORT, Manifest, load_manifest
 
@@ -56,6 +56,7 @@ class Role:
 
 # the launcher's harness: the flight's progress, its end, and who is alive
 LAUNCHER = Role(subscribe=("sim/target_truth", "mission/status"), watch=True)
+LAUNCHER_USER = "launcher"
 # `flatnav watch` (the mission service of docker compose): what the summary is made of, and
 # who is alive; not control/command (only the nodes that act on it, and the recorder, get it)
 WATCH = "watch"
@@ -83,9 +84,16 @@ def _rule(rule_id: str, messages: list[str], flow: str, keys: Iterable[str]) -> 
             "key_exprs": list(keys)}
 
 
-def _rules(user: str, role: Role, prefix: str) -> list[dict]:
+def _prefixes(prefix: str | Sequence[str]) -> list[str]:
+    """One key prefix, or several: flights sharing one router (services/bench_scale.py), each
+    user with the same rights under every prefix."""
+    return [prefix] if isinstance(prefix, str) else list(prefix)
+
+
+def _rules(user: str, role: Role, prefix: str | Sequence[str]) -> list[dict]:
     def full(keys):
-        return [f"{prefix}/{k}" for k in keys]
+        keys = list(keys)
+        return [f"{p}/{k}" for p in _prefixes(prefix) for k in keys]
 
     live = full(f"{LIVE}/{t}" for t in role.tokens)
     watched = full([f"{LIVE}/*"])
@@ -115,7 +123,7 @@ def _rules(user: str, role: Role, prefix: str) -> list[dict]:
     return rules
 
 
-def access_control(users: Mapping[str, Role], prefix: str) -> dict:
+def access_control(users: Mapping[str, Role], prefix: str | Sequence[str]) -> dict:
     """zenoh's ``access_control`` section: one subject, its rules and one policy per user."""
     rules, subjects, policies = [], [], []
     for user, role in users.items():
@@ -127,7 +135,7 @@ def access_control(users: Mapping[str, Role], prefix: str) -> dict:
             "subjects": subjects, "policies": policies}
 
 
-def router_config(users: Mapping[str, Role], prefix: str, listen: Iterable[str],
+def router_config(users: Mapping[str, Role], prefix: str | Sequence[str], listen: Iterable[str],
                   dictionary_file: str) -> dict:
     """The router's whole zenoh config (JSON5 is a superset of this JSON)."""
     return {"mode": "router",
@@ -187,7 +195,7 @@ class Credentials:
         return {"ZENOH_USER": user,
                 "ZENOH_PASSWORD_FILE": str(self.directory / f"{user}{PASSWORD_SUFFIX}")}
 
-    def write_router_config(self, users: Mapping[str, Role], prefix: str,
+    def write_router_config(self, users: Mapping[str, Role], prefix: str | Sequence[str],
                             listen: Iterable[str], dictionary_file: str | None = None) -> Path:
         path = self.directory / ROUTER_CONFIG
         conf = router_config(users, prefix, listen, dictionary_file or str(self.dictionary))
@@ -216,7 +224,7 @@ def main(argv: list[str]) -> int:
                    help="files readable by others (mode 0644; the folder stays 0700): for "
                         "docker compose, whose services run as an unprivileged user")
     a = p.parse_args(argv)
-    users = {**roles(load_manifest(a.manifest, everything=True)), "launcher": LAUNCHER,
+    users = {**roles(load_manifest(a.manifest, everything=True)), LAUNCHER_USER: LAUNCHER,
              WATCH: WATCHER}
     creds = Credentials.fresh(a.dir, users, 0o644 if a.readable else 0o600)
     path = creds.write_router_config(users, a.prefix, [a.listen], a.dictionary)

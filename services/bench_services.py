@@ -78,6 +78,13 @@ def cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def sim_log_counts(log: Path) -> tuple[int | None, int | None]:
+    """(steps on an older command, slips of the clock) a real-time sim logged when it stopped
+    (services/sim/driver.py); None, None without that line."""
+    late = _LATE_RE.search(log.read_text()) if log.exists() else None
+    return (int(late.group(1)), int(late.group(2))) if late else (None, None)
+
+
 def _minus(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None else a - b
 
@@ -151,11 +158,9 @@ def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
             sub.undeclare()
             session.close()
             harness.close()
-    late = _LATE_RE.search((out / "sim.log").read_text()) if (out / "sim.log").exists() else None
+    late, slips = sim_log_counts(out / "sim.log")
     return {"wall_s": wall, "sim_s": sim_t, "prefix": harness.bus_prefix, "rss_mib": rss,
-            "cpu_s": cpu, "arrivals": arrivals,
-            "late_steps": int(late.group(1)) if late else None,
-            "slips": int(late.group(2)) if late else None}
+            "cpu_s": cpu, "arrivals": arrivals, "late_steps": late, "slips": slips}
 
 
 def period_jitter(arrivals: list[float], period_s: float) -> dict:

@@ -10,7 +10,9 @@
    (services/dataflow.yml), with its args; the leader's ``--mode`` is
    ``realtime`` or ``lockstep``, the recorder's ``--out`` the next part.
 3. Wait for their liveliness tokens; the leader (the sim) starts by itself
-   once it sees the others.
+   once it sees the others. With a ``gate`` (node, wait), that node is spawned only once
+   the others are alive and ``wait()`` has returned: flights sharing one router start
+   together (services/bench_scale.py holds back each flight's control, a quick start).
 4. Watch: progress from ``sim/target_truth`` (15 Hz, small: the launcher
    does not take the control-rate traffic), the end from ``mission/status``.
    Nothing new from the sim for ``LOCKSTEP_TIMEOUT_S`` is an error naming the
@@ -39,11 +41,12 @@ import tty
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from flatnav.config import Config
 from flatnav.messages import DEFAULT_PREFIX, MISSION_STATUS, SIM_TARGET_TRUTH, MissionStatus
 from flatnav.metrics import compute_metrics
-from services.access import LAUNCHER
+from services.access import LAUNCHER, LAUNCHER_USER
 from services.inproc import Progress
 from services.manifest import Manifest, arg_flags, load_manifest
 from services.mcap_log import load_messages, read_log
@@ -96,8 +99,10 @@ class Launcher:
     def __init__(self, cfg: Config, scenario: str, out: Path, realtime: bool,
                  env: dict[str, str], manifest: Manifest | None = None,
                  prefix: str | None = None, progress: bool = True, endpoint: str = "sim",
-                 live_port: int | None = None):
+                 live_port: int | None = None,
+                 gate: tuple[str, Callable[[], None]] | None = None):
         self.endpoint = endpoint
+        self.gate = gate
         self.profile = flight_profile(endpoint, live=live_port is not None)
         self.live_port = live_port
         self.out, self.progress = out, progress
@@ -200,15 +205,21 @@ class Launcher:
         self.out.mkdir(parents=True, exist_ok=True)
         if self.endpoint == "hil":
             self.serial = SerialPair()
-        self.harness = Harness(self.env, self.prefix, "launcher", self.out / "router.log",
+        self.harness = Harness(self.env, self.prefix, LAUNCHER_USER, self.out / "router.log",
                                router_process=True, role=LAUNCHER)
         bus = self.harness.bus
         bus.subscribe(SIM_TARGET_TRUTH, self._on_truth)
         bus.subscribe(MISSION_STATUS, self._on_status)
-        for name in self.manifest.names:
+        held, wait = self.gate or (None, None)
+        first = [n for n in self.manifest.names if n != held]
+        for name in first:
             self._spawn(name)
         try:
-            self.harness.wait_alive(self.manifest.names, check=self._check_children)
+            self.harness.wait_alive(first, check=self._check_children)
+            if held is not None:
+                wait()
+                self._spawn(held)
+                self.harness.wait_alive(self.manifest.names, check=self._check_children)
         except StartupError as exc:
             raise LaunchError(str(exc)) from None
         wall0 = self._last_sim_wall = time.monotonic()

@@ -14,7 +14,10 @@ launcher (``flatnav run``), replay over Zenoh, the benchmarks and the tests.
   folder, removed by :meth:`Harness.close`; each child connects as its service
   (``ZENOH_USER``, ``ZENOH_PASSWORD_FILE``). The harness's own role is ``role`` (the
   launcher only watches; by default, on its private router, it may do anything: tests,
-  replay and benchmarks drive nodes with it). Joining a router with access control
+  replay and benchmarks drive nodes with it). ``flights``: the key prefixes of more flights
+  sharing that router (services/bench_scale.py): its access control covers them too, and
+  their launchers join it with ``FLATNAV_CREDENTIALS`` = :attr:`Harness.credentials`' folder.
+  Joining a router with access control
   (``ZENOH_CONNECT``), it takes the credentials in ``FLATNAV_CREDENTIALS`` (a folder
   ``python -m services.access`` wrote).
 - Children run in their own session group and get SIGTERM if the parent dies,
@@ -33,9 +36,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Callable, Iterable, Mapping
+from typing import Callable, Iterable, Mapping, Sequence
 
-from services.access import EVERYTHING, WATCH, WATCHER, Credentials, Role, roles
+from services.access import (EVERYTHING, LAUNCHER, LAUNCHER_USER, WATCH, WATCHER, Credentials,
+                             Role, roles)
 from services.manifest import load_manifest
 from services.zenoh_bus import ZenohBus, ZenohSettings, open_router, open_session
 
@@ -112,8 +116,9 @@ class Harness:
 
     def __init__(self, env: Mapping[str, str], prefix: str, name: str = "harness",
                  router_log: Path | None = None, router_process: bool = False,
-                 role: Role = EVERYTHING):
+                 role: Role = EVERYTHING, flights: Sequence[str] = ()):
         self.env = dict(env)
+        self.flights = tuple(flights)
         self.name = name
         self.router = None
         self.router_proc: subprocess.Popen | None = None
@@ -150,11 +155,13 @@ class Harness:
         """Fresh credentials and the router's config, for the manifest's nodes and us."""
         users = roles(load_manifest(self.env.get("FLATNAV_MANIFEST"), everything=True))
         users[WATCH] = WATCHER   # flatnav watch may follow any flight
+        if self.flights:   # the flights' launchers join this router
+            users[LAUNCHER_USER] = LAUNCHER
         users[self.name] = role
         self.credentials = Credentials.fresh(Path(tempfile.mkdtemp(prefix="flatnav-access-")),
                                              users)
-        self.router_config = self.credentials.write_router_config(users, self.bus_prefix,
-                                                                  [self.endpoint])
+        self.router_config = self.credentials.write_router_config(
+            users, [self.bus_prefix, *self.flights], [self.endpoint])
         self.env.update(self.credentials.env(self.name))
 
     def _spawn_router(self, *extra: str) -> subprocess.Popen:
