@@ -261,11 +261,40 @@ SCALE_BREAK = 0.05          # past it, a late share far above 1 %: the sweep sto
 SHORT = Path(__file__).resolve().parent.parent / "tests" / "fixtures" / "short.toml"
 
 
+def _nan(x: float | None) -> float:
+    return math.nan if x is None else x
+
+
+def _scale_rows(r: dict, scenario: str, services: str) -> list[dict]:
+    """The rows of one K of :func:`bench_scale`."""
+    k, rt, late = r["k"], r["round_trip_ms"], r["late_share"]
+    what = (f"{k} vehicle{'s' * (k > 1)} on one router, --realtime {scenario} at "
+            f"{r['rate_hz']:g} Hz ({r['completed']} of {k} flights done"
+            + (f"; failed: {'; '.join(r['errors'])}" if r["errors"] else "") + ")")
+    return [
+        _row(f"scale_k{k}_late_steps", _nan(late) * 100, "%", "<= 1",
+             late is not None and late <= 0.01 and not r["errors"], r["steps"],
+             f"{what}: steps flown on an older command, summed over the sims' logs "
+             f"({r['late_steps']} of {r['steps']}; {r['slips']} slips of the sims' clocks); "
+             f"the sims started within {_nan(r['start_spread_s']) * 1e3:.0f} ms", 2),
+        _row(f"scale_k{k}_round_trip", rt["p50"] * 1e3, "us", None, None, rt["n"],
+             f"{what}: sim/state of t -> control/command of t at one subscriber on the "
+             f"router, median over all vehicles (p99 {rt['p99']:.2f} ms)", 0),
+        _row(f"scale_k{k}_router_cpu", _nan(r["router_cpu_share"]) * 100, "% core", None,
+             None, 1, f"{what}: the router process's CPU seconds / wall seconds over the "
+             f"flights ({_nan(r['router_cpu_s']):.2f} s in {_nan(r['wall_s']):.1f} s)", 1),
+        _row(f"scale_k{k}_vehicle_cpu", _nan(r["services_cpu_share"]) * 100, "% core", None,
+             None, k, f"{what}: CPU seconds / wall seconds of one vehicle's services "
+             f"({services}) from its first state to its end, mean over the vehicles "
+             f"({os.cpu_count()} cores)", 1)]
+
+
 def bench_scale(repeat: int, ctx: dict) -> list[dict]:
     """K whole flights in --realtime at once, each under its own prefix, on one router
     process (services/bench_scale.py): late steps, state -> command round trip and the
     router's CPU per K, then the largest K within 1 % and the cost per vehicle (fits)."""
     from services.bench_scale import linear_fit, scale_sweep
+    from services.manifest import load_manifest
     from services.scenarios import load_scenario, scenario_path
 
     quick = ctx.get("quick", False)
@@ -274,25 +303,8 @@ def bench_scale(repeat: int, ctx: dict) -> list[dict]:
     runs = scale_sweep(cfg, str(scenario_path(spec)), ctx["tmp"] / "scale",
                        SCALE_K_QUICK if quick else SCALE_K, SCALE_BREAK,
                        SCALE_K_QUICK[-1] if quick else SCALE_ALWAYS)
-    rows = []
-    for r in runs:
-        k, rt, late = r["k"], r["round_trip_ms"], r["late_share"]
-        what = (f"{k} vehicle{'s' * (k > 1)} on one router, --realtime {name} at "
-                f"{r['rate_hz']:g} Hz ({r['completed']} of {k} flights done"
-                + (f"; failed: {'; '.join(r['errors'])}" if r["errors"] else "") + ")")
-        rows += [
-            _row(f"scale_k{k}_late_steps", (late if late is not None else math.nan) * 100, "%",
-                 "<= 1", late is not None and late <= 0.01 and not r["errors"], r["steps"],
-                 f"{what}: steps flown on an older command, summed over the sims' logs "
-                 f"({r['late_steps']} of {r['steps']}; {r['slips']} slips of the sims' clocks); "
-                 f"the sims started within {(r['start_spread_s'] or 0) * 1e3:.0f} ms", 2),
-            _row(f"scale_k{k}_round_trip", rt["p50"] * 1e3, "us", None, None, rt["n"],
-                 f"{what}: sim/state of t -> control/command of t at one subscriber on the "
-                 f"router, median over all vehicles (p99 {rt['p99']:.2f} ms)", 0),
-            _row(f"scale_k{k}_router_cpu", (r["router_cpu_share"] or math.nan) * 100,
-                 "% core", None, None, 1,
-                 f"{what}: the router process's CPU seconds / wall seconds over the flights "
-                 f"({r['router_cpu_s']:.2f} s in {r['wall_s']:.1f} s)", 1)]
+    services = ", ".join(load_manifest().names)
+    rows = [row for r in runs for row in _scale_rows(r, name, services)]
     flown = [r for r in runs if not r["errors"] and r["late_share"] is not None
              and r["router_cpu_share"] is not None]
     held = [r["k"] for r in flown if r["late_share"] <= 0.01]
@@ -304,16 +316,20 @@ def bench_scale(repeat: int, ctx: dict) -> list[dict]:
     if len(flown) >= 2:
         ks = [r["k"] for r in flown]
         fitted = ", ".join(map(str, ks))
-        cpu, _ = linear_fit(ks, [r["router_cpu_share"] * 100 for r in flown])
-        p50, _ = linear_fit(ks, [r["round_trip_ms"]["p50"] * 1e3 for r in flown])
-        p99, _ = linear_fit(ks, [r["round_trip_ms"]["p99"] * 1e3 for r in flown])
-        late, _ = linear_fit(ks, [r["late_share"] * 100 for r in flown])
-        rows += [_row("scale_router_cpu_per_vehicle", cpu, "% core", None, None, len(flown),
-                      f"slope of a least-squares line through the router's CPU over K = "
-                      f"{fitted}", 2),
-                 _row("scale_round_trip_per_vehicle", p50, "us", None, None, len(flown),
-                      f"slope of the median round trip over K = {fitted} (p99: {p99:.0f} us "
-                      f"per vehicle; late steps: {late:.2f} % per vehicle)", 0)]
+
+        def slope(figure) -> float:
+            return linear_fit(ks, [figure(r) for r in flown])[0]
+
+        p99 = slope(lambda r: r["round_trip_ms"]["p99"] * 1e3)
+        late = slope(lambda r: r["late_share"] * 100)
+        rows += [_row("scale_router_cpu_per_vehicle",
+                      slope(lambda r: r["router_cpu_share"] * 100), "% core", None, None,
+                      len(flown), "slope of a least-squares line through the router's CPU "
+                      f"over K = {fitted}", 2),
+                 _row("scale_round_trip_per_vehicle",
+                      slope(lambda r: r["round_trip_ms"]["p50"] * 1e3), "us", None, None,
+                      len(flown), f"slope of the median round trip over K = {fitted} (p99: "
+                      f"{p99:.0f} us per vehicle; late steps: {late:.2f} % per vehicle)", 0)]
     return rows
 
 

@@ -15,7 +15,9 @@ a :class:`services.processes.Harness` whose access control covers the K prefixes
   the round trip of a vehicle's state of time t is the arrival of its first
   ``control/command`` of t minus that of the state;
 - the router's CPU: user + system seconds from ``/proc/<pid>/stat`` over the window from
-  the K flights' start (the gate) to the end of the last, divided by that wall time;
+  the K flights' start (the gate) to the end of the last, divided by that wall time; the
+  same for each vehicle's services, from its first state to its end (what a vehicle
+  costs the machine, beside what it costs the router);
 - late steps and clock slips: the line each sim logs when it stops (sim.log), summed;
   the steps are the states the subscriber saw.
 
@@ -75,7 +77,23 @@ class _Vehicle:
         self.commands: list[tuple[float, bytes]] = []
         self.error: str | None = None
         self.end: tuple[float, float | None] | None = None   # (wall, router CPU) at its end
+        self.cpu0: float | None = None   # its services' CPU seconds at its first state
+        self.cpu1: float | None = None   # and at its end
         self.thread: threading.Thread | None = None
+
+    def services_cpu_s(self) -> float | None:
+        """User + system CPU seconds of its services now; None if one is gone."""
+        procs = [c.proc for c in self.launcher.children.values() if c.proc is not None]
+        got = [cpu_s(p.pid) for p in procs]
+        return None if not got or None in got else sum(got)
+
+    def on_state(self, sample) -> None:
+        if not self.states:
+            self.cpu0 = self.services_cpu_s()
+        self.states.append((time.perf_counter(), sample.payload.to_bytes()))
+
+    def on_command(self, sample) -> None:
+        self.commands.append((time.perf_counter(), sample.payload.to_bytes()))
 
 
 def scale_flights(cfg: Config, scenario: str, out: Path, k: int) -> dict:
@@ -106,11 +124,9 @@ def scale_flights(cfg: Config, scenario: str, out: Path, k: int) -> dict:
             v.launcher = Launcher(cfg, scenario, out / f"v{i}", True, env, prefix=prefix,
                                   progress=False, gate=(HELD_BACK, _gate(v, barrier, starting,
                                                                          STARTUP_TIMEOUT_S * k)))
-            for topic, box in ((SIM_STATE, v.states), (CONTROL_COMMAND, v.commands)):
+            for topic, on in ((SIM_STATE, v.on_state), (CONTROL_COMMAND, v.on_command)):
                 subs.append(session.declare_subscriber(
-                    topic.full_key(prefix),
-                    zenoh.handlers.Callback(lambda s, b=box: b.append(
-                        (time.perf_counter(), s.payload.to_bytes())), indirect=False)))
+                    topic.full_key(prefix), zenoh.handlers.Callback(on, indirect=False)))
             v.thread = threading.Thread(target=_fly, args=(v, barrier, starting, router_pid),
                                         name=f"scale-{prefix}", daemon=True)
             vehicles.append(v)
@@ -150,6 +166,7 @@ def _fly(v: _Vehicle, barrier: threading.Barrier, starting: threading.Semaphore,
     try:
         v.launcher.run()
         v.end = (time.perf_counter(), cpu_s(router_pid))
+        v.cpu1 = v.services_cpu_s()
     except Exception as exc:   # recorded: a K at which flights fail is where it broke
         v.error = f"{type(exc).__name__}: {exc}"
         barrier.abort()
@@ -168,10 +185,13 @@ def _figures(cfg: Config, out: Path, k: int, prefixes: list[str], vehicles: list
     for i, (prefix, v) in enumerate(zip(prefixes, vehicles)):
         late, slips = sim_log_counts(out / f"v{i}" / "sim.log")
         rts = round_trips(v.states, v.commands)
+        flown = v.end[0] - v.states[0][0] if v.end and v.states else None
+        cpu = v.cpu1 - v.cpu0 if v.cpu0 is not None and v.cpu1 is not None else None
         per.append({"prefix": prefix, "phase": v.launcher.phase.phase, "sim_s": v.launcher.sim_t,
                     "error": v.error, "steps": len(v.states), "late_steps": late,
                     "slips": slips, "round_trips": len(rts),
                     "round_trip_p50_ms": _pct(rts, 0.5) * 1e3,
+                    "services_cpu_share": cpu / flown if cpu is not None and flown else None,
                     "first_state": v.states[0][0] if v.states else None, "_rts": rts})
     rts = [x for p in per for x in p.pop("_rts")]
     ends = [v.end for v in vehicles if v.end is not None]
@@ -182,6 +202,7 @@ def _figures(cfg: Config, out: Path, k: int, prefixes: list[str], vehicles: list
     steps = sum(p["steps"] for p in per)
     late = sum(p["late_steps"] or 0 for p in per)
     firsts = [p["first_state"] for p in per if p["first_state"] is not None]
+    shares = [p["services_cpu_share"] for p in per if p["services_cpu_share"] is not None]
     return {"k": k, "rate_hz": cfg.control.rate_hz, "vehicles": per,
             "errors": [p["error"] for p in per if p["error"]],
             "completed": sum(p["phase"] == "done" and p["error"] is None for p in per),
@@ -191,6 +212,7 @@ def _figures(cfg: Config, out: Path, k: int, prefixes: list[str], vehicles: list
                               "n": len(rts)},
             "router_cpu_s": cpu, "wall_s": wall,
             "router_cpu_share": cpu / wall if cpu is not None and wall else None,
+            "services_cpu_share": statistics.mean(shares) if shares else None,
             "start_spread_s": max(firsts) - min(firsts) if firsts else None}
 
 

@@ -75,6 +75,7 @@ def test_k_vehicles_share_one_router(tmp_path, monkeypatch):
         assert r["errors"] == [] and r["completed"] == r["k"]
         assert 0.0 <= r["late_share"] <= 1.0 and r["steps"] > 0
         assert r["router_cpu_s"] > 0.0 and r["wall_s"] > 0.0 and r["router_cpu_share"] > 0.0
+        assert r["services_cpu_share"] > 0.0
         assert r["slips"] >= 0
         rt = r["round_trip_ms"]
         assert rt["n"] > 0 and 0.0 < rt["p50"] <= rt["p99"]
@@ -90,5 +91,6 @@ def test_k_vehicles_share_one_router(tmp_path, monkeypatch):
         assert 0.0 <= rows[f"scale_k{k}_late_steps"]["value"] <= 100.0
         assert rows[f"scale_k{k}_round_trip"]["value"] > 0.0
         assert rows[f"scale_k{k}_router_cpu"]["value"] > 0.0
+        assert rows[f"scale_k{k}_vehicle_cpu"]["value"] > 0.0
     assert rows["scale_max_k_within_1pct"]["value"] in (0, 1, 2)
     assert "scale_router_cpu_per_vehicle" in rows and "scale_round_trip_per_vehicle" in rows
