@@ -311,8 +311,9 @@ def bench_scale(repeat: int, ctx: dict) -> list[dict]:
     tried = ", ".join(str(r["k"]) for r in runs)
     rows.append(_row("scale_max_k_within_1pct", max(held, default=0), "vehicles", None, None,
                      len(runs), f"the largest K with <= 1 % late steps, of K = {tried} "
-                     f"(past K = {SCALE_ALWAYS}, the sweep stops at the first K above "
-                     f"{SCALE_BREAK:.0%}, or at {SCALE_K[-1]}); 0: not even one", 0))
+                     + ("(--quick)" if quick else f"(past K = {SCALE_ALWAYS}, the sweep stops "
+                        f"at the first K above {SCALE_BREAK:.0%}, or at {SCALE_K[-1]})")
+                     + "; 0: not even one", 0))
     if len(flown) >= 2:
         ks = [r["k"] for r in flown]
         fitted = ", ".join(map(str, ks))
