@@ -136,15 +136,16 @@ def scale_flights(cfg: Config, scenario: str, out: Path, k: int) -> dict:
             v.thread.join()
     finally:
         barrier.abort()
-        for v in vehicles:
-            if v.thread is not None and v.thread.is_alive():   # interrupted: stop its children
-                v.launcher.stop()
-                v.thread.join(JOIN_TIMEOUT_S)
+        running = [v for v in vehicles if v.thread is not None and v.thread.is_alive()]
+        for v in running:   # interrupted: its children stopped now...
+            v.launcher.stop()
         for sub in subs:
             sub.undeclare()
         if session is not None:
             session.close()
         harness.close()
+        for v in running:   # ...and without the router its launcher stalls, gives up, closes
+            v.thread.join(JOIN_TIMEOUT_S)
     return _figures(cfg, out, k, prefixes, vehicles, window)
 
 
