@@ -10,7 +10,9 @@
    (services/dataflow.yml), with its args; the leader's ``--mode`` is
    ``realtime`` or ``lockstep``, the recorder's ``--out`` the next part.
 3. Wait for their liveliness tokens; the leader (the sim) starts by itself
-   once it sees the others.
+   once it sees the others. With a ``gate`` (node, wait), that node is spawned only once
+   the others are alive and ``wait()`` has returned: flights sharing one router start
+   together (services/bench_scale.py holds back each flight's control, a quick start).
 4. Watch: progress from ``sim/target_truth`` (15 Hz, small: the launcher
    does not take the control-rate traffic), the end from ``mission/status``.
    Nothing new from the sim for ``LOCKSTEP_TIMEOUT_S`` is an error naming the
@@ -51,12 +53,13 @@ import tty
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from flatnav.config import Config
 from flatnav.messages import (DEFAULT_PREFIX, MISSION_STATUS, RADIO_STATUS, SIM_TARGET_TRUTH,
                               STATE_ESTIMATE, MissionStatus, RadioStatus)
 from flatnav.metrics import compute_metrics
-from services.access import LAUNCHER
+from services.access import LAUNCHER, LAUNCHER_USER
 from services.inproc import Progress
 from services.manifest import Manifest, arg_flags, load_manifest
 from services.mcap_log import load_messages, read_log
@@ -112,9 +115,13 @@ class Launcher:
                  env: dict[str, str], manifest: Manifest | None = None,
                  prefix: str | None = None, progress: bool = True, endpoint: str = "sim",
                  live_port: int | None = None, port: str | None = None,
-                 camera: str | None = None):
-        """``port``, ``camera``: the radio endpoint's serial port and video source."""
+                 camera: str | None = None,
+                 gate: tuple[str, Callable[[], None]] | None = None):
+        """``port``, ``camera``: the radio endpoint's serial port and video source; ``gate``:
+        (node, wait) spawns that node only once the others are alive and ``wait()`` returned
+        (flatnav bench's vehicles start together)."""
         self.endpoint = endpoint
+        self.gate = gate
         self.hardware = endpoint == "radio"
         self.devices = {RADIO: {"port": port}, CAMERA: {"source": camera}} if self.hardware else {}
         self.failsafe_s = cfg.radio.command_timeout_s
@@ -258,7 +265,7 @@ class Launcher:
         self.out.mkdir(parents=True, exist_ok=True)
         if self.endpoint == "hil":
             self.serial = SerialPair()
-        self.harness = Harness(self.env, self.prefix, "launcher", self.out / "router.log",
+        self.harness = Harness(self.env, self.prefix, LAUNCHER_USER, self.out / "router.log",
                                router_process=True, role=LAUNCHER)
         bus = self.harness.bus
         bus.subscribe(STATE_ESTIMATE if self.hardware else SIM_TARGET_TRUTH, self._on_truth)
@@ -266,13 +273,17 @@ class Launcher:
         if self.hardware:
             bus.subscribe(RADIO_STATUS, self._on_radio)
         # the radio endpoint's clock, the camera, starts once the others are alive
-        stages = ([[n for n in self.manifest.names if n != CAMERA], [CAMERA]] if self.hardware
-                  else [self.manifest.names])
+        held, wait = (CAMERA, None) if self.hardware else (self.gate or (None, None))
+        first = [n for n in self.manifest.names if n != held]
+        for name in first:
+            self._spawn(name)
         try:
-            for stage in stages:
-                for name in stage:
-                    self._spawn(name)
-                self.harness.wait_alive(stage, check=self._check_children)
+            self.harness.wait_alive(first, check=self._check_children)
+            if held is not None:
+                if wait is not None:
+                    wait()
+                self._spawn(held)
+                self.harness.wait_alive(self.manifest.names, check=self._check_children)
         except StartupError as exc:
             raise LaunchError(str(exc)) from None
         wall0 = self._last_sim_wall = time.monotonic()

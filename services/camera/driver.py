@@ -89,6 +89,8 @@ class CameraDriver:
         if ok:
             if self._t0_wall is None:
                 self._t0_wall = captured
+                # for lining the flight up with another clock (flatnav phantom's truth)
+                log.info("time base: t = 0 at CLOCK_MONOTONIC %.6f s", captured)
             self._publish(captured - self._t0_wall, frame)
         return 0.0
 
