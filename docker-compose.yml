@@ -91,7 +91,7 @@ services:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.estimator, --scenario, paper, --mode, lockstep, --thrust-from, control/command,
-      --clock, sim]
+      --clock, sim, --link, 'False']
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: estimator, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-estimator}
     depends_on:
       router: {condition: service_healthy}

@@ -272,6 +272,11 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
                                                 "Mahalanobis distance", gt=0)] = 6.0
     history_s: Annotated[float, _meta("s", "how far back a late measurement is re-applied",
                                       gt=0)] = 0.5
+    command_delay_s: Annotated[float, _meta("s", "from a command's time to the vehicle "
+                                                 "applying it, on the estimator's clock (radio "
+                                                 "endpoint: the video's latency plus the "
+                                                 "link's; flatnav phantom --compare measures "
+                                                 "it)", ge=0, le=0.5)] = 0.0
     init_position_std: Annotated[float, _meta("m", "take-off point uncertainty", gt=0)] = 0.05
     init_angle_std: Annotated[float, _meta("rad", "initial attitude uncertainty "
                                                    "(level on the ground)", gt=0)] = 0.001

@@ -71,6 +71,13 @@ def codes_for(cal: RadioConfig, thrusts: Sequence[float]) -> tuple[int, int, int
     return tuple(thrust_to_code(cal, i, t) for i, t in enumerate(thrusts))
 
 
+def driven_thrusts(cal: RadioConfig, thrusts: Sequence[float]) -> tuple[float, ...]:
+    """The thrusts the card drives for commanded ``thrusts``: through the DAC's codes and the
+    channels' windows (what a filter on the radio endpoint, with no card output to read,
+    must assume: the codes' rounding, steady over a hover, biases the yaw torque)."""
+    return tuple(code_to_thrust(cal, i, c) for i, c in enumerate(codes_for(cal, thrusts)))
+
+
 def neutral_codes(cal: RadioConfig) -> tuple[int, int, int, int]:
     return codes_for(cal, (cal.neutral_thrust_n,) * 4)
 

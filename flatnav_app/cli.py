@@ -236,6 +236,21 @@ def cmd_phantom(args) -> int:
     from flatnav_app.phantom import run_phantom
     from services.scenarios import load_scenario
 
+    if args.compare:
+        from flatnav_app.phantom import CompareError, truth_metrics
+        try:
+            metrics = truth_metrics(Path(args.compare), Path(args.out))
+        except CompareError as exc:
+            return _fail(str(exc))
+        out = Path(args.compare) / "truth-metrics.json"
+        out.write_text(json.dumps(metrics, indent=2) + "\n")
+        print(_summary(f"{args.compare} against the phantom's truth", metrics))
+        if metrics["command_delay_s"] is not None:
+            print(f"  command -> vehicle {metrics['command_delay_s'] * 1e3:.1f} ms on the "
+                  "flight's clock (estimator.command_delay_s; control.lead_s = it + half a "
+                  "control period)")
+        print(f"wrote {out}")
+        return EXIT_OK
     _, cfg = load_scenario(args.scenario)
     if args.duration is not None and args.duration <= 0:
         return _fail("--duration must be > 0 s")
@@ -371,6 +386,9 @@ def build_parser() -> argparse.ArgumentParser:
     ph.add_argument("--duration", type=float, default=None,
                     help="stop after this many seconds (default: at SIGINT/SIGTERM)")
     ph.add_argument("--out", default="phantom", help="the truth's folder (default: phantom)")
+    ph.add_argument("--compare", default=None, metavar="FLIGHT",
+                    help="do not fly: measure the radio flight in FLIGHT (its --out) against "
+                         "the truth in --out, to FLIGHT/truth-metrics.json")
     ph.set_defaults(func=cmd_phantom)
     rp = sub.add_parser("replay", help="feed a recording to a fresh service, compare its outputs")
     rp.add_argument("log", help="the MCAP recording")

@@ -9,20 +9,33 @@ What the flight stack meets is what the real vehicle gives it:
 - the video link: the camera's frames as an MJPEG stream over HTTP on the loopback
   (``http://127.0.0.1:PORT/camera.mjpg``), which OpenCV's ``VideoCapture`` (the camera
   service) opens like the video receiver's stream;
-- the vehicle: eq. 1 on those thrusts, on wall time (flatnav/simulation.py, the scenario's
-  vehicle, target and ground), rendered by flatnav/render.py at ``camera.rate_hz``.
+- the vehicle: eq. 1 on those thrusts, on wall time, one simulator step (``sim.dt_s``) at a
+  time on the card's latest output (flatnav/simulation.py, the scenario's vehicle, target
+  and ground), rendered by flatnav/render.py at ``camera.rate_hz``.
 
 The truth goes to ``OUT/phantom.mcap`` (``sim/state`` every control period, the target's
 true projection, the card's outputs, on the phantom's clock) and ``OUT/phantom.json``
-(counts, and ``t0_monotonic``: the system's monotonic clock at the phantom's t = 0, to
-line its recording up with the flight's). It runs until SIGINT/SIGTERM or ``--duration``.
+(counts, and ``t0_monotonic``: the system's monotonic clock at the phantom's t = 0). It
+runs until SIGINT/SIGTERM or ``--duration``, at the simulator's real-time priority
+(services/priority.py): it is the vehicle.
+
+``flatnav phantom --compare FLIGHT`` then gives the radio flight the figures a simulated
+flight has (flatnav/metrics.py: tracking against the reference, altitude, the estimate
+against the truth): the phantom's states, moved to the flight's clock (the camera service
+logs the monotonic time of its t = 0) and interpolated at the flight's command times, stand
+in for ``sim/state``. The camera's latency (encoding, the stream, decoding) is part of what
+is measured, as on the real link; ``command_delay_s`` is the delay from a command's stamp
+to the card driving it on the flight's clock (the video's latency plus the link's), which
+``estimator.command_delay_s`` and ``control.lead_s`` must know (scenarios/phantom.toml).
 """
 
 from __future__ import annotations
 
 import http.server
 import json
+import logging
 import os
+import re
 import select
 import threading
 import time
@@ -32,19 +45,26 @@ from pathlib import Path
 import cv2
 import numpy as np
 import serial
+from msgspec.structs import replace
 
 from flatnav.card import Card
-from flatnav.config import Config, config_to_dict
-from flatnav.messages import (CARD_OUTPUT, SIM_STATE, SIM_TARGET_TRUTH, CardOutput, Message,
-                              encode)
+from flatnav.config import Config, config_from_dict, config_to_dict
+from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, SIM_STATE, SIM_TARGET_TRUTH,
+                              CardOutput, Message, encode)
+from flatnav.metrics import compute_metrics
+from flatnav.radio_link import driven_thrusts
 from flatnav.simulation import Simulation
-from services.mcap_log import McapLog
+from flatnav.state import VehicleState
+from services.manifest import load_manifest
+from services.mcap_log import McapLog, load_messages, read_log, recorded_config
+from services.priority import set_priority
 
 CAMERA_PATH = "/camera.mjpg"
 JPEG_QUALITY = 95                # the video link's compression (the receiver's MJPEG)
 CLIENT_WAIT_S = 0.5              # a stream client checks this often whether the phantom stopped
 READ_SIZE = 4096
 PREFIX = "phantom"               # the recording's key prefix: not a flight's
+_TIME_BASE = re.compile(r"time base: t = 0 at CLOCK_MONOTONIC ([0-9.]+) s")
 
 
 class FrameFeed:
@@ -146,10 +166,16 @@ class Phantom:
     the camera; the messages of its truth, to record."""
 
     def __init__(self, cfg: Config):
-        self.sim = Simulation(cfg)
+        # eq. 1 steps at the simulator's own step (1 ms), each on the card's latest output:
+        # the joystick voltages change when the card writes its DAC, whenever that is, not
+        # on a control period of the flight's (the two clocks are not in step)
+        self.period = cfg.sim.dt_s
+        self.sim = Simulation(replace(cfg, control=replace(cfg.control,
+                                                           rate_hz=1.0 / self.period)))
         self.card = Card(cfg.radio)
         self.output: CardOutput | None = None
-        self.period = 1.0 / cfg.control.rate_hz
+        self._record_every = max(1, round(1.0 / (cfg.control.rate_hz * self.period)))
+        self._steps = 0
 
     def _drive(self, out: CardOutput | None, record: list[Message]) -> None:
         if out is not None:
@@ -163,12 +189,15 @@ class Phantom:
         return record
 
     def step(self, t: float) -> tuple[list[Message], list]:
-        """The control period ending at ``t``: (messages to record, rendered frames)."""
+        """The step ending at ``t``: (messages to record, rendered frames); the state is
+        recorded once per control period of the scenario."""
         record: list[Message] = []
         self._drive(self.card.tick(t), record)
         thrust = self.output.thrust if self.output is not None else (0.0,) * 4
         frames = [self.sim.frame(slot) for slot in self.sim.advance(thrust)]
-        record.append(self.sim.state)
+        self._steps += 1
+        if self._steps % self._record_every == 0:
+            record.append(self.sim.state)
         record += [f.truth for f in frames]
         return record, [np.frombuffer(f.image.data, np.uint8).reshape(f.image.height,
                                                                       f.image.width)
@@ -180,6 +209,7 @@ def run_phantom(cfg: Config, out: Path, port: str | None = None, camera_port: in
                 report=print) -> dict:
     stop = stop or threading.Event()
     out.mkdir(parents=True, exist_ok=True)
+    set_priority(load_manifest().nodes["sim"].priority, os.environ, logging.getLogger("phantom"))
     link = PtyPort() if port is None else UrlPort(port, cfg.radio.baud)
     feed = FrameFeed()
     server = http.server.ThreadingHTTPServer(("127.0.0.1", camera_port), _handler(feed))
@@ -231,3 +261,57 @@ def run_phantom(cfg: Config, out: Path, port: str | None = None, camera_port: in
     report(f"phantom: {s.t:.2f} s flown, {frames} frames served, card {phantom.card.summary()}; "
            f"wrote {out / 'phantom.mcap'}")
     return summary
+
+
+class CompareError(ValueError):
+    pass
+
+
+def truth_metrics(flight: Path, phantom: Path) -> dict:
+    """The radio flight in ``flight`` measured against the phantom's truth in ``phantom``."""
+    log = flight / "camera.log"
+    base = _TIME_BASE.search(log.read_text()) if log.is_file() else None
+    if base is None:
+        raise CompareError(f"{log}: no camera time base (not a radio endpoint flight?)")
+    try:
+        t0 = json.loads((phantom / "phantom.json").read_text())["t0_monotonic"]
+        wall = json.loads((flight / "metrics.json").read_text())["wall_s"]
+    except (OSError, ValueError, KeyError) as exc:
+        raise CompareError(f"incomplete recordings: {exc}") from None
+    recorded = recorded_config(read_log(flight / "flight.mcap"))
+    if recorded is None:
+        raise CompareError(f"{flight / 'flight.mcap'}: no config recorded")
+    cfg = config_from_dict(recorded[0])
+    msgs = load_messages(flight / "flight.mcap", recorded[1])
+    truth = load_messages(phantom / "phantom.mcap", PREFIX)[SIM_STATE.key]
+    if not truth or not msgs.get(CONTROL_COMMAND.key):
+        raise CompareError("nothing to compare: no truth or no commands recorded")
+    offset = float(base.group(1)) - t0          # phantom time of the flight's t = 0
+    tp = np.array([s.t for s in truth]) - offset
+    x = np.array([s.vector() for s in truth])
+    x[:, 8] = np.unwrap(x[:, 8])                # yaw, interpolated across +-pi
+    times = [c.t for c in msgs[CONTROL_COMMAND.key] if tp[0] <= c.t <= tp[-1]]
+    at = np.array([np.interp(times, tp, x[:, i]) for i in range(12)]).T
+    at[:, 8] = (at[:, 8] + np.pi) % (2 * np.pi) - np.pi
+    msgs[SIM_STATE.key] = [VehicleState.from_vector(t, s) for t, s in zip(times, at)]
+    out = compute_metrics(cfg, msgs, wall)
+    out["clock_offset_s"] = offset
+    out["command_delay_s"] = command_delay(cfg, msgs[CONTROL_COMMAND.key],
+                                           load_messages(phantom / "phantom.mcap", PREFIX)
+                                           [CARD_OUTPUT.key], offset)
+    return out
+
+
+def command_delay(cfg: Config, commands: list, outputs: list, offset: float) -> float | None:
+    """Median time from a command's stamp to the phantom's card driving it, on the flight's
+    clock (``estimator.command_delay_s``): each command matched to the first output after
+    it with the very thrusts the link's codes give it."""
+    driven: dict[tuple, list[float]] = {}
+    for o in outputs:
+        driven.setdefault(tuple(o.thrust), []).append(o.t - offset)
+    delays = []
+    for c in commands:
+        later = [t for t in driven.get(driven_thrusts(cfg.radio, c.thrust), ()) if t >= c.t]
+        if later:
+            delays.append(later[0] - c.t)
+    return float(np.median(delays)) if delays else None

@@ -62,6 +62,7 @@ nodes:
     latched: [vision/track]
     checkpoint: vision/track
     delivery: queued
+    priority: 40
     replay: true
     args: {image: sim/camera}   # the frames' topic: the renderer's, or the camera service's
     profile_args: {hardware: {image: camera/image}}
@@ -104,10 +105,10 @@ nodes:
     replay_order: time
     # clock sim: ticks on sim/state's times; wall: at the control rate of wall time from
     # the first target (the camera's time base; no simulator)
-    args: {mode: lockstep, thrust_from: control/command, clock: sim}
+    args: {mode: lockstep, thrust_from: control/command, clock: sim, link: false}
     # hardware in the loop: the thrusts the card drives (the sim's), on wall time
     profile_args: {hil: {mode: realtime, thrust_from: card/output},
-                   hardware: {mode: realtime, clock: wall}}
+                   hardware: {mode: realtime, clock: wall, link: true}}
 
   radio:
     driver: services.radio.driver:RadioDriver

@@ -13,7 +13,7 @@ import cv2
 import pytest
 import serial
 
-from conftest import flatnav_argv
+from conftest import ROOT, flatnav_argv
 from flatnav.config import Config
 from flatnav.messages import CARD_OUTPUT, SIM_STATE
 from flatnav.radio_link import Frame, codes_for, encode_frame, key_bytes
@@ -79,5 +79,54 @@ def test_link_frames_fly_it_and_the_camera_streams(tmp_path, spawn):
     outputs = msgs[CARD_OUTPUT.key]
     assert any(not o.failsafe for o in outputs)       # the frames drove it
     states = msgs[SIM_STATE.key]
-    assert states[-1].t == pytest.approx(summary["sim_s"])
+    assert 0.0 <= summary["sim_s"] - states[-1].t < cfg.sim.dt_s * 10 + 1e-9   # per period
     assert max(s.z for s in states) > 0.5                # it took off on those thrusts
+
+
+def test_command_delay_matches_each_command_to_the_card_driving_it():
+    from flatnav.messages import CardOutput, ControlCommand, RefPoint
+    from flatnav.radio_link import driven_thrusts
+    from flatnav_app.phantom import command_delay
+
+    cfg = Config()
+    ref = RefPoint(0.0, 0.0, 0.0, 0.0)
+    cmds = [ControlCommand(t=0.01 * k, u=[0.0] * 4, thrust=[1.0 + 0.01 * k] * 4, ref=ref,
+                           mode="track", saturated=False) for k in range(20)]
+    offset = 100.0   # the phantom's clock is 100 s ahead of the flight's
+    outs = [CardOutput(t=c.t + 0.021 + offset, seq=k, codes=[0] * 4, words=[0] * 4,
+                       thrust=list(driven_thrusts(cfg.radio, c.thrust)), armed=True,
+                       failsafe=False) for k, c in enumerate(cmds)]
+    assert command_delay(cfg, cmds, outs, offset) == pytest.approx(0.021)
+    assert command_delay(cfg, cmds, [], offset) is None
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(400)
+def test_the_radio_endpoint_flies_the_phantom_in_closed_loop(tmp_path, spawn):
+    """flatnav run --endpoint radio against flatnav phantom: the whole chain on what a real
+    vehicle gives (the link's bytes, an MJPEG stream), camera only; measured against the
+    phantom's truth with flatnav phantom --compare."""
+    import subprocess
+
+    ph, flight = tmp_path / "phantom", tmp_path / "flight"
+    phantom = spawn(flatnav_argv("phantom", "--scenario", "phantom", "--out", str(ph)),
+                    dict(os.environ), stdout=subprocess.PIPE, text=True)
+    where = _announced(phantom)
+    assert set(where) == {"radio port", "camera"}, where
+    run = subprocess.run(flatnav_argv("run", "--endpoint", "radio", "--scenario", "phantom",
+                                      "--port", where["radio port"], "--camera",
+                                      where["camera"], "--out", str(flight), "--quiet",
+                                      "--no-report"),
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    phantom.send_signal(signal.SIGINT)
+    assert phantom.wait(timeout=20) == 0
+    assert run.returncode == 0, run.stderr[-2000:]          # mission done
+    cmp = subprocess.run(flatnav_argv("phantom", "--compare", str(flight), "--out", str(ph)),
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert cmp.returncode == 0, cmp.stderr
+    m = json.loads((flight / "truth-metrics.json").read_text())
+    assert m["phase"] == "done" and m["failsafe_commands"] == 0
+    # measured 2026-12-15 on a quiet machine: 0.048 m RMS, 0.085 m max, estimate 0.036 m,
+    # command -> vehicle 20.5 ms; bounds for a loaded machine
+    assert m["rms_xy_m"] <= 0.15 and m["max_xy_m"] <= 0.4 and m["estimate_rms_xy_m"] <= 0.12
+    assert 0.0 < m["command_delay_s"] < 0.1

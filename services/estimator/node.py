@@ -24,7 +24,10 @@ In ``realtime`` (hardware in the loop) a tick uses what has arrived; a command o
 that comes later is re-applied from the history. The thrusts are the commands
 (``thrust_from`` control/command) or, in hardware in the loop, what the card drives
 (card/output, as the sim takes them): after the radio link the commands reach the vehicle
-late and on the card's own clock, and a filter driven by the commands diverges. When control
+late and on the card's own clock, and a filter driven by the commands diverges. On the
+radio endpoint (``link``) there is no card output to read: the commands are taken through
+the link's DAC codes (flatnav/radio_link.py ``driven_thrusts``), as the card will drive
+them. When control
 does not depend on the estimator (``estimator_in_loop``: truth state, no wind compensation)
 the node stays idle.
 
@@ -49,6 +52,7 @@ from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, SENSOR
                               SENSORS_IMU, SIM_STATE, STATE_ESTIMATE, VISION_TARGET,
                               AltimeterSample, CardOutput, ControlCommand, ImuSample,
                               VisionTarget)
+from flatnav.radio_link import driven_thrusts
 from flatnav.simulation import start_state
 from flatnav.state import VehicleState
 from services.bus import Bus
@@ -65,7 +69,7 @@ _TIME_EPS = 1e-9
 class EstimatorNode:
     def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep",
                  thrust_from: str = CONTROL_COMMAND.key, service: str = ESTIMATOR,
-                 clock: str = "sim"):
+                 clock: str = "sim", link: bool = False):
         if clock not in CLOCKS:
             raise ValueError(f"estimator clock {clock!r} is not one of {CLOCKS}")
         if clock == "wall" and mode != "realtime":
@@ -77,6 +81,7 @@ class EstimatorNode:
         if thrust_from == CARD_OUTPUT.key and mode != "realtime":
             raise ValueError("thrusts from card/output (hardware in the loop) need mode realtime")
         self.cfg, self.bus, self.mode, self.clock = cfg, bus, mode, clock
+        self.link = link   # the commands reach the vehicle through the radio link's codes
         # without a simulator control flies on the estimate: the estimator is always needed
         self.active = estimator_in_loop(cfg) or clock == "wall"
         self.lockstep = Member(service)
@@ -116,7 +121,8 @@ class EstimatorNode:
         self._add("altimeter", msg.t, msg)
 
     def on_command(self, msg: ControlCommand | CardOutput) -> None:
-        self._add("command", msg.t, tuple(msg.thrust))
+        thrust = driven_thrusts(self.cfg.radio, msg.thrust) if self.link else tuple(msg.thrust)
+        self._add("command", msg.t + self.cfg.estimator.command_delay_s, thrust)
         self._commands.add(msg.t)
         self._run()
 
