@@ -167,7 +167,8 @@ def test_the_critical_path_runs_at_real_time_priority_unless_told_not_to():
 
     m = load_manifest(None, "hil")
     assert all(m.nodes[n].priority > 0 for n in ("sim", "estimator", "control", "radio", "card"))
-    assert all(m.nodes[n].priority == 0 for n in ("vision", "planner", "recorder"))
+    assert all(m.nodes[n].priority == 0 for n in ("planner", "recorder"))
+    assert 0 < m.nodes["vision"].priority < m.nodes["sim"].priority   # frames, below the loop
     code = ("import logging, os, sys; from services.priority import set_priority; "
             "ok = set_priority(40, os.environ, logging.getLogger('t')); "
             "print(ok, os.sched_getscheduler(0) == os.SCHED_FIFO)")
