@@ -9,15 +9,27 @@ back after a restart (or every node, after the router's), a lockstep sim sends a
 what its barrier waits on, and the flight goes on where it stopped. While a node of the
 flight is not alive, a lockstep sim holds (and says so): nothing goes by that the node
 should have seen or recorded.
+
+In ``realtime`` the frames are rendered on a thread of their own (``sim-frames``), in slot
+order, so that a step never waits for a render (2-3 ms, longer than a 500 Hz period: each
+frame cost a late step there); the process's GIL switch interval is ``GIL_SWITCH_S`` so
+that the stepping thread gets the interpreter back from the renderer within it. Lockstep
+renders in the step, as the barrier needs.
 """
 
 from __future__ import annotations
 
 import logging
+import queue
+import sys
+import threading
+import time
 
 from flatnav.messages import SIM_STATE
 
 log = logging.getLogger("flatnav.sim")
+GIL_SWITCH_S = 0.0005   # realtime: the longest the renderer keeps the stepping thread waiting
+JOIN_S = 2.0            # the frames thread's last renders at the stop
 
 
 class SimDriver:
@@ -34,6 +46,19 @@ class SimDriver:
         self.next_tick = 0.0
         self._missing: set[str] = set()   # nodes whose token went away after the start
         self.slips = 0
+        self._frames: queue.SimpleQueue | None = None
+        if self.mode == "realtime":
+            self._frames = queue.SimpleQueue()
+            node.frame_worker = self._frames.put
+            self._renderer = threading.Thread(target=self._render, name="sim-frames",
+                                              daemon=True)
+            self._renderer.start()
+            sys.setswitchinterval(GIL_SWITCH_S)
+
+    def _render(self) -> None:
+        while (slots := self._frames.get()) is not None:
+            for slot in slots:
+                self.node.publish_frame(self.node.sim.frame(slot))
 
     def poll(self, now: float) -> float | None:
         if not self.started:
@@ -64,9 +89,15 @@ class SimDriver:
                 # running a burst of ticks on one stale command, which no vehicle would see
                 self.slips += 1
                 self.next_tick = now + self.period
-        return self.next_tick - now
+        # from the clock after the tick, not ``now``: a tick that rendered a frame took
+        # milliseconds, and waiting a whole period from before it made every frame's next
+        # state that much late (a +3 ms / -3 ms pair of intervals at 15 Hz)
+        return self.next_tick - time.monotonic()
 
     def finish(self) -> None:
+        if self._frames is not None:
+            self._frames.put(None)
+            self._renderer.join(JOIN_S)
         log.info("stopped at t = %.3f s (finished %s, stale commands %d, real time: %d steps "
                  "on an older command, %d slips, %d steps levelling on a lost link)",
                  self.node.state.t, self.node.finished, self.node.stale_commands,

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Iterable
+from typing import Callable, Iterable
 
 from flatnav.config import Config
 from flatnav.control import failsafe_command
@@ -72,6 +72,9 @@ class SimNode:
                                 if m == ESTIMATOR and estimator_in_loop(cfg)]
         self._mission_members = [m for m in lockstep_members if m != ESTIMATOR]
         self._gate_members = self._mission_members + self._target_members   # while gated
+        # realtime: renders the frame slots a step reached away from the stepping thread
+        # (services/sim/driver.py), which must not wait for them; None: rendered here
+        self.frame_worker: Callable[[list[FrameSlot]], None] | None = None
         self.stale_commands = 0
         self.late_commands = 0
         self.link_lost_steps = 0
@@ -229,19 +232,29 @@ class SimNode:
                     math.hypot(lost.roll, lost.pitch), math.hypot(s.roll, s.pitch), s.vz)
 
     def _emit_frames(self) -> None:
+        if self.frame_worker is not None:
+            self.frame_worker(self._due)
+            self._due = []
+            return
         gate = self._frames_gate
         for slot in self._due:
             frame = self.sim.frame(slot)
-            self.bus.publish(SIM_TARGET_TRUTH, frame.truth)
-            if frame.image is not None:
-                if gate or (self.mode == "lockstep" and self._target_members):
-                    self.barrier.expect(VISION_TARGET.key, frame.truth.t,
-                                        self._gate_members if gate else self._target_members)
-                    if self.barrier.awaits(VISION_TARGET.key, frame.truth.t):
-                        self._unacked[frame.truth.t] = frame
-                self.bus.publish(SIM_ALTIMETER, frame.altimeter)
-                self.bus.publish(SIM_CAMERA, frame.image)
+            if frame.image is not None and (gate or (self.mode == "lockstep"
+                                                     and self._target_members)):
+                self.barrier.expect(VISION_TARGET.key, frame.truth.t,
+                                    self._gate_members if gate else self._target_members)
+                if self.barrier.awaits(VISION_TARGET.key, frame.truth.t):
+                    self._unacked[frame.truth.t] = frame
+            self.publish_frame(frame)
         self._due = []
+
+    def publish_frame(self, frame: Frame) -> None:
+        """A rendered frame's messages: its truth, and its altimeter and image unless the
+        link lost it."""
+        self.bus.publish(SIM_TARGET_TRUTH, frame.truth)
+        if frame.image is not None:
+            self.bus.publish(SIM_ALTIMETER, frame.altimeter)
+            self.bus.publish(SIM_CAMERA, frame.image)
 
     def _publish_step(self) -> None:
         """The frames of the step and its final state. While frames gate the step, frames
