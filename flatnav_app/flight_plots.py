@@ -73,7 +73,7 @@ def plot_flight(log_path: str | Path, out: str | Path) -> list[Path]:
     if meta is None:
         raise PlotError(f"{log_path}: no flatnav.config metadata (not a flatnav recording)")
     cfg, prefix = config_from_dict(meta[0]), meta[1]
-    msgs = load_messages(log_path, prefix)
+    msgs = load_messages(log, prefix)
     plans = [p for p in msgs.get(PLANNER_PLAN.key, []) if p.feasible]
     if not plans or not msgs.get(SIM_STATE.key):
         raise PlotError(f"{log_path}: no feasible plan or no state recorded: nothing to compare")
@@ -223,8 +223,9 @@ def write_report(log_path: str | Path, out: str | Path, figures: list[Path],
     """``index.html`` beside the figures: them, the metrics and the mission's phases; one
     static page with relative links, readable offline."""
     out = Path(out)
-    meta = recorded_config(read_log(log_path))
-    msgs = load_messages(log_path, meta[1] if meta else "flatnav")
+    log = read_log(log_path)
+    meta = recorded_config(log)
+    msgs = load_messages(log, meta[1] if meta else "flatnav")
     phases = "".join(f"<tr><td>{s.t:.2f}</td><td>{html.escape(s.phase)}</td>"
                      f"<td>{html.escape(s.detail)}</td></tr>"
                      for s in msgs.get(MISSION_STATUS.key, []))

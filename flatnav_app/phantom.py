@@ -39,7 +39,6 @@ import re
 import select
 import threading
 import time
-import tty
 from pathlib import Path
 
 import cv2
@@ -56,6 +55,7 @@ from flatnav.radio_link import driven_thrusts
 from flatnav.simulation import Simulation
 from flatnav.state import VehicleState
 from services.manifest import load_manifest
+from services.launcher import SerialPair
 from services.mcap_log import McapLog, load_messages, read_log, recorded_config
 from services.priority import set_priority
 
@@ -121,29 +121,25 @@ def _handler(feed: FrameFeed) -> type[http.server.BaseHTTPRequestHandler]:
 
 
 class PtyPort:
-    """A new pseudo-terminal: the flight's radio opens ``path``; the phantom reads the other
-    side (raw: no line discipline rewrites a byte)."""
+    """A new pseudo-terminal, as hardware in the loop makes it (``SerialPair``): the flight's
+    radio opens ``path``; the phantom reads the other side."""
 
     def __init__(self):
-        self.master, self._slave = os.openpty()
-        tty.setraw(self.master)
-        tty.setraw(self._slave)
-        os.set_blocking(self.master, False)
-        self.path = os.ttyname(self._slave)
+        self.pair = SerialPair()
+        self.path = self.pair.device
 
     def read(self, timeout: float) -> bytes:
         """What has arrived, waiting up to ``timeout`` s for it."""
-        ready, _, _ = select.select([self.master], [], [], max(0.0, timeout))
+        ready, _, _ = select.select([self.pair.master], [], [], max(0.0, timeout))
         if not ready:
             return b""
         try:
-            return os.read(self.master, READ_SIZE)
-        except (BlockingIOError, OSError):   # EIO: nobody holds the other side
+            return os.read(self.pair.master, READ_SIZE)
+        except OSError:   # EIO: nobody holds the other side
             return b""
 
     def close(self) -> None:
-        os.close(self.master)
-        os.close(self._slave)
+        self.pair.close()
 
 
 class UrlPort:
@@ -278,12 +274,14 @@ def truth_metrics(flight: Path, phantom: Path) -> dict:
         wall = json.loads((flight / "metrics.json").read_text())["wall_s"]
     except (OSError, ValueError, KeyError) as exc:
         raise CompareError(f"incomplete recordings: {exc}") from None
-    recorded = recorded_config(read_log(flight / "flight.mcap"))
+    log = read_log(flight / "flight.mcap")
+    recorded = recorded_config(log)
     if recorded is None:
         raise CompareError(f"{flight / 'flight.mcap'}: no config recorded")
     cfg = config_from_dict(recorded[0])
-    msgs = load_messages(flight / "flight.mcap", recorded[1])
-    truth = load_messages(phantom / "phantom.mcap", PREFIX)[SIM_STATE.key]
+    msgs = load_messages(log, recorded[1])
+    phantom_msgs = load_messages(phantom / "phantom.mcap", PREFIX)
+    truth = phantom_msgs[SIM_STATE.key]
     if not truth or not msgs.get(CONTROL_COMMAND.key):
         raise CompareError("nothing to compare: no truth or no commands recorded")
     offset = float(base.group(1)) - t0          # phantom time of the flight's t = 0
@@ -297,8 +295,7 @@ def truth_metrics(flight: Path, phantom: Path) -> dict:
     out = compute_metrics(cfg, msgs, wall)
     out["clock_offset_s"] = offset
     out["command_delay_s"] = command_delay(cfg, msgs[CONTROL_COMMAND.key],
-                                           load_messages(phantom / "phantom.mcap", PREFIX)
-                                           [CARD_OUTPUT.key], offset)
+                                           phantom_msgs[CARD_OUTPUT.key], offset)
     return out
 
 

@@ -240,10 +240,14 @@ def filter_log(src: str | Path, dst: str | Path, keys: set[str], until_s: float 
     return out.messages
 
 
-def load_messages(path: str | Path, prefix: str = DEFAULT_PREFIX) -> dict[str, list]:
-    """Decoded messages per topic key (after the prefix), in order; invalid payloads skipped."""
+def load_messages(source: str | Path | LogContents, prefix: str = DEFAULT_PREFIX
+                  ) -> dict[str, list]:
+    """Decoded messages per topic key (after the prefix), in order; invalid payloads skipped.
+    ``source``: a recording's path, or what :func:`read_log` already read of it (a caller that
+    also wants its metadata reads the file, and decodes its frames, once)."""
+    records = source.records if isinstance(source, LogContents) else read_log(source).records
     out: dict[str, list[dict]] = defaultdict(list)
-    for key, payload, _, _ in iter_payloads(path):
+    for key, payload, _, _ in records:
         topic = topic_for_key(key, prefix)
         if topic is not None:
             try:
