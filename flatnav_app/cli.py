@@ -237,7 +237,7 @@ def cmd_phantom(args) -> int:
     from services.scenarios import load_scenario
 
     if args.compare:
-        from flatnav_app.phantom import CompareError, truth_metrics
+        from flatnav_app.phantom import SUGGESTED_WHY, CompareError, truth_metrics
         try:
             metrics = truth_metrics(Path(args.compare), Path(args.out))
         except CompareError as exc:
@@ -245,10 +245,13 @@ def cmd_phantom(args) -> int:
         out = Path(args.compare) / "truth-metrics.json"
         out.write_text(json.dumps(metrics, indent=2) + "\n")
         print(_summary(f"{args.compare} against the phantom's truth", metrics))
-        if metrics["command_delay_s"] is not None:
-            print(f"  command -> vehicle {metrics['command_delay_s'] * 1e3:.1f} ms on the "
-                  "flight's clock (estimator.command_delay_s; control.lead_s = it + half a "
-                  "control period)")
+        link, video = metrics["command_delay_s"], metrics["video_latency_s"]
+        if link is not None:
+            print(f"  command -> vehicle {link * 1e3:.1f} ms on the flight's clock")
+        if video is not None:
+            print(f"  render -> capture stamp {video * 1e3:.1f} ms (the video's latency)")
+        for key, value in metrics["suggested"].items():
+            print(f"  {key} = {value:.3f} (suggested: {SUGGESTED_WHY[key]})")
         print(f"wrote {out}")
         return EXIT_OK
     _, cfg = load_scenario(args.scenario)

@@ -24,9 +24,11 @@ flight has (flatnav/metrics.py: tracking against the reference, altitude, the es
 against the truth): the phantom's states, moved to the flight's clock (the camera service
 logs the monotonic time of its t = 0) and interpolated at the flight's command times, stand
 in for ``sim/state``. The camera's latency (encoding, the stream, decoding) is part of what
-is measured, as on the real link; ``command_delay_s`` is the delay from a command's stamp
-to the card driving it on the flight's clock (the video's latency plus the link's), which
-``estimator.command_delay_s`` and ``control.lead_s`` must know (scenarios/phantom.toml).
+is measured, as on the real link. Two delays are measured on the flight's clock:
+``command_delay_s``, from a command's stamp to the card driving it (the link's, and the
+estimator's clock against the camera's), and ``video_latency_s``, from a frame's render to
+its capture stamp. Their sum is what ``estimator.command_delay_s`` must know, and
+``control.lead_s`` that plus half a control period (``suggested``; scenarios/phantom.toml).
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from msgspec.structs import replace
 from flatnav.card import Card
 from flatnav.config import Config, config_from_dict, config_to_dict
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, SIM_STATE, SIM_TARGET_TRUTH,
-                              CardOutput, Message, encode)
+                              VISION_TARGET, CardOutput, Message, encode)
 from flatnav.metrics import compute_metrics
 from flatnav.radio_link import driven_thrusts
 from flatnav.simulation import Simulation
@@ -296,7 +298,37 @@ def truth_metrics(flight: Path, phantom: Path) -> dict:
     out["clock_offset_s"] = offset
     out["command_delay_s"] = command_delay(cfg, msgs[CONTROL_COMMAND.key],
                                            phantom_msgs[CARD_OUTPUT.key], offset)
+    out["video_latency_s"] = video_latency([f.t - offset for f in
+                                            phantom_msgs[SIM_TARGET_TRUTH.key]],
+                                           [v.t for v in msgs.get(VISION_TARGET.key, [])])
+    out["suggested"] = suggested_settings(cfg, out["command_delay_s"], out["video_latency_s"])
     return out
+
+
+SUGGESTED_WHY = {"estimator.command_delay_s": "the link's delay plus the video's latency",
+                 "control.lead_s": "that plus half a control period"}
+
+
+def suggested_settings(cfg: Config, link_s: float | None, video_s: float | None) -> dict:
+    """The settings a flight on this link needs: a frame stamped t shows the vehicle at
+    t - video latency, and a command stamped t acts at t + link delay, so against its
+    frames a command acts their sum later (services/estimator/node.py)."""
+    if link_s is None or video_s is None:
+        return {}
+    delay = link_s + video_s
+    return {"estimator.command_delay_s": delay,
+            "control.lead_s": delay + 0.5 / cfg.control.rate_hz}
+
+
+def video_latency(rendered: list[float], stamps: list[float]) -> float | None:
+    """Median time from a frame's render to its capture stamp, on the flight's clock: each
+    stamp matched to the latest render at or before it (the stream's latency is well under
+    a frame period)."""
+    rendered = np.sort(np.asarray(rendered, float))
+    stamps = np.asarray(stamps, float)
+    i = np.searchsorted(rendered, stamps, side="right") - 1
+    lat = stamps[i >= 0] - rendered[i[i >= 0]]
+    return float(np.median(lat)) if lat.size else None
 
 
 def command_delay(cfg: Config, commands: list, outputs: list, offset: float) -> float | None:

@@ -103,8 +103,8 @@ nodes:
     lockstep: member
     replay: true
     replay_order: time
-    # clock sim: ticks on sim/state's times; wall: at the control rate of wall time from
-    # the first target (the camera's time base; no simulator)
+    # clock sim: ticks on sim/state's times; wall: at the control rate of wall time on the
+    # camera's time base, found from the first targets' arrivals (no simulator)
     args: {mode: lockstep, thrust_from: control/command, clock: sim, link: false}
     # hardware in the loop: the thrusts the card drives (the sim's), on wall time
     profile_args: {hil: {mode: realtime, thrust_from: card/output},

@@ -19,6 +19,7 @@ read, the torn tail is reported, not raised.
 from __future__ import annotations
 
 import json
+import struct
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -195,7 +196,9 @@ def read_log(path: str | Path) -> LogContents:
                     out.records.append((channel.topic, data, record.log_time * 1e-9, name))
                 elif isinstance(record, Metadata):
                     out.metadata[record.name] = dict(record.metadata)
-        except (McapError, EOFError, ValueError, KeyError) as exc:
+        except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:
+            # a file cut anywhere (a killed recorder, a full disk): what was whole reads
+            # back; struct.error is the reader's cut inside a record's fixed fields
             out.truncated = f"{type(exc).__name__}: {exc}"[:200]
     return out
 

@@ -33,7 +33,7 @@ from flatnav.reference import climb_profile, climb_reference
 from flatnav.render import Renderer
 from flatnav.state import VehicleState
 from services.bus import InprocBus
-from services.estimator.driver import EstimatorDriver
+from services.estimator.driver import SYNC_TARGETS, EstimatorDriver
 from services.estimator.node import EstimatorNode
 from services.manifest import ManifestError, load_manifest
 from services.mcap_log import load_messages, read_log
@@ -81,56 +81,91 @@ def _target(t: float) -> VisionTarget:
                         est_v=None, est_area=None)
 
 
+class _Clock:
+    """The monotonic clock the driver stamps arrivals with, set by the test."""
+    def __init__(self, now: float = 0.0):
+        self.now = now
+
+    def __call__(self) -> float:
+        return self.now
+
+
 def _wall_estimator(cfg: Config):
     bus = InprocBus()
     node = EstimatorNode(cfg, bus, mode="realtime", clock="wall")
     got: list[StateEstimate] = []
     bus.subscribe(STATE_ESTIMATE, got.append)
-    return bus, node, EstimatorDriver(_Ctx(cfg), bus, node), got
+    clock = _Clock()
+    return bus, node, EstimatorDriver(_Ctx(cfg), bus, node, clock=clock), got, clock
 
 
-def test_the_wall_clock_waits_for_the_first_target_then_ticks_at_the_control_rate():
+def _arrive(bus, clock, t: float, at: float) -> None:
+    clock.now = at
+    bus.publish(VISION_TARGET, _target(t))
+    bus.spin()
+
+
+FRAME = 1.0 / 15.0
+
+
+def test_the_wall_clock_starts_from_the_fastest_of_the_first_targets():
     cfg = Config()
-    bus, node, driver, got = _wall_estimator(cfg)
-    w0 = 1000.0   # monotonic seconds, as the runtime hands them to poll
+    bus, node, driver, got, clock = _wall_estimator(cfg)
+    w0 = 1000.0   # monotonic seconds: the camera's t = 0
     for k in range(5):   # no frame yet: nothing estimated, whatever the wall time
-        assert driver.poll(w0 + 0.05 * k) == pytest.approx(PERIOD)
+        assert driver.poll(w0 - 1.0 + 0.05 * k) == pytest.approx(PERIOD)
     bus.spin()
     assert got == []
-    bus.publish(VISION_TARGET, _target(0.0))
-    bus.spin()
+    latency = [0.030, 0.004, 0.003, 0.005, 0.004]   # the first frame is the slowest
+    for k in range(SYNC_TARGETS - 1):
+        _arrive(bus, clock, k * FRAME, w0 + k * FRAME + latency[k])
+        assert driver.poll(clock.now) == pytest.approx(PERIOD)   # not started yet
     assert node.first_target_t == 0.0
-    wall = w0 + 0.3   # the first target arrives: the flight's t = 0 is now
-    while wall < w0 + 0.3 + 0.5:
+    k = SYNC_TARGETS - 1
+    _arrive(bus, clock, k * FRAME, w0 + k * FRAME + latency[k])
+    assert driver.origin is None
+    wall = clock.now
+    while wall < w0 + 0.9:
         wait = driver.poll(wall)
         bus.spin()
         wall += max(wait, 1e-4)
+    assert driver.origin == pytest.approx(w0 + 0.003)   # the least latency, not the first's
     ts = [e.t for e in got]
-    assert ts == pytest.approx([k * PERIOD for k in range(len(ts))])   # on the grid, from 0
-    assert 49 <= len(ts) <= 51
+    first = round((w0 + k * FRAME + latency[k] - driver.origin) / PERIOD + 0.5)
+    assert ts == pytest.approx([(first + i) * PERIOD for i in range(len(ts))])   # on the grid
+    assert ts[-1] == pytest.approx(0.9 - 0.003, abs=PERIOD)
     assert not node.restarted and all(e.valid for e in got)
 
 
+def _first_tick(bus, driver, now: float) -> float:
+    """Poll from ``now`` until the driver ticks once; the wall time it ticked at."""
+    ticks = driver.ticks
+    while driver.ticks == ticks:
+        now += driver.poll(now)
+        bus.spin()
+    return now
+
+
 def test_the_wall_clock_slips_rather_than_bursts_after_a_stall():
-    bus, node, driver, got = _wall_estimator(Config())
-    bus.publish(VISION_TARGET, _target(0.0))
+    bus, node, driver, got, clock = _wall_estimator(Config())
+    for k in range(SYNC_TARGETS):
+        _arrive(bus, clock, k * FRAME, 10.0 + k * FRAME)
+    wall = _first_tick(bus, driver, clock.now)
+    driver.poll(wall + 0.5)  # stalled for half a second: one estimate, then from the next due
     bus.spin()
-    driver.poll(10.0)        # t = 0
-    driver.poll(10.0 + 0.5)  # stalled for half a second: one estimate, then from the next due
-    bus.spin()
-    assert [e.t for e in got] == pytest.approx([0.0, PERIOD])
+    k0 = round(got[0].t / PERIOD)
+    assert [e.t for e in got] == pytest.approx([k0 * PERIOD, (k0 + 1) * PERIOD])
     assert driver.slips == 1
-    assert driver.poll(10.5 + 1e-4) == pytest.approx(0.51 - 0.5 - 1e-4, abs=1e-6)
+    assert driver.k * PERIOD == pytest.approx(wall + 0.5 - 10.0, abs=PERIOD)
 
 
 def test_a_first_target_long_after_the_start_means_a_restarted_estimator():
-    bus, node, driver, got = _wall_estimator(Config())
-    bus.publish(VISION_TARGET, _target(30.0))
-    bus.spin()
-    driver.poll(5.0)
-    bus.spin()
+    bus, node, driver, got, clock = _wall_estimator(Config())
+    for k in range(SYNC_TARGETS):
+        _arrive(bus, clock, 30.0 + k * FRAME, 5.0 + k * FRAME)
+    _first_tick(bus, driver, clock.now)
     assert node.restarted and got and not got[0].valid
-    assert got[0].t == pytest.approx(30.0)
+    assert got[0].t == pytest.approx(30.0 + (SYNC_TARGETS - 1) * FRAME, abs=PERIOD)
 
 
 def test_the_wall_clock_needs_real_time():

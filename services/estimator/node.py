@@ -7,11 +7,11 @@ state's time as the lockstep sim expects; or ``wall`` (the real Phantom: no simu
 ``hardware`` profile), ticks at ``CONTROL_RATE_HZ`` of wall time that the service's driver
 reads and hands to :meth:`EstimatorNode.tick` (services/estimator/driver.py). On the wall
 clock the flight's time is the camera's: seconds since the camera service's start
-(services/camera/driver.py), and the estimator's time starts at the first target (the first
-frame, t ~ 0): from then on t = its time + the wall time since it arrived (the first frame's
-latency, a few ms, is the clocks' offset; a later target that comes ahead of the tick waits
-for it). An estimator whose first target is later than ``FIRST_FRAME_WITHIN_S`` joined a
-flight under way: restarted, as below. Which inputs a tick at t applies:
+(services/camera/driver.py); the driver places the camera's t = 0 on its own clock from the
+first targets' arrivals (services/estimator/driver.py; the least latency of them, 2-3 ms on
+the loopback, is the clocks' offset; a target that comes ahead of the tick waits for it).
+An estimator whose first target is later than ``FIRST_FRAME_WITHIN_S`` joined a flight
+under way: restarted, as below. Which inputs a tick at t applies:
 
 - the IMU and altimeter samples up to t (the sim publishes them before the state);
 - the commands and the targets up to the previous tick: in ``lockstep`` the tick waits for
