@@ -258,6 +258,11 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
     bias_walk_std: Annotated[float, _meta("-/sqrt(s)", "random walk of the sensor biases "
                                                        "(their unit per sqrt s)", ge=0)] = 1e-4
     pixel_std: Annotated[float, _meta("px", "std of a detected target's centroid", gt=0)] = 1.0
+    fuse_gyro: Annotated[bool, _meta("", "correct with the gyro's samples too (off: the "
+                                         "rates come from eq. 1 under the commands; the "
+                                         "gyro's turn-on bias, learned in flight, cost "
+                                         "more tracking than its rates gave: docs/errata.md "
+                                         "#7)")] = False
     accel_std: Annotated[_Pos | None, _meta("m/s^2", "the filter's accelerometer noise (the "
                                                      "sensor's and the airframe's vibration); "
                                                      "none: sensors.accel_noise_std")] = 0.4

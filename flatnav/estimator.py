@@ -17,8 +17,9 @@ white process noise on the accelerations, random walks on the biases and the for
 
 Corrections (each optional, whatever arrives):
 
-- IMU (flatnav/sensors.py): gyro = body rates of the Euler rates + bias; accelerometer =
-  specific force u1 e3 + R^T f + bias;
+- IMU (flatnav/sensors.py): accelerometer = specific force u1 e3 + R^T f + bias; gyro =
+  body rates of the Euler rates + bias, only with ``fuse_gyro`` (off by default: the rates
+  come from eq. 1 under the commands, docs/errata.md #7);
 - altimeter: z;
 - the target's image position (u, v) by eq. 5 (flatnav/camera.py) from the vehicle's
   position, attitude and yaw, the target being the mission's landmark at ``target.xy`` (the
@@ -262,7 +263,9 @@ class Estimator:
                              specific_force(self.v, x[:12], u1, x[F]) + x[BA]])
         accel_std = self.ec.accel_std or sc.accel_noise_std
         r = np.diag([sc.gyro_noise_std ** 2 + 1e-8] * 3 + [accel_std ** 2 + 1e-6] * 3)
-        self._update(np.array([*m.gyro, *m.accel]), hx, imu_jacobian(self.v, x, u1), r)
+        z, H = np.array([*m.gyro, *m.accel]), imu_jacobian(self.v, x, u1)
+        rows = slice(0, 6) if self.ec.fuse_gyro else slice(3, 6)   # the accelerometer's only
+        self._update(z[rows], hx[rows], H[rows], r[rows, rows])
 
     def _vision(self, m: VisionTarget) -> None:
         if not m.detected or m.u is None or m.v is None:
