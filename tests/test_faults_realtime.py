@@ -226,6 +226,14 @@ def test_router_sigkilled_and_restarted_mid_flight(tmp_path, monkeypatch):
 
 def test_control_sigkilled_mid_flight_gives_a_failsafe_within_0_3_s(tmp_path, monkeypatch):
     def kill_control(launcher, t):
+        spawn = launcher._spawn
+
+        def spawn_late(name):   # down for DOWN_S: a restarted control is up in about 0.26 s,
+            if name == "control":   # about sim.link_loss_s, and the failsafe may not engage
+                time.sleep(DOWN_S)
+            spawn(name)
+
+        monkeypatch.setattr(launcher, "_spawn", spawn_late)
         launcher.children["control"].proc.kill()
 
     metrics, prefix, fault_t = _fly(tmp_path, monkeypatch, kill_control)
