@@ -83,9 +83,14 @@ def wrap_angle(a: float) -> float:
     return math.pi - (math.pi - a) % (2.0 * math.pi)
 
 
+def hold_lead_s(cfg: ControlConfig) -> float:
+    """Half the zero-order hold: on average a command acts this long after its state."""
+    return 0.5 / cfg.rate_hz
+
+
 def reference_time(cfg: ControlConfig, state_t: float) -> float:
     """Time at which to sample the reference for a state measured at ``state_t``."""
-    return state_t + (0.5 / cfg.rate_hz if cfg.lead_s is None else cfg.lead_s)
+    return state_t + (hold_lead_s(cfg) if cfg.lead_s is None else cfg.lead_s)
 
 
 def compute_command(cfg: ControlConfig, vehicle: VehicleConfig, state: VehicleState,

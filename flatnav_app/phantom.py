@@ -50,6 +50,7 @@ from msgspec.structs import replace
 
 from flatnav.card import Card
 from flatnav.config import Config, config_from_dict, config_to_dict
+from flatnav.control import hold_lead_s
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, SIM_STATE, SIM_TARGET_TRUTH,
                               VISION_TARGET, CardOutput, Message, encode)
 from flatnav.metrics import compute_metrics
@@ -317,7 +318,7 @@ def suggested_settings(cfg: Config, link_s: float | None, video_s: float | None)
         return {}
     delay = link_s + video_s
     return {"estimator.command_delay_s": delay,
-            "control.lead_s": delay + 0.5 / cfg.control.rate_hz}
+            "control.lead_s": delay + hold_lead_s(cfg.control)}
 
 
 def video_latency(rendered: list[float], stamps: list[float]) -> float | None:
