@@ -95,7 +95,8 @@ class EstimatorNode:
         self.restarted = False   # started mid-flight: no state to go on from (no checkpoint)
         self._refused: list[int] = []   # inputs refused since each of the last ticks (1 s)
         self._refused_now = 0
-        self.first_target_t: float | None = None   # the wall clock's start (clock wall)
+        # the first target's time (clock wall: one later than FIRST_FRAME_WITHIN_S means restarted)
+        self.first_target_t: float | None = None
         if clock == "sim":
             bus.subscribe(SIM_STATE, self.on_state)
         if not self.active:
