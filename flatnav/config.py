@@ -165,6 +165,12 @@ class ControlConfig(msgspec.Struct, **_STRUCT):
                      _meta("", "the state control flies on: truth (sim/state) or estimate "
                                "(state/estimate, flatnav/estimator.py); the radio endpoint "
                                "always flies on the estimate")] = "truth"
+    rejoin: Annotated[bool, _meta("", "rejoin the plan by a transition from the vehicle's "
+                                      "state when the error would grow (flatnav/rejoin.py, "
+                                      "beyond the paper); false: the paper's law alone")] = True
+    rejoin_growth_m: Annotated[float, _meta("m", "start a transition when the free response "
+                                                 "of the error (Table 1's poles) would grow "
+                                                 "it by more than this", gt=0)] = 0.05
     wind_compensation: Annotated[bool, _meta("", "subtract the estimator's external force "
                                                  "from the commanded accelerations (beyond "
                                                  "the paper; its gains are kept)")] = False
@@ -220,6 +226,39 @@ class SimConfig(msgspec.Struct, **_STRUCT):
     ground_exposure: Annotated[float, _meta("-", "gain on the photograph's grey levels "
                                                  "(< 1: a darker ground; the robot stays "
                                                  "black)", gt=0)] = 1.0
+
+
+class _Window(msgspec.Struct, **_STRUCT):
+    start_s: Annotated[float, _meta("s", "sim time at which the fault starts", ge=0)]
+    duration_s: Annotated[float, _meta("s", "how long it lasts", gt=0)]
+
+
+class CommandGap(_Window, **_STRUCT):
+    """No command reaches the vehicle: it applies its own link-loss rule (``sim.link_loss_s``),
+    in lockstep as in real time (flatnav/vehicle_link.py)."""
+
+
+class FrameLoss(_Window, **_STRUCT):
+    """Every camera frame of the window is lost on the video link."""
+
+
+class SensorGlitch(_Window, **_STRUCT):
+    """The emulated barometer reads ``offset_m`` off over the window (a pressure step)."""
+    offset_m: Annotated[float, _meta("m", "barometric altitude offset")] = 2.0
+
+
+class FaultsConfig(msgspec.Struct, **_STRUCT):
+    """Faults scheduled on sim time, the same on every transport (``[faults]`` of a scenario;
+    ``flatnav sweep`` draws command gaps from ``sweep.command_gap_s``)."""
+    command_gaps: Annotated[tuple[CommandGap, ...],
+                            _meta("-", "command-link gaps ({start_s, duration_s})")] = ()
+    frame_losses: Annotated[tuple[FrameLoss, ...],
+                            _meta("-", "bursts of lost frames ({start_s, duration_s})")] = ()
+    gusts: Annotated[tuple[GustConfig, ...],
+                     _meta("-", "gusts besides sim.gust ({start_s, duration_s, force_n})")] = ()
+    sensor_glitches: Annotated[tuple[SensorGlitch, ...],
+                               _meta("-", "barometer steps ({start_s, duration_s, "
+                                          "offset_m})")] = ()
 
 
 class SensorsConfig(msgspec.Struct, **_STRUCT):
@@ -452,6 +491,7 @@ class Config(msgspec.Struct, **_STRUCT):
     sensors: SensorsConfig = msgspec.field(default_factory=SensorsConfig)
     estimator: EstimatorConfig = msgspec.field(default_factory=EstimatorConfig)
     sweep: SweepConfig = msgspec.field(default_factory=SweepConfig)
+    faults: FaultsConfig = msgspec.field(default_factory=FaultsConfig)
 
 
 # --------------------------------------------------------------------------------------

@@ -40,6 +40,14 @@ Force = tuple[float, float, float]
 _NO_FORCE: Force = (0.0, 0.0, 0.0)
 
 
+def gusts_force(gusts: Sequence[GustConfig], t: float) -> Force:
+    """World force of several gusts at time t: their sum (one gust: its force as it is)."""
+    if len(gusts) == 1:
+        return gust_force(gusts[0], t)
+    forces = [gust_force(g, t) for g in gusts]
+    return tuple(sum(f[i] for f in forces) for i in range(3))
+
+
 def gust_force(gust: GustConfig, t: float) -> Force:
     """World force of the gust at time t: peak * (1 - cos(2 pi tau)) / 2 over its window."""
     if gust.duration_s <= 0.0:

@@ -166,7 +166,7 @@ class ControlCommand(Message, frozen=True):
     u: list[float]                         # [u1, u2, u3, u4]
     thrust: list[float]                    # [T1..T4] N
     ref: RefPoint
-    mode: Literal["hover", "track", "failsafe"]
+    mode: Literal["hover", "track", "rejoin", "failsafe"]
     saturated: bool
 
 

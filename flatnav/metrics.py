@@ -3,8 +3,15 @@
 Pure: takes the decoded messages per topic (as read back from ``flight.mcap``)
 and returns numbers. Windows:
 
-- Cartesian tracking (``rms_xy_m``, ``max_xy_m``): state against the reference
-  the controller published for the same instant, from the plan's t_i to the end.
+- Cartesian tracking (``rms_xy_m``, ``max_xy_m``, ``final_xy_m``, ``rms_z_m``): state
+  against the *planned* path, ``planner/plan``'s reference sampled as the controller samples
+  it (flatnav/reference.py), from the plan's t_i to the end: a recovery that moves the
+  commanded reference (flatnav/rejoin.py) does not count as tracking.
+- Recovery after each scheduled command gap (``gaps``, ``faults.command_gaps`` inside the
+  tracked window): the error at the return (the first state at or after the gap's end),
+  its largest growth beyond that value until the next gap or the end (``growth_m``), and
+  ``recovery_s``, how long after the return the error is within ``RECOVERED_M`` for good
+  (None: never); ``gap_max_growth_m`` and ``gap_max_recovery_s`` are the worst.
 - Image-plane tracking (``rms_image_px``, ``max_image_px``): the Kalman estimate
   against the desired image path at frame times between t_i and t_f, and only
   while the altitude reference is constant (docs/errata.md #6).
@@ -27,6 +34,7 @@ import math
 import numpy as np
 
 from flatnav.config import Config
+from flatnav.reference import ReferenceTrajectory
 from flatnav.messages import (CAMERA_IMAGE, CARD_OUTPUT, CONTROL_COMMAND, MISSION_STATUS,
                               PLANNER_PLAN, RADIO_STATUS, SIM_CAMERA, SIM_STATE,
                               SIM_TARGET_TRUTH, STATE_ESTIMATE, VISION_TARGET)
@@ -61,6 +69,34 @@ def altitude_settle_s(states: list, altitude: float, until: float, tol: float = 
         else:
             settle = None
     return settle
+
+
+RECOVERED_M = 0.05   # back on the path: within this of it
+
+
+def gap_recovery(cfg: Config, times: list[float], errs: list[float]) -> dict:
+    """Recovery after each command gap that ends inside ``times`` (module docstring)."""
+    ends = sorted(g.start_s + g.duration_s for g in cfg.faults.command_gaps)
+    starts = sorted(g.start_s for g in cfg.faults.command_gaps)
+    gaps = []
+    for end in ends:
+        nxt = next((s for s in starts if s >= end), math.inf)
+        window = [(t, e) for t, e in zip(times, errs) if end <= t < nxt]
+        if not window:
+            continue
+        at_return = window[0][1]
+        out = [t for t, e in window if e > RECOVERED_M]
+        recovered = (0.0 if not out else None if out[-1] == window[-1][0]
+                     else round(out[-1] - end + 1.0 / cfg.control.rate_hz, 6))
+        gaps.append({"return_t": window[0][0], "return_xy_m": at_return,
+                     "max_xy_m": max(e for _, e in window),
+                     "growth_m": max(e for _, e in window) - at_return,
+                     "recovery_s": recovered})
+    if not gaps:
+        return {}
+    recoveries = [g["recovery_s"] for g in gaps]
+    return {"gaps": gaps, "gap_max_growth_m": max(g["growth_m"] for g in gaps),
+            "gap_max_recovery_s": None if None in recoveries else max(recoveries)}
 
 
 def _link_metrics(radio: list, cards: list) -> dict:
@@ -114,12 +150,14 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     ref_at = {c.t: c.ref for c in commands}
     feasible = plan is not None and plan.feasible
     track_start, track_end = plan.virtual_robot.path_window if feasible else (math.inf, math.inf)
-    errs = [math.hypot(s.x - ref_at[s.t].x, s.y - ref_at[s.t].y)
-            for s in states if s.t >= track_start and s.t in ref_at]
+    tracked = [s for s in states if s.t >= track_start]
+    planned = ReferenceTrajectory.from_plan_message(plan) if tracked else None
+    refs = [planned.sample(s.t) for s in tracked]
+    errs = [math.hypot(s.x - r.x[0], s.y - r.y[0]) for s, r in zip(tracked, refs)]
     out["rms_xy_m"], out["max_xy_m"] = _rms(errs), _max(errs)
     out["final_xy_m"] = errs[-1] if errs else None
-    z_errs = [abs(s.z - ref_at[s.t].z) for s in states if s.t >= track_start and s.t in ref_at]
-    out["rms_z_m"] = _rms(z_errs)
+    out["rms_z_m"] = _rms([abs(s.z - r.z[0]) for s, r in zip(tracked, refs)])
+    out.update(gap_recovery(cfg, [s.t for s in tracked], errs))
 
     img_errs = []
     if feasible:

@@ -93,5 +93,9 @@ class SensorModel:
         if self.sc.altimeter and (k := self._index(self.sc.altimeter_rate_hz, t)) is not None:
             rng = np.random.default_rng([seed, _ALT_TAG, k])
             noise = rng.normal(0.0, self.sc.altimeter_noise_std)
-            out.append(AltimeterSample(t=t, z=float(s[2] + noise)))
+            z = s[2] + noise
+            for g in self.cfg.faults.sensor_glitches:
+                if g.start_s <= t < g.start_s + g.duration_s:
+                    z += g.offset_m
+            out.append(AltimeterSample(t=t, z=float(z)))
         return out

@@ -21,7 +21,7 @@ import numpy as np
 
 from flatnav.camera import project
 from flatnav.config import Config
-from flatnav.dynamics import gust_force, stepper
+from flatnav.dynamics import gusts_force, stepper
 from flatnav.link_faults import LinkFaults
 from flatnav.messages import Altimeter, RawImage, TargetTruth, stamp, stamp_time
 from flatnav.render import Renderer
@@ -101,7 +101,7 @@ class Simulation:
         On a non-finite state the step stops, :attr:`diverged_at` is set and the state
         stays the last finite one.
         """
-        dt, gust = self.cfg.sim.dt_s, self.cfg.sim.gust
+        dt, gusts = self.cfg.sim.dt_s, (self.cfg.sim.gust, *self.cfg.faults.gusts)
         thrusts = tuple(float(v) for v in thrust)
         rk4 = stepper(self.cfg.vehicle, thrusts, dt)
         s, t0 = self.state.values(), self.state.t
@@ -110,7 +110,7 @@ class Simulation:
         slot_t = self._slot_time()
         slots: list[FrameSlot] = []
         for k in range(self.substeps):
-            force = gust_force(gust, t0 + (k + 0.5) * dt)
+            force = gusts_force(gusts, t0 + (k + 0.5) * dt)
             s = rk4(s, force)
             t = (n0 + k + 1) * dt
             if not math.isfinite(sum(s)):   # NaN or inf anywhere (an overflow is divergence too)
@@ -138,7 +138,8 @@ class Simulation:
         truth = TargetTruth(t=t_frame, u=p.u if p.visible else None,
                             v=p.v if p.visible else None, visible=p.visible)
         dropped, corrupted = self.faults.decide(slot.index)
-        if dropped:
+        if dropped or any(f.start_s <= s.t < f.start_s + f.duration_s
+                          for f in self.cfg.faults.frame_losses):
             return Frame(truth, None, None)
         rng = np.random.default_rng([self.cfg.sim.seed, _NOISE_TAG, slot.index])
         image = self.renderer.render(s, rng)

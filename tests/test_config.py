@@ -85,7 +85,7 @@ def test_types_are_kept():
     ({"mission": {"bogus": 1}}, "mission.bogus: unknown key (known: altitude_m, climb_s, "),
     ({"sim": {"gust": {"strength": 1}}},
      "sim.gust.strength: unknown key (known: duration_s, force_n, start_s)"),
-    ({"bogus": {}}, "bogus: unknown key (known: camera, control, estimator, limits, mission, "),
+    ({"bogus": {}}, "bogus: unknown key (known: camera, control, estimator, faults, limits, mission, "),
     # wrong types
     ({"path": {"t_f": "x"}}, "path.t_f: expected a number, got 'x'"),
     ({"camera": {"width": 320.5}}, "camera.width: expected an integer, got 320.5"),

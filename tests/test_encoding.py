@@ -69,7 +69,9 @@ def test_the_reference_is_python_floats_before_during_and_after_the_plan(flight)
 def test_a_saturated_command_encodes(flight, when, dz):
     plan = flight[1][PLANNER_PLAN.key][0]
     bus = InprocBus("enc")
-    node = ControlNode(CFG, bus)
+    # the paper's law alone: a transition (control.rejoin) would start at the vehicle
+    node = ControlNode(msgspec.structs.replace(
+        CFG, control=msgspec.structs.replace(CFG.control, rejoin=False)), bus)
     sent = []
     bus.subscribe(CONTROL_COMMAND, sent.append)
     if when != "climb":
@@ -77,7 +79,7 @@ def test_a_saturated_command_encodes(flight, when, dz):
         bus.spin()
     tr = ReferenceTrajectory.from_plan_message(plan)
     t = {"climb": 1.0, "track": 0.5 * (tr.start + tr.end), "after the plan": tr.end + 0.5}[when]
-    ref, _ = node.reference(t)
+    ref, _ = node.commander.planned(t)
     bus.publish(BY_KEY["sim/state"], VehicleState.at_rest(t, ref.x[0], ref.y[0],
                                                           ref.z[0] + dz))
     bus.spin()   # the control node publishes through encode(): a numpy bool would raise here

@@ -65,14 +65,15 @@ def test_control_ignores_an_infeasible_plan_and_tracks_a_feasible_one():
     node = ControlNode(Config(), bus)
     bus.publish(PLANNER_PLAN, plan_message(plan_from_scenario(load_scenario("paper-experiment")[1])))
     bus.spin()
-    assert node.trajectory is None
+    assert node.commander.trajectory is None
     bus.publish(PLANNER_PLAN, plan_message(plan_from_scenario(load_scenario("paper")[1])))
     bus.spin()
-    assert node.trajectory is not None
+    assert node.commander.trajectory is not None
     cmds = _collect(bus, CONTROL_COMMAND)
     bus.publish(SIM_STATE, _hover_state(t=7.0))
     bus.spin()
-    assert cmds[-1].mode == "track"
+    assert cmds[-1].mode == "rejoin"     # still, beside a plan that moves: a transition onto it
+    assert node.commander.rejoin is not None and node.commander.rejoin.t0 == 7.0
 
 
 def _frame_msg(t, img):

@@ -1,8 +1,6 @@
-"""control service: state in, thrust command out (flatnav.control, eqs. 15-17, 30-34, 41).
-
-The adapter decides the mode: ``hover`` before the plan starts and after it
-ends (holding its last sample), ``track`` inside it, ``failsafe`` when the
-state is invalid or the law reports itself invalid.
+"""control service: state in, thrust command out. The decisions (reference, mode, the
+rejoin after a gap, the command of eqs. 15-17, 30-34, 41) are flatnav/commander.py's; this
+node decodes, calls and encodes.
 
 The state it flies on (``state``, default ``control.state`` of the config): ``truth``, the
 simulator's ``sim/state``, or ``estimate``, the estimator's ``state/estimate``
@@ -15,11 +13,11 @@ deterministic.
 
 from __future__ import annotations
 
+from flatnav.commander import Commander, Decision
 from flatnav.config import Config
-from flatnav.control import NO_FORCE, compute_command, failsafe_command, reference_time
+from flatnav.control import NO_FORCE
 from flatnav.messages import (CONTROL_COMMAND, PLANNER_PLAN, SIM_STATE, STATE_ESTIMATE,
                               ControlCommand, Plan, RefPoint, StateEstimate)
-from flatnav.reference import ReferenceTrajectory, climb_profile, climb_reference
 from flatnav.state import VehicleState
 from services.bus import Bus
 
@@ -33,8 +31,7 @@ class ControlNode:
             raise ValueError(f"control state {state!r} is not one of {STATES}")
         self.cfg, self.bus, self.source = cfg, bus, state
         self.compensate = cfg.control.wind_compensation
-        self.climb = climb_profile(cfg.mission)
-        self.trajectory: ReferenceTrajectory | None = None
+        self.commander = Commander(cfg)
         self.last_state: VehicleState | None = None
         self.invalid_states = 0
         self._truth: VehicleState | None = None       # truth + compensation: waiting state
@@ -46,14 +43,7 @@ class ControlNode:
         bus.subscribe(PLANNER_PLAN, self.on_plan)
 
     def on_plan(self, msg: Plan) -> None:
-        if msg.feasible:
-            self.trajectory = ReferenceTrajectory.from_plan_message(msg)
-
-    def reference(self, t: float):
-        tr = self.trajectory
-        if tr is not None and t >= tr.start:
-            return tr.sample(t), ("track" if t <= tr.end else "hover")
-        return climb_reference(self.cfg.mission, self.climb, t), "hover"
+        self.commander.on_plan(msg)
 
     def on_truth(self, state: VehicleState) -> None:
         if not self.compensate:
@@ -68,9 +58,8 @@ class ControlNode:
             self._join()
         elif not msg.valid:
             self.invalid_states += 1
-            out = failsafe_command(self.cfg.control, self.cfg.vehicle, msg.state())
             self.last_state = msg.state()
-            self._publish(msg.t, out, self.reference(msg.t)[0], "failsafe")
+            self._publish(msg.t, self.commander.failsafe(msg.state()))
         else:
             self.on_state(msg.state(), *(self._force(msg) if self.compensate else ()))
 
@@ -85,26 +74,18 @@ class ControlNode:
         return tuple(e.force), tuple(e.force_rate)
 
     def on_state(self, state: VehicleState, force=NO_FORCE, force_rate=NO_FORCE) -> None:
-        ref_now, mode = self.reference(state.t)
-        ref_lead, _ = self.reference(reference_time(self.cfg.control, state.t))
-        out = compute_command(self.cfg.control, self.cfg.vehicle, state, ref_lead, force,
-                              force_rate)
-        if not out.valid:
-            mode = "failsafe"
         self.last_state = state
-        self._publish(state.t, out, ref_now, mode)
+        self._publish(state.t, self.commander.command(state, force, force_rate))
 
     def on_invalid_state(self, reason: str) -> None:
         """A state that does not decode (NaN, malformed): level and descend on the last good one."""
         self.invalid_states += 1
-        if self.last_state is None:
-            return
-        out = failsafe_command(self.cfg.control, self.cfg.vehicle, self.last_state)
-        ref, _ = self.reference(self.last_state.t)
-        self._publish(self.last_state.t, out, ref, "failsafe")
+        if self.last_state is not None:
+            self._publish(self.last_state.t, self.commander.failsafe(self.last_state))
 
-    def _publish(self, t: float, out, ref, mode: str) -> None:
+    def _publish(self, t: float, d: Decision) -> None:
+        out, ref = d.out, d.ref
         self.bus.publish(CONTROL_COMMAND, ControlCommand(
             t=t, u=list(out.u), thrust=list(out.thrust),
             ref=RefPoint(x=ref.x[0], y=ref.y[0], z=ref.z[0], yaw=ref.yaw[0]),
-            mode=mode, saturated=out.saturated))
+            mode=d.mode, saturated=out.saturated))

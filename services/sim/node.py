@@ -11,12 +11,14 @@ Two ways to advance one control period (ZOH thrusts):
   before the states after it. The sim never runs ahead of the mission logic:
   the same flight on every transport and at every speed.
 - ``realtime``: the service calls :meth:`SimNode.tick` every control period of
-  wall time, with the latest command received. The vehicle-side rule of a lost link:
-  once commands have started, a step whose latest command is older than
-  ``sim.link_loss_s`` levels and descends on its own (flatnav.control.failsafe_command on
-  the true state, as the Phantom's autopilot would), so a dead link is never a frozen
-  stick (SPEC section 8). Each such gap is logged when it starts and when commands are
-  back: the steps without a fresh command, the drift and the tilt meanwhile.
+  wall time, with the latest command received.
+
+In both, the thrusts a period applies are the vehicle link's (flatnav/vehicle_link.py): the
+latest command received, or, once it is older than ``sim.link_loss_s``, the vehicle's own
+levelling descent, so a dead link is never a frozen stick; a scheduled
+``faults.command_gaps`` window loses the commands of its states in lockstep as in real
+time. Each gap is logged when it starts and when commands are back: the steps without a
+fresh command, the drift and the tilt meanwhile.
 
 The thrusts come from ``control/command`` (endpoint ``sim``) or, in hardware in the loop,
 from the joystick card's ``card/output`` (``thrust_from``): what the card drives, after
@@ -33,7 +35,6 @@ import math
 from typing import Callable, Iterable
 
 from flatnav.config import Config
-from flatnav.control import failsafe_command
 from flatnav.lockstep import Barrier
 from flatnav.estimator import ESTIMATOR, estimator_in_loop
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS,
@@ -42,13 +43,13 @@ from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, MISSIO
                               ControlCommand, ImuSample, LockstepAck, MissionStatus)
 from flatnav.mission import TARGET_PHASES
 from flatnav.simulation import Frame, FrameSlot, Simulation
+from flatnav.vehicle_link import VehicleLink
 from services.bus import Bus
 
 log = logging.getLogger("flatnav.sim")
 
 MODES = ("lockstep", "realtime")
 ABORT_HOVER_S = 1.0   # keep flying this long after an abort
-NO_THRUST = (0.0, 0.0, 0.0, 0.0)
 THRUST_SOURCES = (CONTROL_COMMAND.key, CARD_OUTPUT.key)
 
 
@@ -65,6 +66,7 @@ class SimNode:
                              "realtime: the serial link runs on wall time")
         self.cfg, self.bus, self.mode = cfg, bus, mode
         self.sim = Simulation(cfg)
+        self.link = VehicleLink(cfg)
         self.barrier = Barrier(lockstep_members)
         # members that acknowledge every frame's target in every phase: the estimator, when
         # control flies on it (the targets it fuses must not race the states)
@@ -118,6 +120,7 @@ class SimNode:
         before it was restarted (the mission status and the latest ack are delivered too,
         from the bus's memory), instead of from the ground at t = 0."""
         self.sim.resume(state)
+        self.link.resume()
         log.info("resuming from the state at t = %.3f s", state.t)
 
     def start(self) -> None:
@@ -199,32 +202,38 @@ class SimNode:
         if (self._command is not None and self._state_published and self.barrier.open
                 and self.can_step and not self.held):
             cmd, self._command = self._command, None
-            self._advance(cmd.thrust)
+            self._advance_with(cmd)
 
     def tick(self) -> None:
         """Realtime: one control period with the latest command (no thrust before the first)."""
         if not self.can_step:
             return
-        cmd, state = self._command, self.state
-        if cmd is None:
-            self._advance(NO_THRUST)   # on the ground, not armed yet
-        elif state.t - cmd.t > self.cfg.sim.link_loss_s:
+        cmd, t = self._command, self.state.t
+        self._advance_with(cmd)
+        if cmd is not None and self._lost is None and cmd.t != t:
+            self.late_commands += 1   # the command for this state has not arrived in time
+
+    def _advance_with(self, cmd: ControlCommand | CardOutput | None) -> None:
+        """One period with the thrusts the vehicle's link rule gives for ``cmd``
+        (flatnav/vehicle_link.py); each gap is logged when it starts and ends."""
+        state = self.state
+        step = (self.link.step(state) if cmd is None
+                else self.link.step(state, cmd.t, cmd.thrust))
+        if step.lost:
             if self._lost is None:
-                self._lost = (state, cmd.t)
-                log.warning("no fresh command since t = %.3f s: levelling and descending at "
-                            "t = %.3f s", cmd.t, state.t)
+                self._lost = (state, self.link.last_t)
+                log.warning("no fresh command since t = %s s: levelling and descending at "
+                            "t = %.3f s", "-" if self.link.last_t is None
+                            else f"{self.link.last_t:.3f}", state.t)
             self.link_lost_steps += 1
-            self._advance(failsafe_command(self.cfg.control, self.cfg.vehicle, state).thrust)
-        else:
-            if self._lost is not None:
-                self._log_link_back()
-            if cmd.t != state.t:
-                self.late_commands += 1   # the command for this state has not arrived in time
-            self._advance(cmd.thrust)
+        elif self._lost is not None:
+            self._log_link_back()
+        self._advance(step.thrust)
 
     def _log_link_back(self) -> None:
         (lost, last_t), s = self._lost, self.state
         self._lost = None
+        last_t = lost.t if last_t is None else last_t
         log.warning("commands back at t = %.3f s: %d steps without a fresh command (since "
                     "t = %.3f s); meanwhile drifted %.3f m horizontally, tilt %.4f -> %.4f rad, "
                     "vz %.3f m/s", s.t, round((s.t - last_t) * self.cfg.control.rate_hz),
