@@ -167,7 +167,7 @@ class GrowthPredictor:
         return peak - math.hypot(e[0, 0], e[1, 0])
 
 
-def _on_reference(r: ReferenceSample, g: float, dt: float = 1e-4) -> VehicleState:
+def state_on_reference(r: ReferenceSample, g: float, dt: float = 1e-4) -> VehicleState:
     """The vehicle exactly on ``r``: attitude of eq. 28, rates by differencing it along r's
     own Taylor expansion."""
     def attitude(h: float):
@@ -195,7 +195,7 @@ def _feasible(control: ControlConfig, limits: LimitsConfig, vehicle: VehicleConf
             return False
         if math.sqrt(ax * ax + ay * ay + w * w) > u1_max:
             return False
-        if compute_command(control, vehicle, _on_reference(r, vehicle.g), r).saturated:
+        if compute_command(control, vehicle, state_on_reference(r, vehicle.g), r).saturated:
             return False
     return True
 
