@@ -10,6 +10,8 @@ alone. The draws (uniform within the bounds of ``SweepConfig``, config.py):
 - the take-off point: up to ``start_shift_m`` (any direction);
 - the gust: horizontal peak force and direction, vertical force, start, duration;
 - image noise, frame-loss rate, the ground texture (``sim.ground``);
+- with ``command_gap_s`` not (0, 0): a command-link gap (``faults.command_gaps``), its
+  length and start, drawn after the rest so that the other draws of a seed stay the same;
 - ``sim.seed`` = the run's seed (terrain placement, per-frame noise, link faults).
 """
 from __future__ import annotations
@@ -19,7 +21,7 @@ import math
 import msgspec
 import numpy as np
 
-from flatnav.config import Config
+from flatnav.config import CommandGap, Config
 
 _SEED_TAG = 0xCA4B
 
@@ -67,4 +69,11 @@ def perturbed(cfg: Config, seed: int) -> tuple[Config, dict]:
     target = msgspec.structs.replace(cfg.target, xy=(cfg.target.xy[0] + tdx,
                                                      cfg.target.xy[1] + tdy))
     mission = msgspec.structs.replace(m, start_xy=(m.start_xy[0] + sdx, m.start_xy[1] + sdy))
-    return msgspec.structs.replace(cfg, sim=sim, target=target, mission=mission), draws
+    faults = cfg.faults
+    if sw.command_gap_s[1] > 0.0:
+        gap = CommandGap(start_s=uniform(sw.command_gap_start_s),
+                         duration_s=max(uniform(sw.command_gap_s), 1e-3))
+        draws.update(command_gap_start_s=gap.start_s, command_gap_s=gap.duration_s)
+        faults = msgspec.structs.replace(faults, command_gaps=(*faults.command_gaps, gap))
+    return msgspec.structs.replace(cfg, sim=sim, target=target, mission=mission,
+                                   faults=faults), draws

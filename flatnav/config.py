@@ -464,6 +464,9 @@ class SweepConfig(msgspec.Struct, **_STRUCT):
     gust_duration_s: Annotated[_Range, _meta("s", "gust length")] = (1.0, 3.0)
     image_noise_std: Annotated[_Range, _meta("grey levels", "sensor noise")] = (2.0, 8.0)
     drop_rate: Annotated[_Range, _meta("-", "frame-loss rate")] = (0.0, 0.1)
+    command_gap_s: Annotated[_Range, _meta("s", "length of a command-link gap "
+                                                "(faults.command_gaps; (0, 0): none)")] = (0.0, 0.0)
+    command_gap_start_s: Annotated[_Range, _meta("s", "its start (sim time)")] = (6.0, 19.0)
     grounds: Annotated[tuple[Literal["procedural", "grass", "gravel", "brick"], ...],
                        _meta("-", "ground textures drawn from (equally likely)")] = (
         "procedural", "grass", "gravel", "brick")

@@ -32,7 +32,8 @@ from flatnav.campaign import perturbed, success
 METRICS = ("phase", "phase_detail", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_image_px",
            "vision_rms_px", "vision_max_px", "detection_rate_in_view", "max_missed_run_frames",
            "max_missed_run_tracking_frames", "max_tilt_deg",
-           "saturated_commands", "failsafe_commands", "wall_s")
+           "saturated_commands", "failsafe_commands", "gap_max_growth_m", "gap_max_recovery_s",
+           "wall_s")
 PERCENTILES = (50, 90, 95, 99, 100)
 WORST_SHOWN = 5
 
@@ -70,6 +71,7 @@ def summarize(rows: list[dict], scenario: str, jobs: int, wall_s: float) -> dict
         "success_ci95_wilson": [ci.low, ci.high] if ci else None,
         "final_xy_m": _percentiles([r["final_xy_m"] for r in rows]),
         "rms_xy_m": _percentiles([r["rms_xy_m"] for r in rows]),
+        "max_xy_m": _percentiles([r.get("max_xy_m") for r in rows]),
         "vision_max_px": _percentiles([r["vision_max_px"] for r in rows]),
         "jobs": jobs, "wall_s": round(wall_s, 1),
         "runs_per_minute": round(60.0 * n / wall_s, 1) if wall_s > 0 else None,

@@ -89,3 +89,19 @@ def test_the_gap_is_the_same_flight_over_zenoh(flown, tmp_path):
     assert len(zenoh) > 2000 and zenoh == inproc
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["gaps"] == flown[True][1]["gaps"]
+
+
+def test_a_gap_campaign_draws_one_gap_and_leaves_the_other_draws_alone():
+    from flatnav.campaign import perturbed
+
+    campaign = load_scenario("gap-campaign")[1]
+    plain = msgspec.structs.replace(campaign, sweep=msgspec.structs.replace(
+        campaign.sweep, command_gap_s=(0.0, 0.0)))
+    for seed in range(20):
+        cfg, draws = perturbed(campaign, seed)
+        _, before = perturbed(plain, seed)
+        (gap,) = cfg.faults.command_gaps
+        assert 0.1 <= gap.duration_s <= 1.0 and 6.0 <= gap.start_s <= 19.0
+        assert draws == {**before, "command_gap_start_s": gap.start_s,
+                         "command_gap_s": gap.duration_s}
+    assert perturbed(plain, 3)[0].faults.command_gaps == ()
