@@ -34,8 +34,8 @@ from flatnav.control import compute_command
 from flatnav.flatness import lateral_derivatives, tilt_from_acceleration
 from flatnav.state import ReferenceSample, VehicleState
 
-REJOIN_DURATIONS_S = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0)
-_CHECK_SAMPLES = 24          # samples of r_c checked against the limits
+REJOIN_DURATIONS_S = tuple(1.0 + 0.25 * k for k in range(21))   # 1 to 6 s
+_GRID_S = 0.05               # r_c is checked against the limits this often
 _HORIZON_S, _HORIZON_DT = 8.0, 0.05   # the free response's window and step
 
 
@@ -167,45 +167,55 @@ class GrowthPredictor:
         return peak - math.hypot(e[0, 0], e[1, 0])
 
 
-def state_on_reference(r: ReferenceSample, g: float, dt: float = 1e-4) -> VehicleState:
-    """The vehicle exactly on ``r``: attitude of eq. 28, rates by differencing it along r's
-    own Taylor expansion."""
+def states_on_reference(refs: list[ReferenceSample], g: float, dt: float = 1e-4
+                        ) -> list[VehicleState]:
+    """The vehicle exactly on each of ``refs``: attitude of eq. 28, its rates by central
+    differences along each reference's own Taylor expansion."""
+    jets = np.array([(r.x[2:5], r.y[2:5], r.z[2:5]) for r in refs])      # (n, 3, 3)
+    yaw = np.array([r.yaw for r in refs])                                # (n, 3)
+
     def attitude(h: float):
-        a = [sum(d[k + 2] * h ** k / math.factorial(k) for k in range(3)) for d in (r.x, r.y, r.z)]
-        yaw = r.yaw[0] + r.yaw[1] * h + 0.5 * r.yaw[2] * h * h
-        theta, phi = tilt_from_acceleration(*a, yaw, g)
-        return float(theta), float(phi)
-    (th0, ph0), (th1, ph1) = attitude(-dt), attitude(dt)
-    theta, phi = attitude(0.0)
-    return VehicleState(r.t, r.x[0], r.y[0], r.z[0], r.x[1], r.y[1], r.z[1], phi, theta,
-                        r.yaw[0], (ph1 - ph0) / (2 * dt), (th1 - th0) / (2 * dt), r.yaw[1])
+        a = jets[:, :, 0] + jets[:, :, 1] * h + 0.5 * jets[:, :, 2] * h * h
+        return tilt_from_acceleration(a[:, 0], a[:, 1], a[:, 2],
+                                      yaw[:, 0] + yaw[:, 1] * h + 0.5 * yaw[:, 2] * h * h, g)
+    (th0, ph0), (theta, phi), (th1, ph1) = attitude(-dt), attitude(0.0), attitude(dt)
+    rates = np.stack([(ph1 - ph0) / (2 * dt), (th1 - th0) / (2 * dt)], axis=1).tolist()
+    return [VehicleState(r.t, r.x[0], r.y[0], r.z[0], r.x[1], r.y[1], r.z[1], p, th, r.yaw[0],
+                         pr, thr, r.yaw[1])
+            for r, p, th, (pr, thr) in zip(refs, phi.tolist(), theta.tolist(), rates)]
 
 
 def _feasible(control: ControlConfig, limits: LimitsConfig, vehicle: VehicleConfig,
-              rejoin: Rejoin, planned: Callable[[float], ReferenceSample]) -> bool:
+              rejoin: Rejoin, planned: Callable[[int], ReferenceSample]) -> bool:
     """r_c within the planner's tilt and u1 limits (flatnav/feasibility.py), and the law's
-    nominal command on it unsaturated (every rotor within its thrust range)."""
-    tilt_max = math.radians(limits.tilt_max_deg)
-    u1_max = min(control.u1_max, limits.u1_max)
-    for i in range(_CHECK_SAMPLES + 1):
-        t = rejoin.t0 + rejoin.duration_s * i / _CHECK_SAMPLES
-        r = rejoin.apply(planned(min(t, rejoin.end - 1e-9)))
-        ax, ay, w = r.x[2], r.y[2], r.z[2] + vehicle.g
-        if w < control.thrust_accel_min or math.atan2(math.hypot(ax, ay), w) > tilt_max:
-            return False
-        if math.sqrt(ax * ax + ay * ay + w * w) > u1_max:
-            return False
-        if compute_command(control, vehicle, state_on_reference(r, vehicle.g), r).saturated:
-            return False
-    return True
+    nominal command on it unsaturated (every rotor within its thrust range), every
+    ``_GRID_S``; ``planned(k)``: the plan at t0 + k _GRID_S."""
+    refs = [rejoin.apply(planned(k)) for k in range(round(rejoin.duration_s / _GRID_S))]
+    a = np.array([(r.x[2], r.y[2], r.z[2] + vehicle.g) for r in refs])
+    horizontal, w = np.hypot(a[:, 0], a[:, 1]), a[:, 2]
+    if (w < control.thrust_accel_min).any():
+        return False
+    if (np.arctan2(horizontal, w) > math.radians(limits.tilt_max_deg)).any():
+        return False
+    if (np.hypot(horizontal, w) > min(control.u1_max, limits.u1_max)).any():
+        return False
+    return not any(compute_command(control, vehicle, s, r).saturated
+                   for s, r in zip(states_on_reference(refs, vehicle.g), refs))
 
 
 def plan_rejoin(control: ControlConfig, limits: LimitsConfig, vehicle: VehicleConfig,
                 s: VehicleState, planned: Callable[[float], ReferenceSample]) -> Rejoin:
     """The shortest feasible transition from ``s`` onto ``planned`` (the longest if none is)."""
     errors = rejoin_errors(control, vehicle, s, planned(s.t))
+    grid: dict[int, ReferenceSample] = {}
+
+    def on_grid(k: int) -> ReferenceSample:
+        if k not in grid:
+            grid[k] = planned(s.t + k * _GRID_S)
+        return grid[k]
+
     for duration in REJOIN_DURATIONS_S:
         rejoin = Rejoin.from_errors(s.t, duration, errors)
-        if _feasible(control, limits, vehicle, rejoin, planned):
+        if _feasible(control, limits, vehicle, rejoin, on_grid):
             return rejoin
     return rejoin

@@ -7,7 +7,7 @@ import pytest
 
 from flatnav.commander import Commander
 from flatnav.planner import plan_message
-from flatnav.rejoin import state_on_reference
+from flatnav.rejoin import states_on_reference
 from flatnav_app.cli import plan_from_scenario
 from services.scenarios import load_scenario
 
@@ -27,6 +27,11 @@ def _commander(plan, rejoin: bool = True) -> Commander:
     return c
 
 
+def _on(ref):
+    """The vehicle exactly on ``ref``."""
+    return states_on_reference([ref], CFG.vehicle.g)[0]
+
+
 def _mid(c: Commander) -> float:
     return 0.5 * (c.trajectory.start + c.trajectory.end)
 
@@ -34,7 +39,7 @@ def _mid(c: Commander) -> float:
 def test_on_the_plan_it_tracks_the_plan(plan):
     c = _commander(plan)
     t = _mid(c)
-    d = c.command(state_on_reference(c.planned(t)[0], CFG.vehicle.g))
+    d = c.command(_on(c.planned(t)[0]))
     assert d.mode == "track" and c.rejoin is None and d.out.valid
     assert d.ref == c.planned(t)[0]
 
@@ -42,7 +47,7 @@ def test_on_the_plan_it_tracks_the_plan(plan):
 def test_off_the_plan_it_starts_a_transition_from_the_vehicle(plan):
     c = _commander(plan)
     t = _mid(c)
-    on = state_on_reference(c.planned(t)[0], CFG.vehicle.g)
+    on = _on(c.planned(t)[0])
     off = msgspec.structs.replace(on, vx=on.vx - 0.5, pitch=0.0, roll=0.0)
     d = c.command(off)
     assert d.mode == "rejoin" and c.rejoins == 1
@@ -50,31 +55,31 @@ def test_off_the_plan_it_starts_a_transition_from_the_vehicle(plan):
     assert (d.ref.x[1], d.ref.y[1], d.ref.z[1]) == pytest.approx((off.vx, off.vy, off.vz), abs=1e-9)
     # once it has ended, the plan again
     end = c.rejoin.end
-    later = c.command(state_on_reference(c.planned(end)[0], CFG.vehicle.g))
+    later = c.command(_on(c.planned(end)[0]))
     assert later.mode == "track" and c.rejoin is None and c.rejoins == 1
 
 
 def test_the_papers_law_alone_when_rejoin_is_off(plan):
     c = _commander(plan, rejoin=False)
     t = _mid(c)
-    on = state_on_reference(c.planned(t)[0], CFG.vehicle.g)
+    on = _on(c.planned(t)[0])
     d = c.command(msgspec.structs.replace(on, vx=on.vx - 0.5))
     assert d.mode == "track" and c.rejoin is None and d.ref == c.planned(t)[0]
 
 
 def test_before_and_after_the_plan_it_hovers(plan):
     before = Commander(CFG)                       # climbing, no plan yet
-    d = before.command(state_on_reference(before.planned(1.0)[0], CFG.vehicle.g))
+    d = before.command(_on(before.planned(1.0)[0]))
     assert d.mode == "hover"
     after = _commander(plan)
     t = after.trajectory.end + 1.0
-    d = after.command(state_on_reference(after.planned(t)[0], CFG.vehicle.g))
+    d = after.command(_on(after.planned(t)[0]))
     assert d.mode == "hover" and d.ref == after.trajectory.sample(t)
 
 
 def test_a_state_it_cannot_trust_gets_the_failsafe(plan):
     c = _commander(plan)
-    s = state_on_reference(c.planned(_mid(c))[0], CFG.vehicle.g)
+    s = _on(c.planned(_mid(c))[0])
     assert c.failsafe(s).mode == "failsafe"
     nan = msgspec.structs.replace(s, x=float("nan"))
     d = c.command(nan)

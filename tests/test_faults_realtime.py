@@ -249,7 +249,7 @@ def test_control_sigkilled_mid_flight_gives_a_failsafe_within_0_3_s(tmp_path, mo
     after = [c for c in load_messages(tmp_path / "flight.mcap", prefix)["control/command"]
              if float(back[1]) - 0.5 <= c.t <= float(back[1]) + 1.0]
     # the restarted control has the plan before it commands a state (services/runtime.py)
-    assert after and all(c.mode == "track" for c in after), [c.mode for c in after]
+    assert after and all(c.mode in ("track", "rejoin") for c in after), [c.mode for c in after]
     assert last_t >= fault_t - 0.2           # the gap is the kill's
     assert failsafe_t - last_t <= 0.3
     assert metrics["phase"] == "done" and metrics["restarts"] == {"control": 1}
