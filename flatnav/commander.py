@@ -13,6 +13,7 @@ service only decodes, calls this and encodes).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from flatnav.config import Config
@@ -39,6 +40,7 @@ class Commander:
         self.predictor = GrowthPredictor(cfg.control) if cfg.control.rejoin else None
         self.rejoin: Rejoin | None = None
         self.rejoins = 0   # transitions started
+        self._refine_until = -math.inf   # re-plan on small growth until then
 
     def on_plan(self, msg: Plan) -> None:
         if msg.feasible:
@@ -76,12 +78,20 @@ class Commander:
 
     def _update_rejoin(self, state: VehicleState) -> None:
         """Start a transition when the error's free response would grow by more than
-        ``control.rejoin_growth_m``; forget it once it has merged into the plan."""
+        ``control.rejoin_growth_m`` (a disturbance: a gap, a gust, a restart), and until that
+        transition's end re-plan from the vehicle whenever it would grow by more than
+        ``control.rejoin_refine_m``. Never beyond: a transition started at every state stops
+        correcting anything (each starts where the vehicle is), and on an estimate the noise
+        alone grows the free response by several centimetres."""
+        c = self.cfg.control
         if self.rejoin is not None and state.t >= self.rejoin.end:
             self.rejoin = None
-        e = flat_errors(self.cfg.control, self.cfg.vehicle, state, self.commanded(state.t))
-        if self.predictor.growth(e) > self.cfg.control.rejoin_growth_m:
-            cfg = self.cfg
-            self.rejoin = plan_rejoin(cfg.control, cfg.limits, cfg.vehicle, state,
+        growth = self.predictor.growth(flat_errors(c, self.cfg.vehicle, state,
+                                                   self.commanded(state.t)))
+        disturbed = growth > c.rejoin_growth_m
+        if disturbed or (growth > c.rejoin_refine_m and state.t < self._refine_until):
+            self.rejoin = plan_rejoin(c, self.cfg.limits, self.cfg.vehicle, state,
                                       lambda t: self.planned(t)[0])
             self.rejoins += 1
+            if disturbed:
+                self._refine_until = self.rejoin.end

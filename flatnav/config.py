@@ -170,7 +170,11 @@ class ControlConfig(msgspec.Struct, **_STRUCT):
                                       "beyond the paper); false: the paper's law alone")] = True
     rejoin_growth_m: Annotated[float, _meta("m", "start a transition when the free response "
                                                  "of the error (Table 1's poles) would grow "
-                                                 "it by more than this", gt=0)] = 0.05
+                                                 "it by more than this", gt=0)] = 0.2
+    rejoin_refine_m: Annotated[float, _meta("m", "until the end of a transition started "
+                                                 "by rejoin_growth_m, start a new one from "
+                                                 "the vehicle when the growth exceeds this",
+                                            gt=0)] = 0.05
     wind_compensation: Annotated[bool, _meta("", "subtract the estimator's external force "
                                                  "from the commanded accelerations (beyond "
                                                  "the paper; its gains are kept)")] = False

@@ -84,3 +84,25 @@ def test_a_state_it_cannot_trust_gets_the_failsafe(plan):
     nan = msgspec.structs.replace(s, x=float("nan"))
     d = c.command(nan)
     assert d.mode == "failsafe" and not d.out.valid and c.rejoin is None
+
+
+def test_small_growth_starts_nothing_but_refines_a_transition_until_it_ends(plan):
+    """A free-response growth of ~0.14 m (a 0.1 m/s velocity error, below
+    control.rejoin_growth_m) is left to the law, unless a disturbance's transition is
+    under way: then it is re-planned from the vehicle, until that transition's end."""
+    c = _commander(plan)
+    t = _mid(c)
+
+    def off(t, dv):
+        on = _on(c.planned(t)[0])
+        return msgspec.structs.replace(on, vx=on.vx - dv)
+
+    assert c.command(off(t, 0.1)).mode == "track" and c.rejoins == 0
+    assert c.command(off(t + 0.01, 0.5)).mode == "rejoin" and c.rejoins == 1
+    end = c.rejoin.end
+    c.command(off(t + 0.3, 0.1))
+    assert c.rejoins == 2                       # refined inside the disturbance's window
+    assert c.rejoin.t0 == pytest.approx(t + 0.3) and c.rejoin.end > end
+    late = c.rejoin.end + 0.01
+    assert c.command(off(late, 0.1)).mode == "track"
+    assert c.rejoins == 2                       # past it: the law's own business

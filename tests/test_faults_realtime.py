@@ -6,6 +6,7 @@ without a fresh command). The figures are printed (pytest -s) for docs/services.
 """
 import os
 import re
+import signal
 import socket
 import threading
 import time
@@ -30,15 +31,15 @@ FAULT_AT_S = 9.0          # sim time of the fault: tracking the path
 # commands made 14 mm / 33 mm on a quiet one)
 QUIET = (0.005, 0.01)
 DOWN_S = 0.7              # the router stays dead this long before its restart
-# (RMS, max) horizontal error of the flight through a gap at FAULT_AT_S, m: the path turns
-# hard there (0.35 rad of tilt) while the vehicle levels and coasts; after the gap the
-# controller (flatnav/control.py, unsaturated) takes ~3 s to get back on the path. Measured
-# over 5 runs at a load of 2.5-12: router 1.76-2.81 m RMS, 3.15-5.10 m max; control 1.29-2.47 m
-# RMS, 2.40-4.52 m max (0.06 m when the router's warm spare is not held back: a 0.18 s gap,
-# no failsafe). It varies with where in the turn the gap falls: the kill matrix's control
-# flight (3 kills) measured 1.2-3.9 m RMS, up to 7.2 m max, on the base commit as well.
-# No flip: the tilt stays far from 90 degrees.
-GAP_BOUNDS = (5.0, 10.0)   # as the kill matrix's control bound
+# (RMS, max) horizontal error against the planned path of a flight through a gap of about
+# 0.7-1 s at FAULT_AT_S, m: the path brakes hard there (0.35 rad of tilt) while the vehicle
+# levels and coasts; the transition of flatnav/rejoin.py takes it back. The recovery issue's
+# real-time target. Measured before the transition (the paper's law alone): router 1.76-2.81 m
+# RMS, 3.15-5.10 m max over 5 runs at a load of 2.5-12.
+RECOVERY_BOUNDS = (0.2, 0.6)
+# A killed control is out longer than the router: 0.7 s held back, then its start-up (0.3 s
+# on a quiet machine, up to 1.2 s at a load of 13); measured <see docs/recovery.md>
+KILL_BOUNDS = (1.2, 3.5)
 MAX_TILT_DEG = 60.0
 LOST = re.compile(r"no fresh command since t = ([\d.]+) s: levelling and descending at "
                   r"t = ([\d.]+) s")
@@ -85,15 +86,16 @@ def _gap(tmp_path, fault_t):
 
 
 def _error_when_back(tmp_path, prefix, t_back):
-    """Horizontal error to the reference at the first recorded command of t >= t_back (the
-    command carries the reference of its state's time), m."""
+    """Horizontal error to the planned path (planner/plan's reference) at the first recorded
+    state of t >= t_back, m."""
+    from flatnav.reference import ReferenceTrajectory
     from services.mcap_log import load_messages
 
     msgs = load_messages(tmp_path / "flight.mcap", prefix)
-    states = {s.t: s for s in msgs["sim/state"]}
-    cmd = next(c for c in msgs["control/command"] if c.t >= t_back - 1e-9 and c.t in states)
-    s = states[cmd.t]
-    return ((s.x - cmd.ref.x) ** 2 + (s.y - cmd.ref.y) ** 2) ** 0.5
+    planned = ReferenceTrajectory.from_plan_message(msgs["planner/plan"][0])
+    s = next(s for s in msgs["sim/state"] if s.t >= t_back - 1e-9)
+    r = planned.sample(s.t)
+    return ((s.x - r.x[0]) ** 2 + (s.y - r.y[0]) ** 2) ** 0.5
 
 
 class Rogue(threading.Thread):
@@ -220,7 +222,8 @@ def test_router_sigkilled_and_restarted_mid_flight(tmp_path, monkeypatch):
     assert restart_s <= 1.0 and back_s <= 3.0
     # levelling and descending, not a frozen stick (which holds the last command's tilt)
     assert tilt1 <= 0.6 * tilt0 and vz < 0.0
-    assert metrics["rms_xy_m"] <= GAP_BOUNDS[0] and metrics["max_xy_m"] <= GAP_BOUNDS[1]
+    assert metrics["rms_xy_m"] <= RECOVERY_BOUNDS[0], metrics["rms_xy_m"]
+    assert metrics["max_xy_m"] <= RECOVERY_BOUNDS[1], metrics["max_xy_m"]
     assert metrics["max_tilt_deg"] < MAX_TILT_DEG
 
 
@@ -253,5 +256,38 @@ def test_control_sigkilled_mid_flight_gives_a_failsafe_within_0_3_s(tmp_path, mo
     assert last_t >= fault_t - 0.2           # the gap is the kill's
     assert failsafe_t - last_t <= 0.3
     assert metrics["phase"] == "done" and metrics["restarts"] == {"control": 1}
-    assert metrics["rms_xy_m"] <= GAP_BOUNDS[0] and metrics["max_xy_m"] <= GAP_BOUNDS[1]
+    assert metrics["rms_xy_m"] <= KILL_BOUNDS[0] and metrics["max_xy_m"] <= KILL_BOUNDS[1]
+    assert metrics["max_tilt_deg"] < MAX_TILT_DEG
+
+
+def test_control_frozen_for_0_7_s_recovers_onto_the_planned_path(tmp_path, monkeypatch):
+    """SIGSTOP then SIGCONT 0.7 s later (a stalled process, as the issue measured): the
+    vehicle levels on its own, then control's first state starts the transition."""
+    frozen = {}
+
+    def freeze_control(launcher, t):
+        pid = launcher.children["control"].proc.pid
+        os.kill(pid, signal.SIGSTOP)
+        frozen["pid"] = pid
+        timer = threading.Timer(DOWN_S, os.kill, (pid, signal.SIGCONT))
+        timer.start()
+        frozen["timer"] = timer
+
+    try:
+        metrics, prefix, fault_t = _fly(tmp_path, monkeypatch, freeze_control)
+    finally:
+        if "timer" in frozen:       # never leave a stopped process behind
+            frozen["timer"].join(5.0)
+            try:
+                os.kill(frozen["pid"], signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+    lost, back = _gap(tmp_path, fault_t)
+    error = _error_when_back(tmp_path, prefix, float(back[1]))
+    print(f"control frozen at t = {fault_t:.3f} s: commands back at t = {back[1]} s after "
+          f"{back[2]} steps, error then {error:.3f} m; flight rms {metrics['rms_xy_m']:.3f} m, "
+          f"max {metrics['max_xy_m']:.3f} m")
+    assert metrics["phase"] == "done" and metrics["restarts"] == {}
+    assert metrics["rms_xy_m"] <= RECOVERY_BOUNDS[0], metrics["rms_xy_m"]
+    assert metrics["max_xy_m"] <= RECOVERY_BOUNDS[1], metrics["max_xy_m"]
     assert metrics["max_tilt_deg"] < MAX_TILT_DEG
