@@ -80,7 +80,7 @@ class Commander:
         """Start a transition when the error's free response would grow by more than
         ``control.rejoin_growth_m`` (a disturbance: a gap, a gust, a restart), and until that
         transition's end re-plan from the vehicle whenever it would grow by more than
-        ``control.rejoin_refine_m``. Never beyond: a transition started at every state stops
+        ``control.rejoin_refine_m``; never twice within ``control.rejoin_replan_s``. Never beyond: a transition started at every state stops
         correcting anything (each starts where the vehicle is), and on an estimate the noise
         alone grows the free response by several centimetres."""
         c = self.cfg.control
@@ -89,6 +89,8 @@ class Commander:
         growth = self.predictor.growth(flat_errors(c, self.cfg.vehicle, state,
                                                    self.commanded(state.t)))
         disturbed = growth > c.rejoin_growth_m
+        if self.rejoin is not None and state.t < self.rejoin.t0 + c.rejoin_replan_s:
+            return
         if disturbed or (growth > c.rejoin_refine_m and state.t < self._refine_until):
             self.rejoin = plan_rejoin(c, self.cfg.limits, self.cfg.vehicle, state,
                                       lambda t: self.planned(t)[0])

@@ -175,6 +175,10 @@ class ControlConfig(msgspec.Struct, **_STRUCT):
                                                  "by rejoin_growth_m, start a new one from "
                                                  "the vehicle when the growth exceeds this",
                                             gt=0)] = 0.05
+    rejoin_replan_s: Annotated[float, _meta("s", "a transition is planned at most this often "
+                                                 "(state time): a plan costs up to about 20 "
+                                                 "ms, and a control that falls behind its "
+                                                 "states loses the link by itself", ge=0)] = 0.1
     wind_compensation: Annotated[bool, _meta("", "subtract the estimator's external force "
                                                  "from the commanded accelerations (beyond "
                                                  "the paper; its gains are kept)")] = False

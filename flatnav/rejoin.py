@@ -15,7 +15,8 @@ with E a degree-8 polynomial (x, y; for z only k = 0, 1 are matched, the vertica
 eq. 17 being second order): r_c is the vehicle's own position, velocity, acceleration and
 jerk at t0 and is the plan, up to the snap that eq. 30 feeds forward, from t0 + T on. The
 law of eqs. 15-17 and 30-34 then tracks r_c with its gains unchanged. ``T`` is the shortest
-of ``REJOIN_DURATIONS_S`` whose r_c keeps the planner's limits (tilt of eq. 28, |u1| of
+of ``REJOIN_DURATIONS_S`` (found by bisection, taking a longer transition to be no harder:
+the shortest first, then at most 6 more checks, where a scan costs up to 21) whose r_c keeps the planner's limits (tilt of eq. 28, |u1| of
 section 4.2, the thrust eq. 27 can invert) at every sample. F''(t0) and F'''(t0) are the
 vehicle's from its attitude and rates (eq. 27 differentiated, flatness.lateral_derivatives)
 with the thrust acceleration the law commands (eq. 16), as flatnav.control inverts eq. 27.
@@ -214,8 +215,18 @@ def plan_rejoin(control: ControlConfig, limits: LimitsConfig, vehicle: VehicleCo
             grid[k] = planned(s.t + k * _GRID_S)
         return grid[k]
 
-    for duration in REJOIN_DURATIONS_S:
-        rejoin = Rejoin.from_errors(s.t, duration, errors)
-        if _feasible(control, limits, vehicle, rejoin, on_grid):
-            return rejoin
-    return rejoin
+    def feasible(i: int) -> bool:
+        return _feasible(control, limits, vehicle,
+                         Rejoin.from_errors(s.t, REJOIN_DURATIONS_S[i], errors), on_grid)
+
+    lo, hi = 1, len(REJOIN_DURATIONS_S) - 1   # the shortest first: most often it is feasible
+    if feasible(0):
+        hi = 0
+    elif feasible(hi):
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if feasible(mid):
+                hi = mid
+            else:
+                lo = mid + 1
+    return Rejoin.from_errors(s.t, REJOIN_DURATIONS_S[hi], errors)
