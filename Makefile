@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 OUT    ?= out
 
-.PHONY: demo test bench clean browser
+.PHONY: demo test test-fast bench clean browser
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,10 @@ browser:
 
 test: $(BIN)/.installed browser
 	$(BIN)/python -m pytest -q
+
+# the pure core, codecs and protocols: no process, no Zenoh, no flight (tests/conftest.py)
+test-fast: $(BIN)/.installed
+	HYPOTHESIS_PROFILE=fast $(BIN)/python -m pytest -q -m fast
 
 bench: $(BIN)/.installed
 	$(BIN)/flatnav bench --out docs/benchmarks.json

@@ -1,8 +1,15 @@
-"""Shared fixtures for the tests over real Zenoh on loopback.
+"""Shared fixtures for the tests over real Zenoh on loopback, and the test tiers.
 
 Every test gets its own router port and key prefix; every process a test
 starts is stopped by pid at teardown (SIGTERM, then SIGKILL), even when the
 test fails; every session is closed.
+
+Tiers (README): a module joins the ``fast`` tier only by being named in
+``FAST_MODULES``; its tests marked ``flight``, ``integration`` or ``bulk`` stay out. A fast
+test that starts a process, opens a Zenoh session or flies a mission fails at once,
+so a slow test cannot join the tier unnoticed. Hypothesis runs derandomized (the
+``deterministic`` profile) unless ``HYPOTHESIS_PROFILE`` names another: ``fast`` (what
+``make test-fast`` loads) draws 10 examples a test instead of 100, ``explore`` random ones.
 """
 
 from __future__ import annotations
@@ -16,10 +23,73 @@ import uuid
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parent.parent
 FIXTURES = ROOT / "tests" / "fixtures"
 _counter = itertools.count()
+
+# The pure core, codecs and protocols: no process, no Zenoh, no flight.
+FAST_MODULES = frozenset({
+    "test_bench_tools", "test_camera", "test_card", "test_config", "test_control",
+    "test_decoders", "test_deploy_files", "test_dynamics", "test_encoding", "test_estimator",
+    "test_estimator_jacobians", "test_flatness_eq29", "test_ground_vision", "test_hil",
+    "test_image_path", "test_jet", "test_layering", "test_link_faults", "test_lockstep",
+    "test_mcap_log", "test_mission", "test_nodes", "test_planner", "test_radio",
+    "test_radio_endpoint", "test_radio_link", "test_render", "test_sim_endpoints",
+    "test_simulation", "test_speed_equivalence", "test_time_base", "test_tracker",
+    "test_virtual_robot", "test_vision", "test_vision_local",
+})
+
+# Derandomized: a failing example is the same on every run and every machine, and the
+# example database stays off so an earlier run cannot change what this one draws.
+settings.register_profile("deterministic", derandomize=True, database=None)
+settings.register_profile("fast", settings.get_profile("deterministic"), max_examples=10)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if (item.module.__name__.rpartition(".")[2] in FAST_MODULES
+                and not any(item.get_closest_marker(m) for m in ("flight", "integration", "bulk"))):
+            item.add_marker(pytest.mark.fast)
+
+
+class NotInFastTier(AssertionError):
+    pass
+
+
+def _refuse(what: str):
+    def refuse(*args, **kwargs):
+        raise NotInFastTier(f"a fast-tier test {what}: mark it @pytest.mark.flight "
+                            "(or move it out of FAST_MODULES in tests/conftest.py)")
+    return refuse
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """In the fast tier, starting a process, opening a Zenoh session or flying a mission
+    raises ``NotInFastTier``, in the test's fixtures too (a module-scoped flight is set up
+    inside its first test's protocol)."""
+    if item.get_closest_marker("fast") is None:
+        yield
+        return
+    import zenoh
+    import services.inproc
+
+    patch = pytest.MonkeyPatch()
+    patch.setattr(subprocess.Popen, "_execute_child", _refuse("starts a process"))
+    patch.setattr(os, "fork", _refuse("forks"))
+    patch.setattr(zenoh, "open", _refuse("opens a Zenoh session"))
+    original = services.inproc.run_inproc
+    for module in list(sys.modules.values()):
+        if getattr(module, "run_inproc", None) is original:
+            patch.setattr(module, "run_inproc", _refuse("flies a mission"))
+    try:
+        yield
+    finally:
+        patch.undo()
 
 
 def unique_prefix() -> str:

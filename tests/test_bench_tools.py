@@ -84,6 +84,7 @@ def test_period_jitter_without_intervals_is_nan():
     assert period_jitter([1.0], 0.01)["n"] == 0
 
 
+@pytest.mark.flight
 def test_peak_rss_of_a_live_and_a_finished_process():
     me = peak_rss_mib(os.getpid())
     assert me is not None and me > 1.0

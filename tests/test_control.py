@@ -142,11 +142,13 @@ def test_exact_law_holds_the_eq28_tilt_of_a_constant_acceleration():
 
 # ---- closed loop on the path ------------------------------------------------------
 
+@pytest.mark.flight
 def test_exact_tracks_the_turning_path_within_the_issue_bounds():
     rms, peak = path_errors("exact", 60.0, None)
     assert rms <= 0.005 and peak <= 0.015
 
 
+@pytest.mark.flight
 def test_exact_without_lead_is_within_bounds_and_the_lead_helps():
     rms_lag, peak_lag = path_errors("exact", 60.0, 0.0)
     rms_lead, _ = path_errors("exact", 60.0, None)
@@ -154,6 +156,7 @@ def test_exact_without_lead_is_within_bounds_and_the_lead_helps():
     assert rms_lead < 0.5 * rms_lag
 
 
+@pytest.mark.flight
 def test_paper_variant_degrades_when_yaw_turns():
     # Table 1's (s+1)^4 loop, rotated by psi and not compensated, loses stability past
     # about 43 degrees of constant yaw: the published law cannot fly this path.
@@ -162,6 +165,7 @@ def test_paper_variant_degrades_when_yaw_turns():
     assert rms_paper > 0.1 > 20 * rms_exact
 
 
+@pytest.mark.flight
 def test_paper_variant_matches_exact_without_yaw():
     # Both stay far below the 5 mm budget; their difference is the small-angle model's
     # (below a tenth of a millimetre here), i.e. noise at the budget's scale.

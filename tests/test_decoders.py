@@ -126,7 +126,7 @@ def test_valid_messages_round_trip(topic, data):
 
 
 @by_key
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=2 * settings().max_examples, deadline=None)   # twice the profile's
 @given(data=st.data())
 def test_decode_returns_a_dict_or_raises_decode_error(topic, data):
     names = st.sampled_from(sorted(topic.schema["properties"])) | st.text(max_size=3)

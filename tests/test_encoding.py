@@ -43,6 +43,7 @@ def test_the_encoder_refuses_numpy_scalars():
         encode(msgspec.structs.replace(cmd, saturated=False, t=np.float64(1.0)))
 
 
+@pytest.mark.flight
 def test_every_output_of_a_flight_encodes_and_is_recorded(flight):
     metrics, msgs = flight
     assert metrics["phase"] == "done"
@@ -54,6 +55,7 @@ def test_every_output_of_a_flight_encodes_and_is_recorded(flight):
             assert msgspec.json.decode(encode(msg), type=BY_KEY[key].type) == msg
 
 
+@pytest.mark.flight
 def test_the_reference_is_python_floats_before_during_and_after_the_plan(flight):
     plan = flight[1][PLANNER_PLAN.key][0]
     tr = ReferenceTrajectory.from_plan_message(plan)
@@ -63,6 +65,7 @@ def test_the_reference_is_python_floats_before_during_and_after_the_plan(flight)
             assert type(v) is float, (t, type(v))
 
 
+@pytest.mark.flight
 @pytest.mark.parametrize("when", ["climb", "track", "after the plan"])
 @pytest.mark.parametrize("dz", [-0.6, 0.6])   # far below (u1 at its max) or above (u1 at 0,
                                              # or the failsafe where eq. 30 has no thrust)
@@ -86,6 +89,7 @@ def test_a_saturated_command_encodes(flight, when, dz):
     assert sent[0].saturated or dz > 0
 
 
+@pytest.mark.flight
 def test_the_hardware_path_encodes_from_the_core_too(flight):
     """The topics a simulator flight does not publish are the hardware path's: the card's
     output from frames of the flight's own commands (saturated ones included), and the

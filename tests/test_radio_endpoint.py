@@ -358,6 +358,7 @@ def test_ctrl_c_ends_a_flight_cleanly_with_a_readable_recording(tmp_path):
     print(stdout, phases)
 
 
+@pytest.mark.flight
 @pytest.mark.parametrize("extra, message", [
     ([], "needs --port"),
     (["--port", "/dev/no-such-port"], "needs --camera"),

@@ -18,6 +18,11 @@ from flatnav.reference import ReferenceTrajectory
 
 V = VehicleConfig()
 RNG = np.random.default_rng(20261215)
+FAST_SAMPLE = 3   # trials per comparison in the fast tier; the rest are marked bulk
+
+
+def trials(n: int) -> list:
+    return [pytest.param(k, marks=() if k < FAST_SAMPLE else pytest.mark.bulk) for k in range(n)]
 
 
 # -- the replaced versions, as they were ------------------------------------------------
@@ -174,7 +179,7 @@ def _jet(scale):
     return tuple(float(v) for v in RNG.normal(0.0, scale, 3))
 
 
-@pytest.mark.parametrize("trial", range(300))
+@pytest.mark.parametrize("trial", trials(300))
 def test_lateral_derivatives_are_the_replaced_ones_to_the_last_digit(trial):
     theta, phi, psi = _jet(0.3), _jet(0.3), _jet(2.0)
     w = (9.81 + float(RNG.normal(0, 2)), float(RNG.normal(0, 3)), float(RNG.normal(0, 10)))
@@ -186,7 +191,7 @@ def test_lateral_derivatives_are_the_replaced_ones_to_the_last_digit(trial):
                                   old_input_matrix(theta[0], phi[0], psi[0], w[0]))
 
 
-@pytest.mark.parametrize("trial", range(300))
+@pytest.mark.parametrize("trial", trials(300))
 def test_thrusts_are_the_replaced_ones_to_the_last_digit(trial):
     u = (float(RNG.uniform(0, 16)), *(float(v) for v in RNG.normal(0, 4, 3)))
     thrust, clipped = thrusts_from_inputs(V, u)
@@ -201,7 +206,7 @@ def _state():
     return tuple(float(v) for v in s)
 
 
-@pytest.mark.parametrize("trial", range(200))
+@pytest.mark.parametrize("trial", trials(200))
 def test_rk4_stepper_is_the_replaced_step_to_the_last_digit(trial):
     thrusts = tuple(float(v) for v in RNG.uniform(0, 4, 4))
     force = tuple(float(v) for v in RNG.normal(0, 2, 3)) if trial % 2 else (0.0, 0.0, 0.0)

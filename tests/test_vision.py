@@ -187,7 +187,7 @@ def test_degenerate_roi_is_not_detected(roi):
     assert not detect(frame, 15.0, VISION, CAM, TARGET, roi).detected
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=2 * settings().max_examples, deadline=None)   # twice the profile's
 @given(data=st.data(), height=st.integers(0, 260), width=st.integers(0, 340),
        altitude=st.floats(allow_nan=True, allow_infinity=True), matching_camera=st.booleans())
 def test_detect_never_raises(data, height, width, altitude, matching_camera):
