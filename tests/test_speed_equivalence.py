@@ -17,12 +17,18 @@ from flatnav.mixer import mixer_matrix, thrusts_from_inputs
 from flatnav.reference import ReferenceTrajectory
 
 V = VehicleConfig()
-RNG = np.random.default_rng(20261215)
+SEED = 20261215
 FAST_SAMPLE = 3   # trials per comparison in the fast tier; the rest are marked bulk
 
 
 def trials(n: int) -> list:
     return [pytest.param(k, marks=() if k < FAST_SAMPLE else pytest.mark.bulk) for k in range(n)]
+
+
+def trial_rng(comparison: int, trial: int) -> np.random.Generator:
+    """Each trial's own stream, from its comparison and id alone: a failing id reproduces
+    when run by itself, in any order, in any tier."""
+    return np.random.default_rng([SEED, comparison, trial])
 
 
 # -- the replaced versions, as they were ------------------------------------------------
@@ -175,14 +181,15 @@ def old_step(vehicle, s, thrusts, dt,
 
 # -- the comparisons ----------------------------------------------------------------------
 
-def _jet(scale):
-    return tuple(float(v) for v in RNG.normal(0.0, scale, 3))
+def _jet(rng, scale):
+    return tuple(float(v) for v in rng.normal(0.0, scale, 3))
 
 
 @pytest.mark.parametrize("trial", trials(300))
 def test_lateral_derivatives_are_the_replaced_ones_to_the_last_digit(trial):
-    theta, phi, psi = _jet(0.3), _jet(0.3), _jet(2.0)
-    w = (9.81 + float(RNG.normal(0, 2)), float(RNG.normal(0, 3)), float(RNG.normal(0, 10)))
+    rng = trial_rng(1, trial)
+    theta, phi, psi = _jet(rng, 0.3), _jet(rng, 0.3), _jet(rng, 2.0)
+    w = (9.81 + float(rng.normal(0, 2)), float(rng.normal(0, 3)), float(rng.normal(0, 10)))
     args = (theta, phi, psi, w)
     assert lateral_derivatives(*args) == old_lateral_derivatives(*args)
     assert input_rows(theta[0], phi[0], psi[0], w[0]) == \
@@ -193,14 +200,15 @@ def test_lateral_derivatives_are_the_replaced_ones_to_the_last_digit(trial):
 
 @pytest.mark.parametrize("trial", trials(300))
 def test_thrusts_are_the_replaced_ones_to_the_last_digit(trial):
-    u = (float(RNG.uniform(0, 16)), *(float(v) for v in RNG.normal(0, 4, 3)))
+    rng = trial_rng(2, trial)
+    u = (float(rng.uniform(0, 16)), *(float(v) for v in rng.normal(0, 4, 3)))
     thrust, clipped = thrusts_from_inputs(V, u)
     old, old_clipped = old_thrusts_from_inputs(V, u)
     assert thrust == tuple(old.tolist()) and clipped == old_clipped
 
 
-def _state():
-    s = RNG.normal(0, 1, 12)
+def _state(rng):
+    s = rng.normal(0, 1, 12)
     s[2] = abs(s[2]) * 10 + 0.5   # airborne
     s[6:8] *= 0.3
     return tuple(float(v) for v in s)
@@ -208,9 +216,10 @@ def _state():
 
 @pytest.mark.parametrize("trial", trials(200))
 def test_rk4_stepper_is_the_replaced_step_to_the_last_digit(trial):
-    thrusts = tuple(float(v) for v in RNG.uniform(0, 4, 4))
-    force = tuple(float(v) for v in RNG.normal(0, 2, 3)) if trial % 2 else (0.0, 0.0, 0.0)
-    s = old = _state()
+    rng = trial_rng(3, trial)
+    thrusts = tuple(float(v) for v in rng.uniform(0, 4, 4))
+    force = tuple(float(v) for v in rng.normal(0, 2, 3)) if trial % 2 else (0.0, 0.0, 0.0)
+    s = old = _state(rng)
     rk4 = stepper(V, thrusts, 0.001)
     for _ in range(10):   # one control period, state fed back
         s, old = rk4(s, force), old_step(V, old, thrusts, 0.001, force)
@@ -227,11 +236,12 @@ def test_rk4_on_the_ground_and_at_touchdown_is_the_replaced_step():
 
 
 def test_reference_samples_are_the_replaced_ones_to_the_last_digit():
+    rng = trial_rng(4, 0)
     n = 400
     t = np.linspace(2.0, 17.0, n)
-    tr = ReferenceTrajectory(t, RNG.normal(0, 1, (5, n)), RNG.normal(0, 1, (5, n)),
-                             RNG.normal(0, 1, (5, n)), RNG.normal(0, 1, (3, n)))
-    times = [0.0, 2.0, 17.0, 20.0, *map(float, RNG.uniform(1.5, 17.5, 2000)), *map(float, t[:50])]
+    tr = ReferenceTrajectory(t, rng.normal(0, 1, (5, n)), rng.normal(0, 1, (5, n)),
+                             rng.normal(0, 1, (5, n)), rng.normal(0, 1, (3, n)))
+    times = [0.0, 2.0, 17.0, 20.0, *map(float, rng.uniform(1.5, 17.5, 2000)), *map(float, t[:50])]
     for x in times:
         new = tr.sample(x)
         assert (new.t, new.x, new.y, new.z, new.yaw) == old_sample(tr, x)
