@@ -1,6 +1,7 @@
 """The tools behind ``flatnav bench`` and the speed work: recording diff, jitter, RSS, the
 recorder under load, start-up times."""
 
+import math
 import os
 import subprocess
 import sys
@@ -81,7 +82,9 @@ def test_period_jitter_of_known_intervals():
 
 
 def test_period_jitter_without_intervals_is_nan():
-    assert period_jitter([1.0], 0.01)["n"] == 0
+    for arrivals in ([], [1.0]):
+        j = period_jitter(arrivals, 0.01)
+        assert j["n"] == 0 and math.isnan(j["p50_ms"]) and math.isnan(j["p99_ms"])
 
 
 @pytest.mark.flight

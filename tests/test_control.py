@@ -180,9 +180,11 @@ def test_climb_from_the_ground_reaches_15m_in_4s_within_u1_bounds():
     u1s, heights = [], []
     for st, out in fly(CFG, _state(z=0.0), climb_ref, 6.0):
         assert out.valid, out.reason
+        # u1 is clipped to [0, u1_max]: within the bounds means never clipped
+        assert not out.saturated, (st.t, out.u)
         u1s.append(out.u[0])
         heights.append((st.t, st.z))
-    assert 0.0 <= min(u1s) and max(u1s) < CFG.u1_max
+    assert 0.0 < min(u1s) and max(u1s) < CFG.u1_max
     late = [z for t, z in heights if t >= 4.0 - 1e-9]
     assert all(abs(z - 15.0) <= 0.1 for z in late)
 

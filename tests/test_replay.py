@@ -105,11 +105,13 @@ def test_a_missing_output_is_a_mismatch(tmp_path):
 def test_differences_within_and_beyond_the_tolerance():
     a = {"t": 1.0, "u": [1.0, 2.0], "mode": "track", "ok": True}
     assert _differences(a, {**a, "u": [1.0, 2.0 + 1e-12]}, 1e-9) == []
-    assert _differences(a, {**a, "u": [1.0, 2.0 + 1e-12]}, 0.0) != []
+    assert _differences(a, {**a, "u": [1.0, 2.0 + 1e-12]}, 0.0) == \
+        [".u[1]: recorded 2.0, replayed 2.000000000001 (diff 1e-12)"]
     assert _differences(a, {**a, "mode": "hover"}, 1e-9) == [".mode: 'track' != 'hover'"]
-    assert _differences(a, {**a, "ok": 1}, 1e-9) != []          # a bool is not a number
+    assert _differences(a, {**a, "ok": 1}, 1e-9) == [".ok: True != 1"]   # a bool is not a number
     assert _differences(a, {**a, "u": [1.0]}, 1e-9) == [".u: 2 items != 1"]
-    assert _differences(a, {"t": 1.0}, 1e-9)                     # fields missing
+    assert _differences(a, {"t": 1.0}, 1e-9) == [   # fields missing, each named
+        ".mode: present in only one", ".ok: present in only one", ".u: present in only one"]
 
 
 def test_unknown_service_and_no_inputs(tmp_path):

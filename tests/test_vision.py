@@ -109,22 +109,20 @@ def test_target_found_next_to_the_shadow(altitude, target_uv, shadow_uv):
     assert math.hypot(det.u - target_uv[0], det.v - target_uv[1]) < 0.5
 
 
-@pytest.mark.parametrize("frame", [
-    np.zeros((240, 320), np.uint8),                    # all black
-    np.full((240, 320), 255, np.uint8),                # all white
-    np.zeros((0, 0), np.uint8),                        # empty
-    np.zeros((240, 0), np.uint8),
-    np.full((240, 320), 150, np.uint16),               # wrong dtype
-    np.full((240, 320), np.nan),                       # NaN, float
-    np.full((240, 320, 3), 150, np.uint8),             # colour
-    np.full((120, 160), 150, np.uint8),                # wrong size
-    None,
-    [[1, 2], [3, 4]],
+@pytest.mark.parametrize("frame, reason", [
+    (np.zeros((240, 320), np.uint8), "dark_frame"),                # all black
+    (np.full((240, 320), 255, np.uint8), "no_candidate"),          # all white
+    (np.zeros((0, 0), np.uint8), "bad_frame"),                     # empty
+    (np.zeros((240, 0), np.uint8), "bad_frame"),
+    (np.full((240, 320), 150, np.uint16), "bad_frame"),            # wrong dtype
+    (np.full((240, 320), np.nan), "bad_frame"),                    # NaN, float
+    (np.full((240, 320, 3), 150, np.uint8), "bad_frame"),          # colour
+    (np.full((120, 160), 150, np.uint8), "bad_frame"),             # wrong size
+    (None, "bad_frame"),
+    ([[1, 2], [3, 4]], "bad_frame"),
 ])
-def test_bad_frames_are_not_detected(frame):
-    det = detect(frame, 15.0, VISION, CAM, TARGET)
-    assert det == Detection(False, reason=det.reason) and det.reason in ("bad_frame", "dark_frame",
-                                                                         "no_candidate")
+def test_bad_frames_are_not_detected(frame, reason):
+    assert detect(frame, 15.0, VISION, CAM, TARGET) == Detection(False, reason=reason)
 
 
 def test_nearly_all_dark_corrupted_frame_is_not_a_detection():
