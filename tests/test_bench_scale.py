@@ -73,10 +73,15 @@ def test_k_vehicles_share_one_router(tmp_path, monkeypatch):
     assert len(set(prefixes)) == 3
     for r in runs:
         assert r["errors"] == [] and r["completed"] == r["k"]
-        assert 0.0 <= r["late_share"] <= 1.0 and r["steps"] > 0
-        assert r["router_cpu_s"] > 0.0 and r["wall_s"] > 0.0 and r["router_cpu_share"] > 0.0
+        # the totals are the vehicles' own figures summed (each from its sim's log)
+        per = r["vehicles"]
+        assert r["steps"] == sum(v["steps"] for v in per) > 0
+        assert r["late_steps"] == sum(v["late_steps"] for v in per)
+        assert r["late_share"] == r["late_steps"] / r["steps"]
+        assert r["slips"] == sum(v["slips"] for v in per)
+        assert r["router_cpu_s"] > 0.0 and r["wall_s"] > 0.0
+        assert r["router_cpu_share"] == r["router_cpu_s"] / r["wall_s"]
         assert r["services_cpu_share"] > 0.0
-        assert r["slips"] >= 0
         rt = r["round_trip_ms"]
         assert rt["n"] > 0 and 0.0 < rt["p50"] <= rt["p99"]
         for i, v in enumerate(r["vehicles"]):
@@ -87,10 +92,13 @@ def test_k_vehicles_share_one_router(tmp_path, monkeypatch):
             assert SIM_STATE.full_key(v["prefix"]) in keys
             assert CONTROL_COMMAND.full_key(v["prefix"]) in keys
             assert all(key.startswith(v["prefix"] + "/") for key in keys)   # its own only
-    for k in (1, 2):
-        assert 0.0 <= rows[f"scale_k{k}_late_steps"]["value"] <= 100.0
-        assert rows[f"scale_k{k}_round_trip"]["value"] > 0.0
-        assert rows[f"scale_k{k}_router_cpu"]["value"] > 0.0
-        assert rows[f"scale_k{k}_vehicle_cpu"]["value"] > 0.0
-    assert rows["scale_max_k_within_1pct"]["value"] in (0, 1, 2)
+    for r in runs:   # each row is its run's figure, in the row's unit
+        k = r["k"]
+        assert rows[f"scale_k{k}_late_steps"]["value"] == round(100 * r["late_share"], 2)
+        assert rows[f"scale_k{k}_round_trip"]["value"] == round(1e3 * r["round_trip_ms"]["p50"])
+        assert rows[f"scale_k{k}_router_cpu"]["value"] == round(100 * r["router_cpu_share"], 1)
+        assert rows[f"scale_k{k}_vehicle_cpu"]["value"] == \
+            round(100 * r["services_cpu_share"], 1) > 0.0
+    assert rows["scale_max_k_within_1pct"]["value"] == \
+        max((r["k"] for r in runs if r["late_share"] <= 0.01), default=0)
     assert "scale_router_cpu_per_vehicle" in rows and "scale_round_trip_per_vehicle" in rows

@@ -51,10 +51,16 @@ def test_every_dac_word_stands_for_a_commanded_thrust(hil_flight):
             assert tuple(o.codes) == neutral_codes(cfg.radio)
         else:
             assert tuple(o.codes) in commanded
-    # quantisation: one code step is vref / 65535 V, ~1.5e-4 N of thrust here
-    step_n = cfg.radio.vref_v / 65535 / (cfg.radio.volts_max[0] - cfg.radio.volts_min[0]) \
-        * (cfg.radio.thrust_max_n - cfg.radio.thrust_min_n)
-    assert step_n < 2e-4
+    # quantisation: the card drives every commanded thrust in its range to within half a
+    # code step (one step, ~1.5e-4 N here, is vref / 65535 V of the channel's window)
+    cal = cfg.radio
+    for i in range(4):
+        step_n = code_to_thrust(cal, i, 1) - code_to_thrust(cal, i, 0)
+        assert 0.0 < step_n < 2e-4
+        for c in msgs[CONTROL_COMMAND.key]:
+            if cal.thrust_min_n <= c.thrust[i] <= cal.thrust_max_n:
+                driven = code_to_thrust(cal, i, codes_for(cal, c.thrust)[i])
+                assert abs(driven - c.thrust[i]) <= 0.5 * step_n + 1e-12, (c.t, i)
 
 
 def test_radio_status_is_published_at_least_once_a_second(hil_flight):

@@ -68,13 +68,22 @@ def test_summary_has_the_wilson_interval():
     assert s["worst"][0]["reproduce"] == "flatnav run --inproc --scenario gust --seed 9"
 
 
+def wilson95(k: int, n: int) -> tuple[float, float]:
+    """Wilson's score interval, written out (z of the 95 % two-sided normal quantile)."""
+    z, p = 1.959963984540054, k / n
+    centre, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (centre - half) / (1 + z * z / n), (centre + half) / (1 + z * z / n)
+
+
 @pytest.mark.timeout(600)
 def test_small_sweep_and_a_run_reproduced_alone(tmp_path, capsys):
     summary = sweep("gust", 2, 2, 41, tmp_path / "sw", progress=False)
     with open(tmp_path / "sw" / "runs.csv") as f:
         rows = list(csv.DictReader(f))
     assert [int(r["seed"]) for r in rows] == [41, 42]
-    assert summary["runs"] == 2 and 0.0 <= summary["success_ci95_wilson"][0] <= 1.0
+    successes = sum(r["success"] == "True" for r in rows)
+    assert summary["runs"] == 2 and summary["successes"] == successes
+    assert summary["success_ci95_wilson"] == pytest.approx(wilson95(successes, 2), abs=1e-9)
     assert json.loads((tmp_path / "sw" / "summary.json").read_text())["runs"] == 2
     for name in ("histograms.png", "error_vs_disturbance.png"):
         assert (tmp_path / "sw" / name).stat().st_size > 1000
@@ -82,7 +91,9 @@ def test_small_sweep_and_a_run_reproduced_alone(tmp_path, capsys):
     code = cli.main(["run", "--inproc", "--scenario", "gust", "--seed", "42", "--out", str(out),
                      "--quiet", "--no-report"])
     metrics = json.loads((out / "metrics.json").read_text())
-    assert code == (0 if metrics["phase"] == "done" else 3)
+    # run 42 alone ends as it did in the sweep, and the exit code says how
+    assert metrics["phase"] == rows[1]["phase"]
+    assert code == (0 if rows[1]["phase"] == "done" else 3)
     assert float(rows[1]["final_xy_m"]) == metrics["final_xy_m"]
     assert float(rows[1]["rms_xy_m"]) == metrics["rms_xy_m"]
     # the services of a Zenoh flight load this file: the same configuration
