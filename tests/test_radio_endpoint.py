@@ -328,10 +328,11 @@ def _check_flight(cfg, out, prefix, reader):
 @pytest.mark.timeout(300)
 def test_a_flight_on_a_video_file_and_a_serial_port_stops_when_the_video_ends(tmp_path):
     cfg, out, prefix, reader, code, stdout, stderr = _fly(tmp_path, 10.0)
-    assert code in (0, 3), stderr   # 3: the mission was not done when the video ended
+    # 10 s of video end the flight in the search, long before the path is done: exit 3
+    assert code == 3, stderr
     assert "the video source ended" in stderr, stderr
     msgs, phases = _check_flight(cfg, out, prefix, reader)
-    assert "search" in phases
+    assert "search" in phases and "done" not in phases
     # one time base: the camera played the file at its timing, and the estimator's wall
     # clock, started at the first frame, ran alongside it to the end
     frames = [m.time_s() for m in msgs["camera/image"]]
