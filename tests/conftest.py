@@ -121,6 +121,19 @@ def wait_until(predicate, timeout_s: float, poll_s: float = 0.05) -> bool:
     return predicate()
 
 
+def wait_matched(bus, *topics, timeout_s: float = 10.0) -> bool:
+    """Until zenoh reports, for ``bus``'s session, a subscriber matching each of ``topics``
+    (the publisher's matching status, which the router keeps): the event a fixed sleep
+    "for the subscription to reach the router" only hoped had happened."""
+    pubs = [bus._session.declare_publisher(t.full_key(bus.prefix)) for t in topics]
+    try:
+        return wait_until(lambda: all(p.matching_status.matching for p in pubs), timeout_s,
+                          0.005)
+    finally:
+        for p in pubs:
+            p.undeclare()
+
+
 def hover_state(t: float, z: float = 15.0):
     """A ``sim/state`` message at rest at altitude ``z``."""
     from flatnav.state import VehicleState

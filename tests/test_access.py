@@ -3,14 +3,14 @@ the router refuses a client without credentials and a service that puts or reads
 manifest entry does not declare (zenoh usrpwd + ACL on the embedded router)."""
 import json
 import os
-import time
 
 import msgspec
 
 import pytest
 
-from conftest import hover_state, spin_until, unique_prefix
-from flatnav.messages import CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint
+from conftest import hover_state, spin_until, unique_prefix, wait_until
+from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, SIM_STATE, VISION_TARGET,
+                              ControlCommand, MissionStatus, RefPoint, VisionTarget)
 from services.access import LAUNCHER, access_control, roles
 from services.manifest import load_manifest
 from services.processes import Harness, clean_env
@@ -100,25 +100,47 @@ def test_a_client_without_credentials_or_with_a_wrong_password_is_refused(guarde
         bus("control", password="guessed")
 
 
+def _target(t: float) -> VisionTarget:
+    return VisionTarget(t=t, detected=False, u=None, v=None, area=None, est_u=None, est_v=None,
+                        est_area=None)
+
+
 def test_only_control_puts_commands_and_only_their_readers_get_them(guarded):
     _, bus = guarded
-    got = {u: [] for u in ("sim", "vision", "recorder")}
+    got = {u: [] for u in ("sim", "vision")}
     for user in ("sim", "vision"):
         bus(user).subscribe(CONTROL_COMMAND, got[user].append)
     rec = bus("recorder", direct=False)
-    rec.subscribe_raw(lambda k, p: got["recorder"].append(p))
+    recorded = []
+    rec.subscribe_raw(lambda k, p: recorded.append((k.rsplit("/", 2)[-2:], json.loads(p))))
     control, vision, planner = bus("control"), bus("vision"), bus("planner")
-    time.sleep(0.5)   # declarations reach the router
+
+    def seen(topic: str, t: float) -> bool:
+        return [topic.split("/"), t] in [[k, p["t"]] for k, p in recorded]
+
+    def ready() -> bool:
+        """The subscriptions are in place once a command of control's reaches both readers."""
+        control.publish(CONTROL_COMMAND, msgspec.structs.replace(ZERO, t=0.0))
+        rec.spin(timeout=0.05)
+        return seen("control/command", 0.0) and bool(got["sim"])
+
+    assert wait_until(ready, 10.0, 0.0)
     for t, who in enumerate((vision, planner, control, vision), start=1):
         who.publish(CONTROL_COMMAND, msgspec.structs.replace(ZERO, t=float(t)))
-    assert spin_until(rec, lambda: len(got["recorder"]) >= 1, 5.0)
-    spin_until(rec, lambda: False, 1.0)
-    assert [m.t for m in got["sim"]] == [3.0]          # control's, not vision's or planner's
+    # each refused publisher's own output, put after its refused commands on the same
+    # session: once it is recorded, the router has handled (and refused) what preceded it
+    vision.publish(VISION_TARGET, _target(10.0))
+    planner.publish(MISSION_STATUS, MissionStatus(t=10.0, phase="track", detail=""))
+    assert spin_until(rec, lambda: seen("vision/target", 10.0) and seen("mission/status", 10.0)
+                      and seen("control/command", 3.0) and 3.0 in [m.t for m in got["sim"]])
+    assert [m.t for m in got["sim"] if m.t > 0.0] == [3.0]   # control's, not vision's or planner's
     assert got["vision"] == []                          # vision may not read commands
-    assert len(got["recorder"]) == 1
+    commands = [p["t"] for k, p in recorded if k == ["control", "command"]]
+    assert set(commands) == {0.0, 3.0} and commands.count(3.0) == 1
     vision.publish(SIM_STATE, hover_state(1.0))   # not vision's output
-    spin_until(rec, lambda: False, 0.5)
-    assert len(got["recorder"]) == 1
+    vision.publish(VISION_TARGET, _target(11.0))
+    assert spin_until(rec, lambda: seen("vision/target", 11.0))
+    assert not any(k == ["sim", "state"] for k, _ in recorded)
 
 
 def test_a_new_node_gets_what_its_entry_declares_and_nothing_else():

@@ -59,7 +59,10 @@ def test_a_video_file_is_published_frame_by_frame_at_its_timing(harness, tmp_pat
     harness.wait_alive(["camera"], timeout_s=30.0,
                        check=lambda: proc.poll() is None or pytest.fail(log.read_text()))
     assert spin_until(bus, lambda: len(got) >= FRAMES, 30.0), log.read_text()
-    spin_until(bus, lambda: False, 0.5)   # nothing more comes
+    # the file's end stops the service: nothing more comes than it counted publishing
+    assert proc.wait(timeout=30) == 0, log.read_text()
+    assert f"{FRAMES} frames published" in log.read_text()
+    bus.spin()
     assert len(got) == FRAMES, log.read_text()
     times = [m.time_s() for m in got]
     assert times == pytest.approx([k / FPS for k in range(FRAMES)], abs=1e-3)
@@ -67,7 +70,6 @@ def test_a_video_file_is_published_frame_by_frame_at_its_timing(harness, tmp_pat
         assert (m.width, m.height, m.encoding) == (320, 240, "mono8")
         diff = np.abs(frame_from_message(m).astype(int) - frame.astype(int))
         assert diff.mean() < 6.0          # MJPG is lossy; a wrong or shifted frame is not
-    assert "12 frames published" in log.read_text()
 
 
 @pytest.mark.parametrize("source", ["/no/such/video.avi", "9"])

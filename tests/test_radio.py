@@ -224,6 +224,24 @@ class Pty:
             if now >= deadline:
                 return out
 
+    def until(self, predicate, timeout_s: float) -> list[tuple]:
+        """(arrival time, frame) of what arrives up to the first frame ``predicate`` holds
+        for (the last one), or all that arrived within ``timeout_s``."""
+        out, deadline = [], time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for item in self.frames(0.01):
+                out.append(item)
+                if predicate(item[1]):
+                    return out
+        return out
+
+    def take(self, n: int, timeout_s: float) -> list[tuple]:
+        """The next ``n`` frames (fewer if ``timeout_s`` passes first)."""
+        out, deadline = [], time.monotonic() + timeout_s
+        while len(out) < n and time.monotonic() < deadline:
+            out += self.frames(0.01)
+        return out[:n]
+
     def first(self, predicate, timeout_s: float) -> tuple | None:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -300,7 +318,7 @@ def test_commands_come_out_as_frames_with_the_calibrated_codes(pty):
     with radio_in_process(str(pty.link)) as (bus, driver, pump):
         assert pty.first(lambda f: f.failsafe and not f.armed, 2.0)   # the port is open
         frames, _ = _stream(bus, pty, 30, pump)
-        frames += pty.frames(0.05)
+        frames += pty.until(lambda f: f.codes == codes_for(CAL, _thrusts(29)), 1.0)
         _assert_forwarded(frames, 30)
         seqs = [f.seq for _, f in frames]
         assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
@@ -313,13 +331,19 @@ def test_commands_come_out_as_frames_with_the_calibrated_codes(pty):
 def test_failsafe_frames_within_0_3_s_when_commands_stop(pty):
     with radio_in_process(str(pty.link)) as (bus, driver, pump):
         assert pty.first(lambda f: True, 2.0)
-        _, last = _stream(bus, pty, 20, pump)
-        arrival, frame = pty.first(lambda f: f.failsafe, 1.0)
-        assert frame.armed and frame.codes == neutral_codes(CAL)
-        assert arrival - last < 0.3
-        burst = pty.frames(0.5)
-        assert all(f.failsafe for _, f in burst)
-        assert 0.5 / PERIOD * 0.8 <= len(burst) <= 0.5 / PERIOD * 1.2   # at the control rate
+        frames, _ = _stream(bus, pty, 20, pump)
+        frames += pty.until(lambda f: f.failsafe, 1.0)
+        arrival, frame = frames[-1]
+        assert frame.failsafe and frame.armed and frame.codes == neutral_codes(CAL)
+        # the timeout runs from the radio's receipt of the last command, which the frame of
+        # that command follows (the test's publication comes earlier by its own delays)
+        last = max(a for a, f in frames if not f.failsafe)
+        assert arrival - last < 0.3, arrival - last
+        n = round(0.5 / PERIOD)
+        burst = pty.take(n, 2.0)
+        assert len(burst) == n and all(f.failsafe for _, f in burst)
+        span = burst[-1][0] - burst[0][0]
+        assert 0.8 * PERIOD <= span / (n - 1) <= 1.2 * PERIOD, span   # at the control rate
         assert pump()[-1].failsafe
         bus.publish(CONTROL_COMMAND, command(5.0, HOVER))
         pump()
@@ -330,8 +354,9 @@ def test_the_service_reconnects_when_the_port_vanishes_and_comes_back(pty):
     with radio_in_process(str(pty.link)) as (bus, driver, pump):
         assert pty.first(lambda f: True, 2.0)
         pty.close()                                     # the Bluetooth link drops
-        assert spin_until_status(pump, lambda s: not s.connected and s.errors >= 1, 1.0)
-        time.sleep(0.5)                                 # back-off grows meanwhile
+        # the lost write and 6 failed reopens: the back-off (0.05 s doubling) is at its cap,
+        # reconnect_max_s, where uncapped it would wait 1.6 s
+        assert spin_until_status(pump, lambda s: not s.connected and s.errors >= 7, 10.0)
         pty.open()                                      # and comes back
         back = time.monotonic()
         arrival, _ = pty.first(lambda f: True, 2.0)
@@ -355,9 +380,9 @@ def spin_until_status(pump, predicate, timeout_s: float) -> bool:
 def test_a_bad_port_url_is_logged_and_retried(caplog, url):
     caplog.set_level(logging.INFO, logger="flatnav.radio")
     with radio_in_process(url) as (bus, driver, pump):
-        time.sleep(0.6)
+        assert spin_until_status(pump, lambda s: s.errors >= 3, 10.0)   # retried, not given up
         status = pump()[-1]
-        assert not status.connected and status.errors >= 3 and status.port == url
+        assert not status.connected and status.port == url
         assert driver.writer.is_alive()
     errors = [r.getMessage() for r in caplog.records if r.levelno == logging.ERROR]
     assert len(errors) == 1 and errors[0].startswith(f"cannot open {url}: ")
@@ -425,16 +450,16 @@ def test_service_process_frames_failsafe_and_reconnect(harness, tmp_path, pty):
     proc, log = _spawn_radio(harness, tmp_path, str(pty.link))
     assert spin_until(bus, lambda: status and status[-1].connected, 5.0), log.read_text()
     frames, _ = _stream(bus, pty, 50)
-    frames += pty.frames(0.05)
+    frames += pty.until(lambda f: f.codes == codes_for(CAL, _thrusts(49)), 1.0)
     _assert_forwarded(frames, 50)
-    # commands stop: failsafe frames within 0.3 s
-    _, last = _stream(bus, pty, 1, t0=1.0)
-    arrival, _ = pty.first(lambda f: f.failsafe, 1.0)
-    assert arrival - last < 0.3
-    # the port goes and comes back
+    # commands stop: failsafe frames within 0.3 s of the last command's frame
+    frames, _ = _stream(bus, pty, 1, t0=1.0)
+    frames += pty.until(lambda f: f.failsafe, 1.0)
+    last = max(a for a, f in frames if not f.failsafe)
+    assert frames[-1][1].failsafe and frames[-1][0] - last < 0.3, frames[-1][0] - last
+    # the port goes and comes back, once the back-off is at its cap (as in process)
     pty.close()
-    assert spin_until(bus, lambda: not status[-1].connected, 2.0)
-    time.sleep(0.5)
+    assert spin_until(bus, lambda: not status[-1].connected and status[-1].errors >= 7, 10.0)
     pty.open()
     back = time.monotonic()
     arrival, _ = pty.first(lambda f: True, 2.0)

@@ -7,7 +7,8 @@ import time
 
 import pytest
 
-from conftest import hover_state, service_argv, spin_until, stop_process, wait_until
+from conftest import (hover_state, service_argv, spin_until, stop_process, wait_matched,
+                      wait_until)
 from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, MAX_PAYLOAD_BYTES, MISSION_STATUS,
                               SIM_STATE, LockstepAck, MissionStatus, encode)
 from services.mcap_log import read_log
@@ -42,7 +43,7 @@ def test_bus_delivers_in_order_and_drops_bad_input(bus_factory):
     got, invalid = [], []
     b.subscribe(SIM_STATE, got.append, on_invalid=invalid.append)
     key = SIM_STATE.full_key(a.prefix)
-    time.sleep(0.3)   # let the subscription reach the router
+    assert wait_matched(a, SIM_STATE)
     a.publish(SIM_STATE, hover_state(1.0))
     a.publish_raw(key, b"{not json")
     a.publish_raw(key, b'{"t": 1.5}')                                    # wrong schema
@@ -68,7 +69,7 @@ def test_messages_on_different_keys_arrive_in_publication_order(bus_factory):
                                                    input_t=t, next_t=None)))
     for topic, _ in makers:
         b.subscribe(topic, lambda m, k=topic.key: got.append((k, m.t)))
-    time.sleep(0.3)
+    assert wait_matched(a, *(topic for topic, _ in makers))
     sent = []
     for i in range(3000):
         topic, make = makers[i % 3]
@@ -89,7 +90,7 @@ def test_direct_delivery_keeps_order_and_reraises_a_handler_error(bus_factory):
 
     b.subscribe(SIM_STATE, handler)
     b.subscribe(MISSION_STATUS, lambda m: got.append(("status", m.t)))
-    time.sleep(0.3)
+    assert wait_matched(a, SIM_STATE, MISSION_STATUS)
     for t in range(10):
         a.publish(SIM_STATE, hover_state(float(t)))
         a.publish(MISSION_STATUS, MissionStatus(t=float(t), phase="track", detail=""))
@@ -156,7 +157,7 @@ def _start_recorder(router, bus_factory, spawn, path):
     alive = bus.watch_alive()
     proc = spawn(service_argv("recorder", "--out", str(path)), env)
     assert wait_until(lambda: "recorder" in alive, 60.0)
-    time.sleep(0.3)   # the recorder's subscription reaches the router with its token
+    assert wait_matched(bus, SIM_STATE)   # the recorder's subscription (prefix/**)
     return bus, proc
 
 
@@ -201,7 +202,9 @@ def test_recorder_finishes_the_file_on_sigterm(router, bus_factory, spawn, tmp_p
     bus, proc = _start_recorder(router, bus_factory, spawn, path)
     sent = _publish_for(bus, 1.0)
     bus.publish_raw(SIM_STATE.full_key(router[1]), b"not json")   # recorded as it was
-    time.sleep(0.2)
+    # the last message in the file (chunks flush every 0.5 s): every one before it came in
+    assert wait_until(lambda: b"not json" in {p for _, p, _, _ in read_log(path).records},
+                      10.0, 0.05)
     assert stop_process(proc) == 0
     log, ts = _recorded_states(path, router[1])
     assert log.truncated is None
