@@ -145,11 +145,19 @@ def test_a_toml_error_names_the_file_and_the_key(tmp_path):
     ({"mission": {"altitude_m": -2.0}}, "mission.altitude_m"),
     ({"path": {"start_px": [1.0]}}, "expected a list of 2"),
     ({"path": {"shape": "via"}}, "via_px"),
+    ({"path": {"shape": "via", "via_px": [160.0, 300.0]}},
+     "path.via_px: (160.0, 300.0) is outside the 320x240 image"),
+    # checked even where the path's shape does not use it
+    ({"path": {"via_px": [-0.5, 10.0]}}, "path.via_px: (-0.5, 10.0) is outside"),
+    ({"mission": {"descent_to_m": 15.0}},
+     "mission.descent_to_m: 15.0 m must be below mission.altitude_m = 15.0 m"),
     ({"radio": {"volts_min": [0.5, 2.1, 0.5, 0.5]}},
      "radio.volts_min[1]: 2.1 V must be below radio.volts_max[1] = 2.0 V"),
     ({"radio": {"volts_max": [2.0, 2.0, 2.6, 2.0]}}, "radio.volts_max[2]: 2.6 V is above the DAC"),
     ({"radio": {"thrust_min_n": 3.0}}, "radio.thrust_min_n: 3.0 N must be below"),
     ({"radio": {"thrust_max_n": 2.0}}, "radio.thrust_max_n: the calibration [0.0, 2.0] N must "
+                                       "cover the rotors' [0, vehicle.thrust_max_n = 3.0] N"),
+    ({"radio": {"thrust_min_n": 0.5}}, "radio.thrust_max_n: the calibration [0.5, 3.0] N must "
                                        "cover the rotors' [0, vehicle.thrust_max_n = 3.0] N"),
     ({"radio": {"neutral_thrust_n": 3.5}}, "radio.neutral_thrust_n: 3.5 N is outside"),
     ({"radio": {"key_hex": "abc"}}, "radio.key_hex: expected 32 hex digits"),
@@ -159,6 +167,13 @@ def test_bad_values_are_named(data, fragment):
         config_from_dict(data)
     assert fragment in str(err.value)
     assert "\n" not in str(err.value)
+
+
+def test_the_image_edges_and_a_descent_just_below_the_altitude_are_valid():
+    cfg = config_from_dict({"path": {"shape": "via", "via_px": [320.0, 240.0],
+                                     "start_px": [0.0, 0.0]},
+                            "mission": {"descent_to_m": 14.9}})
+    assert cfg.path.via_px == (320.0, 240.0) and cfg.mission.descent_to_m == 14.9
 
 
 def test_scenarios_exist_and_load():

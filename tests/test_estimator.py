@@ -142,6 +142,50 @@ def test_measurements_too_old_or_not_finite_are_refused_not_fatal():
     assert all(math.isfinite(v) for v in (e.x, e.y, e.z, *e.std))
 
 
+def test_an_update_that_comes_out_non_finite_is_rolled_back():
+    """Whatever makes the Kalman update overflow, the filter keeps its state and covariance
+    from before it, counts the measurement not_finite, and the estimate stays valid."""
+    cfg = _cfg()
+    est = Estimator(cfg, start_state(cfg))
+    from flatnav.messages import AltimeterSample
+    est.tick(0.01, [est.event("command", 0.0, (1.7,) * 4)])
+    x, P = est.kf.x.copy(), est.kf.P.copy()
+    update = est.kf.update
+
+    def overflowing(*args, **kwargs):
+        update(*args, **kwargs)
+        est.kf.x[2] = math.inf
+        est.kf.P[0, 0] = math.nan
+
+    est.kf.update = overflowing
+    e = est.tick(0.01, [est.event("altimeter", 0.01, AltimeterSample(t=0.01, z=float(x[2])))])
+    assert est.counts["not_finite"] == 1 and est.counts["applied"] == 0
+    np.testing.assert_array_equal(est.kf.x, x)
+    np.testing.assert_array_equal(est.kf.P, P)
+    assert e.valid and e.reason == ""
+
+
+@pytest.mark.parametrize("limits, reason", [
+    ({"valid_xy_std_m": 1e-6}, "horizontal std 0.07 m > valid_xy_std_m"),
+    ({"valid_z_std_m": 1e-6}, "altitude std 0.05 m > valid_z_std_m"),
+    ({"valid_tilt_std_rad": 1e-6}, "tilt std 0.001 rad > valid_tilt_std_rad"),
+])
+def test_each_deviation_over_its_limit_invalidates_with_its_reason(limits, reason):
+    cfg = _cfg(**limits)
+    assert Estimator(_cfg(), start_state(cfg)).estimate().valid   # the limits alone decide
+    e = Estimator(cfg, start_state(cfg)).estimate()
+    assert not e.valid and e.reason == reason
+
+
+def test_a_filter_gone_non_finite_is_invalid_and_publishes_finite_values():
+    cfg = _cfg()
+    est = Estimator(cfg, start_state(cfg))
+    est.kf.x[0] = math.nan
+    e = est.estimate()
+    assert not e.valid and e.reason == "filter not finite"
+    assert e.x == 0.0 and all(math.isfinite(v) for v in (e.y, e.z, e.vx, e.roll))
+
+
 def test_a_target_lost_for_seconds_grows_the_deviations_and_invalidates():
     cfg = _cfg(imu=False, altimeter=False, valid_xy_std_m=0.3)
     out, _ = _climb(cfg, 8.0, vision=False)
