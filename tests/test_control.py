@@ -142,11 +142,13 @@ def test_exact_law_holds_the_eq28_tilt_of_a_constant_acceleration():
 
 # ---- closed loop on the path ------------------------------------------------------
 
+@pytest.mark.flight
 def test_exact_tracks_the_turning_path_within_the_issue_bounds():
     rms, peak = path_errors("exact", 60.0, None)
     assert rms <= 0.005 and peak <= 0.015
 
 
+@pytest.mark.flight
 def test_exact_without_lead_is_within_bounds_and_the_lead_helps():
     rms_lag, peak_lag = path_errors("exact", 60.0, 0.0)
     rms_lead, _ = path_errors("exact", 60.0, None)
@@ -154,6 +156,7 @@ def test_exact_without_lead_is_within_bounds_and_the_lead_helps():
     assert rms_lead < 0.5 * rms_lag
 
 
+@pytest.mark.flight
 def test_paper_variant_degrades_when_yaw_turns():
     # Table 1's (s+1)^4 loop, rotated by psi and not compensated, loses stability past
     # about 43 degrees of constant yaw: the published law cannot fly this path.
@@ -162,6 +165,7 @@ def test_paper_variant_degrades_when_yaw_turns():
     assert rms_paper > 0.1 > 20 * rms_exact
 
 
+@pytest.mark.flight
 def test_paper_variant_matches_exact_without_yaw():
     # Both stay far below the 5 mm budget; their difference is the small-angle model's
     # (below a tenth of a millimetre here), i.e. noise at the budget's scale.
@@ -176,9 +180,11 @@ def test_climb_from_the_ground_reaches_15m_in_4s_within_u1_bounds():
     u1s, heights = [], []
     for st, out in fly(CFG, _state(z=0.0), climb_ref, 6.0):
         assert out.valid, out.reason
+        # u1 is clipped to [0, u1_max]: within the bounds means never clipped
+        assert not out.saturated, (st.t, out.u)
         u1s.append(out.u[0])
         heights.append((st.t, st.z))
-    assert 0.0 <= min(u1s) and max(u1s) < CFG.u1_max
+    assert 0.0 < min(u1s) and max(u1s) < CFG.u1_max
     late = [z for t, z in heights if t >= 4.0 - 1e-9]
     assert all(abs(z - 15.0) <= 0.1 for z in late)
 
