@@ -16,6 +16,8 @@ joins holds a :class:`Member`. Messages between them are ``lockstep/ack``
   ``(key, t)`` also acknowledges every earlier input on that key. A barrier that starts
   over (a restarted sim) is given the latest ack and does not await again what a
   member has already acknowledged.
+- Acks are ordered per key: one older than the latest on its key (a resend, or the
+  bus's memory delivered late) changes nothing, its ``next_t`` included.
 
 So a node's logic never falls behind the sim, whatever the transport's timing:
 the same flight on every transport and at every speed (docs/services.md).
@@ -73,7 +75,9 @@ class Barrier:
         if ack.service not in self.next_state_t:
             return   # not a member: its acks do not gate this barrier
         m, key = ack.service, ack.input
-        self.acked[(m, key)] = max(self.acked.get((m, key), -math.inf), ack.input_t)
+        if ack.input_t < self.acked.get((m, key), -math.inf):
+            return   # stale (a resend or the bus's memory, overtaken): its next_t is old news
+        self.acked[(m, key)] = ack.input_t
         self.awaiting = {a for a in self.awaiting
                          if not (a[0] == m and a[1] == key and a[2] <= ack.input_t)}
         self.next_state_t[m] = ack.next_t

@@ -59,3 +59,18 @@ def test_an_ack_carries_the_member_and_its_next_time():
     ack = Member("planner").ack(VISION_TARGET.key, 2.5, now=2.6, next_t=None)
     assert (ack.service, ack.input, ack.input_t, ack.t, ack.next_t) == \
         ("planner", "vision/target", 2.5, 2.6, None)
+
+
+def test_a_stale_ack_changes_nothing():
+    barrier = Barrier(["planner"])
+    barrier.state_published(5.0)
+    barrier.on_ack(Member("planner").ack(SIM_STATE.key, 5.0, now=5.0, next_t=None))
+    # an older ack of the same key arriving late (a resend, the bus's memory)
+    barrier.on_ack(Member("planner").ack(SIM_STATE.key, 1.0, now=1.0, next_t=2.0))
+    assert barrier.next_state_t["planner"] is None and barrier.acked[("planner", SIM_STATE.key)] == 5.0
+    barrier.state_published(6.0)
+    assert barrier.open and not barrier.awaits(SIM_STATE.key, 6.0)
+    # the same ack again is not stale: a member acknowledges a resent input again
+    barrier.on_ack(Member("planner").ack(SIM_STATE.key, 5.0, now=5.0, next_t=7.0))
+    barrier.state_published(7.0)
+    assert barrier.waiting_on() == ["planner"]
