@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 from services.manifest import ROUTER_PORT, Manifest, load_manifest
+from services.zenoh_bus import SHARED_MEMORY_OFF
 
 ALL = "**"
 LIVE = "live"              # liveliness tokens: <prefix>/live/<service> (flatnav.messages)
@@ -142,7 +143,8 @@ def router_config(users: Mapping[str, Role], prefix: str | Sequence[str], listen
     return {"mode": "router",
             "listen": {"endpoints": list(listen)},
             "scouting": {"multicast": {"enabled": False}},
-            "transport": {"auth": {"usrpwd": {"dictionary_file": dictionary_file}}},
+            "transport": {"auth": {"usrpwd": {"dictionary_file": dictionary_file}},
+                          "shared_memory": SHARED_MEMORY_OFF},
             "access_control": access_control(users, prefix)}
 
 

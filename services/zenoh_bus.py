@@ -18,7 +18,8 @@ point from the environment (deployment overrides):
   ``transport/auth/usrpwd``; the router's access control, services/access.py).
 
 Without them a service is a client of the launcher's embedded router on
-loopback. Multicast scouting is always off unless a config file says otherwise.
+loopback. Multicast scouting is always off unless a config file says otherwise, and so is
+zenoh's shared memory (:data:`SHARED_MEMORY_OFF`).
 
 Subscriber callbacks run on zenoh's receive thread (``indirect=False``: by
 default zenoh-python gives each callback subscriber a thread of its own, and
@@ -55,6 +56,12 @@ from services.bus import Bus, DropCounter, Handler, InvalidHandler, Subscription
 RawHandler = Callable[[str, bytes], None]   # full key, payload
 RECONNECT_MAX_MS = 200        # longest wait between two attempts to reach a lost router
 RAW_QUEUE_CAPACITY = 100_000   # raw samples zenoh may hold before it pushes back on the router
+# zenoh 1.x copies every payload over 3 KB (each camera frame) into the publisher's shared
+# memory pool, and takes a buffer back from a receiver that has not confirmed it in time:
+# a receiver starved of CPU (the recorder, at normal priority beside the SCHED_FIFO loop, with
+# a backlog) then reads a frame that a later one overwrote (tests/test_zenoh.py). Payloads go
+# by the socket instead: one copy more, and what a session holds is its own.
+SHARED_MEMORY_OFF = {"enabled": False}
 
 
 class ZenohConfigError(ValueError):
@@ -109,6 +116,7 @@ class ZenohSettings:
         conf = zenoh.Config()
         conf.insert_json5("mode", f'"{self.mode}"')
         conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("transport/shared_memory", json.dumps(SHARED_MEMORY_OFF))
         conf.insert_json5("connect/endpoints", _json_list(self.connect))
         # a restarted router is found again within RECONNECT_MAX_MS, not zenoh's 1-4 s
         conf.insert_json5("connect/retry", '{"period_init_ms": 50, "period_max_ms": %d, '

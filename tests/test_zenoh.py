@@ -1,4 +1,5 @@
 """Integration over real Zenoh on loopback: the transport, one service, the recorder."""
+import hashlib
 import json
 import os
 import signal
@@ -210,3 +211,60 @@ def test_recorder_finishes_the_file_on_sigterm(router, bus_factory, spawn, tmp_p
     assert raw == [b"not json"]
     schemas = {k: s for k, _, _, s in log.records}
     assert schemas[SIM_STATE.full_key(router[1])] == "flatnav.SimState"
+
+
+_HELD_SUBSCRIBER = """
+import hashlib, json, os, sys, time
+from services.zenoh_bus import ZenohBus, ZenohSettings, open_session
+bus = ZenohBus(open_session(ZenohSettings.from_env(os.environ)), os.environ["FLATNAV_PREFIX"])
+got = []
+bus.subscribe_raw(lambda key, payload: got.append(payload))
+print("ready", flush=True)
+n = int(sys.stdin.readline())   # zenoh queues what arrives meanwhile, as for the recorder
+end = time.monotonic() + 30
+while len(got) < n and time.monotonic() < end:
+    bus.spin(timeout=0.1)
+print(json.dumps([hashlib.sha1(p).hexdigest() for p in got]), flush=True)
+bus.close()
+"""
+
+
+def _frame(i: int) -> bytes:
+    """A camera frame of the paper's size (320 x 240 mono8), its number in the stamp."""
+    from flatnav.messages import RawImage, Time
+    return encode(RawImage(timestamp=Time(i, 0), frame_id="camera", width=320, height=240,
+                           encoding="mono8", step=320, data=bytes([i % 251]) * (320 * 240)))
+
+
+def test_a_starved_subscriber_reads_every_frame_as_it_was_sent(router, bus_factory):
+    """The recorder behind on a loaded machine: it holds queued frames while the sim goes on.
+    With zenoh's shared memory, the sim's pool took the held buffers back and later frames
+    overwrote them (a recording's frame that read back as another frame, or as bytes that
+    are not JSON: services/zenoh_bus.py SHARED_MEMORY_OFF). Being stopped makes it certain."""
+    pub = bus_factory("sim")
+    key = f"{router[1]}/sim/camera"
+    proc = subprocess.Popen([__import__("sys").executable, "-c", _HELD_SUBSCRIBER],
+                            env=router[2], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True, cwd=os.path.dirname(os.path.dirname(__file__)))
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(0.5)   # its subscription reaches the router
+        n = 400           # 40 MB: more than zenoh's 16 MB pool
+        for i in range(50):
+            pub.publish_raw(key, _frame(i))
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGSTOP)   # starved: confirms nothing it holds
+        time.sleep(1.5)
+        proc.send_signal(signal.SIGCONT)
+        for i in range(50, n):
+            pub.publish_raw(key, _frame(i))
+            time.sleep(0.002)
+        proc.stdin.write(f"{n}\n")
+        proc.stdin.flush()
+        got = json.loads(proc.stdout.readline())
+        sent = [hashlib.sha1(_frame(i)).hexdigest() for i in range(n)]
+        assert len(got) == n and [i for i in range(n) if got[i] != sent[i]] == []
+        assert proc.wait(timeout=10) == 0
+    finally:
+        proc.send_signal(signal.SIGCONT)
+        stop_process(proc)
