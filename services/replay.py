@@ -14,6 +14,9 @@ publishes is compared, topic by topic and in order, with what was recorded.
   router on loopback; the inputs are published from one session (so they
   arrive in order), and the outputs are collected until they stop coming.
 
+A replay that compared no output message at all fails (exit code 1): it would
+otherwise say that outputs match when nothing was checked.
+
 Comparison: a payload matches when it is byte-identical, or when both decode
 to the same structure whose numbers agree within ``tol`` (absolute and
 relative; default ``DEFAULT_TOL``, ``--tol 0`` demands equal numbers). The
@@ -68,8 +71,16 @@ class ReplayResult:
     not_recorded: list[str] = field(default_factory=list)   # outputs newer than the recording
 
     @property
+    def compared(self) -> int:
+        """Output messages compared (recorded or replayed, on the topics compared)."""
+        return sum(max(t.recorded, t.replayed) for t in self.topics)
+
+    @property
     def ok(self) -> bool:
-        return all(t.ok for t in self.topics)
+        """Every output as recorded, and at least one: a replay that compared nothing (no
+        output recorded or replayed, or none of its topics known to the recording) proves
+        nothing, and is a failure."""
+        return self.compared > 0 and all(t.ok for t in self.topics)
 
     def summary(self) -> str:
         lines = [f"replay of {self.service}: {self.inputs} recorded inputs fed"]
@@ -85,8 +96,12 @@ class ReplayResult:
                          f"differ {d.mismatched:>4}  {state}")
             if d.first_mismatch:
                 lines.append(f"    first difference: {d.first_mismatch}")
-        lines.append("result: " + ("outputs match the recording" if self.ok
-                                   else "outputs differ from the recording"))
+        if not self.compared:
+            lines.append(f"result: nothing compared: {self.service} published nothing and the "
+                         "recording holds none of its outputs")
+        else:
+            lines.append("result: " + ("outputs match the recording" if self.ok
+                                       else "outputs differ from the recording"))
         return "\n".join(lines)
 
 

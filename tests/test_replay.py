@@ -124,3 +124,20 @@ def test_unknown_service_and_no_inputs(tmp_path):
     only_outputs.close()
     with pytest.raises(ReplayError, match="no inputs of control"):
         replay(tmp_path / "o.mcap", "control")
+
+
+def test_a_replay_that_compares_nothing_fails(capsys):
+    """Not "outputs match" when no output message was compared."""
+    from flatnav_app.cli import main as flatnav_main
+    from services.replay import ReplayResult, TopicDiff
+
+    # the estimator's outputs are not topics of the flatnav that made this recording
+    result = replay(FIXTURES / "control.mcap", "estimator")
+    assert result.inputs > 0 and result.topics == [] and not result.ok
+    assert flatnav_main(["replay", str(FIXTURES / "control.mcap"), "--service", "estimator"]) == 1
+    text = capsys.readouterr().out
+    assert "nothing compared" in text and "outputs match" not in text
+    # topics known, but none recorded and none replayed
+    assert not ReplayResult("planner", 10, [TopicDiff("p/planner/plan", 0, 0)]).ok
+    assert ReplayResult("planner", 10, [TopicDiff("p/planner/plan", 0, 0),
+                                        TopicDiff("p/lockstep/ack", 1, 1, identical=1)]).ok
