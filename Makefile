@@ -13,7 +13,7 @@ $(BIN)/.installed: pyproject.toml
 	touch $@
 
 demo: $(BIN)/.installed
-	$(BIN)/flatnav run --scenario paper --out $(OUT)/paper
+	$(BIN)/flatnav run --scenario paper --out $(OUT)/paper --force
 
 # headless Chromium, from Debian's packages, for the report's browser test
 browser:

@@ -135,6 +135,31 @@ def _with_state(cfg: Config, state: str | None, sensors: str | None) -> Config:
     return cfg
 
 
+# what ``flatnav run`` writes into its --out folder (the launcher appends to the logs, so a
+# restarted service's log goes on): a folder holding any of them holds a flight
+FLIGHT_FILES = ("flight.mcap", "flight.part*.mcap", "metrics.json", "*.log", "scenario.json",
+                "truth-metrics.json", "report", "plots")
+
+
+def _fresh_out(out: Path, force: bool) -> str | None:
+    """Why ``out`` cannot take a new flight (None: it can). A folder holding an earlier
+    flight is refused: its logs would be appended to and its recording parts mixed with the
+    new ones. With ``force`` the earlier flight's files are removed first (nothing else)."""
+    import shutil
+
+    old = sorted({p for pattern in FLIGHT_FILES for p in out.glob(pattern)}) \
+        if out.is_dir() else []
+    if not old:
+        return None
+    if not force:
+        names = ", ".join(p.name for p in old[:4]) + (", ..." if len(old) > 4 else "")
+        return (f"--out {out} holds a flight ({names}): give another --out, or --force to "
+                "replace it")
+    for p in old:
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+    return None
+
+
 def cmd_run(args) -> int:
     from services.scenarios import load_scenario, scenario_path
 
@@ -162,6 +187,9 @@ def cmd_run(args) -> int:
         return _fail("--live serves the bus to Foxglove from a service: drop --inproc")
     if args.endpoint == "hil" and args.inproc:
         return _fail("--endpoint hil runs a real serial link between processes: drop --inproc")
+    why = _fresh_out(out, args.force)
+    if why:
+        return _fail(why)
     if args.seed is not None or args.state is not None or args.sensors is not None:
         from flatnav.config import config_to_dict
 
@@ -330,7 +358,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plan)
     r = sub.add_parser("run", help="fly the whole mission")
     r.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
-    r.add_argument("--out", default="out", help="output folder (default: out)")
+    r.add_argument("--out", default="out", help="output folder (default: out); one that holds "
+                   "a flight is refused unless --force")
+    r.add_argument("--force", action="store_true",
+                   help="--out holds an earlier flight: remove its files and fly anew")
     r.add_argument("--inproc", action="store_true", help="all nodes in one process, in-process bus")
     r.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
     r.add_argument("--endpoint", choices=("sim", "radio", "hil"), default="sim",
