@@ -11,6 +11,11 @@ SIGKILL the file reads back up to its last chunk. On SIGTERM/SIGINT the
 recorder drains what has arrived until the bus has been quiet for
 ``DRAIN_QUIET_S``, then finishes the file.
 
+A message sent again is recorded once: a payload equal, byte for byte, to one of the last
+``RESEND_MEMORY`` of its key with the same time (the state, frames and acks a lockstep sim or
+planner sends again after a restart of a node or of the router) is counted in ``resent``, not
+written. The replay then feeds it once, as the service handled it once.
+
 A restarted recorder writes the next part, which starts with the latest message of every
 latched topic (the plan, the mission status). The recorder is also the flight's memory: it answers a query on any key with the last
 payload it recorded there, so a restarted node (the sim, the planner) catches up from
@@ -37,6 +42,8 @@ log = logging.getLogger("flatnav.recorder")
 FLUSH_EVERY_S = 0.5     # wall seconds between chunk flushes (SIGKILL loses at most this)
 DRAIN_QUIET_S = 0.3     # on stop, keep recording until nothing arrived for this long
 DRAIN_MAX_S = 5.0       # but never longer than this
+RESEND_MEMORY = 16      # payloads per key kept to recognise one sent again (the sim resends
+                        # every frame still awaited, and the state)
 
 
 class RecorderDriver:
@@ -46,6 +53,8 @@ class RecorderDriver:
                            view=FoxgloveView(ctx.cfg))
         self.invalid = 0
         self.unknown = 0
+        self.resent = 0
+        self._recent: dict[str, dict[float, bytes]] = {}   # key -> {time: payload}, newest last
         self.t = 0.0
         self._last_flush = time.monotonic()
         self.latest: dict[str, bytes] = {}   # the last payload of every key, for catching up
@@ -67,11 +76,23 @@ class RecorderDriver:
             if t is None:
                 self.invalid += 1
             else:
+                if self._sent_again(key, t, payload):
+                    return
                 self.t = max(self.t, t)
         try:
             self.log.write(key, payload, self.t)
         except OSError:   # a full disk must not stop the bus: report once, count the rest
             self._report_failure()
+
+    def _sent_again(self, key: str, t: float, payload: bytes) -> bool:
+        recent = self._recent.setdefault(key, {})
+        if recent.get(t) == payload:
+            self.resent += 1
+            return True
+        recent[t] = payload
+        if len(recent) > RESEND_MEMORY:
+            del recent[next(iter(recent))]
+        return False
 
     def _report_failure(self) -> None:
         log.error("%s cannot grow (%s): recording stopped at t = %.3f s, the file reads back "
@@ -97,5 +118,6 @@ class RecorderDriver:
             self.log.close()
         except OSError:
             self._report_failure()
-        log.info("%s: %d messages (%d invalid, %d on unknown keys), %d not recorded",
-                 self.log.path, self.log.messages, self.invalid, self.unknown, self.log.unrecorded)
+        log.info("%s: %d messages (%d invalid, %d on unknown keys), %d not recorded, %d sent "
+                 "again (recorded once)", self.log.path, self.log.messages, self.invalid,
+                 self.unknown, self.log.unrecorded, self.resent)
