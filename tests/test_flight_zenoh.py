@@ -219,8 +219,9 @@ def test_lockstep_stall_is_a_clear_error_and_stops_everything(tmp_path, monkeypa
 def test_a_killed_recorder_is_restarted_into_a_new_part(tmp_path, monkeypatch):
     """The first file reads back up to its last chunk; the restart records the rest."""
     prefix = unique_prefix()
-    # killed at 10 s: the recorder flushes a chunk every FLUSH_EVERY_S (0.5 s) of wall time,
-    # up to 4 s of a lockstep flight at 8x (at 8 s, CI's first part once ended at 4.66 s)
+    # killed at 10 s: the file keeps all but the recorder's last chunk (FLUSH_EVERY_MESSAGES)
+    # and its zenoh queue (with chunks of 0.5 s of wall time, at 8 s CI's first part once
+    # ended at 4.66 s)
     metrics = _fly_paper_killing("recorder", 10.0, prefix, tmp_path, monkeypatch)
     assert metrics["phase"] == "done" and metrics["restarts"] == {"recorder": 1}
     assert metrics["recording_parts"] == ["flight.mcap", "flight.part1.mcap"]

@@ -69,13 +69,13 @@ def _fly_killing(service, scenario, tmp_path, monkeypatch, realtime):
 
 
 def _states(out, prefix):
-    """Every recorded sim/state payload, parts in order, consecutive repeats dropped (a
-    resumed sim, or one that resends after a restart, sends its waiting state again)."""
+    """Every recorded sim/state payload, parts in order. A resumed sim, or one that resends
+    after a restart, sends its waiting state again: the recorder records it once."""
     key = SIM_STATE.full_key(prefix)
     payloads = []
     for part in sorted(out.glob("flight*.mcap")):
         payloads += [p for k, p, _, _ in read_log(part).records if k == key]
-    return [p for i, p in enumerate(payloads) if i == 0 or p != payloads[i - 1]]
+    return payloads
 
 
 @pytest.fixture(scope="module")

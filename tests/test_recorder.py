@@ -83,3 +83,18 @@ def test_a_time_seen_long_ago_is_recorded_again(tmp_path):
     states = [p for k, p, _, _ in read_log(tmp_path / "f.mcap").records if "/view/" not in k]
     assert states == [encode(hover_state(t)) for t in ts + ts[:1]]
     assert rec.resent == RESEND_MEMORY
+
+
+def test_what_a_killed_recorder_loses_is_bounded_by_messages(tmp_path):
+    """However fast the flight goes: the file as a SIGKILL would leave it, the recorder never
+    polled (no wall time passed), holds all but the last FLUSH_EVERY_MESSAGES messages."""
+    from services.recorder.driver import FLUSH_EVERY_MESSAGES
+
+    rec, bus = _recorder(tmp_path / "f.mcap")
+    n = 5 * FLUSH_EVERY_MESSAGES + 7
+    for i in range(n):
+        bus.send(SIM_STATE, hover_state(0.01 * i))
+    log = read_log(tmp_path / "f.mcap")   # the file while the recorder still has it open
+    states = [p for k, p, _, _ in log.records if k.endswith("/sim/state")]
+    assert log.truncated is not None and len(states) >= n - FLUSH_EVERY_MESSAGES
+    assert states == [encode(hover_state(0.01 * i)) for i in range(len(states))]

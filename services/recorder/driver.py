@@ -6,8 +6,10 @@ log time of a message is its sim time, read without validating the rest
 (the recorder keeps what was sent; the services validate what they use). A
 payload without a readable, finite time is still recorded (the log shows what
 was on the bus), at the latest sim time seen, and counted as invalid. Chunks
-are closed and handed to the OS at least every ``FLUSH_EVERY_S``, so after a
-SIGKILL the file reads back up to its last chunk. On SIGTERM/SIGINT the
+are closed and handed to the OS every ``FLUSH_EVERY_MESSAGES`` messages and at least every
+``FLUSH_EVERY_S``, so after a SIGKILL the file reads back up to its last chunk: what
+the recorder had written and lost is bounded by messages, whatever the flight's speed
+(lockstep at 8x made 0.5 s of wall time 4 s of flight). On SIGTERM/SIGINT the
 recorder drains what has arrived until the bus has been quiet for
 ``DRAIN_QUIET_S``, then finishes the file.
 
@@ -39,7 +41,10 @@ from services.mcap_log import McapLog
 
 log = logging.getLogger("flatnav.recorder")
 
-FLUSH_EVERY_S = 0.5     # wall seconds between chunk flushes (SIGKILL loses at most this)
+FLUSH_EVERY_S = 0.5     # wall seconds between chunk flushes, for slow traffic
+FLUSH_EVERY_MESSAGES = 50   # messages per chunk at most (a SIGKILL loses at most these from
+                            # the file): 0.18 s of the paper flight (6736 messages in 23.8 s),
+                            # whose recording is then 4 % larger than in 512 kB chunks
 DRAIN_QUIET_S = 0.3     # on stop, keep recording until nothing arrived for this long
 DRAIN_MAX_S = 5.0       # but never longer than this
 RESEND_MEMORY = 16      # payloads per key kept to recognise one sent again (the sim resends
@@ -57,6 +62,7 @@ class RecorderDriver:
         self._recent: dict[str, dict[float, bytes]] = {}   # key -> {time: payload}, newest last
         self.t = 0.0
         self._last_flush = time.monotonic()
+        self._unflushed = 0
         self.latest: dict[str, bytes] = {}   # the last payload of every key, for catching up
         bus.serve_store(self.latest)
         bus.subscribe_raw(self.on_payload)
@@ -83,6 +89,9 @@ class RecorderDriver:
             self.log.write(key, payload, self.t)
         except OSError:   # a full disk must not stop the bus: report once, count the rest
             self._report_failure()
+        self._unflushed += 1
+        if self._unflushed >= FLUSH_EVERY_MESSAGES:
+            self._flush(time.monotonic())
 
     def _sent_again(self, key: str, t: float, payload: bytes) -> bool:
         recent = self._recent.setdefault(key, {})
@@ -99,13 +108,16 @@ class RecorderDriver:
                   "up to its last chunk; the flight goes on", self.log.path, self.log.failed,
                   self.t)
 
+    def _flush(self, now: float) -> None:
+        try:
+            self.log.flush()
+        except OSError:
+            self._report_failure()
+        self._last_flush, self._unflushed = now, 0
+
     def poll(self, now: float) -> float:
         if now - self._last_flush >= FLUSH_EVERY_S:
-            try:
-                self.log.flush()
-            except OSError:
-                self._report_failure()
-            self._last_flush = now
+            self._flush(now)
         return self._last_flush + FLUSH_EVERY_S - now
 
     def finish(self) -> None:
