@@ -157,3 +157,21 @@ def test_drops_are_counted_each_time_and_logged_at_most_once_a_second(caplog):
     assert drops.counts["sim/state"] == 5 and drops.total == 5
     logged = [r.getMessage() for r in caplog.records]
     assert len(logged) == 2 and "(1 so far)" in logged[0] and "(4 so far)" in logged[1]
+
+
+def test_the_planner_answers_an_input_sent_again_with_its_ack_and_its_status():
+    """The router died with the planner's "done" and its ack of the last state: the sim sends
+    that state again, and must hear "done" again, or it steps on, unawaited, for ever."""
+    from flatnav.messages import MISSION_STATUS, PlannerState
+    from services.planner.node import PlannerNode
+
+    bus = InprocBus("t9")
+    done = PlannerState(t=23.84, phase="done", detail="held the end of the plan for 1 s",
+                        streak=0, window=[9.0, 24.0, 25.0], next_state_t=None,
+                        acked={SIM_STATE.key: 23.84}, announced=True)
+    PlannerNode(Config(), bus, restore=done)
+    statuses, acks = _collect(bus, MISSION_STATUS), _collect(bus, LOCKSTEP_ACK)
+    bus.publish(SIM_STATE, _hover_state(t=23.84))
+    bus.spin()
+    assert [(s.phase, s.t) for s in statuses] == [("done", 23.84)]
+    assert [(a.input, a.input_t, a.next_t) for a in acks] == [(SIM_STATE.key, 23.84, None)]

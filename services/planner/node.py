@@ -13,7 +13,7 @@ restarted planner is built from the latest checkpoint on the bus (the manifest's
 ``checkpoint``, services/runtime.py) and catches up with the latest state and target it has not acknowledged:
 the mission goes on as if nothing had happened, instead of starting over. An input it
 has already acknowledged (sent again after a lost ack: a router restart) is acknowledged
-again, not handled twice.
+again, with the mission status again, not handled twice.
 
 The vehicle state the mission logic reads (its time, and the position and yaw a plan
 starts from) comes from ``state`` (a manifest arg): the simulator's ``sim/state`` by default,
@@ -98,9 +98,16 @@ class PlannerNode:
         self.bus.publish(LOCKSTEP_ACK, self.lockstep.ack(topic.key, t, self.now,
                                                          self.mission.next_change_t()))
 
+    def _again(self, topic: Topic, t: float) -> None:
+        """An input handled already, sent again: its ack was lost (a router restart), and so
+        may the status published with it have been. Both again: a "done" lost with the router
+        left the sim stepping, the planner awaited no more, past the mission's end."""
+        self._status()
+        self._ack(topic, t)
+
     def on_state(self, msg: VehicleState | StateEstimate) -> None:
         if msg.t == self.lockstep.acked.get(SIM_STATE.key):
-            self._ack(SIM_STATE, msg.t)   # sent again (its ack was lost): acknowledge again
+            self._again(SIM_STATE, msg.t)
             return
         self.state = msg.state() if isinstance(msg, StateEstimate) else msg
         self.now = max(self.now, msg.t)
@@ -117,7 +124,7 @@ class PlannerNode:
         if self.mission.phase not in TARGET_PHASES:
             return
         if self.lockstep.acknowledged(VISION_TARGET.key, msg.t):
-            self._ack(VISION_TARGET, msg.t)   # handled already: its ack was lost, send it again
+            self._again(VISION_TARGET, msg.t)
             return
         self.now = max(self.now, msg.t)
         if self.state is not None and self.mission.on_target(msg.detected):
