@@ -175,3 +175,13 @@ def test_the_planner_answers_an_input_sent_again_with_its_ack_and_its_status():
     bus.spin()
     assert [(s.phase, s.t) for s in statuses] == [("done", 23.84)]
     assert [(a.input, a.input_t, a.next_t) for a in acks] == [(SIM_STATE.key, 23.84, None)]
+    # a planner that has published a status repeats it as it was (the recorder keeps one)
+    bus = InprocBus("t10")
+    PlannerNode(Config(), bus)
+    statuses, acks = _collect(bus, MISSION_STATUS), _collect(bus, LOCKSTEP_ACK)
+    bus.publish(SIM_STATE, _hover_state(t=0.0))   # the first state: announced, acknowledged
+    bus.spin()
+    bus.publish(SIM_STATE, _hover_state(t=0.0))
+    bus.spin()
+    assert len(statuses) == 2 and encode(statuses[1]) == encode(statuses[0])
+    assert len(acks) == 2 and encode(acks[1]) == encode(acks[0])

@@ -52,6 +52,7 @@ class PlannerNode:
         self.now = 0.0   # latest message time seen
         self._announced = False
         self._checkpoint: PlannerState | None = None
+        self._last_status: MissionStatus | None = None   # the latest this process published
         if restore is not None:
             self._restore(restore)
         bus.subscribe(self.state_topic, self.on_state)
@@ -91,8 +92,9 @@ class PlannerNode:
             self.bus.publish(PLANNER_STATE, st)
 
     def _status(self) -> None:
-        self.bus.publish(MISSION_STATUS, MissionStatus(t=self.now, phase=self.mission.phase,
-                                                       detail=self.mission.detail))
+        self._last_status = MissionStatus(t=self.now, phase=self.mission.phase,
+                                          detail=self.mission.detail)
+        self.bus.publish(MISSION_STATUS, self._last_status)
 
     def _ack(self, topic: Topic, t: float) -> None:
         self.bus.publish(LOCKSTEP_ACK, self.lockstep.ack(topic.key, t, self.now,
@@ -101,8 +103,12 @@ class PlannerNode:
     def _again(self, topic: Topic, t: float) -> None:
         """An input handled already, sent again: its ack was lost (a router restart), and so
         may the status published with it have been. Both again: a "done" lost with the router
-        left the sim stepping, the planner awaited no more, past the mission's end."""
-        self._status()
+        left the sim stepping, the planner awaited no more, past the mission's end. The status
+        as it was, so that the recorder keeps one (a restarted planner has none: a new one)."""
+        if self._last_status is None:
+            self._status()
+        else:
+            self.bus.publish(MISSION_STATUS, self._last_status)
         self._ack(topic, t)
 
     def on_state(self, msg: VehicleState | StateEstimate) -> None:
