@@ -74,3 +74,49 @@ def test_a_stale_ack_changes_nothing():
     barrier.on_ack(Member("planner").ack(SIM_STATE.key, 5.0, now=5.0, next_t=7.0))
     barrier.state_published(7.0)
     assert barrier.waiting_on() == ["planner"]
+
+
+def _acks_in_order(draw_next, n):
+    """A member's acks of ``n`` inputs alternating between the state and the target keys, in
+    time order, each with the ``next_t`` the member said then."""
+    member = Member("planner")
+    keys = (SIM_STATE.key, VISION_TARGET.key)
+    return [member.ack(keys[i % 2], 0.1 * i, now=0.1 * i, next_t=draw_next(i)) for i in range(n)]
+
+
+def test_acks_sent_again_or_late_change_nothing_property():
+    """Random interleavings: the member's acks in order, with older acks of a key (resent, or
+    the bus's memory delivered late) and repeats of the last one slipped in. The barrier
+    says, after each in-order ack, what it says without them: it never opens early, and never
+    waits for a state the member does not need (hypothesis)."""
+    from hypothesis import given, settings, strategies as st
+
+    @settings(max_examples=200, deadline=None)
+    @given(st.data())
+    def check(data):
+        n = data.draw(st.integers(2, 12))
+        nexts = data.draw(st.lists(st.one_of(st.none(), st.floats(0.0, 2.0)), min_size=n,
+                                   max_size=n))
+        acks = _acks_in_order(lambda i: nexts[i], n)
+        clean, noisy = Barrier(["planner"]), Barrier(["planner"])
+        for b in (clean, noisy):
+            b.expect(VISION_TARGET.key, 1.0)
+            b.state_published(0.0)
+        latest: dict[str, float] = {}
+        for ack in acks:
+            clean.on_ack(ack)
+            noisy.on_ack(ack)
+            latest[ack.input] = ack.input_t
+            older = [a for a in acks if a.input_t < latest.get(a.input, -1.0)]
+            for extra in data.draw(st.lists(st.sampled_from(older), max_size=3)) if older else []:
+                noisy.on_ack(extra)
+            if data.draw(st.booleans()):
+                noisy.on_ack(ack)   # the same ack again
+            assert noisy.next_state_t == clean.next_state_t == {"planner": ack.next_t}
+            assert noisy.awaiting == clean.awaiting and noisy.acked == clean.acked
+        t = 10.0   # a later state: awaited exactly when the member's last next_t asks for it
+        noisy.state_published(t)
+        needed = acks[-1].next_t is not None and t >= acks[-1].next_t
+        assert noisy.awaits(SIM_STATE.key, t) == needed
+
+    check()
