@@ -241,8 +241,7 @@ def test_lockstep_flies_on_through_a_control_crash(paper_flights, tmp_path, monk
     metrics = _fly_paper_killing("control", 10.0, prefix, tmp_path, monkeypatch)
     assert metrics["phase"] == "done" and metrics["restarts"] == {"control": 1}
     states = _payloads(tmp_path / "flight.mcap", SIM_STATE.full_key(prefix))
-    flown = [p for i, p in enumerate(states) if i == 0 or p != states[i - 1]]
-    assert len(flown) == len(states) - 1   # the waiting state, sent once more
-    assert flown == _payloads(paper_flights["inproc"] / "flight.mcap", SIM_STATE.full_key())
+    # the waiting state, sent once more to the restarted control, is recorded once
+    assert states == _payloads(paper_flights["inproc"] / "flight.mcap", SIM_STATE.full_key())
     assert "took over the latest planner/plan" in (tmp_path / "control.log").read_text()
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
