@@ -6,10 +6,17 @@ log time of a message is its sim time, read without validating the rest
 (the recorder keeps what was sent; the services validate what they use). A
 payload without a readable, finite time is still recorded (the log shows what
 was on the bus), at the latest sim time seen, and counted as invalid. Chunks
-are closed and handed to the OS at least every ``FLUSH_EVERY_S``, so after a
-SIGKILL the file reads back up to its last chunk. On SIGTERM/SIGINT the
+are closed and handed to the OS every ``FLUSH_EVERY_MESSAGES`` messages and at least every
+``FLUSH_EVERY_S``, so after a SIGKILL the file reads back up to its last chunk: what
+the recorder had written and lost is bounded by messages, whatever the flight's speed
+(lockstep at 8x made 0.5 s of wall time 4 s of flight). On SIGTERM/SIGINT the
 recorder drains what has arrived until the bus has been quiet for
 ``DRAIN_QUIET_S``, then finishes the file.
+
+A message sent again is recorded once: a payload equal, byte for byte, to one of the last
+``RESEND_MEMORY`` of its key with the same time (the state, frames and acks a lockstep sim or
+planner sends again after a restart of a node or of the router) is counted in ``resent``, not
+written. The replay then feeds it once, as the service handled it once.
 
 A restarted recorder writes the next part, which starts with the latest message of every
 latched topic (the plan, the mission status). The recorder is also the flight's memory: it answers a query on any key with the last
@@ -34,9 +41,14 @@ from services.mcap_log import McapLog
 
 log = logging.getLogger("flatnav.recorder")
 
-FLUSH_EVERY_S = 0.5     # wall seconds between chunk flushes (SIGKILL loses at most this)
+FLUSH_EVERY_S = 0.5     # wall seconds between chunk flushes, for slow traffic
+FLUSH_EVERY_MESSAGES = 50   # messages per chunk at most (a SIGKILL loses at most these from
+                            # the file): 0.18 s of the paper flight (6736 messages in 23.8 s),
+                            # whose recording is then 4 % larger than in 512 kB chunks
 DRAIN_QUIET_S = 0.3     # on stop, keep recording until nothing arrived for this long
 DRAIN_MAX_S = 5.0       # but never longer than this
+RESEND_MEMORY = 16      # payloads per key kept to recognise one sent again (the sim resends
+                        # every frame still awaited, and the state)
 
 
 class RecorderDriver:
@@ -46,8 +58,11 @@ class RecorderDriver:
                            view=FoxgloveView(ctx.cfg))
         self.invalid = 0
         self.unknown = 0
+        self.resent = 0
+        self._recent: dict[str, dict[float, bytes]] = {}   # key -> {time: payload}, newest last
         self.t = 0.0
         self._last_flush = time.monotonic()
+        self._unflushed = 0
         self.latest: dict[str, bytes] = {}   # the last payload of every key, for catching up
         bus.serve_store(self.latest)
         bus.subscribe_raw(self.on_payload)
@@ -67,24 +82,42 @@ class RecorderDriver:
             if t is None:
                 self.invalid += 1
             else:
+                if self._sent_again(key, t, payload):
+                    return
                 self.t = max(self.t, t)
         try:
             self.log.write(key, payload, self.t)
         except OSError:   # a full disk must not stop the bus: report once, count the rest
             self._report_failure()
+        self._unflushed += 1
+        if self._unflushed >= FLUSH_EVERY_MESSAGES:
+            self._flush(time.monotonic())
+
+    def _sent_again(self, key: str, t: float, payload: bytes) -> bool:
+        recent = self._recent.setdefault(key, {})
+        if recent.get(t) == payload:
+            self.resent += 1
+            return True
+        recent[t] = payload
+        if len(recent) > RESEND_MEMORY:
+            del recent[next(iter(recent))]
+        return False
 
     def _report_failure(self) -> None:
         log.error("%s cannot grow (%s): recording stopped at t = %.3f s, the file reads back "
                   "up to its last chunk; the flight goes on", self.log.path, self.log.failed,
                   self.t)
 
+    def _flush(self, now: float) -> None:
+        try:
+            self.log.flush()
+        except OSError:
+            self._report_failure()
+        self._last_flush, self._unflushed = now, 0
+
     def poll(self, now: float) -> float:
         if now - self._last_flush >= FLUSH_EVERY_S:
-            try:
-                self.log.flush()
-            except OSError:
-                self._report_failure()
-            self._last_flush = now
+            self._flush(now)
         return self._last_flush + FLUSH_EVERY_S - now
 
     def finish(self) -> None:
@@ -97,5 +130,6 @@ class RecorderDriver:
             self.log.close()
         except OSError:
             self._report_failure()
-        log.info("%s: %d messages (%d invalid, %d on unknown keys), %d not recorded",
-                 self.log.path, self.log.messages, self.invalid, self.unknown, self.log.unrecorded)
+        log.info("%s: %d messages (%d invalid, %d on unknown keys), %d not recorded, %d sent "
+                 "again (recorded once)", self.log.path, self.log.messages, self.invalid,
+                 self.unknown, self.log.unrecorded, self.resent)
