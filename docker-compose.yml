@@ -1,4 +1,4 @@
-# Generated from services/dataflow.yml by `python -m services.manifest compose`;
+# Generated from services/dataflow.yml by `python -m services.compose`;
 # tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.
 #   docker compose build
 #   docker compose up --exit-code-from mission   # flies the `paper` mission,

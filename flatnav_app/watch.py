@@ -12,7 +12,7 @@ time), 2 bad usage or config (no router named).
 
 It joins the flight, it does not hold it: the sim does not wait for it. A watcher that
 comes up after the sim's first state says so and summarises what it saw (docker compose
-starts it before the sim: services/manifest.py).
+starts it before the sim: services/compose.py).
 """
 
 from __future__ import annotations
@@ -22,23 +22,18 @@ from collections import defaultdict
 from typing import Mapping
 
 from flatnav.config import Config
-from flatnav.messages import (DEFAULT_PREFIX, MISSION_STATUS, PLANNER_PLAN,
-                              SIM_CAMERA, SIM_STATE, SIM_TARGET_TRUTH, VISION_TARGET,
+from flatnav.messages import (DEFAULT_PREFIX, MISSION_STATUS, SIM_STATE, SIM_TARGET_TRUTH,
                               MissionStatus)
 from flatnav.metrics import compute_metrics
 from services.inproc import Progress
-from services.launcher import LOCKSTEP_TIMEOUT_S, WATCH_S, mission_over
+from services.launcher import LOCKSTEP_TIMEOUT_S, WATCH_S
 from services.manifest import Manifest
+from services.mission_end import mission_over
+from services.observers import WATCH_INPUTS
 from services.processes import Harness, StartupError
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
 
 STARTUP_TIMEOUT_S = 180.0   # every node alive: containers starting together on a busy machine
-# what compute_metrics reads (sim/camera only for the count and times of the frames), but
-# control/command: access control keeps it to the nodes that act on it and the recorder
-# (services/access.py, WATCHER), so the summary's figures against the commanded reference
-# (tracking error, u1, thrusts) are n/a here; the recording has them (flatnav plot, replay)
-SUMMARY_TOPICS = (SIM_STATE, VISION_TARGET, SIM_TARGET_TRUTH, PLANNER_PLAN, MISSION_STATUS,
-                  SIM_CAMERA)
 
 
 class WatchError(RuntimeError):
@@ -52,7 +47,7 @@ class Watch:
         self.frame_period = 1.0 / cfg.camera.rate_hz
         self.msgs: dict[str, list] = defaultdict(list)
         self.last_arrival = time.monotonic()
-        for topic in SUMMARY_TOPICS:
+        for topic in WATCH_INPUTS:
             bus.subscribe(topic, lambda msg, key=topic.key: self._on(key, msg))
 
     def _on(self, key: str, msg) -> None:

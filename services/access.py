@@ -1,4 +1,4 @@
-"""Access control on the bus: a user and password per service, and zenoh's ACL (SPEC section 8).
+"""Access control on the bus: a user and password per service, and zenoh's access control.
 
 One source for every router: :func:`router_config` is the JSON5 config the launcher's
 router reads (embedded, or ``python -m services.router`` with ``ZENOH_CONFIG``), and the
@@ -17,7 +17,9 @@ fresh credentials; docs/services.md, "Access control").
   of its inputs and outputs (a restarted node catches up); hold its liveliness token;
   the leader (the sim) also watches the others' tokens. So only control may put
   ``control/command``, and only the nodes with it in their inputs (sim, radio, the
-  recorder, the live-view bridge) receive it.
+  recorder, the live-view bridge) receive it. The launcher and ``flatnav watch``, which
+  follow a flight, may subscribe to what they declare (services/observers.py) and watch
+  the tokens.
 
 Rules are on the router's side of each link: ``ingress`` what a client sends to it,
 ``egress`` what it forwards to a client.
@@ -33,9 +35,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
-from services.manifest import ROUTER_PORT, Manifest, load_manifest
+from services.manifest import Manifest, load_manifest
+from services.observers import WATCH_INPUTS, launcher_inputs
 
 ALL = "**"
+ROUTER_PORT = 7447         # the deployment router's port inside the compose network
 LIVE = "live"              # liveliness tokens: <prefix>/live/<service> (flatnav.messages)
 DICTIONARY = "users.txt"   # the router's user:password dictionary
 PASSWORD_SUFFIX = ".password"
@@ -54,15 +58,8 @@ class Role:
     watch: bool = False               # sees the liveliness tokens of the services
 
 
-# the launcher's harness: the flight's progress, its end, and who is alive
-LAUNCHER = Role(subscribe=("sim/target_truth", "mission/status",
-                           "state/estimate", "radio/status"), watch=True)   # + the radio endpoint
 LAUNCHER_USER = "launcher"
-# `flatnav watch` (the mission service of docker compose): what the summary is made of, and
-# who is alive; not control/command (only the nodes that act on it, and the recorder, get it)
-WATCH = "watch"
-WATCHER = Role(subscribe=("sim/state", "sim/camera", "sim/target_truth", "vision/target",
-                          "planner/plan", "mission/status"), watch=True)
+WATCH = "watch"            # `flatnav watch`, the mission service of docker compose
 # a harness on its own private router (tests, replay, benchmarks) drives every node
 EVERYTHING = Role(put=(ALL,), subscribe=(ALL,), serve=(ALL,), query=(ALL,), tokens=("*",),
                   watch=True)
@@ -78,6 +75,21 @@ def roles(manifest: Manifest) -> dict[str, Role]:
                          query=tuple(dict.fromkeys([*e.inputs, *e.outputs])),
                          tokens=(name,), watch=name == manifest.leader)
     return out
+
+
+def launcher_role(manifest: Manifest) -> Role:
+    """The launcher's harness: the flight's progress, its end, and who is alive."""
+    return Role(subscribe=tuple(t.key for t in launcher_inputs(manifest)), watch=True)
+
+
+def watcher_role() -> Role:
+    """``flatnav watch``: what the summary is made of, and who is alive."""
+    return Role(subscribe=tuple(t.key for t in WATCH_INPUTS), watch=True)
+
+
+def observer_roles(manifest: Manifest) -> dict[str, Role]:
+    """The users that follow a flight without being nodes of it."""
+    return {LAUNCHER_USER: launcher_role(manifest), WATCH: watcher_role()}
 
 
 def _rule(rule_id: str, messages: list[str], flow: str, keys: Iterable[str]) -> dict:
@@ -225,8 +237,8 @@ def main(argv: list[str]) -> int:
                    help="files readable by others (mode 0644; the folder stays 0700): for "
                         "docker compose, whose services run as an unprivileged user")
     a = p.parse_args(argv)
-    users = {**roles(load_manifest(a.manifest, everything=True)), LAUNCHER_USER: LAUNCHER,
-             WATCH: WATCHER}
+    manifest = load_manifest(a.manifest, everything=True)
+    users = {**roles(manifest), **observer_roles(manifest)}
     creds = Credentials.fresh(a.dir, users, 0o644 if a.readable else 0o600)
     path = creds.write_router_config(users, a.prefix, [a.listen], a.dictionary)
     print(f"{path}: {len(users)} users ({', '.join(users)})")

@@ -1,8 +1,12 @@
 # The dataflow manifest: every node of a flight, declared once (services/manifest.py reads it).
 # The launcher (`flatnav run`), the in-process run (`--inproc`), replay, the sim's wait
-# list, the CLI's choices and docker-compose.yml all derive from it. A new service is a
-# folder services/<name>/ (node.py, and a __main__.py that calls services.runtime.main)
+# list, access control, the CLI's choices and docker-compose.yml (services/compose.py) all
+# derive from it; no node is known there by its name. A new service is a folder
+# services/<name>/ (node.py, args.py, and a __main__.py that calls services.runtime.main)
 # and one entry here.
+#
+# endpoints: `flatnav run --endpoint NAME` (the first: the default): the profile it flies
+#   (below), and wall_time: on wall time, never lockstep (a serial link, a real vehicle).
 #
 # Per node:
 #   node       module:Class built as Class(cfg, bus, **args) on any transport (omit for a
@@ -26,6 +30,21 @@
 #              reach the recorder out of causal order; services/replay.py says why)
 #   stop       order of stopping, low first (the recorder last, so it records the end)
 #   args       keyword arguments of the node (strings, numbers, booleans)
+#   args_type  module:Struct: its args typed (services/args.py), checked when this file is
+#              read and when the service starts
+#   clock      the flight's clock (one per endpoint): progress, the small steady topic the
+#              launcher follows its time on; wall: true for wall time without a simulator
+#              (the node starts last, its first output being t = 0; its clean exit, the
+#              mission's end or a signal ends the flight, the actuator put in failsafe first)
+#   actuator   drives the vehicle; status: its output saying it sends failsafe frames (at
+#              the end of a wall-clock flight the nodes commanding it stop first, then it)
+#   records    the arg naming the file it records the flight to (the launcher gives each
+#              start the next part in the flight's folder; the first such node's is the
+#              flight's recording)
+#   run_args   arg -> the `flatnav run` option that sets it, when given (--port, --camera,
+#              --live)
+#   pty        arg -> end of the pseudo-terminal pair the launcher opens when a node takes
+#              each end (device: the slave's path; fd: the master, handed over as fd:N)
 #   volumes    docker compose volumes (name:/path), for nodes that write files
 #   devices    docker compose devices (host:container), for nodes that drive hardware
 #   profiles   endpoints the node flies with (flatnav run --endpoint hil|radio: profiles
@@ -40,6 +59,11 @@
 #              the rest never delay a step; without the right (CAP_SYS_NICE) or with
 #              FLATNAV_REALTIME_PRIORITY=0 it runs at normal priority (services/runtime.py)
 
+endpoints:
+  sim: {}
+  hil: {profile: hil, wall_time: true}         # radio -> pseudo-terminal -> card -> sim
+  radio: {profile: hardware, wall_time: true}  # the real Phantom
+
 nodes:
   sim:
     node: services.sim.node:SimNode
@@ -51,7 +75,9 @@ nodes:
     priority: 50
     lockstep: leader
     without: [hardware]   # the real Phantom: no simulator, everything on wall time
+    clock: {progress: sim/target_truth}   # 15 Hz, small: not the control-rate traffic
     args: {mode: lockstep, thrust_from: control/command}
+    args_type: services.sim.args:SimArgs
     # hardware in the loop: the thrusts are what the card drives, on wall time
     profile_args: {hil: {mode: realtime, thrust_from: card/output}}
 
@@ -65,6 +91,7 @@ nodes:
     priority: 40
     replay: true
     args: {image: sim/camera}   # the frames' topic: the renderer's, or the camera service's
+    args_type: services.vision.args:VisionArgs
     profile_args: {hardware: {image: camera/image}}
 
   planner:
@@ -78,6 +105,7 @@ nodes:
     replay: true
     replay_order: time
     args: {state: sim/state}   # the vehicle state the mission logic reads
+    args_type: services.planner.args:PlannerArgs
     profile_args: {hardware: {state: state/estimate}}
 
   control:
@@ -88,6 +116,7 @@ nodes:
     priority: 50
     replay: true
     args: {state: ""}   # "": control.state of the scenario (truth or estimate)
+    args_type: services.control.args:ControlArgs
     profile_args: {hardware: {state: estimate}}
 
   estimator:
@@ -106,6 +135,7 @@ nodes:
     # clock sim: ticks on sim/state's times; wall: at the control rate of wall time on the
     # camera's time base, found from the first targets' arrivals (no simulator)
     args: {mode: lockstep, thrust_from: control/command, clock: sim, link: false}
+    args_type: services.estimator.args:EstimatorArgs
     # hardware in the loop: the thrusts the card drives (the sim's), on wall time
     profile_args: {hil: {mode: realtime, thrust_from: card/output},
                    hardware: {mode: realtime, clock: wall, link: true}}
@@ -117,7 +147,11 @@ nodes:
     delivery: queued
     priority: 50
     profiles: [hil, hardware]
+    actuator: {status: radio/status}
     args: {port: ""}   # "": radio.port of the scenario
+    args_type: services.radio.args:RadioArgs
+    run_args: {port: port}
+    pty: {port: device}   # hardware in the loop: it writes to the pseudo-terminal's slave
     profile_args: {hardware: {port: /dev/rfcomm0}}
     devices: ["/dev/rfcomm0:/dev/rfcomm0"]
 
@@ -131,6 +165,8 @@ nodes:
     profiles: [hil]
     # clock sim: off until the first sim/state, then on sim time; wall: on the bench
     args: {port: "loop://", clock: sim}
+    args_type: services.card.args:CardArgs
+    pty: {port: fd}   # the master side, open in its process
 
   camera:
     # a real video source (device, file, stream) on camera/image, for the real Phantom
@@ -140,7 +176,11 @@ nodes:
     delivery: queued
     restart: 0   # its first frame is the flight's t = 0: a restart would start time over
     profiles: [hardware]
+    # no simulator: the flight's time is the camera's; the launcher follows the estimate
+    clock: {progress: state/estimate, wall: true}
     args: {source: ""}
+    args_type: services.camera.args:CameraArgs
+    run_args: {source: camera}
     profile_args: {hardware: {source: "0"}}   # the first video device (/dev/video0)
     devices: ["/dev/video0:/dev/video0"]
 
@@ -152,6 +192,8 @@ nodes:
     delivery: batched
     profiles: [live]
     args: {host: 127.0.0.1, port: 8765}
+    args_type: services.foxglove.args:FoxgloveArgs
+    run_args: {port: live}
     # in a container it listens on the compose network; the host sees it on its loopback
     compose_args: {host: 0.0.0.0}
     ports: ["127.0.0.1:8765:8765"]
@@ -161,5 +203,7 @@ nodes:
     inputs: ["**"]
     delivery: batched
     stop: 1
+    records: out
     args: {out: /data/flight.mcap}
+    args_type: services.recorder.args:RecorderArgs
     volumes: ["flight-data:/data"]

@@ -59,12 +59,12 @@ from flatnav.config import Config
 from flatnav.messages import (DEFAULT_PREFIX, MISSION_STATUS, RADIO_STATUS, SIM_TARGET_TRUTH,
                               STATE_ESTIMATE, MissionStatus, RadioStatus)
 from flatnav.metrics import compute_metrics
-from services.access import LAUNCHER, LAUNCHER_USER
+from services.access import LAUNCHER_USER, launcher_role
 from services.inproc import Progress
 from services.manifest import Manifest, arg_flags, load_manifest
 from services.mcap_log import load_messages, read_log
 from services.processes import STOP_TIMEOUT_S, Harness, StartupError, service_argv, stop_all
-from services.sim.node import ABORT_HOVER_S
+from services.mission_end import mission_over
 
 log = logging.getLogger("flatnav.launcher")
 
@@ -266,7 +266,7 @@ class Launcher:
         if self.endpoint == "hil":
             self.serial = SerialPair()
         self.harness = Harness(self.env, self.prefix, LAUNCHER_USER, self.out / "router.log",
-                               router_process=True, role=LAUNCHER)
+                               router_process=True, role=launcher_role(self.manifest))
         bus = self.harness.bus
         bus.subscribe(STATE_ESTIMATE if self.hardware else SIM_TARGET_TRUTH, self._on_truth)
         bus.subscribe(MISSION_STATUS, self._on_status)
@@ -317,13 +317,6 @@ class Launcher:
                 self.harness.close()
             if self.serial is not None:
                 self.serial.close()
-
-
-def mission_over(status: MissionStatus, sim_t: float, frame_period: float) -> bool:
-    """The flight is over: done, or the sim has hovered ``ABORT_HOVER_S`` after an abort
-    (``sim_t`` from ``sim/target_truth``, which comes once a frame period)."""
-    return status.phase == "done" or (status.phase == "abort" and sim_t + frame_period
-                                      >= status.t + ABORT_HOVER_S)
 
 
 def _raise_interrupt(signum, frame):

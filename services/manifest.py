@@ -1,10 +1,12 @@
 """The dataflow manifest (services/dataflow.yml): every node declared once, typed.
 
 Everything that needs to know the nodes derives from :class:`Manifest`: the
-launcher (what to spawn, restart and stop, in which order), the in-process run,
-replay (each node's inputs and outputs), the sim's wait list, the CLI's choices
-and docker-compose.yml (:func:`compose_file`; ``python -m services.manifest
-compose`` prints it, and a test checks the committed file against it).
+launcher (what to spawn, restart and stop, in which order, and each node's part in the
+flight: its clock, the actuator, the recorder, the pseudo-terminal's ends), the in-process
+run, replay (each node's inputs and outputs), the sim's wait list, access control
+(services/access.py), the CLI's choices and docker-compose.yml (services/compose.py).
+Each node's args are typed (``args_type``, services/args.py). ``python -m
+services.manifest mermaid`` prints the dataflow as a mermaid diagram (docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -18,15 +20,37 @@ import msgspec
 import yaml
 
 from flatnav.messages import BY_KEY, Topic
+from services.args import NodeArgs, as_kwargs, typed_args
 
 DEFAULT_MANIFEST = Path(__file__).resolve().parent / "dataflow.yml"
 ALL_TOPICS = "**"
-ROUTER_PORT = 7447   # the deployment router's port inside the compose network
 Arg = str | int | float | bool
 
 
 class ManifestError(ValueError):
     """A manifest that cannot be used (one line naming the node and the field)."""
+
+
+class Clock(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The flight's clock: the node whose time the flight runs on (one per endpoint)."""
+    progress: str          # the small, steady topic the launcher follows the flight's time on
+    # wall time (no simulator): the node starts last, once every other is alive (its first
+    # output is t = 0); its clean exit ends the flight, as do the mission's end and a
+    # signal, and then the actuator is put in failsafe before anything stops
+    wall: bool = False
+
+
+class Actuator(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The node that drives the vehicle: at the end of a wall-clock flight the nodes that
+    command it stop first, then it, once ``status`` (one of its outputs, with a
+    ``failsafe`` field) says it sends failsafe frames."""
+    status: str
+
+
+class Endpoint(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """``flatnav run --endpoint NAME``: the profile it flies, and whether on wall time."""
+    profile: str | None = None
+    wall_time: bool = False   # a serial link or a real vehicle: never lockstep
 
 
 class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -52,6 +76,12 @@ class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     compose_args: dict[str, Arg] = {}  # args a container overrides (docker compose)
     ports: list[str] = []              # docker compose ports (host:container), on loopback
     priority: Annotated[int, msgspec.Meta(ge=0, le=99)] = 0   # SCHED_FIFO (1-99): the loop's path
+    args_type: str | None = None       # module:Struct, the args typed (services/args.py)
+    clock: Clock | None = None         # the flight's clock
+    actuator: Actuator | None = None   # drives the vehicle
+    records: str | None = None         # the arg naming the file it records the flight to
+    run_args: dict[str, str] = {}      # arg -> the `flatnav run` option that sets it, if given
+    pty: dict[str, Literal["device", "fd"]] = {}   # arg -> end of the launcher's pty pair
 
 
 def load_class(path: str) -> type:
@@ -65,11 +95,13 @@ def load_class(path: str) -> type:
 
 class Manifest:
     def __init__(self, nodes: dict[str, NodeEntry], path: Path | None = None,
-                 selected: bool = False):
+                 selected: bool = False, endpoints: dict[str, Endpoint] | None = None):
         """``selected``: the nodes of one endpoint (:meth:`select`), which may have no
-        lockstep leader (the real Phantom: no simulator, everything on wall time)."""
+        lockstep leader (the real Phantom: no simulator, everything on wall time), and have
+        exactly one clock."""
         self.nodes = nodes
         self.path = path
+        self.endpoints = endpoints if endpoints is not None else {"sim": Endpoint()}
         self._check(selected)
 
     def _check(self, selected: bool) -> None:
@@ -86,13 +118,37 @@ class Manifest:
                 raise ManifestError(f"{name}.checkpoint: must be one of its latched outputs")
             if e.node is None and e.driver is None:
                 raise ManifestError(f"{name}: needs a node or a driver")
-            for field in ("node", "driver"):
+            for field in ("node", "driver", "args_type"):
                 value = getattr(e, field)
                 if value is not None and ":" not in value:
                     raise ManifestError(f"{name}.{field}: expected module:Class, got {value!r}")
+            self._check_roles(name, e)
         leaders = [n for n, e in self.nodes.items() if e.lockstep == "leader"]
         if len(leaders) > 1 or not (leaders or selected):
             raise ManifestError(f"exactly one node must be the lockstep leader, got {leaders}")
+        clocks = [n for n, e in self.nodes.items() if e.clock is not None]
+        if selected and len(clocks) != 1:
+            raise ManifestError(f"exactly one node of a flight must be its clock, got {clocks}")
+
+    def _check_roles(self, name: str, e: NodeEntry) -> None:
+        if e.clock is not None and e.clock.progress not in BY_KEY:
+            raise ManifestError(f"{name}.clock.progress: unknown topic {e.clock.progress!r}")
+        if e.actuator is not None and (e.actuator.status not in e.outputs or "failsafe" not in
+                                       BY_KEY[e.actuator.status].type.__struct_fields__):
+            raise ManifestError(f"{name}.actuator.status: must be one of its outputs, with a "
+                                f"failsafe field")
+        for field, named in (("records", [e.records] if e.records else []),
+                             ("run_args", list(e.run_args)), ("pty", list(e.pty))):
+            for arg in named:
+                if arg not in e.args:
+                    raise ManifestError(f"{name}.{field}: {arg!r} is not one of its args")
+        if e.args_type is not None:
+            try:
+                typed_args(load_class(e.args_type), e.args)
+                for args in e.profile_args.values():
+                    typed_args(load_class(e.args_type), {**e.args, **args})
+            except ValueError as exc:
+                raise ManifestError(f"{name}.args: {exc}") from None
 
     def select(self, profile: str | None) -> "Manifest":
         """The nodes that fly with ``profile`` (None: the simulator alone; several joined
@@ -106,7 +162,7 @@ class Manifest:
             for p in chosen:
                 args.update(e.profile_args.get(p, {}))
             nodes[name] = msgspec.structs.replace(e, args=args)
-        return Manifest(nodes, self.path, selected=True)
+        return Manifest(nodes, self.path, selected=True, endpoints=self.endpoints)
 
     # -- derived views ---------------------------------------------------------------
     @property
@@ -120,6 +176,30 @@ class Manifest:
     def leader(self) -> str | None:
         """The lockstep leader (the sim); None on an endpoint without one (hardware)."""
         return next((n for n, e in self.nodes.items() if e.lockstep == "leader"), None)
+
+    @property
+    def clock(self) -> str | None:
+        """The flight's clock (one per endpoint's selection; None: every profile's)."""
+        clocks = [n for n, e in self.nodes.items() if e.clock is not None]
+        return clocks[0] if len(clocks) == 1 else None
+
+    @property
+    def actuator(self) -> str | None:
+        return next((n for n, e in self.nodes.items() if e.actuator is not None), None)
+
+    @property
+    def recorders(self) -> list[str]:
+        """The nodes that record the flight to a file, the flight's own recording first."""
+        return [n for n, e in self.nodes.items() if e.records]
+
+    def publishers(self, key: str) -> list[str]:
+        """The nodes that publish topic ``key``."""
+        return [n for n, e in self.nodes.items() if key in e.outputs]
+
+    def commanders(self, name: str) -> list[str]:
+        """The nodes that publish what ``name`` takes in (what commands the actuator)."""
+        return [n for n in self.nodes if n != name
+                and set(self.nodes[n].outputs) & set(self.nodes[name].inputs)]
 
     def lockstep_members(self) -> tuple[str, ...]:
         return tuple(n for n, e in self.nodes.items() if e.lockstep == "member")
@@ -144,10 +224,22 @@ class Manifest:
         latched = {k for n, e in self.nodes.items() if n != name for k in e.latched}
         return [BY_KEY[k] for k in self.nodes[name].inputs if k in latched]
 
+    def typed_args(self, name: str, args: dict[str, Arg] | None = None) -> dict[str, Arg]:
+        """The node's args (``args``: as given on its command line), checked against its
+        ``args_type``, with the struct's defaults for those the manifest leaves out."""
+        e = self.nodes[name]
+        values = dict(e.args if args is None else args)
+        if e.args_type is None:
+            return values
+        cls = load_class(e.args_type)
+        if not (isinstance(cls, type) and issubclass(cls, NodeArgs)):
+            raise ManifestError(f"{name}.args_type: {e.args_type} is not a services.args.NodeArgs")
+        return as_kwargs(typed_args(cls, values))
+
     def node_kwargs(self, name: str, args: dict[str, Arg] | None = None) -> dict:
         """Keyword arguments of the node class: its args, and its lockstep role."""
         e = self.nodes[name]
-        kwargs = dict(e.args if args is None else args)
+        kwargs = self.typed_args(name, args)
         if e.lockstep == "leader":
             kwargs["lockstep_members"] = self.lockstep_members()
         elif e.lockstep == "member":
@@ -166,9 +258,6 @@ class Manifest:
         return load_class(e.node)(cfg, bus, **kwargs)
 
 
-COMPOSE_PROFILES = ("hardware", "live")   # profiles docker compose offers
-
-
 def load_manifest(path: str | Path | None = None, profile: str | None = None,
                   everything: bool = False) -> Manifest:
     """The manifest's nodes for endpoint ``profile`` (see :meth:`Manifest.select`), or
@@ -182,8 +271,14 @@ def _read_manifest(p: Path) -> Manifest:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
     except (OSError, yaml.YAMLError) as exc:
         raise ManifestError(f"{p}: cannot read the manifest: {exc}") from None
-    if not isinstance(data, dict) or set(data) != {"nodes"} or not isinstance(data["nodes"], dict):
-        raise ManifestError(f"{p}: expected one mapping, 'nodes', of node names to entries")
+    if not isinstance(data, dict) or not set(data) <= {"nodes", "endpoints"} \
+            or not isinstance(data.get("nodes"), dict):
+        raise ManifestError(f"{p}: expected a mapping 'nodes' of node names to entries (and "
+                            f"'endpoints')")
+    try:
+        endpoints = msgspec.convert(data.get("endpoints") or {"sim": {}}, dict[str, Endpoint])
+    except msgspec.ValidationError as exc:
+        raise ManifestError(f"{p}: endpoints: {exc}") from None
     nodes = {}
     for name, raw in data["nodes"].items():
         try:
@@ -191,12 +286,10 @@ def _read_manifest(p: Path) -> Manifest:
         except msgspec.ValidationError as exc:
             raise ManifestError(f"{p}: node {name}: {exc}") from None
     try:
-        return Manifest(nodes, p)
+        return Manifest(nodes, p, endpoints=endpoints)
     except ManifestError as exc:
         raise ManifestError(f"{p}: {exc}") from None
 
-
-# -- docker compose --------------------------------------------------------------------
 
 def arg_flag(key: str) -> str:
     """The command-line flag of a node arg (``every_s`` -> ``--every-s``)."""
@@ -208,145 +301,34 @@ def arg_flags(args: dict[str, Arg]) -> list[str]:
     return [x for key, value in args.items() for x in (arg_flag(key), str(value))]
 
 
-def _service_command(manifest: Manifest, name: str, scenario: str, args: dict,
-                     profiles: list[str]) -> list[str]:
-    cmd = ["python", "-m", manifest.module(name), "--scenario", scenario]
-    if profiles:
-        cmd += ["--profile", profiles[0]]
-    return cmd + arg_flags(args)
-
-
-IMAGE = "flatnav:latest"   # built locally by the router's service, never pulled
-MISSION = "mission"   # the compose service that follows the flight and ends `up` with its code
-REPLAY = "replay"     # the compose profile (and service) that replays the recording
-
-
-def _compose_client(**depends_on: str) -> dict:
-    """What every client of the router shares (built anew each time: no YAML anchors)."""
-    return {"environment": {"ZENOH_CONNECT": f"tcp/router:{ROUTER_PORT}",
-                            "FLATNAV_PREFIX": "flatnav"},
-            "depends_on": {name: {"condition": c} for name, c in
-                           {"router": "service_healthy", **depends_on}.items()},
-            **_compose_stop()}
-
-
-def _compose_stop() -> dict:
-    return {"init": True, "stop_signal": "SIGTERM", "stop_grace_period": "15s"}
-
-
-def _compose_watch(scenario: str) -> dict:
-    """The one-shot service ``docker compose up --exit-code-from mission`` ends with:
-    ``flatnav watch`` prints progress and the summary, and exits with the mission's code;
-    compose then stops the others (the recorder finishes the file in the volume)."""
-    return {"image": IMAGE, "pull_policy": "never",
-            "command": ["python", "-m", "flatnav_app.cli", "watch", "--scenario", scenario],
-            **_compose_client()}
-
-
-def _compose_replay(manifest: Manifest, volumes: list[str], out: str) -> dict:
-    """``docker compose run --rm replay [--service NAME]``: a recorded flight fed again to a
-    fresh node (in its container, no router), its outputs compared with the recording."""
-    return {"image": IMAGE, "pull_policy": "never",
-            "entrypoint": ["python", "-m", "flatnav_app.cli", "replay", out],
-            "command": ["--service", manifest.replayable()[0]],
-            "volumes": [f"{v}:ro" for v in volumes], "profiles": [REPLAY], **_compose_stop()}
-SECRETS_DIR = "secrets"          # next to docker-compose.yml, written by services.access
-SECRET_PREFIX = "flatnav-"
-RUN_SECRETS = "/run/secrets"     # where compose mounts them
-
-
-def _secrets_hook(services: dict) -> dict:
-    """Compose's side of access control: the router reads its config (and through it the
-    user dictionary) from secrets, each client its own password (a node as itself, the
-    mission watcher as ``watch``; the replay uses no router); the compose file's
-    ``secrets`` section, pointing at the files ``python -m services.access`` writes."""
-    from services.access import DICTIONARY, PASSWORD_SUFFIX, ROUTER_CONFIG, WATCH
-
-    # zenoh reads a config file by its extension: the secret's name keeps it
-    files = {"router.json5": ROUTER_CONFIG, "users": DICTIONARY}
-    router = services["router"]
-    router["environment"] = {"ZENOH_CONFIG": f"{RUN_SECRETS}/{SECRET_PREFIX}router.json5"}
-    router["secrets"] = [f"{SECRET_PREFIX}router.json5", f"{SECRET_PREFIX}users"]
-    for name, svc in services.items():
-        if name in ("router", REPLAY):
-            continue
-        user = WATCH if name == MISSION else name
-        files[user] = user + PASSWORD_SUFFIX
-        svc["environment"].update({"ZENOH_USER": user, "ZENOH_PASSWORD_FILE":
-                                   f"{RUN_SECRETS}/{SECRET_PREFIX}{user}"})
-        svc["secrets"] = [SECRET_PREFIX + user]
-    # ${FLATNAV_SECRETS}: another folder of them (a test's); compose's own interpolation
-    return {SECRET_PREFIX + k: {"file": f"${{FLATNAV_SECRETS:-./{SECRETS_DIR}}}/{f}"}
-            for k, f in files.items()}
-
-
-def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
-    """docker-compose.yml for the manifest: the router, one container per node, the
-    mission watcher and the replay profile."""
-    services = {"router": {
-        "build": ".", "image": IMAGE, "pull_policy": "build",
-        "command": ["python", "-m", "services.router"],
-        "environment": {"ZENOH_LISTEN": f"tcp/0.0.0.0:{ROUTER_PORT}"},
-        "healthcheck": {"test": ["CMD", "python", "-c", "import socket; socket.create_connection"
-                                 f"(('127.0.0.1', {ROUTER_PORT}), 1)"],
-                        "interval": "1s", "timeout": "2s", "retries": 30},
-        **_compose_stop()},
-        MISSION: _compose_watch(scenario)}
-    volumes = {}
+def mermaid(manifest: Manifest) -> str:
+    """The dataflow as a mermaid flowchart: an edge per topic from each node that publishes
+    it to each node that takes it in; a node that takes every topic in (the recorder) is
+    drawn once, from the bus; a node with profiles is labelled with them."""
+    lines = ["flowchart LR"]
     for name, e in manifest.nodes.items():
-        profiles = [p for p in e.profiles if p in COMPOSE_PROFILES]
-        if e.profiles and not profiles:
-            continue   # hardware in the loop: the launcher wires it (a pseudo-terminal)
-        args = {**e.args, **(e.profile_args.get(profiles[0], {}) if profiles else {}),
-                **e.compose_args}
-        # the leader starts after the watcher: it is subscribed before the first state
-        after = {MISSION: "service_started"} if name == manifest.leader else {}
-        svc = {"image": IMAGE, "pull_policy": "never",
-               "command": _service_command(manifest, name, scenario, args, profiles),
-               **_compose_client(**after)}
-        if e.volumes:
-            svc["volumes"] = list(e.volumes)
-            volumes.update({v.split(":", 1)[0]: None for v in e.volumes})
-        if profiles:
-            svc["profiles"] = profiles
-        if e.devices:
-            svc["devices"] = list(e.devices)
-        if e.ports:
-            svc["ports"] = list(e.ports)
-        services[name] = svc
-    recorder = manifest.nodes.get("recorder")
-    if recorder is not None and recorder.volumes and manifest.replayable():
-        services[REPLAY] = _compose_replay(manifest, recorder.volumes, str(recorder.args["out"]))
-    secrets = _secrets_hook(services)
-    header = ("# Generated from services/dataflow.yml by `python -m services.manifest compose`;\n"
-              "# tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.\n"
-              "#   docker compose build\n"
-              "#   docker compose up --exit-code-from mission   # flies the `paper` mission,\n"
-              "#       prints progress and the summary, ends with the mission's exit code\n"
-              "#   docker compose --profile hardware up --exit-code-from mission   # + the radio\n"
-              "#   docker compose --profile live up --exit-code-from mission   # + the Foxglove\n"
-              "#       live view on ws://127.0.0.1:8765\n"
-              "#   docker compose run --rm replay [--service NAME]   # replay the recording\n"
-              "#   docker compose down -v   # remove the containers and the recording's volume\n"
-              "# One image, built once by the router service, shared by every service\n"
-              "# (pull_policy: never on the others: nothing is pulled from a registry). The\n"
-              "# router listens on 0.0.0.0 inside its container, on the compose network only.\n"
-              "# docs/deploy.md: several hosts, routers per site, TLS.\n"
-              "# Access control (services/access.py): make the secrets first, fresh, with\n"
-              f"#   python -m services.access {SECRETS_DIR} --readable --dictionary "
-              f"{RUN_SECRETS}/{SECRET_PREFIX}users\n"
-              "#   (or FLATNAV_SECRETS=DIR for another folder of them)\n")
-    body = yaml.safe_dump({"services": services, "volumes": volumes, "secrets": secrets},
-                          sort_keys=False, default_flow_style=None, width=100)
-    return header + body.replace("null\n", "{}\n")
+        label = f"{name}<br/><i>{', '.join(e.profiles)}</i>" if e.profiles else name
+        lines.append(f'  {name}["{label}"]')
+    edges: dict[tuple[str, str], list[str]] = {}
+    for name, e in manifest.nodes.items():
+        for key in e.inputs:
+            for pub in manifest.publishers(key):
+                if key != ALL_TOPICS and pub != name:
+                    edges.setdefault((pub, name), []).append(key)
+    for (pub, sub), keys in edges.items():
+        lines.append(f'  {pub} -- "{"<br/>".join(keys)}" --> {sub}')
+    for name, e in manifest.nodes.items():
+        if ALL_TOPICS in e.inputs:
+            lines.append(f"  bus((every topic)) -.-> {name}")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str]) -> int:
-    if argv[:1] != ["compose"]:
-        print("usage: python -m services.manifest compose [MANIFEST]", file=sys.stderr)
+    if argv[:1] != ["mermaid"]:
+        print("usage: python -m services.manifest mermaid [MANIFEST]", file=sys.stderr)
         return 2
-    sys.stdout.write(compose_file(load_manifest(argv[1] if len(argv) > 1 else None,
-                                                everything=True)))
+    sys.stdout.write(mermaid(load_manifest(argv[1] if len(argv) > 1 else None,
+                                           everything=True)))
     return 0
 
 

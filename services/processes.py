@@ -38,8 +38,8 @@ import time
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
-from services.access import (EVERYTHING, LAUNCHER, LAUNCHER_USER, WATCH, WATCHER, Credentials,
-                             Role, roles)
+from services.access import (EVERYTHING, LAUNCHER_USER, WATCH, Credentials, Role,
+                             observer_roles, roles)
 from services.manifest import load_manifest
 from services.zenoh_bus import ZenohBus, ZenohSettings, open_router, open_session
 
@@ -153,10 +153,12 @@ class Harness:
 
     def _make_access(self, role: Role) -> None:
         """Fresh credentials and the router's config, for the manifest's nodes and us."""
-        users = roles(load_manifest(self.env.get("FLATNAV_MANIFEST"), everything=True))
-        users[WATCH] = WATCHER   # flatnav watch may follow any flight
+        manifest = load_manifest(self.env.get("FLATNAV_MANIFEST"), everything=True)
+        users = roles(manifest)
+        observers = observer_roles(manifest)
+        users[WATCH] = observers[WATCH]   # flatnav watch may follow any flight
         if self.flights:   # the flights' launchers join this router
-            users[LAUNCHER_USER] = LAUNCHER
+            users[LAUNCHER_USER] = observers[LAUNCHER_USER]
         users[self.name] = role
         self.credentials = Credentials.fresh(Path(tempfile.mkdtemp(prefix="flatnav-access-")),
                                              users)

@@ -11,7 +11,7 @@ import pytest
 
 from conftest import hover_state, spin_until, unique_prefix
 from flatnav.messages import CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint
-from services.access import LAUNCHER, access_control, roles
+from services.access import access_control, launcher_role, roles
 from services.manifest import load_manifest
 from services.processes import Harness, clean_env
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
@@ -51,7 +51,7 @@ def test_the_router_config_is_json_that_zenohd_reads(tmp_path):
 
     from services.access import Credentials
 
-    users = {**roles(load_manifest(everything=True)), "launcher": LAUNCHER}
+    users = {**roles(load_manifest(everything=True)), "launcher": launcher_role(load_manifest(everything=True))}
     creds = Credentials.fresh(tmp_path / "acc", users)
     path = creds.write_router_config(users, "p", ["tcp/127.0.0.1:0"])
     conf = json.loads(path.read_text())
@@ -68,7 +68,7 @@ def test_the_router_config_is_json_that_zenohd_reads(tmp_path):
 def guarded():
     """A router with access control; buses as given users; everything closed at teardown."""
     prefix = unique_prefix()
-    h = Harness(clean_env(os.environ), prefix, "launcher", role=LAUNCHER)
+    h = Harness(clean_env(os.environ), prefix, "launcher", role=launcher_role(load_manifest(everything=True)))
     buses = []
 
     def bus(user=None, password=None, direct=True):

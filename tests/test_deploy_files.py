@@ -1,7 +1,7 @@
 """Dockerfile and docker-compose.yml, checked without running Docker.
 
 docker-compose.yml is generated from the dataflow manifest (services/dataflow.yml):
-the committed file must be what ``python -m services.manifest compose`` prints, and
+the committed file must be what ``python -m services.compose`` prints, and
 it is read back with PyYAML to check what a deployment relies on. The Dockerfile
 is read instruction by instruction.
 """
@@ -14,7 +14,8 @@ import pytest
 import yaml
 
 from conftest import ROOT
-from services.manifest import COMPOSE_PROFILES, MISSION, REPLAY, compose_file, load_manifest
+from services.compose import COMPOSE_PROFILES, MISSION, REPLAY, compose_file
+from services.manifest import load_manifest
 
 MANIFEST = load_manifest(everything=True)
 IN_COMPOSE = [n for n, e in MANIFEST.nodes.items()
@@ -31,7 +32,7 @@ def compose() -> dict:
 
 def test_compose_file_is_generated_from_the_manifest():
     assert (ROOT / "docker-compose.yml").read_text() == compose_file(MANIFEST), \
-        "docker-compose.yml is stale: python -m services.manifest compose > docker-compose.yml"
+        "docker-compose.yml is stale: python -m services.compose > docker-compose.yml"
 
 
 def _env(service: dict) -> dict:

@@ -12,7 +12,8 @@ import yaml
 
 from conftest import FIXTURES, ROOT, unique_prefix
 from flatnav.messages import RADIO_STATUS
-from services.manifest import DEFAULT_MANIFEST, ManifestError, compose_file, load_manifest
+from services.compose import compose_file
+from services.manifest import DEFAULT_MANIFEST, ManifestError, load_manifest
 from services.mcap_log import load_messages
 from services.scenarios import load_scenario
 

@@ -1,0 +1,166 @@
+"""docker-compose.yml, generated from the dataflow manifest (services/dataflow.yml).
+
+``python -m services.compose > docker-compose.yml`` writes it; a test checks the committed
+file against it. One container per node of the profiles compose offers, the router, the
+mission watcher (``flatnav watch``, ending ``up`` with the mission's code), the replay
+profile, and access control's secrets (the files ``python -m services.access`` writes).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import yaml
+
+from services.access import DICTIONARY, PASSWORD_SUFFIX, ROUTER_CONFIG, ROUTER_PORT, WATCH
+from services.manifest import Manifest, arg_flags, load_manifest
+
+COMPOSE_PROFILES = ("hardware", "live")   # profiles docker compose offers
+
+
+def _service_command(manifest: Manifest, name: str, scenario: str, args: dict,
+                     profiles: list[str]) -> list[str]:
+    cmd = ["python", "-m", manifest.module(name), "--scenario", scenario]
+    if profiles:
+        cmd += ["--profile", profiles[0]]
+    return cmd + arg_flags(args)
+
+
+IMAGE = "flatnav:latest"   # built locally by the router's service, never pulled
+MISSION = "mission"   # the compose service that follows the flight and ends `up` with its code
+REPLAY = "replay"     # the compose profile (and service) that replays the recording
+
+
+def _compose_client(**depends_on: str) -> dict:
+    """What every client of the router shares (built anew each time: no YAML anchors)."""
+    return {"environment": {"ZENOH_CONNECT": f"tcp/router:{ROUTER_PORT}",
+                            "FLATNAV_PREFIX": "flatnav"},
+            "depends_on": {name: {"condition": c} for name, c in
+                           {"router": "service_healthy", **depends_on}.items()},
+            **_compose_stop()}
+
+
+def _compose_stop() -> dict:
+    return {"init": True, "stop_signal": "SIGTERM", "stop_grace_period": "15s"}
+
+
+def _compose_watch(scenario: str) -> dict:
+    """The one-shot service ``docker compose up --exit-code-from mission`` ends with:
+    ``flatnav watch`` prints progress and the summary, and exits with the mission's code;
+    compose then stops the others (the recorder finishes the file in the volume)."""
+    return {"image": IMAGE, "pull_policy": "never",
+            "command": ["python", "-m", "flatnav_app.cli", "watch", "--scenario", scenario],
+            **_compose_client()}
+
+
+def _compose_replay(manifest: Manifest, volumes: list[str], out: str) -> dict:
+    """``docker compose run --rm replay [--service NAME]``: a recorded flight fed again to a
+    fresh node (in its container, no router), its outputs compared with the recording."""
+    return {"image": IMAGE, "pull_policy": "never",
+            "entrypoint": ["python", "-m", "flatnav_app.cli", "replay", out],
+            "command": ["--service", manifest.replayable()[0]],
+            "volumes": [f"{v}:ro" for v in volumes], "profiles": [REPLAY], **_compose_stop()}
+
+
+SECRETS_DIR = "secrets"          # next to docker-compose.yml, written by services.access
+SECRET_PREFIX = "flatnav-"
+RUN_SECRETS = "/run/secrets"     # where compose mounts them
+
+
+def _secrets_hook(services: dict) -> dict:
+    """Compose's side of access control: the router reads its config (and through it the
+    user dictionary) from secrets, each client its own password (a node as itself, the
+    mission watcher as ``watch``; the replay uses no router); the compose file's
+    ``secrets`` section, pointing at the files ``python -m services.access`` writes."""
+    # zenoh reads a config file by its extension: the secret's name keeps it
+    files = {"router.json5": ROUTER_CONFIG, "users": DICTIONARY}
+    router = services["router"]
+    router["environment"] = {"ZENOH_CONFIG": f"{RUN_SECRETS}/{SECRET_PREFIX}router.json5"}
+    router["secrets"] = [f"{SECRET_PREFIX}router.json5", f"{SECRET_PREFIX}users"]
+    for name, svc in services.items():
+        if name in ("router", REPLAY):
+            continue
+        user = WATCH if name == MISSION else name
+        files[user] = user + PASSWORD_SUFFIX
+        svc["environment"].update({"ZENOH_USER": user, "ZENOH_PASSWORD_FILE":
+                                   f"{RUN_SECRETS}/{SECRET_PREFIX}{user}"})
+        svc["secrets"] = [SECRET_PREFIX + user]
+    # ${FLATNAV_SECRETS}: another folder of them (a test's); compose's own interpolation
+    return {SECRET_PREFIX + k: {"file": f"${{FLATNAV_SECRETS:-./{SECRETS_DIR}}}/{f}"}
+            for k, f in files.items()}
+
+
+def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
+    """docker-compose.yml for the manifest: the router, one container per node, the
+    mission watcher and the replay profile."""
+    services = {"router": {
+        "build": ".", "image": IMAGE, "pull_policy": "build",
+        "command": ["python", "-m", "services.router"],
+        "environment": {"ZENOH_LISTEN": f"tcp/0.0.0.0:{ROUTER_PORT}"},
+        "healthcheck": {"test": ["CMD", "python", "-c", "import socket; socket.create_connection"
+                                 f"(('127.0.0.1', {ROUTER_PORT}), 1)"],
+                        "interval": "1s", "timeout": "2s", "retries": 30},
+        **_compose_stop()},
+        MISSION: _compose_watch(scenario)}
+    volumes = {}
+    for name, e in manifest.nodes.items():
+        profiles = [p for p in e.profiles if p in COMPOSE_PROFILES]
+        if e.profiles and not profiles:
+            continue   # hardware in the loop: the launcher wires it (a pseudo-terminal)
+        args = {**e.args, **(e.profile_args.get(profiles[0], {}) if profiles else {}),
+                **e.compose_args}
+        # the leader starts after the watcher: it is subscribed before the first state
+        after = {MISSION: "service_started"} if name == manifest.leader else {}
+        svc = {"image": IMAGE, "pull_policy": "never",
+               "command": _service_command(manifest, name, scenario, args, profiles),
+               **_compose_client(**after)}
+        if e.volumes:
+            svc["volumes"] = list(e.volumes)
+            volumes.update({v.split(":", 1)[0]: None for v in e.volumes})
+        if profiles:
+            svc["profiles"] = profiles
+        if e.devices:
+            svc["devices"] = list(e.devices)
+        if e.ports:
+            svc["ports"] = list(e.ports)
+        services[name] = svc
+    recorder = manifest.nodes[manifest.recorders[0]] if manifest.recorders else None
+    if recorder is not None and recorder.volumes and manifest.replayable():
+        services[REPLAY] = _compose_replay(manifest, recorder.volumes,
+                                           str(recorder.args[recorder.records]))
+    secrets = _secrets_hook(services)
+    header = ("# Generated from services/dataflow.yml by `python -m services.compose`;\n"
+              "# tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.\n"
+              "#   docker compose build\n"
+              "#   docker compose up --exit-code-from mission   # flies the `paper` mission,\n"
+              "#       prints progress and the summary, ends with the mission's exit code\n"
+              "#   docker compose --profile hardware up --exit-code-from mission   # + the radio\n"
+              "#   docker compose --profile live up --exit-code-from mission   # + the Foxglove\n"
+              "#       live view on ws://127.0.0.1:8765\n"
+              "#   docker compose run --rm replay [--service NAME]   # replay the recording\n"
+              "#   docker compose down -v   # remove the containers and the recording's volume\n"
+              "# One image, built once by the router service, shared by every service\n"
+              "# (pull_policy: never on the others: nothing is pulled from a registry). The\n"
+              "# router listens on 0.0.0.0 inside its container, on the compose network only.\n"
+              "# docs/deploy.md: several hosts, routers per site, TLS.\n"
+              "# Access control (services/access.py): make the secrets first, fresh, with\n"
+              f"#   python -m services.access {SECRETS_DIR} --readable --dictionary "
+              f"{RUN_SECRETS}/{SECRET_PREFIX}users\n"
+              "#   (or FLATNAV_SECRETS=DIR for another folder of them)\n")
+    body = yaml.safe_dump({"services": services, "volumes": volumes, "secrets": secrets},
+                          sort_keys=False, default_flow_style=None, width=100)
+    return header + body.replace("null\n", "{}\n")
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) > 1 or argv[:1] == ["-h"] or argv[:1] == ["--help"]:
+        print("usage: python -m services.compose [MANIFEST]", file=sys.stderr)
+        return 2
+    sys.stdout.write(compose_file(load_manifest(argv[0] if argv else None, everything=True)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
+
+
