@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -179,10 +180,13 @@ def cmd_run(args) -> int:
     else:
         from services.launcher import LaunchError, run_zenoh
 
-        mode = "real time" if args.realtime or args.endpoint != "sim" else "lockstep"
-        from services.launcher import flight_profile
+        from services.manifest import load_flight
 
-        services = load_manifest(profile=flight_profile(args.endpoint, args.live is not None)).names
+        flight = load_flight(os.environ.get("FLATNAV_MANIFEST"), args.endpoint,
+                             args.live is not None)
+        wall = args.realtime or flight.endpoints[args.endpoint].wall_time
+        mode = "real time" if wall else "lockstep"
+        services = flight.names
         print(f"scenario {name}: flying {len(services)} services on Zenoh, {mode} "
               f"(logs in {out}/<service>.log)", file=sys.stderr)
         try:
@@ -202,15 +206,13 @@ def cmd_run(args) -> int:
 
 
 def cmd_watch(args) -> int:
-    import os
-
     from flatnav_app.watch import WatchError, watch
-    from services.launcher import PROFILES
+    from services.manifest import load_flight
     from services.scenarios import load_scenario
     from services.zenoh_bus import ZenohConfigError
 
     name, cfg = load_scenario(args.scenario)
-    manifest = load_manifest(os.environ.get("FLATNAV_MANIFEST"), PROFILES[args.endpoint])
+    manifest = load_flight(os.environ.get("FLATNAV_MANIFEST"), args.endpoint)
     print(f"scenario {name}: watching the {len(manifest.names)} services on "
           f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG') or '-'}",
           file=sys.stderr, flush=True)
@@ -333,7 +335,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out", help="output folder (default: out)")
     r.add_argument("--inproc", action="store_true", help="all nodes in one process, in-process bus")
     r.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
-    r.add_argument("--endpoint", choices=("sim", "radio", "hil"), default="sim",
+    manifest = load_manifest(os.environ.get("FLATNAV_MANIFEST"), everything=True)
+    endpoints = list(manifest.endpoints)
+    r.add_argument("--endpoint", choices=endpoints, default=manifest.default_endpoint,
                    help="where the thrust commands go: sim (default), hil (radio -> a "
                         "pseudo-terminal -> the card emulator -> the sim, real time), radio "
                         "(the real Phantom: needs --port and --camera)")
@@ -360,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("watch", help="follow a flight run elsewhere (docker compose, several "
                                      "hosts) on the router of ZENOH_CONNECT, to its end")
     w.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
-    w.add_argument("--endpoint", choices=("sim", "hil", "radio"), default="sim",
+    w.add_argument("--endpoint", choices=endpoints, default=manifest.default_endpoint,
                    help="the endpoint flown: which nodes to wait for (default: sim)")
     w.add_argument("--startup-timeout", type=float, default=None,
                    help="seconds for every service to come up (default: 180)")

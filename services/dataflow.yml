@@ -5,8 +5,9 @@
 # services/<name>/ (node.py, args.py, and a __main__.py that calls services.runtime.main)
 # and one entry here.
 #
-# endpoints: `flatnav run --endpoint NAME` (the first: the default): the profile it flies
-#   (below), and wall_time: on wall time, never lockstep (a serial link, a real vehicle).
+# endpoints: `flatnav run --endpoint NAME`: the profile it flies (below; the default endpoint
+#   is the one without), and wall_time: on wall time, never lockstep (a serial link, a real
+#   vehicle).
 #
 # Per node:
 #   node       module:Class built as Class(cfg, bus, **args) on any transport (omit for a

@@ -24,6 +24,7 @@ from services.args import NodeArgs, as_kwargs, typed_args
 
 DEFAULT_MANIFEST = Path(__file__).resolve().parent / "dataflow.yml"
 ALL_TOPICS = "**"
+LIVE_PROFILE = "live"   # the Foxglove live view (flatnav run --live), with any endpoint
 Arg = str | int | float | bool
 
 
@@ -126,6 +127,10 @@ class Manifest:
         leaders = [n for n, e in self.nodes.items() if e.lockstep == "leader"]
         if len(leaders) > 1 or not (leaders or selected):
             raise ManifestError(f"exactly one node must be the lockstep leader, got {leaders}")
+        plain = [n for n, e in self.endpoints.items() if e.profile is None]
+        if len(plain) != 1:
+            raise ManifestError(f"exactly one endpoint must have no profile (the default), "
+                                f"got {plain}")
         clocks = [n for n, e in self.nodes.items() if e.clock is not None]
         if selected and len(clocks) != 1:
             raise ManifestError(f"exactly one node of a flight must be its clock, got {clocks}")
@@ -168,6 +173,16 @@ class Manifest:
     @property
     def names(self) -> list[str]:
         return list(self.nodes)
+
+    @property
+    def default_endpoint(self) -> str:
+        """The endpoint without a profile: what ``load_manifest()`` selects."""
+        return next(n for n, e in self.endpoints.items() if e.profile is None)
+
+    def flight_profile(self, endpoint: str | None = None, live: bool = False) -> str | None:
+        """The profile(s) a flight selects: its endpoint's, and the live view's."""
+        e = self.endpoints[endpoint or self.default_endpoint]
+        return ",".join(p for p in (e.profile, LIVE_PROFILE if live else None) if p) or None
 
     def module(self, name: str) -> str:
         return self.nodes[name].module or f"services.{name}"
@@ -264,6 +279,13 @@ def load_manifest(path: str | Path | None = None, profile: str | None = None,
     ``everything`` declared (docker compose)."""
     manifest = _read_manifest(Path(path) if path else DEFAULT_MANIFEST)
     return manifest if everything else manifest.select(profile)
+
+
+def load_flight(path: str | Path | None = None, endpoint: str | None = None,
+                live: bool = False) -> Manifest:
+    """The nodes that fly with ``endpoint`` (None: the default), and the live view."""
+    manifest = load_manifest(path, everything=True)
+    return manifest.select(manifest.flight_profile(endpoint, live))
 
 
 def _read_manifest(p: Path) -> Manifest:

@@ -329,7 +329,7 @@ def _check_flight(cfg, out, prefix, reader):
 def test_a_flight_on_a_video_file_and_a_serial_port_stops_when_the_video_ends(tmp_path):
     cfg, out, prefix, reader, code, stdout, stderr = _fly(tmp_path, 10.0)
     assert code in (0, 3), stderr   # 3: the mission was not done when the video ended
-    assert "the video source ended" in stderr, stderr
+    assert "the camera's source ended" in stderr, stderr
     msgs, phases = _check_flight(cfg, out, prefix, reader)
     assert "search" in phases
     # one time base: the camera played the file at its timing, and the estimator's wall
@@ -341,7 +341,7 @@ def test_a_flight_on_a_video_file_and_a_serial_port_stops_when_the_video_ends(tm
     assert reader.outputs[-1].failsafe, reader.card.summary()
     assert "sim_s" in stdout and "n/a" in stdout
     m = json.loads((out / "metrics.json").read_text())
-    assert m["ended_by"] == "the video source ended" and m["sim_s"] is None
+    assert m["ended_by"] == "the camera's source ended" and m["sim_s"] is None
     assert m["frames"] == 150 and m["flight_s"] == pytest.approx(frames[-1], abs=0.6)
     print(stdout, phases)   # the figures of the README (pytest -s)
 
