@@ -11,7 +11,7 @@ import pytest
 
 from conftest import hover_state, spin_until, unique_prefix
 from flatnav.messages import CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint
-from services.access import access_control, launcher_role, roles
+from services.access import access_control, launcher_role, roles, watcher_role
 from services.manifest import load_manifest
 from services.processes import Harness, clean_env
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
@@ -46,12 +46,36 @@ def test_the_rules_derive_from_the_manifest():
         assert role.tokens == (name,)
 
 
+def test_the_observers_may_read_what_they_subscribe_to_and_no_more(tmp_path):
+    """The launcher's rights follow the manifest's roles (each clock's progress topic, the
+    mission's end, the actuator's status); the watcher's are its declared inputs."""
+    import yaml
+
+    from flatnav.messages import BY_KEY
+    from services.manifest import DEFAULT_MANIFEST
+    from services.observers import WATCH_INPUTS
+
+    launcher = launcher_role(load_manifest(everything=True))
+    assert set(launcher.subscribe) == {"sim/target_truth", "state/estimate", "mission/status",
+                                       "radio/status"} and not launcher.put and launcher.watch
+    assert watcher_role().subscribe == tuple(t.key for t in WATCH_INPUTS)
+    assert "control/command" not in watcher_role().subscribe   # only its readers get it
+    data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
+    data["nodes"]["sim"]["clock"] = {"progress": "sim/state"}
+    path = tmp_path / "dataflow.yml"
+    path.write_text(yaml.safe_dump(data))
+    moved = launcher_role(load_manifest(path, everything=True))
+    assert "sim/state" in moved.subscribe and "sim/target_truth" not in moved.subscribe
+    assert all(k in BY_KEY for k in moved.subscribe)
+
+
 def test_the_router_config_is_json_that_zenohd_reads(tmp_path):
     import zenoh
 
     from services.access import Credentials
 
-    users = {**roles(load_manifest(everything=True)), "launcher": launcher_role(load_manifest(everything=True))}
+    manifest = load_manifest(everything=True)
+    users = {**roles(manifest), "launcher": launcher_role(manifest)}
     creds = Credentials.fresh(tmp_path / "acc", users)
     path = creds.write_router_config(users, "p", ["tcp/127.0.0.1:0"])
     conf = json.loads(path.read_text())

@@ -179,3 +179,115 @@ def test_the_critical_path_runs_at_real_time_priority_unless_told_not_to():
                              capture_output=True, timeout=60).stdout.split()
         may = os.geteuid() == 0
         assert out == ([str(allowed and may)] * 2), out
+
+
+@pytest.mark.parametrize("change, error", [
+    ({"radio": {"actuator": {"status": "control/command"}}},
+     "radio.actuator.status: must be one of its outputs, with a failsafe field"),
+    ({"recorder": {"records": "file"}}, "recorder.records: 'file' is not one of its args"),
+    ({"vision": {"clock": {"progress": "vision/target"}}},
+     "exactly one node of a flight must be its clock"),
+    ({"sim": {"args": {"mode": "fast", "thrust_from": "control/command"}}},
+     "sim.args: Invalid enum value 'fast'"),
+    ({"sim": {"args": {"mode": "lockstep", "thrust_from": "card/output"}}},
+     "sim.args: thrusts from card/output .* need mode realtime"),
+    ({"camera": {"args": {"source": "", "fps": 30}}}, "camera.args: Object contains unknown"),
+], ids=["actuator-status-not-an-output", "records-no-such-arg", "two-clocks", "bad-arg-value",
+        "args-rule", "unknown-arg"])
+def test_a_wrong_role_or_arg_is_refused_when_the_manifest_is_read(tmp_path, change, error):
+    data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
+    for node, fields in change.items():
+        data["nodes"][node].update(fields)
+    path = tmp_path / "bad.yml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ManifestError, match=error.replace("(", r"\(").replace("`", ".")):
+        load_manifest(path)
+
+
+def _renamed_manifest(tmp_path):
+    """The default manifest with every node renamed (its module kept): what the launcher
+    does must follow from the entries' roles alone."""
+    data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
+    data["nodes"] = {f"{name}_x": {**e, "module": f"services.{name}"}
+                     for name, e in data["nodes"].items()}
+    path = tmp_path / "renamed.yml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _flags(argv):
+    """The ``--flag value`` pairs of a service's command line."""
+    return {a: b for a, b in zip(argv, argv[1:]) if a.startswith("--")}
+
+
+def test_the_launcher_knows_the_nodes_by_their_roles_not_their_names(tmp_path):
+    from services.launcher import Launcher, SerialPair
+
+    path = _renamed_manifest(tmp_path)
+    _, cfg = load_scenario(str(FIXTURES / "short.toml"))
+    env = {"FLATNAV_MANIFEST": str(path)}
+    sim = Launcher(cfg, "short", tmp_path / "sim", False, env, live_port=0)
+    assert (sim.endpoint, sim.clock, sim.wall_clock, sim.realtime) == ("sim", "sim_x", False,
+                                                                        False)
+    assert sim.progress_topic.key == "sim/target_truth"
+    assert _flags(sim._argv("recorder_x"))["--out"] == str(tmp_path / "sim" / "flight.mcap")
+    assert _flags(sim._argv("recorder_x"))["--out"] == str(tmp_path / "sim" / "flight.part1.mcap")
+    assert _flags(sim._argv("foxglove_x"))["--port"] == "0"   # --live 0: a free port
+    assert sim.recorder_parts == [tmp_path / "sim" / "flight.mcap",
+                                  tmp_path / "sim" / "flight.part1.mcap"]
+
+    radio = Launcher(cfg, "short", tmp_path / "radio", False, env, endpoint="radio",
+                     port="/dev/ttyTEST", camera="clip.avi")
+    assert (radio.clock, radio.wall_clock, radio.realtime, radio.actuator) == (
+        "camera_x", True, True, "radio_x")
+    assert radio.progress_topic.key == "state/estimate"
+    assert radio.manifest.commanders("radio_x") == ["control_x"]   # stopped before the radio
+    assert _flags(radio._argv("radio_x"))["--port"] == "/dev/ttyTEST"
+    assert _flags(radio._argv("camera_x"))["--source"] == "clip.avi"
+
+    hil = Launcher(cfg, "short", tmp_path / "hil", False, env, endpoint="hil")
+    assert (hil.clock, hil.wall_clock, hil.realtime) == ("sim_x", False, True)
+    hil.serial = SerialPair()
+    try:
+        assert _flags(hil._argv("radio_x"))["--port"] == hil.serial.device
+        assert _flags(hil._argv("card_x"))["--port"] == f"fd:{hil.serial.master}"
+        assert _flags(hil._argv("sim_x"))["--mode"] == "realtime"
+    finally:
+        hil.serial.close()
+
+
+RECORDER_MAIN = '''
+import sys
+
+from services.runtime import main
+
+sys.exit(main("recorder2"))
+'''
+
+
+@pytest.mark.integration
+def test_a_second_recorder_is_one_folder_and_one_entry(tmp_path, monkeypatch):
+    """A node with a role (records): started with its own file, given the rights its inputs
+    need, stopped with the recorder; the flight's recording stays the first recorder's."""
+    from services.launcher import run_zenoh
+    from services.processes import clean_env
+
+    pkg = tmp_path / "pkgs" / "recorder2_svc"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "__main__.py").write_text(textwrap.dedent(RECORDER_MAIN))
+    entry = {"driver": "services.recorder.driver:RecorderDriver", "module": "recorder2_svc",
+             "inputs": ["**"], "delivery": "batched", "stop": 1, "records": "out",
+             "args": {"out": "/data/second.mcap"},
+             "args_type": "services.recorder.args:RecorderArgs"}
+    manifest = load_manifest(_write_manifest(tmp_path / "dataflow.yml", recorder2=entry))
+    scenario = str(FIXTURES / "short.toml")
+    _, cfg = load_scenario(scenario)
+    env = {**clean_env(os.environ), "FLATNAV_PREFIX": unique_prefix(),
+           "PYTHONPATH": os.pathsep.join([str(tmp_path / "pkgs"), str(ROOT)])}
+    out = tmp_path / "zenoh"
+    metrics = run_zenoh(cfg, scenario, out, progress=False, env=env, manifest=manifest)
+    assert metrics["phase"] == "done" and metrics["recording_parts"] == ["flight.mcap"]
+    first = load_messages(out / "flight.mcap", env["FLATNAV_PREFIX"])
+    second = load_messages(out / "recorder2.mcap", env["FLATNAV_PREFIX"])
+    assert len(second["sim/state"]) == len(first["sim/state"]) > 0
