@@ -64,7 +64,6 @@ from flatnav.messages import ImuSample, StateEstimate, VisionTarget
 from flatnav.sensors import body_rates, specific_force
 from flatnav.state import VehicleState
 
-ESTIMATOR = "estimator"        # the service's name (a lockstep member when control uses it)
 N = 24
 BG, BA, F, FR = slice(12, 15), slice(15, 18), slice(18, 21), slice(21, 24)
 MAX_STEP_S = 0.005             # prediction sub-step (RK4)

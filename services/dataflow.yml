@@ -25,6 +25,8 @@
 #   restart    how often the launcher restarts it after a crash (0: never)
 #   lockstep   member: the sim's barrier waits for its acks (flatnav/lockstep.py);
 #              leader: it holds the barrier and starts once every other node is alive
+#   in_loop    a member control may fly on: when the scenario has it in the loop, the sim
+#              waits for its ack of every frame's target in every phase (services/sim/node.py)
 #   replay     flatnav replay can feed it its recorded inputs
 #   replay_order  recorded (default): as the recorder received them; time: by message time,
 #              ties in the order of `inputs` (for inputs from several publishers, which can
@@ -131,6 +133,9 @@ nodes:
     delivery: direct
     priority: 50
     lockstep: member
+    # control may fly on its estimate: then (flatnav.estimator.estimator_in_loop) the sim
+    # waits for its ack of every frame's target in every phase, not only while tracking
+    in_loop: true
     replay: true
     replay_order: time
     # clock sim: ticks on sim/state's times; wall: at the control rate of wall time on the

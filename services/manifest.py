@@ -83,6 +83,7 @@ class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     records: str | None = None         # the arg naming the file it records the flight to
     run_args: dict[str, str] = {}      # arg -> the `flatnav run` option that sets it, if given
     pty: dict[str, Literal["device", "fd"]] = {}   # arg -> end of the launcher's pty pair
+    in_loop: bool = False              # a lockstep member control may fly on (the estimator)
 
 
 def load_class(path: str) -> type:
@@ -115,6 +116,8 @@ class Manifest:
                                             f"flatnav/messages.py)")
             if not set(e.latched) <= set(e.outputs):
                 raise ManifestError(f"{name}.latched: only outputs can be latched")
+            if e.in_loop and e.lockstep != "member":
+                raise ManifestError(f"{name}.in_loop: only a lockstep member can be in the loop")
             if e.checkpoint is not None and e.checkpoint not in e.latched:
                 raise ManifestError(f"{name}.checkpoint: must be one of its latched outputs")
             if e.node is None and e.driver is None:
@@ -219,6 +222,9 @@ class Manifest:
     def lockstep_members(self) -> tuple[str, ...]:
         return tuple(n for n, e in self.nodes.items() if e.lockstep == "member")
 
+    def in_loop_members(self) -> tuple[str, ...]:
+        return tuple(n for n, e in self.nodes.items() if e.lockstep == "member" and e.in_loop)
+
     def others(self, name: str) -> set[str]:
         return set(self.nodes) - {name}
 
@@ -249,7 +255,10 @@ class Manifest:
         cls = load_class(e.args_type)
         if not (isinstance(cls, type) and issubclass(cls, NodeArgs)):
             raise ManifestError(f"{name}.args_type: {e.args_type} is not a services.args.NodeArgs")
-        return as_kwargs(typed_args(cls, values))
+        try:
+            return as_kwargs(typed_args(cls, values))
+        except ValueError as exc:
+            raise ManifestError(f"{name}.args: {exc}") from None
 
     def node_kwargs(self, name: str, args: dict[str, Arg] | None = None) -> dict:
         """Keyword arguments of the node class: its args, and its lockstep role."""
@@ -257,6 +266,7 @@ class Manifest:
         kwargs = self.typed_args(name, args)
         if e.lockstep == "leader":
             kwargs["lockstep_members"] = self.lockstep_members()
+            kwargs["in_loop_members"] = self.in_loop_members()
         elif e.lockstep == "member":
             kwargs["service"] = name
         return kwargs

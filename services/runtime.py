@@ -70,7 +70,7 @@ class ServiceContext:
     cfg: Config
     entry: NodeEntry
     manifest: Manifest
-    args: dict          # the node's manifest args, as given on the command line
+    args: dict          # the node's args as given on the command line, typed (args_type)
 
 
 class NodeDriver:
@@ -174,7 +174,11 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
     bus = ZenohBus(session, prefix, name, direct=entry.delivery == "direct")
     bus.hold()   # nothing is handled before the node has its latched inputs (the plan)
     try:
-        node_args = {k: getattr(args, k) for k in entry.args}
+        try:
+            node_args = manifest.typed_args(name, {k: getattr(args, k) for k in entry.args})
+        except ManifestError as exc:
+            log.error("%s", exc)
+            return EXIT_CONFIG
         ctx = ServiceContext(name, cfg, entry, manifest, node_args)
         checkpoint = bus.fetch_latest(BY_KEY[entry.checkpoint]) if entry.checkpoint else None
         if checkpoint is not None:

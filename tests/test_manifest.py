@@ -71,6 +71,11 @@ def test_the_default_manifest_derives_the_flight():
     m = load_manifest()
     assert m.names == ["sim", "vision", "planner", "control", "estimator", "recorder"]
     assert m.leader == "sim" and m.lockstep_members() == ("planner", "estimator")
+    # the sim learns who control may fly on from the manifest, not from a name in the core
+    assert m.node_kwargs("sim") == {"mode": "lockstep", "thrust_from": "control/command",
+                                    "lockstep_members": ("planner", "estimator"),
+                                    "in_loop_members": ("estimator",)}
+    assert m.node_kwargs("estimator")["service"] == "estimator"
     assert m.others("sim") == {"vision", "planner", "control", "estimator", "recorder"}
     assert m.replayable() == ["vision", "planner", "control", "estimator"]
     assert m.in_process() == ["sim", "vision", "planner", "control", "estimator"]

@@ -169,8 +169,12 @@ def test_a_first_target_long_after_the_start_means_a_restarted_estimator():
 
 
 def test_the_wall_clock_needs_real_time():
-    with pytest.raises(ValueError, match="needs mode realtime"):
-        EstimatorNode(Config(), InprocBus(), mode="lockstep", clock="wall")
+    from services.manifest import ManifestError, load_manifest
+
+    with pytest.raises(ManifestError, match="estimator.args: the wall clock .* needs mode "
+                                            "realtime"):
+        load_manifest().build_node("estimator", Config(), InprocBus(),
+                                   {"mode": "lockstep", "clock": "wall"})
 
 
 # -- the planner on the estimate ----------------------------------------------------------

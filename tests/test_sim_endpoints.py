@@ -70,7 +70,16 @@ def test_hardware_in_the_loop_takes_the_thrusts_the_card_drives():
 
 
 def test_thrusts_from_the_card_need_real_time():
-    with pytest.raises(ValueError, match="realtime"):
-        SimNode(CFG, InprocBus("x"), mode="lockstep", thrust_from=CARD_OUTPUT.key)
-    with pytest.raises(ValueError, match="thrust_from"):
-        SimNode(CFG, InprocBus("y"), mode="realtime", thrust_from="sim/state")
+    """The sim's args (services/sim/args.py), as every build of the node checks them; the
+    estimator's are the sim's and more (services/estimator/args.py)."""
+    from services.manifest import ManifestError, load_manifest
+
+    manifest = load_manifest()
+    for name in ("sim", "estimator"):
+        with pytest.raises(ManifestError, match=f"{name}.args: thrusts from card/output .* "
+                                                f"need mode realtime"):
+            manifest.build_node(name, CFG, InprocBus(name),
+                                {"mode": "lockstep", "thrust_from": CARD_OUTPUT.key})
+        with pytest.raises(ManifestError, match=f"{name}.args: Invalid enum value 'sim/state' "
+                                                f"- at .\\$.thrust_from."):
+            manifest.typed_args(name, {"mode": "realtime", "thrust_from": "sim/state"})

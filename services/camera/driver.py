@@ -35,7 +35,7 @@ BUFFERED_S = 0.25   # a grab back in under this fraction of a period: a buffered
 class CameraDriver:
     def __init__(self, ctx, bus, node=None):
         self.bus, self.cam = bus, ctx.cfg.camera
-        self.source = str(ctx.args.get("source", ""))
+        self.source = ctx.args["source"]
         self.file = is_file(self.source)
         self.cap = open_source(self.source)
         fps = self.cap.get(cv2.CAP_PROP_FPS)

@@ -24,7 +24,7 @@ import tty
 
 import serial
 
-from services.card.node import DEFAULT_CLOCK, CardNode
+from services.card.node import CardNode
 
 log = logging.getLogger("flatnav.card")
 
@@ -91,7 +91,7 @@ def open_port(spec: str, baud: int) -> FdPort | SerialPort:
 
 class CardDriver:
     def __init__(self, ctx, bus, node=None):   # the entry has no node: built here, with its clock
-        self.node = CardNode(ctx.cfg, bus, ctx.args.get("clock", DEFAULT_CLOCK))
+        self.node = CardNode(ctx.cfg, bus, ctx.args["clock"])
         self.port = open_port(ctx.args["port"], ctx.cfg.radio.baud)
         self.port_name = ctx.args["port"]
         self.start = time.monotonic()

@@ -46,7 +46,7 @@ import logging
 import msgspec
 
 from flatnav.config import Config
-from flatnav.estimator import ESTIMATOR, Estimator, Event, estimator_in_loop
+from flatnav.estimator import Estimator, Event, estimator_in_loop
 from flatnav.lockstep import Member
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, SENSORS_ALTIMETER,
                               SENSORS_IMU, SIM_STATE, STATE_ESTIMATE, VISION_TARGET,
@@ -59,8 +59,6 @@ from services.bus import Bus
 
 log = logging.getLogger("flatnav.estimator")
 REFUSED_INVALID = 5   # inputs refused (NaN, malformed) within the last second: not valid
-MODES = ("lockstep", "realtime")
-CLOCKS = ("sim", "wall")
 FIRST_FRAME_WITHIN_S = 2.0   # a camera's first frame comes within this of its start
 THRUST_SOURCES = {t.key: t for t in (CONTROL_COMMAND, CARD_OUTPUT)}
 _TIME_EPS = 1e-9
@@ -68,18 +66,10 @@ _TIME_EPS = 1e-9
 
 class EstimatorNode:
     def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep",
-                 thrust_from: str = CONTROL_COMMAND.key, service: str = ESTIMATOR,
+                 thrust_from: str = CONTROL_COMMAND.key, service: str = "estimator",
                  clock: str = "sim", link: bool = False):
-        if clock not in CLOCKS:
-            raise ValueError(f"estimator clock {clock!r} is not one of {CLOCKS}")
-        if clock == "wall" and mode != "realtime":
-            raise ValueError("the wall clock (no simulator) needs mode realtime")
-        if mode not in MODES:
-            raise ValueError(f"estimator mode {mode!r} is not one of {MODES}")
-        if thrust_from not in THRUST_SOURCES:
-            raise ValueError(f"thrust_from {thrust_from!r} is not one of {list(THRUST_SOURCES)}")
-        if thrust_from == CARD_OUTPUT.key and mode != "realtime":
-            raise ValueError("thrusts from card/output (hardware in the loop) need mode realtime")
+        """Args as services/estimator/args.py types them (checked there: the manifest's
+        and the command line's); ``service``: its name as a lockstep member."""
         self.cfg, self.bus, self.mode, self.clock = cfg, bus, mode, clock
         self.link = link   # the commands reach the vehicle through the radio link's codes
         # without a simulator control flies on the estimate: the estimator is always needed

@@ -182,7 +182,7 @@ class RadioDriver:
     def __init__(self, ctx, bus, node=None):
         cfg = ctx.cfg
         self.bus = bus
-        self.node = RadioNode(cfg, bus, ctx.args.get("port") or cfg.radio.port,
+        self.node = RadioNode(cfg, bus, ctx.args["port"] or cfg.radio.port,
                               counter_base(time.time()))
         self.period = 1.0 / cfg.radio.status_rate_hz
         self.next_status = 0.0

@@ -35,7 +35,7 @@ from typing import Callable, Iterable
 from flatnav.config import Config
 from flatnav.control import failsafe_command
 from flatnav.lockstep import Barrier
-from flatnav.estimator import ESTIMATOR, estimator_in_loop
+from flatnav.estimator import estimator_in_loop
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS,
                               SENSORS_ALTIMETER, SENSORS_IMU, SIM_ALTIMETER, SIM_CAMERA,
                               SIM_STATE, SIM_TARGET_TRUTH, VISION_TARGET, CardOutput,
@@ -46,31 +46,24 @@ from services.bus import Bus
 
 log = logging.getLogger("flatnav.sim")
 
-MODES = ("lockstep", "realtime")
 ABORT_HOVER_S = 1.0   # keep flying this long after an abort
 NO_THRUST = (0.0, 0.0, 0.0, 0.0)
-THRUST_SOURCES = (CONTROL_COMMAND.key, CARD_OUTPUT.key)
 
 
 class SimNode:
     def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep",
                  lockstep_members: Iterable[str] = ("planner",),
-                 thrust_from: str = CONTROL_COMMAND.key):
-        if mode not in MODES:
-            raise ValueError(f"sim mode {mode!r} is not one of {MODES}")
-        if thrust_from not in THRUST_SOURCES:
-            raise ValueError(f"thrust_from {thrust_from!r} is not one of {THRUST_SOURCES}")
-        if thrust_from == CARD_OUTPUT.key and mode != "realtime":
-            raise ValueError("thrusts from card/output (hardware in the loop) need mode "
-                             "realtime: the serial link runs on wall time")
+                 thrust_from: str = CONTROL_COMMAND.key, in_loop_members: Iterable[str] = ()):
+        """Args as services/sim/args.py types them; ``in_loop_members``: the lockstep
+        members control may fly on (their manifest entries' ``in_loop``)."""
         self.cfg, self.bus, self.mode = cfg, bus, mode
         self.sim = Simulation(cfg)
         self.barrier = Barrier(lockstep_members)
         # members that acknowledge every frame's target in every phase: the estimator, when
         # control flies on it (the targets it fuses must not race the states)
         self._target_members = [m for m in lockstep_members
-                                if m == ESTIMATOR and estimator_in_loop(cfg)]
-        self._mission_members = [m for m in lockstep_members if m != ESTIMATOR]
+                                if m in in_loop_members and estimator_in_loop(cfg)]
+        self._mission_members = [m for m in lockstep_members if m not in in_loop_members]
         self._gate_members = self._mission_members + self._target_members   # while gated
         # realtime: renders the frame slots a step reached away from the stepping thread
         # (services/sim/driver.py), which must not wait for them; None: rendered here
