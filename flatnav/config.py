@@ -138,7 +138,7 @@ class ControlConfig(msgspec.Struct, **_STRUCT):
     variant: Annotated[Literal["exact", "paper"],
                        _meta("", "paper: eqs. 30-34 as published (small angles, roll sign of "
                                  "eq. 28); exact: full map of eq. 28 with yaw coupling")] = "exact"
-    rate_hz: Annotated[float, _meta("Hz", "CONTROL_RATE_HZ: state and command rate", ge=1)] = 100.0
+    rate_hz: Annotated[float, _meta("Hz", "state and command rate", ge=1)] = 100.0
     k11: Annotated[float, _meta("1/s", "eq. 17, velocity gain", gt=0)] = 10.0
     k12: Annotated[float, _meta("1/s^2", "eq. 17, position gain", gt=0)] = 25.0
     k2: Annotated[tuple[_NonNeg, _NonNeg, _NonNeg, _NonNeg],

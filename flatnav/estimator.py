@@ -1,5 +1,5 @@
 """The state estimator: an extended Kalman filter (filterpy) on eq. 1, for flying without the
-simulator's truth (SPEC section 8, ``state/estimate``).
+simulator's truth (``state/estimate``).
 
 State (24): the 12 values of eq. 1 in ``VehicleState`` order, the gyro bias (3, body), the
 accelerometer bias (3, body), the external force per unit mass f = F/m (3, world: wind,

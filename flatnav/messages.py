@@ -217,7 +217,7 @@ class CardOutput(Message, frozen=True):
 
 
 class ImuSample(Message, frozen=True):
-    """Added to the topics of docs/conventions.md (SPEC section 8): one IMU sample, body axes
+    """Added to the topics of docs/conventions.md: one IMU sample, body axes
     (x forward, y left, z up), with the sensor's noise and bias."""
     t: float
     gyro: list[float]              # rad/s [3]
@@ -225,13 +225,13 @@ class ImuSample(Message, frozen=True):
 
 
 class AltimeterSample(Message, frozen=True):
-    """SPEC section 8: a barometer-like altitude, m above the take-off point, with noise."""
+    """A barometer-like altitude, m above the take-off point, with noise (flatnav/sensors.py)."""
     t: float
     z: float
 
 
 class StateEstimate(Message, frozen=True):
-    """SPEC section 8: the ``sim/state`` fields estimated (flatnav/estimator.py), their standard
+    """The ``sim/state`` fields estimated (flatnav/estimator.py), their standard
     deviations, the external force per unit mass and ``valid`` (control flies on it only
     while valid; ``reason`` says why not)."""
     t: float

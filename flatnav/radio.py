@@ -1,4 +1,4 @@
-"""The radio's pure logic (SPEC section 8): which command reaches the joystick card, the
+"""The radio's pure logic (docs/radio-protocol.md): which command reaches the joystick card, the
 radio's failsafe watchdog, and the RN42 Bluetooth module's status strings and set-up.
 
 :class:`RadioLink` turns control commands into frames (:class:`flatnav.radio_link.Frame`;

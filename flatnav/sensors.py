@@ -1,4 +1,4 @@
-"""The emulated sensors (SPEC section 8) and their measurement models, shared by the simulator
+"""The emulated sensors and their measurement models, shared by the simulator
 (which adds noise and bias) and the estimator (which inverts them).
 
 Gyro: body angular rates of the ZYX Euler angles of eq. 1 (R = Rz(psi) Ry(theta) Rx(phi)),

@@ -203,7 +203,7 @@ def bench_recorder(repeat: int, ctx: dict) -> list[dict]:
                  r["offered"], f"{r['recorded']} of {r['offered']} messages in the file", 0)]
 
 
-REALTIME_RATES_HZ = (100.0, 500.0)   # the paper's control rate, and issue 13's
+REALTIME_RATES_HZ = (100.0, 500.0)   # the paper's control rate, and five times it
 
 
 def bench_realtime(repeat: int, ctx: dict) -> list[dict]:
@@ -254,7 +254,7 @@ def bench_realtime(repeat: int, ctx: dict) -> list[dict]:
     return rows
 
 
-SCALE_K = (1, 2, 4, 6, 8)   # vehicles on one router (issue 13, item 6); --quick: 1 and 2
+SCALE_K = (1, 2, 4, 6, 8)   # vehicles on one router; --quick: 1 and 2
 SCALE_K_QUICK = (1, 2)
 SCALE_ALWAYS = 4            # flown whatever the late share: the growth needs a few points
 SCALE_BREAK = 0.05          # past it, a late share far above 1 %: the sweep stops there

@@ -1,4 +1,4 @@
-"""K vehicles on one router (issue 13, item 6): what each added flight costs.
+"""K vehicles on one router: what each added flight costs.
 
 :func:`scale_flights` flies K whole flights at once, each the manifest's default profile
 (sim, vision, planner, control, estimator, recorder) under its own key prefix, in

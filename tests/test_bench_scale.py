@@ -1,4 +1,4 @@
-"""K vehicles on one router (services/bench_scale.py, issue 13 item 6): the round trip from
+"""K vehicles on one router (services/bench_scale.py): the round trip from
 the subscriber's arrivals, an access control over several prefixes, and K = 1, 2 flights of
 ``short`` in real time on one router process (figures present and sane, never timed)."""
 import os

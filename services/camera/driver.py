@@ -1,4 +1,4 @@
-"""camera service: a real video source on ``camera/image`` (SPEC section 8), for the radio
+"""camera service: a real video source on ``camera/image``, for the radio
 endpoint (vision reads ``camera/image`` there instead of the renderer's ``sim/camera``).
 
 ``--source``: a device index, a video file or a stream URL (OpenCV ``VideoCapture``).

@@ -1,5 +1,5 @@
 """The estimator as its own process: on ``clock: wall`` (the real Phantom, no simulator) it
-ticks the node at ``CONTROL_RATE_HZ`` (``control.rate_hz``) of wall time.
+ticks the node at ``control.rate_hz`` of wall time.
 
 The flight's time is the camera's (services/estimator/node.py). The driver finds the
 camera's t = 0 on this process's monotonic clock from the arrival of the first

@@ -4,7 +4,7 @@
 The loop's clock (``clock``): ``sim``, ``sim/state``'s time only (its values are never read):
 one estimate per control tick, at the tick's time, so that control's command carries the
 state's time as the lockstep sim expects; or ``wall`` (the real Phantom: no simulator, the
-``hardware`` profile), ticks at ``CONTROL_RATE_HZ`` of wall time that the service's driver
+``hardware`` profile), ticks at ``control.rate_hz`` of wall time that the service's driver
 reads and hands to :meth:`EstimatorNode.tick` (services/estimator/driver.py). On the wall
 clock the flight's time is the camera's: seconds since the camera service's start
 (services/camera/driver.py); the driver places the camera's t = 0 on its own clock from the

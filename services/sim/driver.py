@@ -4,7 +4,7 @@ It waits until every other node of the manifest holds its liveliness token (so
 nothing it publishes is lost), then starts (a restarted sim from the last state it
 published, which the bus remembers: the recorder answers for it): in ``lockstep`` it advances on the
 command and the barrier (services/sim/node.py), in ``realtime`` it steps every
-control period of wall time (``CONTROL_RATE_HZ`` of the config). When a node comes
+control period of wall time (``control.rate_hz`` of the config). When a node comes
 back after a restart (or every node, after the router's), a lockstep sim sends again
 what its barrier waits on, and the flight goes on where it stopped. While a node of the
 flight is not alive, a lockstep sim holds (and says so): nothing goes by that the node
