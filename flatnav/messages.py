@@ -82,8 +82,10 @@ class TargetTruth(Message, frozen=True):
 
 
 class Altimeter(Message, frozen=True):
-    """Added to the topics of docs/conventions.md: the altitude sampled with each frame (same ``t``), so that
-    vision needs no control-rate state stream. ``z`` m above the ground."""
+    """Added to the topics of docs/conventions.md: an altitude ``z``, m. On ``sim/altimeter``
+    the altitude above the ground sampled with each frame (same ``t``), so that vision needs
+    no control-rate state stream; on ``sensors/altimeter`` a barometer-like altitude above
+    the take-off point, with noise (flatnav/sensors.py)."""
     t: float
     z: float
 
@@ -224,12 +226,6 @@ class ImuSample(Message, frozen=True):
     accel: list[float]             # m/s^2 [3], specific force (+g up at rest)
 
 
-class AltimeterSample(Message, frozen=True):
-    """A barometer-like altitude, m above the take-off point, with noise (flatnav/sensors.py)."""
-    t: float
-    z: float
-
-
 class StateEstimate(Message, frozen=True):
     """The ``sim/state`` fields estimated (flatnav/estimator.py), their standard
     deviations, the external force per unit mass and ``valid`` (control flies on it only
@@ -339,7 +335,7 @@ VISION_TRACK = Topic("vision/track", "flatnav.VisionTrack", VisionTrack)
 LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck)
 CAMERA_IMAGE = Topic("camera/image", "foxglove.RawImage", RawImage)
 SENSORS_IMU = Topic("sensors/imu", "flatnav.ImuSample", ImuSample)
-SENSORS_ALTIMETER = Topic("sensors/altimeter", "flatnav.AltimeterSample", AltimeterSample)
+SENSORS_ALTIMETER = Topic("sensors/altimeter", "flatnav.Altimeter", Altimeter)
 STATE_ESTIMATE = Topic("state/estimate", "flatnav.StateEstimate", StateEstimate)
 
 TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TARGET,

@@ -26,7 +26,7 @@ import numpy as np
 
 from flatnav.camera import body_rotation
 from flatnav.config import Config, VehicleConfig
-from flatnav.messages import AltimeterSample, ImuSample
+from flatnav.messages import Altimeter, ImuSample
 
 _IMU_TAG, _ALT_TAG, _BIAS_TAG = 0x1A0, 0x1A1, 0x1A2
 
@@ -77,9 +77,9 @@ class SensorModel:
         return k if abs(k / rate_hz - t) < 1e-6 else None
 
     def samples(self, t: float, s: Sequence[float], thrusts: Sequence[float],
-                force_n: Sequence[float]) -> list[ImuSample | AltimeterSample]:
+                force_n: Sequence[float]) -> list[ImuSample | Altimeter]:
         """The samples due at physics time ``t`` (state ``s``, thrusts and world force held)."""
-        out: list[ImuSample | AltimeterSample] = []
+        out: list[ImuSample | Altimeter] = []
         seed = self.cfg.sim.seed
         if self.sc.imu and (k := self._index(self.sc.imu_rate_hz, t)) is not None:
             rng = np.random.default_rng([seed, _IMU_TAG, k])
@@ -93,5 +93,5 @@ class SensorModel:
         if self.sc.altimeter and (k := self._index(self.sc.altimeter_rate_hz, t)) is not None:
             rng = np.random.default_rng([seed, _ALT_TAG, k])
             noise = rng.normal(0.0, self.sc.altimeter_noise_std)
-            out.append(AltimeterSample(t=t, z=float(s[2] + noise)))
+            out.append(Altimeter(t=t, z=float(s[2] + noise)))
         return out

@@ -261,13 +261,13 @@ def test_measurements_refused_in_a_row_invalidate_the_estimate():
     the estimate says it is not valid rather than fly on."""
     cfg = _cfg()
     est = Estimator(cfg, start_state(cfg))
-    from flatnav.messages import AltimeterSample
+    from flatnav.messages import Altimeter
     e = None
     for k in range(1, 41):
         t = k / 100.0
         events = [est.event("command", t - 0.01, (0.0,) * 4)]
         if k % 2 == 0:
-            events.append(est.event("altimeter", t, AltimeterSample(t=t, z=20.0)))
+            events.append(est.event("altimeter", t, Altimeter(t=t, z=20.0)))
         e = est.tick(t, events)
         if k == 10:
             assert e.valid

@@ -50,7 +50,7 @@ from flatnav.estimator import Estimator, Event, estimator_in_loop
 from flatnav.lockstep import Member
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, SENSORS_ALTIMETER,
                               SENSORS_IMU, SIM_STATE, STATE_ESTIMATE, VISION_TARGET,
-                              AltimeterSample, CardOutput, ControlCommand, ImuSample,
+                              Altimeter, CardOutput, ControlCommand, ImuSample,
                               VisionTarget)
 from flatnav.radio_link import driven_thrusts
 from flatnav.simulation import start_state
@@ -108,7 +108,7 @@ class EstimatorNode:
     def on_imu(self, msg: ImuSample) -> None:
         self._add("imu", msg.t, msg)
 
-    def on_altimeter(self, msg: AltimeterSample) -> None:
+    def on_altimeter(self, msg: Altimeter) -> None:
         self._add("altimeter", msg.t, msg)
 
     def on_command(self, msg: ControlCommand | CardOutput) -> None:
