@@ -296,3 +296,11 @@ def test_a_second_recorder_is_one_folder_and_one_entry(tmp_path, monkeypatch):
     first = load_messages(out / "flight.mcap", env["FLATNAV_PREFIX"])
     second = load_messages(out / "recorder2.mcap", env["FLATNAV_PREFIX"])
     assert len(second["sim/state"]) == len(first["sim/state"]) > 0
+
+
+def test_the_architecture_picture_is_generated_from_the_manifest():
+    from services.manifest import mermaid
+
+    doc = (ROOT / "docs" / "architecture.md").read_text()
+    assert f"```mermaid\n{mermaid(load_manifest(everything=True))}```" in doc, \
+        "docs/architecture.md is stale: paste `python -m services.manifest mermaid` into it"
