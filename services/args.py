@@ -28,6 +28,12 @@ def typed_args(cls: type[T], values: Mapping[str, Any]) -> T:
         raise ValueError(str(exc)) from None
 
 
+def descriptions(cls: type[NodeArgs]) -> dict[str, str]:
+    """Each arg's description (its ``msgspec.Meta``), for a service's ``--help``."""
+    schema = msgspec.json.schema(cls)["$defs"][cls.__name__]
+    return {k: p["description"] for k, p in schema["properties"].items() if "description" in p}
+
+
 def as_kwargs(args: NodeArgs) -> dict[str, Any]:
     """The struct as the keyword arguments a node class takes."""
     return msgspec.structs.asdict(args)

@@ -20,7 +20,7 @@ import msgspec
 import yaml
 
 from flatnav.messages import BY_KEY, Topic
-from services.args import NodeArgs, as_kwargs, typed_args
+from services.args import NodeArgs, as_kwargs, descriptions, typed_args
 
 DEFAULT_MANIFEST = Path(__file__).resolve().parent / "dataflow.yml"
 ALL_TOPICS = "**"
@@ -245,6 +245,18 @@ class Manifest:
         latched = {k for n, e in self.nodes.items() if n != name for k in e.latched}
         return [BY_KEY[k] for k in self.nodes[name].inputs if k in latched]
 
+    def arg_help(self, name: str) -> dict[str, str]:
+        """What each of the node's args means (its args_type's descriptions)."""
+        e = self.nodes[name]
+        return descriptions(self._args_type(name)) if e.args_type else {}
+
+    def _args_type(self, name: str) -> type[NodeArgs]:
+        cls = load_class(self.nodes[name].args_type)
+        if not (isinstance(cls, type) and issubclass(cls, NodeArgs)):
+            raise ManifestError(f"{name}.args_type: {self.nodes[name].args_type} is not a "
+                                f"services.args.NodeArgs")
+        return cls
+
     def typed_args(self, name: str, args: dict[str, Arg] | None = None) -> dict[str, Arg]:
         """The node's args (``args``: as given on its command line), checked against its
         ``args_type``, with the struct's defaults for those the manifest leaves out."""
@@ -252,9 +264,7 @@ class Manifest:
         values = dict(e.args if args is None else args)
         if e.args_type is None:
             return values
-        cls = load_class(e.args_type)
-        if not (isinstance(cls, type) and issubclass(cls, NodeArgs)):
-            raise ManifestError(f"{name}.args_type: {e.args_type} is not a services.args.NodeArgs")
+        cls = self._args_type(name)
         try:
             return as_kwargs(typed_args(cls, values))
         except ValueError as exc:

@@ -106,7 +106,9 @@ def _arg_type(default):
     return type(default)
 
 
-def build_parser(name: str, entry: NodeEntry) -> argparse.ArgumentParser:
+def build_parser(name: str, entry: NodeEntry,
+                 arg_help: Mapping[str, str] | None = None) -> argparse.ArgumentParser:
+    """``arg_help``: what each arg means (:meth:`Manifest.arg_help`)."""
     p = argparse.ArgumentParser(prog=f"python -m services.{name}",
                                 description=f"flatnav {name} service on Zenoh")
     p.add_argument("--scenario", default=None,
@@ -119,8 +121,9 @@ def build_parser(name: str, entry: NodeEntry) -> argparse.ArgumentParser:
                    help="the endpoint flown (hil, hardware; default: the simulator alone)")
     p.add_argument("--log-level", default="INFO", help="logging level (default: INFO)")
     for key, default in entry.args.items():
-        p.add_argument(arg_flag(key), dest=key, type=_arg_type(default),
-                       default=default, help=f"default: {default}")
+        what = (arg_help or {}).get(key)
+        p.add_argument(arg_flag(key), dest=key, type=_arg_type(default), default=default,
+                       help=f"{what} (default: {default})" if what else f"default: {default}")
     return p
 
 
@@ -140,6 +143,7 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
     try:
         manifest = _manifest_for(argv, env)
         entry = manifest.nodes[name]
+        arg_help = manifest.arg_help(name)
     except ManifestError as exc:
         log.error("%s", exc)
         return EXIT_CONFIG
@@ -147,8 +151,13 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         log.error("no node %r in the manifest for this endpoint (nodes: %s; a node with "
                   "profiles needs --profile)", name, ", ".join(manifest.names))
         return EXIT_CONFIG
-    args = build_parser(name, entry).parse_args(argv)
+    args = build_parser(name, entry, arg_help).parse_args(argv)
     logging.getLogger().setLevel(args.log_level.upper())
+    try:   # before any bus: a wrong value is one line naming the node and the arg
+        node_args = manifest.typed_args(name, {k: getattr(args, k) for k in entry.args})
+    except ManifestError as exc:
+        log.error("%s", exc)
+        return EXIT_CONFIG
     try:
         _, cfg = load_scenario(args.scenario)
         settings = ZenohSettings.from_env(env)
@@ -174,11 +183,6 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
     bus = ZenohBus(session, prefix, name, direct=entry.delivery == "direct")
     bus.hold()   # nothing is handled before the node has its latched inputs (the plan)
     try:
-        try:
-            node_args = manifest.typed_args(name, {k: getattr(args, k) for k in entry.args})
-        except ManifestError as exc:
-            log.error("%s", exc)
-            return EXIT_CONFIG
         ctx = ServiceContext(name, cfg, entry, manifest, node_args)
         checkpoint = bus.fetch_latest(BY_KEY[entry.checkpoint]) if entry.checkpoint else None
         if checkpoint is not None:

@@ -304,3 +304,34 @@ def test_the_architecture_picture_is_generated_from_the_manifest():
     doc = (ROOT / "docs" / "architecture.md").read_text()
     assert f"```mermaid\n{mermaid(load_manifest(everything=True))}```" in doc, \
         "docs/architecture.md is stale: paste `python -m services.manifest mermaid` into it"
+
+
+@pytest.mark.parametrize("argv, error", [
+    (["--mode", "fast"], "sim.args: Invalid enum value 'fast' - at `$.mode`"),
+    (["--mode", "lockstep", "--thrust-from", "card/output"],
+     "sim.args: thrusts from card/output (hardware in the loop) need mode realtime"),
+], ids=["bad-value", "args-rule"])
+def test_a_service_refuses_a_wrong_arg_before_any_bus_in_one_line(argv, error):
+    import subprocess
+    import sys
+
+    from services.processes import clean_env
+
+    # no router anywhere: a service that got as far as its session would not exit at once
+    env = {**clean_env(os.environ), "ZENOH_CONNECT": "tcp/127.0.0.1:9"}
+    proc = subprocess.run([sys.executable, "-m", "services.sim", *argv], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if " ERROR " in line]
+    assert len(errors) == 1 and error in errors[0], proc.stderr
+    assert "Traceback" not in proc.stderr and "running on" not in proc.stderr
+
+
+def test_a_services_help_says_what_each_arg_means():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "services.estimator", "--help"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60).stdout
+    assert "the commands reach the vehicle through the radio link's codes" in " ".join(
+        out.split())
