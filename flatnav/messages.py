@@ -82,8 +82,10 @@ class TargetTruth(Message, frozen=True):
 
 
 class Altimeter(Message, frozen=True):
-    """Added to the topics of docs/conventions.md: the altitude sampled with each frame (same ``t``), so that
-    vision needs no control-rate state stream. ``z`` m above the ground."""
+    """Added to the topics of docs/conventions.md: an altitude ``z``, m. On ``sim/altimeter``
+    the altitude above the ground sampled with each frame (same ``t``), so that vision needs
+    no control-rate state stream; on ``sensors/altimeter`` a barometer-like altitude above
+    the take-off point, with noise (flatnav/sensors.py)."""
     t: float
     z: float
 
@@ -217,21 +219,15 @@ class CardOutput(Message, frozen=True):
 
 
 class ImuSample(Message, frozen=True):
-    """Added to the topics of docs/conventions.md (SPEC section 8): one IMU sample, body axes
+    """Added to the topics of docs/conventions.md: one IMU sample, body axes
     (x forward, y left, z up), with the sensor's noise and bias."""
     t: float
     gyro: list[float]              # rad/s [3]
     accel: list[float]             # m/s^2 [3], specific force (+g up at rest)
 
 
-class AltimeterSample(Message, frozen=True):
-    """SPEC section 8: a barometer-like altitude, m above the take-off point, with noise."""
-    t: float
-    z: float
-
-
 class StateEstimate(Message, frozen=True):
-    """SPEC section 8: the ``sim/state`` fields estimated (flatnav/estimator.py), their standard
+    """The ``sim/state`` fields estimated (flatnav/estimator.py), their standard
     deviations, the external force per unit mass and ``valid`` (control flies on it only
     while valid; ``reason`` says why not)."""
     t: float
@@ -339,7 +335,7 @@ VISION_TRACK = Topic("vision/track", "flatnav.VisionTrack", VisionTrack)
 LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck)
 CAMERA_IMAGE = Topic("camera/image", "foxglove.RawImage", RawImage)
 SENSORS_IMU = Topic("sensors/imu", "flatnav.ImuSample", ImuSample)
-SENSORS_ALTIMETER = Topic("sensors/altimeter", "flatnav.AltimeterSample", AltimeterSample)
+SENSORS_ALTIMETER = Topic("sensors/altimeter", "flatnav.Altimeter", Altimeter)
 STATE_ESTIMATE = Topic("state/estimate", "flatnav.StateEstimate", StateEstimate)
 
 TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TARGET,

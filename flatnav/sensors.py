@@ -1,4 +1,4 @@
-"""The emulated sensors (SPEC section 8) and their measurement models, shared by the simulator
+"""The emulated sensors and their measurement models, shared by the simulator
 (which adds noise and bias) and the estimator (which inverts them).
 
 Gyro: body angular rates of the ZYX Euler angles of eq. 1 (R = Rz(psi) Ry(theta) Rx(phi)),
@@ -26,7 +26,7 @@ import numpy as np
 
 from flatnav.camera import body_rotation
 from flatnav.config import Config, VehicleConfig
-from flatnav.messages import AltimeterSample, ImuSample
+from flatnav.messages import Altimeter, ImuSample
 
 _IMU_TAG, _ALT_TAG, _BIAS_TAG = 0x1A0, 0x1A1, 0x1A2
 
@@ -77,9 +77,9 @@ class SensorModel:
         return k if abs(k / rate_hz - t) < 1e-6 else None
 
     def samples(self, t: float, s: Sequence[float], thrusts: Sequence[float],
-                force_n: Sequence[float]) -> list[ImuSample | AltimeterSample]:
+                force_n: Sequence[float]) -> list[ImuSample | Altimeter]:
         """The samples due at physics time ``t`` (state ``s``, thrusts and world force held)."""
-        out: list[ImuSample | AltimeterSample] = []
+        out: list[ImuSample | Altimeter] = []
         seed = self.cfg.sim.seed
         if self.sc.imu and (k := self._index(self.sc.imu_rate_hz, t)) is not None:
             rng = np.random.default_rng([seed, _IMU_TAG, k])
@@ -97,5 +97,5 @@ class SensorModel:
             for g in self.cfg.faults.sensor_glitches:
                 if g.start_s <= t < g.start_s + g.duration_s:
                     z += g.offset_m
-            out.append(AltimeterSample(t=t, z=float(z)))
+            out.append(Altimeter(t=t, z=float(z)))
         return out

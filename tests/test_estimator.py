@@ -147,7 +147,7 @@ def test_an_update_that_comes_out_non_finite_is_rolled_back():
     from before it, counts the measurement not_finite, and the estimate stays valid."""
     cfg = _cfg()
     est = Estimator(cfg, start_state(cfg))
-    from flatnav.messages import AltimeterSample
+    from flatnav.messages import Altimeter
     est.tick(0.01, [est.event("command", 0.0, (1.7,) * 4)])
     x, P = est.kf.x.copy(), est.kf.P.copy()
     update = est.kf.update
@@ -158,7 +158,7 @@ def test_an_update_that_comes_out_non_finite_is_rolled_back():
         est.kf.P[0, 0] = math.nan
 
     est.kf.update = overflowing
-    e = est.tick(0.01, [est.event("altimeter", 0.01, AltimeterSample(t=0.01, z=float(x[2])))])
+    e = est.tick(0.01, [est.event("altimeter", 0.01, Altimeter(t=0.01, z=float(x[2])))])
     assert est.counts["not_finite"] == 1 and est.counts["applied"] == 0
     np.testing.assert_array_equal(est.kf.x, x)
     np.testing.assert_array_equal(est.kf.P, P)
@@ -305,13 +305,13 @@ def test_measurements_refused_in_a_row_invalidate_the_estimate():
     the estimate says it is not valid rather than fly on."""
     cfg = _cfg()
     est = Estimator(cfg, start_state(cfg))
-    from flatnav.messages import AltimeterSample
+    from flatnav.messages import Altimeter
     e = None
     for k in range(1, 41):
         t = k / 100.0
         events = [est.event("command", t - 0.01, (0.0,) * 4)]
         if k % 2 == 0:
-            events.append(est.event("altimeter", t, AltimeterSample(t=t, z=20.0)))
+            events.append(est.event("altimeter", t, Altimeter(t=t, z=20.0)))
         e = est.tick(t, events)
         if k == 10:
             assert e.valid

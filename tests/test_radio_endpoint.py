@@ -169,8 +169,12 @@ def test_a_first_target_long_after_the_start_means_a_restarted_estimator():
 
 
 def test_the_wall_clock_needs_real_time():
-    with pytest.raises(ValueError, match="needs mode realtime"):
-        EstimatorNode(Config(), InprocBus(), mode="lockstep", clock="wall")
+    from services.manifest import ManifestError, load_manifest
+
+    with pytest.raises(ManifestError, match="estimator.args: the wall clock .* needs mode "
+                                            "realtime"):
+        load_manifest().build_node("estimator", Config(), InprocBus(),
+                                   {"mode": "lockstep", "clock": "wall"})
 
 
 # -- the planner on the estimate ----------------------------------------------------------
@@ -330,7 +334,7 @@ def test_a_flight_on_a_video_file_and_a_serial_port_stops_when_the_video_ends(tm
     cfg, out, prefix, reader, code, stdout, stderr = _fly(tmp_path, 10.0)
     # 10 s of video end the flight in the search, long before the path is done: exit 3
     assert code == 3, stderr
-    assert "the video source ended" in stderr, stderr
+    assert "the camera's source ended" in stderr, stderr
     msgs, phases = _check_flight(cfg, out, prefix, reader)
     assert "search" in phases and "done" not in phases
     # one time base: the camera played the file at its timing, and the estimator's wall
@@ -342,7 +346,7 @@ def test_a_flight_on_a_video_file_and_a_serial_port_stops_when_the_video_ends(tm
     assert reader.outputs[-1].failsafe, reader.card.summary()
     assert "sim_s" in stdout and "n/a" in stdout
     m = json.loads((out / "metrics.json").read_text())
-    assert m["ended_by"] == "the video source ended" and m["sim_s"] is None
+    assert m["ended_by"] == "the camera's source ended" and m["sim_s"] is None
     assert m["frames"] == 150 and m["flight_s"] == pytest.approx(frames[-1], abs=0.6)
     print(stdout, phases)   # the figures of the README (pytest -s)
 

@@ -4,7 +4,7 @@
 The loop's clock (``clock``): ``sim``, ``sim/state``'s time only (its values are never read):
 one estimate per control tick, at the tick's time, so that control's command carries the
 state's time as the lockstep sim expects; or ``wall`` (the real Phantom: no simulator, the
-``hardware`` profile), ticks at ``CONTROL_RATE_HZ`` of wall time that the service's driver
+``hardware`` profile), ticks at ``control.rate_hz`` of wall time that the service's driver
 reads and hands to :meth:`EstimatorNode.tick` (services/estimator/driver.py). On the wall
 clock the flight's time is the camera's: seconds since the camera service's start
 (services/camera/driver.py); the driver places the camera's t = 0 on its own clock from the
@@ -46,11 +46,11 @@ import logging
 import msgspec
 
 from flatnav.config import Config
-from flatnav.estimator import ESTIMATOR, Estimator, Event, estimator_in_loop
+from flatnav.estimator import Estimator, Event, estimator_in_loop
 from flatnav.lockstep import Member
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, SENSORS_ALTIMETER,
                               SENSORS_IMU, SIM_STATE, STATE_ESTIMATE, VISION_TARGET,
-                              AltimeterSample, CardOutput, ControlCommand, ImuSample,
+                              Altimeter, CardOutput, ControlCommand, ImuSample,
                               VisionTarget)
 from flatnav.radio_link import driven_thrusts
 from flatnav.simulation import start_state
@@ -59,8 +59,6 @@ from services.bus import Bus
 
 log = logging.getLogger("flatnav.estimator")
 REFUSED_INVALID = 5   # inputs refused (NaN, malformed) within the last second: not valid
-MODES = ("lockstep", "realtime")
-CLOCKS = ("sim", "wall")
 FIRST_FRAME_WITHIN_S = 2.0   # a camera's first frame comes within this of its start
 THRUST_SOURCES = {t.key: t for t in (CONTROL_COMMAND, CARD_OUTPUT)}
 _TIME_EPS = 1e-9
@@ -68,18 +66,10 @@ _TIME_EPS = 1e-9
 
 class EstimatorNode:
     def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep",
-                 thrust_from: str = CONTROL_COMMAND.key, service: str = ESTIMATOR,
+                 thrust_from: str = CONTROL_COMMAND.key, service: str = "estimator",
                  clock: str = "sim", link: bool = False):
-        if clock not in CLOCKS:
-            raise ValueError(f"estimator clock {clock!r} is not one of {CLOCKS}")
-        if clock == "wall" and mode != "realtime":
-            raise ValueError("the wall clock (no simulator) needs mode realtime")
-        if mode not in MODES:
-            raise ValueError(f"estimator mode {mode!r} is not one of {MODES}")
-        if thrust_from not in THRUST_SOURCES:
-            raise ValueError(f"thrust_from {thrust_from!r} is not one of {list(THRUST_SOURCES)}")
-        if thrust_from == CARD_OUTPUT.key and mode != "realtime":
-            raise ValueError("thrusts from card/output (hardware in the loop) need mode realtime")
+        """Args as services/estimator/args.py types them (checked there: the manifest's
+        and the command line's); ``service``: its name as a lockstep member."""
         self.cfg, self.bus, self.mode, self.clock = cfg, bus, mode, clock
         self.link = link   # the commands reach the vehicle through the radio link's codes
         # without a simulator control flies on the estimate: the estimator is always needed
@@ -118,7 +108,7 @@ class EstimatorNode:
     def on_imu(self, msg: ImuSample) -> None:
         self._add("imu", msg.t, msg)
 
-    def on_altimeter(self, msg: AltimeterSample) -> None:
+    def on_altimeter(self, msg: Altimeter) -> None:
         self._add("altimeter", msg.t, msg)
 
     def on_command(self, msg: ControlCommand | CardOutput) -> None:
