@@ -9,7 +9,8 @@ alone. The draws (uniform within the bounds of ``SweepConfig``, config.py):
   (the path's start) moves as much in the image;
 - the take-off point: up to ``start_shift_m`` (any direction);
 - the gust: horizontal peak force and direction, vertical force, start, duration;
-- image noise, frame-loss rate, the ground texture (``sim.ground``);
+- image noise, frame-loss rate, the ground texture (``sim.ground``), the photograph's
+  width and the clutter's density (``sim.ground_photo_m``, ``sim.ground_clutter``);
 - ``sim.seed`` = the run's seed (terrain placement, per-frame noise, link faults).
 """
 from __future__ import annotations
@@ -55,15 +56,19 @@ def perturbed(cfg: Config, seed: int) -> tuple[Config, dict]:
     g_start, g_len = uniform(sw.gust_start_s), uniform(sw.gust_duration_s)
     noise, drop = uniform(sw.image_noise_std), uniform(sw.drop_rate)
     ground = sw.grounds[int(rng.integers(0, len(sw.grounds)))]
+    photo_m, clutter = uniform(sw.ground_photo_m), uniform(sw.ground_clutter)   # drawn last:
+    # the earlier draws of a seed stay what they were before these existed
     draws = {"target_dx_m": tdx, "target_dy_m": tdy, "start_dx_m": sdx, "start_dy_m": sdy,
              "gust_force_n": force, "gust_dir_deg": math.degrees(direction), "gust_z_n": fz,
              "gust_start_s": g_start, "gust_duration_s": g_len, "image_noise_std": noise,
-             "drop_rate": drop, "ground": ground}
+             "drop_rate": drop, "ground": ground, "ground_photo_m": photo_m,
+             "ground_clutter": clutter}
     gust = msgspec.structs.replace(cfg.sim.gust, start_s=g_start, duration_s=g_len,
                                    force_n=(force * math.cos(direction),
                                             force * math.sin(direction), fz))
     sim = msgspec.structs.replace(cfg.sim, seed=int(seed), image_noise_std=noise,
-                                  drop_rate=drop, ground=ground, gust=gust)
+                                  drop_rate=drop, ground=ground, gust=gust,
+                                  ground_photo_m=photo_m, ground_clutter=clutter)
     target = msgspec.structs.replace(cfg.target, xy=(cfg.target.xy[0] + tdx,
                                                      cfg.target.xy[1] + tdy))
     mission = msgspec.structs.replace(m, start_xy=(m.start_xy[0] + sdx, m.start_xy[1] + sdy))

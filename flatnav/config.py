@@ -187,6 +187,9 @@ class GustConfig(msgspec.Struct, **_STRUCT):
                        _meta("N", "peak force (world), reached mid-window")] = (0.0, 0.0, 0.0)
 
 
+Ground = Literal["procedural", "grass", "gravel", "brick", "moon"]
+
+
 class SimConfig(msgspec.Struct, **_STRUCT):
     """Simulation: integration step, rendering, sensor noise and video-link faults."""
     dt_s: Annotated[float, _meta("s", "RK4 step (1 kHz)", gt=0, le=0.1)] = 0.001
@@ -210,9 +213,8 @@ class SimConfig(msgspec.Struct, **_STRUCT):
     sun_azimuth_deg: Annotated[float, _meta("deg", "direction towards the sun, from world x "
                                                    "towards world y")] = 20.0
     gust: GustConfig = msgspec.field(default_factory=GustConfig)
-    ground: Annotated[Literal["procedural", "grass", "gravel", "brick"],
-                      _meta("", "ground texture: the procedural soil, or a photograph "
-                                "scikit-image ships (flatnav/ground.py)")] = "procedural"
+    ground: Annotated[Ground, _meta("", "ground texture: the procedural soil, or a photograph "
+                                        "scikit-image ships (flatnav/ground.py)")] = "procedural"
     ground_photo_m: Annotated[float, _meta("m", "ground width one photograph covers (it is "
                                                 "mirrored beyond)", gt=0)] = 6.0
     blur_sigma_px: Annotated[float, _meta("px", "Gaussian blur of the optics and the motion "
@@ -220,6 +222,10 @@ class SimConfig(msgspec.Struct, **_STRUCT):
     ground_exposure: Annotated[float, _meta("-", "gain on the photograph's grey levels "
                                                  "(< 1: a darker ground; the robot stays "
                                                  "black)", gt=0)] = 1.0
+    ground_clutter: Annotated[float, _meta("-", "density of the dark clutter painted on a "
+                                                "photographed ground (stones, tufts, gaps, "
+                                                "other dark objects; flatnav/ground.py); 0: "
+                                                "none", ge=0)] = 0.0
 
 
 class SensorsConfig(msgspec.Struct, **_STRUCT):
@@ -355,6 +361,18 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
     core_fraction: Annotated[float, _meta("-", "local detector: the core must cover this "
                                                "fraction of the expected area", ge=0,
                                           le=1)] = 0.45
+    max_depth: Annotated[float, _meta("-", "local detector: a blob's mean grey is at most this "
+                                           "fraction of its ring's (1-3 px around it)",
+                                      gt=0, le=1)] = 0.6
+    max_ring_dark: Annotated[float, _meta("-", "local detector: at most this fraction of a "
+                                               "blob's ring is dark too (else it is part of "
+                                               "a dark patch)", ge=0, le=1)] = 0.3
+    ambiguity_margin: Annotated[float, _meta("-", "local detector: the best two candidates' "
+                                                  "scores closer than this: ambiguous, no "
+                                                  "detection", ge=0)] = 0.5
+    association_weight: Annotated[float, _meta("-", "local detector: score per zone-of-"
+                                                    "interest half-size from the prediction",
+                                               ge=0)] = 1.0
     max_row_stagger_px: Annotated[float, _meta("px", "local detector: a torn frame's rows "
                                                      "stagger across the robot; refuse a "
                                                      "mean best row shift above this",
@@ -425,9 +443,12 @@ class SweepConfig(msgspec.Struct, **_STRUCT):
     gust_duration_s: Annotated[_Range, _meta("s", "gust length")] = (1.0, 3.0)
     image_noise_std: Annotated[_Range, _meta("grey levels", "sensor noise")] = (2.0, 8.0)
     drop_rate: Annotated[_Range, _meta("-", "frame-loss rate")] = (0.0, 0.1)
-    grounds: Annotated[tuple[Literal["procedural", "grass", "gravel", "brick"], ...],
-                       _meta("-", "ground textures drawn from (equally likely)")] = (
+    grounds: Annotated[tuple[Ground, ...], _meta("-", "ground textures drawn from (equally "
+                                                      "likely)")] = (
         "procedural", "grass", "gravel", "brick")
+    ground_photo_m: Annotated[_Range, _meta("m", "ground width of one photograph")] = (6.0, 6.0)
+    ground_clutter: Annotated[_Range, _meta("-", "density of the ground's dark clutter")] = (
+        0.0, 0.0)
     success_final_xy_m: Annotated[float, _meta("m", "success: final horizontal tracking error "
                                                     "at most this", gt=0)] = 0.1
     success_lost_s: Annotated[float, _meta("s", "success: while the plan is flown, the "

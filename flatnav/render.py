@@ -12,7 +12,8 @@ A frame is composed of, in order:
    precomputed over +-100 m at ~10 cm per texel, plus a 1.25 cm layer over
    +-8 m around the target (the coarse layer upsampled + finer octaves, so the
    switch between layers only adds detail) used when the vehicle is low; or, with
-   ``sim.ground`` set, a real photograph (grass, gravel, brick: ``flatnav.ground``);
+   ``sim.ground`` set, a real photograph (grass, gravel, brick, moon) and its
+   clutter (``flatnav.ground``);
 2. the black target robot (``TargetConfig``), an oriented rectangle on the
    ground, rasterized by pixel-centre sampling (its pixel area is unbiased);
 3. the quadrotor's own shadow (section 5: the reason for the opening): body,
@@ -106,7 +107,8 @@ class Renderer:
         self.photo = None
         if sim_cfg.ground != "procedural":
             self.photo = PhotoGround(load_ground_photo(sim_cfg.ground), sim_cfg.ground_photo_m,
-                                     sim_cfg.seed, sim_cfg.ground_exposure)
+                                     sim_cfg.seed, sim_cfg.ground_exposure,
+                                     sim_cfg.ground_clutter)
         else:
             self._procedural_terrain(target_cfg, sim_cfg)
         self._prepare_shapes(target_cfg, sim_cfg, vehicle_cfg)

@@ -36,6 +36,7 @@ per tracked frame with the Kalman filter (``flatnav_app/bench.py``, ``vision_loc
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -63,6 +64,7 @@ def convexity(blob: np.ndarray) -> float:
     return min(1.0, count / (cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0))
 
 
+RING_PX = 3   # the surround a blob is compared with: 1-3 px out (0.07-0.2 m at 15 m)
 STAGGER_SEARCH_PX = 3   # the link's per-line jitter is within +-3 px (flatnav/link_faults.py)
 STAGGER_EDGE_ROWS = 2
 
@@ -89,6 +91,68 @@ def row_stagger(frame: np.ndarray, left: int, top: int, width: int, height: int)
     cost = np.abs(rows[1:, c0:c1, None] - shifted).sum(axis=1)
     shifts = np.sort(np.abs(np.argmin(cost, axis=1) - s))
     return float(shifts[:-STAGGER_EDGE_ROWS].mean())
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A blob that passed the hard criteria, with what it is scored on."""
+    label: int
+    u: float          # centroid (window coordinates, px)
+    v: float
+    size: float       # |ln(area / expected)|
+    elongation: float
+    convexity: float
+    depth: float      # mean grey of the blob over the mean grey of its ring
+    ring: float       # fraction of the ring that is dark too
+    own: float        # the score without association: lower is more like the target
+
+
+def _ring(blob_box: np.ndarray, pad: int) -> tuple[np.ndarray, np.ndarray]:
+    """(blob, ring) masks on a box padded by ``pad``: the ring lies 1 to ``pad`` px out."""
+    blob = cv2.copyMakeBorder(blob_box, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=0)
+    near = cv2.dilate(blob, np.ones((3, 3), np.uint8))
+    far = cv2.dilate(blob, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
+    return blob > 0, (far > 0) & (near == 0)
+
+
+def score_candidates(grey: np.ndarray, closing: np.ndarray, dark: np.ndarray,
+                     labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray,
+                     expected: float, cfg: VisionConfig) -> list[Candidate]:
+    """The blobs of ``labels`` that pass the size, shape, core and isolation criteria, scored
+    (module docstring, steps 3-4). ``grey``, ``closing`` and ``dark`` are of the window."""
+    h, w = labels.shape
+    pad = RING_PX
+    sized = np.flatnonzero(np.abs(stats[1:, cv2.CC_STAT_AREA] - expected)
+                           <= cfg.area_tolerance * expected) + 1
+    out = []
+    for i in sized:
+        left, top, bw, bh, area = (int(s) for s in stats[i])
+        if left < pad or top < pad or left + bw > w - pad or top + bh > h - pad:
+            continue  # cut by (or too close to) the frame or the zone of interest
+        box = (slice(top, top + bh), slice(left, left + bw))
+        blob = (labels[box] == i).view(np.uint8)
+        inside = blob > 0
+        core = np.count_nonzero(grey[box][inside] <= cfg.core_ratio * closing[box][inside])
+        if core < cfg.core_fraction * expected:
+            continue  # no dark core: the drone's shadow (penumbra) or a shade of the ground
+        elong, conv = _elongation(blob), convexity(blob)
+        if elong > cfg.max_elongation or conv < cfg.min_convexity:
+            continue
+        big = (slice(top - pad, top + bh + pad), slice(left - pad, left + bw + pad))
+        mask, ring = _ring(blob, pad)
+        ring_grey = float(grey[big][ring].mean())
+        depth = float(grey[box][inside].mean()) / max(ring_grey, 1.0)
+        ring_dark = float(np.count_nonzero(dark[big][ring])) / max(np.count_nonzero(ring), 1)
+        if depth > cfg.max_depth or ring_dark > cfg.max_ring_dark:
+            continue  # not darker than its own surround, or part of a dark patch
+        size = abs(math.log(area / expected))
+        own = (size / math.log(1.0 + cfg.area_tolerance)
+               + (elong - 1.0) / (cfg.max_elongation - 1.0)
+               + (1.0 - conv) / max(1.0 - cfg.min_convexity, 1e-6)
+               + depth / cfg.max_depth + ring_dark / max(cfg.max_ring_dark, 1e-6))
+        out.append(Candidate(int(i), float(centroids[i][0]), float(centroids[i][1]), size,
+                             elong, conv, depth, ring_dark, own))
+    return out
 
 
 def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
@@ -123,39 +187,24 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
     k = opening_kernel_px(cfg, camera_cfg, altitude_m)
     mask = cv2.morphologyEx(dark, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
     _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    sized = np.flatnonzero(np.abs(stats[1:, cv2.CC_STAT_AREA] - expected)
-                           <= cfg.area_tolerance * expected) + 1
+    found = score_candidates(grey, closing, dark, labels, stats, centroids, expected, cfg)
+    if not found:
+        return Detection(False, reason="no_candidate")
 
-    h, w = mask.shape
-    best, best_score, candidates = None, math.inf, 0
-    for i in sized:
-        left, top, bw, bh, area = (int(s) for s in stats[i])
-        if left == 0 or top == 0 or left + bw == w or top + bh == h:
-            continue  # cut by the frame or the zone of interest
-        blob = (labels[top:top + bh, left:left + bw] == i).view(np.uint8)
-        inside = blob > 0
-        core = np.count_nonzero(grey[top:top + bh, left:left + bw][inside]
-                                <= cfg.core_ratio * closing[top:top + bh, left:left + bw][inside])
-        if core < cfg.core_fraction * expected:
-            continue  # no dark core: the drone's shadow (penumbra) or a shade of the ground
-        elong = _elongation(blob)
-        conv = convexity(blob)
-        if elong > cfg.max_elongation or conv < cfg.min_convexity:
-            continue
-        candidates += 1
-        own = abs(math.log(area / expected)) + (1.0 - conv) + max(0.0, 1.0 - core / expected)
-        score = own
-        if roi is not None:
-            u, v = c0 + float(centroids[i][0]), r0 + float(centroids[i][1])
-            score += math.hypot((u - roi.u) / roi.half_u, (v - roi.v) / roi.half_v)
-        if score < best_score:
-            best, best_score, best_own = i, score, own
-    if best is None:
-        return Detection(False, candidates=0, reason="no_candidate")
-    left, top, bw, bh, _ = (int(x) for x in stats[best])
+    def total(c: Candidate) -> float:
+        if roi is None:
+            return c.own
+        return c.own + cfg.association_weight * math.hypot(
+            (c0 + c.u - roi.u) / roi.half_u, (r0 + c.v - roi.v) / roi.half_v)
+
+    ranked = sorted(found, key=total)
+    best = ranked[0]
+    if len(ranked) > 1 and total(ranked[1]) - total(best) < cfg.ambiguity_margin:
+        return Detection(False, candidates=len(found), reason="ambiguous")
+    left, top, bw, bh, _ = (int(x) for x in stats[best.label])
     if row_stagger(frame, c0 + left, r0 + top, bw, bh) > cfg.max_row_stagger_px:
-        return Detection(False, candidates=candidates, reason="torn")
+        return Detection(False, candidates=len(found), reason="torn")
     restore = np.ones((cfg.opening_px, cfg.opening_px), np.uint8)
-    u, v, area = _restored_centroid(dark, labels, stats[best], best, restore)
-    return Detection(True, c0 + u, r0 + v, area, candidates=candidates, reason="ok",
-                     score=best_own)
+    u, v, area = _restored_centroid(dark, labels, stats[best.label], best.label, restore)
+    return Detection(True, c0 + u, r0 + v, area, candidates=len(found), reason="ok",
+                     score=best.own)

@@ -4,7 +4,10 @@ A vehicle hovers at an altitude over a target on one of the ground photographs, 
 (slow random walk) and rocking (+-3 deg), 15 Hz frames with the renderer's noise, blur and
 shadow; a share of the frames goes through the link's corruption, and a share is torn over
 the target (the link's tearing model: the rows from above the target down shifted sideways,
-with per-line jitter). Every frame goes through :class:`flatnav.vision_pipeline.VisionPipeline`.
+with per-line jitter). The ground's clutter (``clutter``: ``sim.ground_clutter``) and the
+camera's exposure drift (``drift``: the whole frame's gain swings by up to this fraction, a
+4 s period, as an auto-exposure hunting) are options. Every frame goes through
+:class:`flatnav.vision_pipeline.VisionPipeline`.
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ class SequenceResult:
     torn: int = 0             # torn frames with the target in view
     torn_detected: int = 0    # ... taken as detections
     corrupted_far: int = 0    # corrupted frames whose detection is > 3 px off
+    far: int = 0              # detections (clean or corrupted frames) > 3 px off
 
 
 def tear(frame: np.ndarray, rng: np.random.Generator, r0: int) -> np.ndarray:
@@ -45,12 +49,14 @@ def run_sequence(ground: str, seed: int, altitude: float = 15.0, frames: int = 8
                  photo_m: float = 6.0, noise: float = 6.0, blur: float = 0.7,
                  corrupt_rate: float = 0.1, tear_rate: float = 0.1,
                  detector: str = "local", overrides: dict | None = None,
-                 exposure: float = 1.0) -> SequenceResult:
+                 exposure: float = 1.0, clutter: float = 0.0,
+                 drift: float = 0.0) -> SequenceResult:
     rng = np.random.default_rng([seed, 0x5E9])
     yaw_t = float(rng.uniform(-math.pi, math.pi))
     cfg = config_from_dict({
         "sim": {"ground": ground, "ground_photo_m": photo_m, "seed": seed,
-                "image_noise_std": noise, "blur_sigma_px": blur, "ground_exposure": exposure},
+                "image_noise_std": noise, "blur_sigma_px": blur, "ground_exposure": exposure,
+                "ground_clutter": clutter},
         "target": {"xy": [float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5))], "yaw": yaw_t,
                    "length_m": 0.5, "width_m": 0.4},
         "vision": {"detector": detector, **(overrides or {})}})
@@ -60,6 +66,8 @@ def run_sequence(ground: str, seed: int, altitude: float = 15.0, frames: int = 8
     off = rng.uniform([-half_x, -half_y], [half_x, half_y])
     vel = np.zeros(2)
     yaw = float(rng.uniform(-math.pi, math.pi))
+    phase = float(np.random.default_rng([seed, 0xD71F]).uniform(0.0, 2.0 * math.pi))  # own
+    # stream: the sequence's other draws stay those of the seed without drift
     out = SequenceResult()
     for k in range(frames):
         t = k / cfg.camera.rate_hz
@@ -70,6 +78,9 @@ def run_sequence(ground: str, seed: int, altitude: float = 15.0, frames: int = 8
                              0.0, 0.0, 0.0, roll, pitch, yaw, 0.0, 0.0, 0.0)
         u, v, vis = target_truth(cfg.camera, cfg.target, state)
         img = renderer.render(state, np.random.default_rng([seed, k]))
+        if drift:
+            gain = 1.0 + drift * math.sin(2.0 * math.pi * t / 4.0 + phase)
+            img = np.clip(img * gain, 0.0, 255.0).astype(np.uint8)
         kind = rng.random()
         torn = corrupted = False
         in_view = vis and 6 <= u <= cfg.camera.width - 7 and 6 <= v <= cfg.camera.height - 7
@@ -90,4 +101,5 @@ def run_sequence(ground: str, seed: int, altitude: float = 15.0, frames: int = 8
             out.detected += det and err <= 3.0
         if det and not torn:
             out.max_err_px = max(out.max_err_px, err)
+            out.far += err > 3.0
     return out

@@ -22,7 +22,7 @@ HELD_OUT_SEEDS = (100, 101, 102, 103)
 HELD_OUT_PHOTO_M = 5.0
 
 
-@pytest.fixture(scope="module", params=PHOTOS)
+@pytest.fixture(scope="module", params=("grass", "gravel", "brick"))   # moon: docs/vision.md
 def ground_run(request):
     runs = [run_sequence(request.param, s, photo_m=HELD_OUT_PHOTO_M,
                          overrides={"confirm_frames": 2}) for s in HELD_OUT_SEEDS]
@@ -50,9 +50,11 @@ def test_torn_frames_are_never_detections(ground_run):
 
 def test_without_the_dark_core_the_shadow_is_followed():
     # the check can fail: the same sequences without the core (every blob pixel counts as
-    # core: neither its gate nor its score tell) lock onto the drone's shadow
+    # core: neither its gate nor its score tell) and without the ambiguity rule (which alone
+    # would refuse the shadow-or-robot frames) lock onto the drone's shadow
     runs = [run_sequence("gravel", s, photo_m=HELD_OUT_PHOTO_M,
-                         overrides={"confirm_frames": 2, "core_ratio": 1.0})
+                         overrides={"confirm_frames": 2, "core_ratio": 1.0,
+                                    "ambiguity_margin": 0.0})
             for s in HELD_OUT_SEEDS[:2]]
     assert sum(r.detected for r in runs) < 0.9 * sum(r.visible for r in runs)
     assert max(r.max_err_px for r in runs) > 3.0
@@ -63,7 +65,7 @@ def test_photographs_are_bundled_and_unknown_kinds_refused():
         photo = load_ground_photo(kind)
         assert photo.dtype == np.uint8 and photo.ndim == 2 and photo.std() > 10
     with pytest.raises(ValueError, match="unknown ground photograph"):
-        load_ground_photo("moon")
+        load_ground_photo("sand")
 
 
 def test_pyramid_level_follows_the_pixel_footprint():
