@@ -361,12 +361,19 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
     core_fraction: Annotated[float, _meta("-", "local detector: the core must cover this "
                                                "fraction of the expected area", ge=0,
                                           le=1)] = 0.45
-    max_depth: Annotated[float, _meta("-", "local detector: a blob's mean grey is at most this "
-                                           "fraction of its ring's (1-3 px around it)",
-                                      gt=0, le=1)] = 0.6
+    max_depth: Annotated[float, _meta("-", "local detector: the mean grey of a blob's darkest "
+                                           "core_fraction * expected area pixels is at most "
+                                           "this fraction of its ring's median (1-3 px "
+                                           "around it)", gt=0, le=1)] = 0.6
+    depth_weight: Annotated[float, _meta("-", "local detector: weight of the depth in the "
+                                              "score (the other terms weigh 1)",
+                                         ge=0)] = 1.0
     max_ring_dark: Annotated[float, _meta("-", "local detector: at most this fraction of a "
                                                "blob's ring is dark too (else it is part of "
                                                "a dark patch)", ge=0, le=1)] = 0.3
+    max_score: Annotated[float, _meta("-", "local detector: the best candidate's score (without "
+                                           "association) is at most this, else no detection",
+                                      gt=0)] = 3.0
     ambiguity_margin: Annotated[float, _meta("-", "local detector: the best two candidates' "
                                                   "scores closer than this: ambiguous, no "
                                                   "detection", ge=0)] = 0.5
@@ -377,10 +384,6 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                                      "stagger across the robot; refuse a "
                                                      "mean best row shift above this",
                                                ge=0)] = 0.7
-    reacquire_s: Annotated[_Pos | None, _meta("s", "local detector: while tracking, search "
-                                                   "the whole frame this often and move the "
-                                                   "track to a better blob outside the zone "
-                                                   "of interest; none: never")] = None
     confirm_frames: Annotated[int, _meta("frames", "a new track is tentative until this many "
                                                    "detections in a row agree; a miss or a "
                                                    "gated detection ends a tentative track "

@@ -90,6 +90,11 @@ class TargetTracker:
     def tracking(self) -> bool:
         return self._kf is not None
 
+    @property
+    def confirmed(self) -> bool:
+        """A track exists and is no longer tentative (``confirm_frames``)."""
+        return self._kf is not None and self._hits >= self._cfg.confirm_frames
+
     def _measurement_noise(self, area: float) -> np.ndarray:
         sigma = self._cfg.measurement_noise_px
         return np.diag([sigma ** 2, sigma ** 2, (self._cfg.area_noise_frac * max(area, 1.0)) ** 2])

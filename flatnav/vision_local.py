@@ -100,9 +100,10 @@ class Candidate:
     u: float          # centroid (window coordinates, px)
     v: float
     size: float       # |ln(area / expected)|
+    rect: float       # |ln(side / expected side)| of the minimum-area rectangle, both sides
     elongation: float
     convexity: float
-    depth: float      # mean grey of the blob over the mean grey of its ring
+    depth: float      # mean grey of the blob's darkest pixels over the median of its ring
     ring: float       # fraction of the ring that is dark too
     own: float        # the score without association: lower is more like the target
 
@@ -117,11 +118,14 @@ def _ring(blob_box: np.ndarray, pad: int) -> tuple[np.ndarray, np.ndarray]:
 
 def score_candidates(grey: np.ndarray, closing: np.ndarray, dark: np.ndarray,
                      labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray,
-                     expected: float, cfg: VisionConfig) -> list[Candidate]:
+                     expected: float, sides: tuple[float, float],
+                     cfg: VisionConfig) -> list[Candidate]:
     """The blobs of ``labels`` that pass the size, shape, core and isolation criteria, scored
-    (module docstring, steps 3-4). ``grey``, ``closing`` and ``dark`` are of the window."""
+    (module docstring, steps 3-4). ``grey``, ``closing`` and ``dark`` are of the window;
+    ``sides`` the robot's expected long and short sides (px)."""
     h, w = labels.shape
     pad = RING_PX
+    n_core = max(1, int(math.ceil(cfg.core_fraction * expected)))
     sized = np.flatnonzero(np.abs(stats[1:, cv2.CC_STAT_AREA] - expected)
                            <= cfg.area_tolerance * expected) + 1
     out = []
@@ -132,26 +136,33 @@ def score_candidates(grey: np.ndarray, closing: np.ndarray, dark: np.ndarray,
         box = (slice(top, top + bh), slice(left, left + bw))
         blob = (labels[box] == i).view(np.uint8)
         inside = blob > 0
-        core = np.count_nonzero(grey[box][inside] <= cfg.core_ratio * closing[box][inside])
+        values = grey[box][inside]
+        core = np.count_nonzero(values <= cfg.core_ratio * closing[box][inside])
         if core < cfg.core_fraction * expected:
             continue  # no dark core: the drone's shadow (penumbra) or a shade of the ground
         elong, conv = _elongation(blob), convexity(blob)
         if elong > cfg.max_elongation or conv < cfg.min_convexity:
             continue
         big = (slice(top - pad, top + bh + pad), slice(left - pad, left + bw + pad))
-        mask, ring = _ring(blob, pad)
-        ring_grey = float(grey[big][ring].mean())
-        depth = float(grey[box][inside].mean()) / max(ring_grey, 1.0)
+        _, ring = _ring(blob, pad)
+        ring_grey = float(np.median(grey[big][ring]))
+        darkest = np.partition(values, min(n_core, values.size) - 1)[:n_core]
+        depth = float(darkest.mean()) / max(ring_grey, 1.0)
         ring_dark = float(np.count_nonzero(dark[big][ring])) / max(np.count_nonzero(ring), 1)
         if depth > cfg.max_depth or ring_dark > cfg.max_ring_dark:
             continue  # not darker than its own surround, or part of a dark patch
-        size = abs(math.log(area / expected))
-        own = (size / math.log(1.0 + cfg.area_tolerance)
+        (_, _), (ra, rb), _ = cv2.minAreaRect(cv2.findNonZero(blob))
+        long_px, short_px = max(ra, rb) + 1.0, min(ra, rb) + 1.0   # pixel centres -> extent
+        rect = abs(math.log(long_px / sides[0])) + abs(math.log(short_px / sides[1]))
+        tol = math.log(1.0 + cfg.area_tolerance)
+        own = (abs(math.log(area / expected)) / tol + rect / tol
                + (elong - 1.0) / (cfg.max_elongation - 1.0)
                + (1.0 - conv) / max(1.0 - cfg.min_convexity, 1e-6)
-               + depth / cfg.max_depth + ring_dark / max(cfg.max_ring_dark, 1e-6))
-        out.append(Candidate(int(i), float(centroids[i][0]), float(centroids[i][1]), size,
-                             elong, conv, depth, ring_dark, own))
+               + cfg.depth_weight * depth / cfg.max_depth
+               + ring_dark / max(cfg.max_ring_dark, 1e-6))
+        out.append(Candidate(int(i), float(centroids[i][0]), float(centroids[i][1]),
+                             abs(math.log(area / expected)), rect, elong, conv, depth,
+                             ring_dark, own))
     return out
 
 
@@ -187,7 +198,11 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
     k = opening_kernel_px(cfg, camera_cfg, altitude_m)
     mask = cv2.morphologyEx(dark, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
     _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    found = score_candidates(grey, closing, dark, labels, stats, centroids, expected, cfg)
+    scale = camera_cfg.focal_px / altitude_m
+    sides = (max(target_cfg.length_m, target_cfg.width_m) * scale,
+             min(target_cfg.length_m, target_cfg.width_m) * scale)
+    found = score_candidates(grey, closing, dark, labels, stats, centroids, expected, sides,
+                             cfg)
     if not found:
         return Detection(False, reason="no_candidate")
 
@@ -199,6 +214,8 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
 
     ranked = sorted(found, key=total)
     best = ranked[0]
+    if best.own > cfg.max_score:
+        return Detection(False, candidates=len(found), reason="no_candidate")
     if len(ranked) > 1 and total(ranked[1]) - total(best) < cfg.ambiguity_margin:
         return Detection(False, candidates=len(found), reason="ambiguous")
     left, top, bw, bh, _ = (int(x) for x in stats[best.label])

@@ -1,32 +1,65 @@
-"""The README's photographed-ground table, re-measured on the held-out sequences of
-tests/test_ground_vision.py (seeds 100-103), both detectors:
+"""The figures of docs/vision.md: the split it fixes (tuning or held-out sequences of
+tests/ground_sequences.py), per ground, for the local detector and the paper's:
 
-    python tests/ground_figures.py [PHOTO_M [EXPOSURE]]     (defaults 5 m, 1.0)
+    python tests/ground_figures.py held-out|tuning [SEEDS]
+
+Per ground and detector: visible clean frames, detections within 3 px of the truth, wrong
+locks (detections of clean or corrupted frames more than 3 px and more than 5 px off; a
+detection while the target is out of view counts as wrong), median and largest error of the
+detections, torn frames taken.
 """
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
+import numpy as np
+
 HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE.parent), str(HERE)]   # this checkout's flatnav, then the helpers
 from ground_sequences import run_sequence  # noqa: E402
 
-SEEDS = (100, 101, 102, 103)
+# docs/vision.md, "The split": (grounds, photograph widths, clutter densities, seeds)
+SPLIT = {"tuning": (("grass", "gravel"), (6.0, 20.0), (0.0, 1.0), range(0, 8)),
+         "held-out": (("brick", "moon", "grass", "gravel"), (4.0, 5.0, 12.0, 40.0), (0.0, 1.0),
+                      range(100, 116))}
+DETECTORS = (("local", {"confirm_frames": 2}), ("paper", {}))
 
 
-def main(photo_m: float = 5.0, exposure: float = 1.0) -> None:
-    for ground in ("grass", "gravel", "brick"):
-        for detector, overrides in (("local", {"confirm_frames": 2}), ("paper", {})):
-            runs = [run_sequence(ground, s, photo_m=photo_m, detector=detector,
-                                 overrides=overrides, exposure=exposure) for s in SEEDS]
-            visible, detected = sum(r.visible for r in runs), sum(r.detected for r in runs)
-            print(f"{ground:<7} {detector:<6} detected {detected}/{visible} "
-                  f"({100 * detected / visible:.1f} %), max error "
-                  f"{max(r.max_err_px for r in runs):.2f} px, torn frames detected "
-                  f"{sum(r.torn_detected for r in runs)}/{sum(r.torn for r in runs)}, "
-                  f"corrupted frames > 3 px {sum(r.corrupted_far for r in runs)}", flush=True)
+def figures(split: str, n_seeds: int | None = None, detectors=DETECTORS) -> list[dict]:
+    grounds, widths, clutters, seeds = SPLIT[split]
+    seeds = list(seeds)[:n_seeds]
+    rows = []
+    for ground in grounds:
+        for photo_m in widths:
+            for clutter in clutters:
+                for detector, overrides in detectors:
+                    runs = [run_sequence(ground, s, photo_m=photo_m, clutter=clutter,
+                                         detector=detector, overrides=overrides)
+                            for s in seeds]
+                    errors = [e for r in runs for e in r.errors]
+                    rows.append({
+                        "ground": ground, "photo_m": photo_m, "clutter": clutter,
+                        "detector": detector, "visible": sum(r.visible for r in runs),
+                        "detected": sum(r.detected for r in runs),
+                        "wrong3": sum(r.far for r in runs),
+                        "wrong5": sum(e > 5.0 for e in errors), "detections": len(errors),
+                        "median": float(np.median(errors)) if errors else float("nan"),
+                        "max": max(errors, default=float("nan")),
+                        "torn": sum(r.torn for r in runs),
+                        "torn_taken": sum(r.torn_detected for r in runs)})
+                    print(_line(rows[-1]), flush=True)
+    return rows
+
+
+def _line(r: dict) -> str:
+    return (f"| {r['ground']} | {r['photo_m']:g} | {r['clutter']:g} | {r['detector']} | "
+            f"{r['detected']}/{r['visible']} ({100 * r['detected'] / max(r['visible'], 1):.1f} %)"
+            f" | {r['wrong3']} | {r['wrong5']} | {r['median']:.2f} | {r['max']:.1f} | "
+            f"{r['torn_taken']}/{r['torn']} |")
 
 
 if __name__ == "__main__":
-    main(*(float(a) for a in sys.argv[1:3]))
+    print("| ground | photo m | clutter | detector | within 3 px | wrong > 3 px | wrong > 5 px "
+          "| median px | max px | torn taken |\n|---|---|---|---|---|---|---|---|---|---|")
+    figures(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else None)

@@ -12,7 +12,7 @@ camera's exposure drift (``drift``: the whole frame's gain swings by up to this 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +32,7 @@ class SequenceResult:
     torn_detected: int = 0    # ... taken as detections
     corrupted_far: int = 0    # corrupted frames whose detection is > 3 px off
     far: int = 0              # detections (clean or corrupted frames) > 3 px off
+    errors: list[float] = field(default_factory=list)   # every detection's error (not torn)
 
 
 def tear(frame: np.ndarray, rng: np.random.Generator, r0: int) -> np.ndarray:
@@ -102,4 +103,5 @@ def run_sequence(ground: str, seed: int, altitude: float = 15.0, frames: int = 8
         if det and not torn:
             out.max_err_px = max(out.max_err_px, err)
             out.far += err > 3.0
+            out.errors.append(err)
     return out

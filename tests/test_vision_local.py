@@ -93,18 +93,3 @@ def test_confirm_frames_1_publishes_the_first_detection():
     rng = np.random.default_rng(4)
     p = _pipeline(msgspec.structs.replace(LOCAL, confirm_frames=1))
     assert p.process(scene(rng, 15.0, (60.0, 60.0)), 0.0, 15.0).detected
-
-
-@pytest.mark.parametrize("reacquire_s", [None, 1.0])
-def test_a_whole_frame_search_moves_a_track_held_elsewhere(reacquire_s):
-    # a track on a blob at (80, 60) (the drone's shadow, in flight); the robot is at (240, 180)
-    rng = np.random.default_rng(6)
-    p = _pipeline(msgspec.structs.replace(LOCAL, reacquire_s=reacquire_s))
-    for k in range(10):
-        p.process(scene(rng, 15.0, (80.0, 60.0)), k / 15, 15.0)
-    msgs = [p.process(scene(rng, 15.0, (240.0, 180.0)), k / 15, 15.0) for k in range(10, 30)]
-    if reacquire_s is None:   # the zone of interest stays where the track was
-        assert not any(m.detected for m in msgs)
-    else:
-        assert msgs[-1].detected and msgs[-1].est_u == pytest.approx(240.0, abs=1.0)
-        assert sum(m.detected for m in msgs) >= 20 - 15 * reacquire_s - 2
