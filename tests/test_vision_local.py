@@ -13,7 +13,8 @@ from flatnav.config import CameraConfig, TargetConfig, VisionConfig
 from flatnav.vision_local import convexity, detect_local, row_stagger
 from flatnav.vision_pipeline import VisionPipeline
 from ground_sequences import tear
-from test_vision import scene
+import cv2
+from test_vision import SUPERSAMPLING, _fill, _rectangle, scene
 
 CAM, TARGET = CameraConfig(), TargetConfig()
 LOCAL = VisionConfig(detector="local", confirm_frames=2)
@@ -93,3 +94,82 @@ def test_confirm_frames_1_publishes_the_first_detection():
     rng = np.random.default_rng(4)
     p = _pipeline(msgspec.structs.replace(LOCAL, confirm_frames=1))
     assert p.process(scene(rng, 15.0, (60.0, 60.0)), 0.0, 15.0).detected
+
+
+def _dark_shapes(rng, shapes, altitude=15.0, noise=3.0):
+    """A frame of smooth light ground with dark rectangles ``(u, v, length_m, width_m, yaw)``
+    painted as the robot is (grey 25), sides in metres on the ground."""
+    h, w = CAM.height, CAM.width
+    terrain = cv2.resize(rng.uniform(150, 190, (h // 10 + 3, w // 10 + 3)).astype(np.float32),
+                         (w, h), interpolation=cv2.INTER_LINEAR)
+    cover = np.zeros((h * SUPERSAMPLING, w * SUPERSAMPLING), np.uint8)
+    px_per_m = CAM.focal_px / altitude
+    for u, v, length, width, yaw in shapes:
+        _fill(cover, _rectangle((u, v), length * px_per_m / 2, width * px_per_m / 2, yaw))
+    coverage = cv2.resize(cover.astype(np.float32) / 255.0, (w, h), interpolation=cv2.INTER_AREA)
+    image = terrain * (1 - coverage) + 25.0 * coverage + rng.normal(0, noise, (h, w))
+    return np.clip(np.round(image), 0, 255).astype(np.uint8)
+
+
+ROBOT = (TARGET.length_m, TARGET.width_m)
+
+
+def test_a_right_size_target_is_accepted():
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        uv = (rng.uniform(40, CAM.width - 40), rng.uniform(40, CAM.height - 40))
+        det = detect_local(_dark_shapes(rng, [(*uv, *ROBOT, rng.uniform(0, math.pi))]), 15.0,
+                           LOCAL, CAM, TARGET)
+        assert det.detected and det.reason == "ok"
+        assert math.hypot(det.u - uv[0], det.v - uv[1]) < 0.5
+        assert det.score <= LOCAL.max_score
+
+
+def test_an_elongated_gap_of_the_robots_area_is_rejected():
+    # a dark gap as dark as the robot and of its area, but 4 times longer than wide
+    rng = np.random.default_rng(12)
+    area = ROBOT[0] * ROBOT[1]
+    length, width = math.sqrt(4 * area), math.sqrt(area / 4)
+    for yaw in (0.0, 0.7, 1.9):
+        det = detect_local(_dark_shapes(rng, [(150.0, 110.0, length, width, yaw)]), 15.0,
+                           LOCAL, CAM, TARGET)
+        assert not det.detected and det.reason == "no_candidate"
+
+
+def test_a_pair_too_close_to_call_is_ambiguous():
+    # two robots: vision says it cannot tell, it does not pick one; a second dark object of
+    # another size is no rival
+    rng = np.random.default_rng(13)
+    twin = _dark_shapes(rng, [(90.0, 80.0, *ROBOT, 0.3), (230.0, 160.0, *ROBOT, 1.2)])
+    det = detect_local(twin, 15.0, LOCAL, CAM, TARGET)
+    assert not det.detected and det.reason == "ambiguous" and det.candidates == 2
+    big = 1.6 * np.array(ROBOT)
+    other = _dark_shapes(rng, [(90.0, 80.0, *ROBOT, 0.3), (230.0, 160.0, *big, 1.2)])
+    det = detect_local(other, 15.0, LOCAL, CAM, TARGET)
+    assert det.detected and math.hypot(det.u - 90.0, det.v - 80.0) < 0.5
+
+
+def test_a_gated_candidate_never_replaces_the_track_and_the_loss_is_reported():
+    rng = np.random.default_rng(14)
+    cfg = msgspec.structs.replace(LOCAL, lost_after_frames=10)
+    p = _pipeline(cfg)
+    k = 0
+    for k in range(6):
+        msg = p.process(_dark_shapes(rng, [(150.0, 100.0, *ROBOT, 0.3)]), k / 15, 15.0)
+    assert msg.detected and p.tracker.confirmed
+    # the robot is gone and a twin sits 25 px off: in the zone of interest, outside the gate
+    jumped = []
+    for k in range(6, 20):
+        roi = p.tracker.roi(k / 15)
+        if roi is not None:
+            assert abs(175.0 - roi.u) < roi.half_u
+        jumped.append((p.process(_dark_shapes(rng, [(175.0, 100.0, *ROBOT, 0.3)]), k / 15,
+                                 15.0), p.reason))
+    held = jumped[:cfg.lost_after_frames - 1]
+    assert all(not m.detected and r == "gated" and abs(m.est_u - 150.0) < 3.0 for m, r in held)
+    assert jumped[len(held)][1] == "lost" and jumped[len(held)][0].est_u is None
+    assert p.lost_total == 1
+    # re-acquisition by the acquisition's rules: tentative for confirm_frames, then tracked
+    after = [m.detected for m, _ in jumped[len(held) + 1:]]
+    assert after == [False] * (cfg.confirm_frames - 1) + [True] * (len(after) - 1)
+    assert jumped[-1][0].est_u == pytest.approx(175.0, abs=1.0)
