@@ -48,16 +48,16 @@ def test_torn_frames_are_never_detections(ground_run):
     assert sum(r.torn_detected for r in runs) == 0
 
 
-def test_without_the_dark_core_the_shadow_is_followed():
+def test_without_the_dark_core_the_shadow_is_a_rival():
     # the check can fail: the same sequences without the core (every blob pixel counts as
-    # core: neither its gate nor its score tell) and without the ambiguity rule (which alone
-    # would refuse the shadow-or-robot frames) lock onto the drone's shadow
+    # core: neither its gate nor its score tell) see the drone's shadow as a rival of the
+    # robot -- too close to call, or a tentative track moved between them -- and lose a third
+    # of the detections; the other rules still keep every detection on the robot
     runs = [run_sequence("gravel", s, photo_m=HELD_OUT_PHOTO_M,
-                         overrides={"confirm_frames": 2, "core_ratio": 1.0,
-                                    "ambiguity_margin": 0.0})
+                         overrides={"confirm_frames": 2, "core_ratio": 1.0})
             for s in HELD_OUT_SEEDS[:2]]
     assert sum(r.detected for r in runs) < 0.9 * sum(r.visible for r in runs)
-    assert max(r.max_err_px for r in runs) > 3.0
+    assert max(r.max_err_px for r in runs) <= 3.0
 
 
 def test_photographs_are_bundled_and_unknown_kinds_refused():
@@ -96,3 +96,14 @@ def test_blur_smooths_the_frame():
     sharp, blurred = frame(0.0).astype(float), frame(1.5).astype(float)
     assert np.abs(np.diff(blurred, axis=1)).mean() < 0.7 * np.abs(np.diff(sharp, axis=1)).mean()
     assert math.isclose(blurred.mean(), sharp.mean(), rel_tol=0.02)
+
+
+def test_clutter_is_seeded_and_none_leaves_the_photograph_as_it_was():
+    photo = load_ground_photo("gravel")
+    plain = PhotoGround(photo, 20.0, 3).levels[0]
+    assert np.array_equal(PhotoGround(photo, 20.0, 3, clutter=0.0).levels[0], plain)
+    a, b = (PhotoGround(photo, 20.0, 3, clutter=1.0).levels[0] for _ in range(2))
+    other = PhotoGround(photo, 20.0, 4, clutter=1.0).levels[0]
+    assert np.array_equal(a, b)
+    assert 0.02 < np.mean(a < plain - 10.0) < 0.5   # stones, tufts, gaps, dark objects
+    assert not np.array_equal(a, other)
