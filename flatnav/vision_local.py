@@ -20,17 +20,31 @@ dark as the robot. Here:
    ``core_ratio`` times the closing (a ratio: the ground's exposure cancels) -- the drone's
    shadow at 15 m is a 2 px body in a blurred penumbra, as large as the robot at
    ``contrast_min`` but with a core of 8-14 px against the robot's 19-39 (of 36 expected);
-4. scoring: |ln(area / expected)| + (1 - convexity) + the core's deficit (1 - core / expected,
-   at least 0), plus, inside a zone of interest, the
-   distance to the prediction in units of the zone's half-size (association; the Kalman gate
-   in ``flatnav.tracker`` then refuses what is still too far);
+   then the surround: the mean of the blob's darkest core_fraction * expected pixels over
+   the median of its ring (1 to ``RING_PX`` px out) at most ``max_depth`` (the robot is
+   darker than its own surround, whatever the exposure), and at most ``max_ring_dark`` of
+   the ring dark too (a blob that is a piece of a dark patch is refused);
+4. scoring (lower is more like the robot, each term 1 at its criterion's limit):
+   |ln(area / expected)| and the minimum-area rectangle's |ln(side / expected side)|, both
+   sides (``cv2.minAreaRect``: an oriented length x width rectangle at focal / altitude),
+   over ln(1 + ``area_tolerance``); the elongation and the convexity deficit over their
+   limits; ``depth_weight`` times the depth over ``max_depth``; the dark ring's share over
+   ``max_ring_dark``. The best score above ``max_score``: no detection. Inside a zone of
+   interest, plus ``association_weight`` times the distance to the prediction in units of the
+   zone's half-size (the Kalman gate in ``flatnav.tracker`` then refuses what is still too
+   far, and a refused candidate never replaces the track). The best two closer than
+   ``ambiguity_margin``: no detection (reason "ambiguous"): a wrong lock is worse than none.
+   Temporal agreement is the pipeline's (``flatnav.vision_pipeline``): a new track is
+   confirmed by ``confirm_frames`` whole-frame searches in a row that each find it, within
+   the gate, with no rival too close to call;
 5. a torn frame is refused (reason "torn"): the rows across the winner must line up
    (trimmed mean best row shift, :func:`row_stagger`, at most ``max_row_stagger_px``);
 6. the centroid of the winner with the contrast pixels within ``opening_px`` restored
    (as in ``flatnav.vision``).
 
 Cost: the black-hat is computed on the search window (plus half a kernel) only: 0.43-0.47 ms
-per tracked frame with the Kalman filter (``flatnav_app/bench.py``, ``vision_local_*``).
+per tracked frame with the Kalman filter (``flatnav_app/bench.py``, ``vision_local_*``),
+measured before the surround and rectangle terms of steps 3-4 existed.
 """
 
 from __future__ import annotations

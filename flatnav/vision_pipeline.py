@@ -7,7 +7,8 @@ paper's (``flatnav.vision``) or the local-contrast one for real ground
 (``flatnav.vision_local``), by ``vision.detector``. A detection the Kalman gate refuses goes
 out as ``detected: false`` (reason "gated"): the outlier is not published as the target and
 never replaces a confirmed track; so do the detections of a tentative track
-(``vision.confirm_frames``, reason "tentative"). A track dropped after
+(``vision.confirm_frames``, reason "tentative"); with the local detector a tentative track
+is confirmed by whole-frame searches, not its zone of interest. A track dropped after
 ``vision.lost_after_frames`` misses is reported (reason "lost", :attr:`VisionPipeline.lost_total`)
 and the next track is acquired by the same rules as the first. The frame's reason
 (:attr:`VisionPipeline.reason`: the detector's "ok", "ambiguous", "no_candidate", "torn", ...,
