@@ -349,6 +349,15 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                                       "this much darker than its "
                                                       "neighbourhood's closing",
                                        ge=1, le=255)] = 55
+    side_tolerance: Annotated[float, _meta("-", "local detector: each side of a blob's "
+                                                "minimum-area rectangle within this fraction "
+                                                "of the robot's at the current altitude",
+                                           ge=0)] = 0.5
+    contrast_more: Annotated[tuple[int, ...], _meta("grey levels", "local detector: further "
+                                                       "contrast levels searched as well (a "
+                                                       "robot merged with dark ground at "
+                                                       "contrast_min stands alone at a "
+                                                       "higher one)")] = (85, 115)
     min_convexity: Annotated[float, _meta("-", "local detector: smallest pixel count over the "
                                                "count of the blob's convex hull (Pick)",
                                           ge=0, le=1)] = 0.8
@@ -367,16 +376,16 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                            "around it)", gt=0, le=1)] = 0.6
     depth_weight: Annotated[float, _meta("-", "local detector: weight of the depth in the "
                                               "score (the other terms weigh 1)",
-                                         ge=0)] = 1.0
+                                         ge=0)] = 3.0
     max_ring_dark: Annotated[float, _meta("-", "local detector: at most this fraction of a "
                                                "blob's ring is dark too (else it is part of "
                                                "a dark patch)", ge=0, le=1)] = 0.3
     max_score: Annotated[float, _meta("-", "local detector: the best candidate's score (without "
                                            "association) is at most this, else no detection",
-                                      gt=0)] = 3.0
+                                      gt=0)] = 4.0
     ambiguity_margin: Annotated[float, _meta("-", "local detector: the best two candidates' "
                                                   "scores closer than this: ambiguous, no "
-                                                  "detection", ge=0)] = 0.5
+                                                  "detection", ge=0)] = 0.8
     association_weight: Annotated[float, _meta("-", "local detector: score per zone-of-"
                                                     "interest half-size from the prediction",
                                                ge=0)] = 1.0

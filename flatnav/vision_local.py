@@ -16,7 +16,9 @@ dark as the robot. Here:
    (``max_elongation``), and convexity: the pixel count over the count a convex shape with
    the blob's convex hull would have (Pick's theorem: hull area + half its perimeter + 1) must
    be at least ``min_convexity`` -- the robot is a rectangle, while a blob of ground gaps is
-   ragged; and a dark core: at least ``core_fraction`` of the expected area no brighter than
+   ragged; the sides of its minimum-area rectangle (``cv2.minAreaRect``) each within
+   ``side_tolerance`` of the robot's length and width at focal / altitude (a gap of the
+   robot's area is longer and thinner); and a dark core: at least ``core_fraction`` of the expected area no brighter than
    ``core_ratio`` times the closing (a ratio: the ground's exposure cancels) -- the drone's
    shadow at 15 m is a 2 px body in a blurred penumbra, as large as the robot at
    ``contrast_min`` but with a core of 8-14 px against the robot's 19-39 (of 36 expected);
@@ -26,8 +28,7 @@ dark as the robot. Here:
    the ring dark too (a blob that is a piece of a dark patch is refused);
 4. scoring (lower is more like the robot, each term 1 at its criterion's limit):
    |ln(area / expected)| and the minimum-area rectangle's |ln(side / expected side)|, both
-   sides (``cv2.minAreaRect``: an oriented length x width rectangle at focal / altitude),
-   over ln(1 + ``area_tolerance``); the elongation and the convexity deficit over their
+   sides, over ln(1 + ``area_tolerance``); the elongation and the convexity deficit over their
    limits; ``depth_weight`` times the depth over ``max_depth``; the dark ring's share over
    ``max_ring_dark``. The best score above ``max_score``: no detection. Inside a zone of
    interest, plus ``association_weight`` times the distance to the prediction in units of the
@@ -50,7 +51,7 @@ measured before the surround and rectangle terms of steps 3-4 existed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -120,6 +121,7 @@ class Candidate:
     depth: float      # mean grey of the blob's darkest pixels over the median of its ring
     ring: float       # fraction of the ring that is dark too
     own: float        # the score without association: lower is more like the target
+    level: int = 0    # index of the contrast level it was found at (0: contrast_min)
 
 
 def _ring(blob_box: np.ndarray, pad: int) -> tuple[np.ndarray, np.ndarray]:
@@ -167,8 +169,11 @@ def score_candidates(grey: np.ndarray, closing: np.ndarray, dark: np.ndarray,
             continue  # not darker than its own surround, or part of a dark patch
         (_, _), (ra, rb), _ = cv2.minAreaRect(cv2.findNonZero(blob))
         long_px, short_px = max(ra, rb) + 1.0, min(ra, rb) + 1.0   # pixel centres -> extent
-        rect = abs(math.log(long_px / sides[0])) + abs(math.log(short_px / sides[1]))
+        off_long, off_short = abs(math.log(long_px / sides[0])), abs(math.log(short_px / sides[1]))
         tol = math.log(1.0 + cfg.area_tolerance)
+        if max(off_long, off_short) > math.log(1.0 + cfg.side_tolerance):
+            continue  # not the robot's rectangle: a gap of its area is longer and thinner
+        rect = off_long + off_short
         own = (abs(math.log(area / expected)) / tol + rect / tol
                + (elong - 1.0) / (cfg.max_elongation - 1.0)
                + (1.0 - conv) / max(1.0 - cfg.min_convexity, 1e-6)
@@ -204,19 +209,30 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
     hat = hat[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
     grey = frame[r0:r1, c0:c1]
     closing = cv2.add(grey, hat)   # exact: hat = closing - grey >= 0
-    dark = (cv2.compare(hat, cfg.contrast_min, cv2.CMP_GE)
-            & cv2.compare(grey, cv2.multiply(closing, cfg.dark_ratio, dtype=cv2.CV_8U),
-                          cv2.CMP_LE)) // 255
-    if np.count_nonzero(dark) > cfg.max_dark_fraction * dark.size:
-        return Detection(False, reason="dark_frame")
+    thin = cv2.multiply(closing, cfg.dark_ratio, dtype=cv2.CV_8U)
     k = opening_kernel_px(cfg, camera_cfg, altitude_m)
-    mask = cv2.morphologyEx(dark, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
-    _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     scale = camera_cfg.focal_px / altitude_m
     sides = (max(target_cfg.length_m, target_cfg.width_m) * scale,
              min(target_cfg.length_m, target_cfg.width_m) * scale)
-    found = score_candidates(grey, closing, dark, labels, stats, centroids, expected, sides,
-                             cfg)
+    found: list[Candidate] = []
+    levels = []   # per contrast level: (dark, labels, stats)
+    for level, contrast in enumerate((cfg.contrast_min, *cfg.contrast_more)):
+        dark = (cv2.compare(hat, contrast, cv2.CMP_GE)
+                & cv2.compare(grey, thin, cv2.CMP_LE)) // 255
+        if level == 0 and np.count_nonzero(dark) > cfg.max_dark_fraction * dark.size:
+            return Detection(False, reason="dark_frame")
+        mask = cv2.morphologyEx(dark, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+        _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        levels.append((dark, labels, stats))
+        for c in score_candidates(grey, closing, dark, labels, stats, centroids, expected,
+                                  sides, cfg):
+            c = replace(c, level=level)
+            same = [i for i, f in enumerate(found)
+                    if math.hypot(f.u - c.u, f.v - c.v) <= sides[1]]   # one object, two levels
+            if not same:
+                found.append(c)
+            elif c.own < found[same[0]].own:
+                found[same[0]] = c
     if not found:
         return Detection(False, reason="no_candidate")
 
@@ -232,6 +248,7 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
         return Detection(False, candidates=len(found), reason="no_candidate")
     if len(ranked) > 1 and total(ranked[1]) - total(best) < cfg.ambiguity_margin:
         return Detection(False, candidates=len(found), reason="ambiguous")
+    dark, labels, stats = levels[best.level]
     left, top, bw, bh, _ = (int(x) for x in stats[best.label])
     if row_stagger(frame, c0 + left, r0 + top, bw, bh) > cfg.max_row_stagger_px:
         return Detection(False, candidates=len(found), reason="torn")

@@ -23,7 +23,7 @@ from ground_sequences import run_sequence  # noqa: E402
 SPLIT = {"tuning": (("grass", "gravel"), (6.0, 20.0), (0.0, 1.0), range(0, 8)),
          "held-out": (("brick", "moon", "grass", "gravel"), (4.0, 5.0, 12.0, 40.0), (0.0, 1.0),
                       range(100, 116))}
-DETECTORS = (("local", {"confirm_frames": 4}), ("paper", {}))   # as the ground scenarios
+DETECTORS = (("local", {"confirm_frames": 3}), ("paper", {}))   # as the ground scenarios
 
 
 def figures(split: str, n_seeds: int | None = None, detectors=DETECTORS) -> list[dict]:
