@@ -130,10 +130,10 @@ def test_an_elongated_gap_of_the_robots_area_is_rejected():
     rng = np.random.default_rng(12)
     area = ROBOT[0] * ROBOT[1]
     length, width = math.sqrt(4 * area), math.sqrt(area / 4)
-    # two defences, each enough alone: the elongation limit, and the sides of its
-    # minimum-area rectangle (not the robot's)
+    # two defences, each enough alone: the sides of its minimum-area rectangle (not the
+    # robot's), and the elongation limit (without the score's ceiling, which counts it too)
     only_sides = msgspec.structs.replace(LOCAL, max_elongation=50.0)
-    only_limit = msgspec.structs.replace(LOCAL, side_tolerance=10.0)
+    only_limit = msgspec.structs.replace(LOCAL, side_tolerance=10.0, max_score=100.0)
     for yaw in (0.0, 0.7, 1.9):
         frame = _dark_shapes(rng, [(150.0, 110.0, length, width, yaw)])
         for cfg in (LOCAL, only_sides, only_limit):
