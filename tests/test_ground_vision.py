@@ -1,7 +1,8 @@
 """Vision on photographed ground (flatnav/ground.py, flatnav/vision_local.py), at 15 m.
 
-Held out from the tuning: the local detector's defaults were tuned on grass and gravel,
-photographs 6 m wide, sequence seeds 0-5 (tests/ground_sequences.py). Here the seeds
+Held out from the tuning (docs/vision.md, "The split"): the local detector's defaults were
+tuned on grass and gravel, photographs 6 and 20 m wide, sequence seeds 0-7
+(tests/ground_sequences.py). Here the seeds
 (100-103: other photograph placements and rotations, target poses and headings, drift and
 noise) and the photograph's width (5 m) are new, and brick was never used.
 """
@@ -48,13 +49,16 @@ def test_torn_frames_are_never_detections(ground_run):
     assert sum(r.torn_detected for r in runs) == 0
 
 
-def test_without_the_dark_core_the_shadow_is_a_rival():
+def test_without_the_dark_core_and_the_depth_the_shadow_is_a_rival():
     # the check can fail: the same sequences without the core (every blob pixel counts as
-    # core: neither its gate nor its score tell) see the drone's shadow as a rival of the
-    # robot -- too close to call, or a tentative track moved between them -- and lose a third
-    # of the detections; the other rules still keep every detection on the robot
+    # core) and without the depth against the blob's own surround (neither gate nor score)
+    # see the drone's shadow as a rival of the robot -- too close to call, or a tentative
+    # track moved between them -- and lose half the detections; either alone is enough
+    # (each removed alone keeps 94 % or more); the other rules still keep every detection
+    # on the robot
     runs = [run_sequence("gravel", s, photo_m=HELD_OUT_PHOTO_M,
-                         overrides={"confirm_frames": 2, "core_ratio": 1.0})
+                         overrides={"confirm_frames": 2, "core_ratio": 1.0,
+                                    "depth_weight": 0.0, "max_depth": 1.0})
             for s in HELD_OUT_SEEDS[:2]]
     assert sum(r.detected for r in runs) < 0.9 * sum(r.visible for r in runs)
     assert max(r.max_err_px for r in runs) <= 3.0
