@@ -9,8 +9,9 @@ alone. The draws (uniform within the bounds of ``SweepConfig``, config.py):
   (the path's start) moves as much in the image;
 - the take-off point: up to ``start_shift_m`` (any direction);
 - the gust: horizontal peak force and direction, vertical force, start, duration;
-- image noise, frame-loss rate, the ground texture (``sim.ground``), the photograph's
-  width and the clutter's density (``sim.ground_photo_m``, ``sim.ground_clutter``);
+- image noise, frame-loss rate, the ground texture (``sim.ground``), and when their ranges
+  are set the photograph's width and the clutter's density (``sim.ground_photo_m``,
+  ``sim.ground_clutter``; else the scenario's);
 - ``sim.seed`` = the run's seed (terrain placement, per-frame noise, link faults).
 """
 from __future__ import annotations
@@ -56,8 +57,9 @@ def perturbed(cfg: Config, seed: int) -> tuple[Config, dict]:
     g_start, g_len = uniform(sw.gust_start_s), uniform(sw.gust_duration_s)
     noise, drop = uniform(sw.image_noise_std), uniform(sw.drop_rate)
     ground = sw.grounds[int(rng.integers(0, len(sw.grounds)))]
-    photo_m, clutter = uniform(sw.ground_photo_m), uniform(sw.ground_clutter)   # drawn last:
-    # the earlier draws of a seed stay what they were before these existed
+    # drawn last, when set: the earlier draws of a seed stay what they were before these existed
+    photo_m = cfg.sim.ground_photo_m if sw.ground_photo_m is None else uniform(sw.ground_photo_m)
+    clutter = cfg.sim.ground_clutter if sw.ground_clutter is None else uniform(sw.ground_clutter)
     draws = {"target_dx_m": tdx, "target_dy_m": tdy, "start_dx_m": sdx, "start_dy_m": sdy,
              "gust_force_n": force, "gust_dir_deg": math.degrees(direction), "gust_z_n": fz,
              "gust_start_s": g_start, "gust_duration_s": g_len, "image_noise_std": noise,

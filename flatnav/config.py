@@ -458,9 +458,10 @@ class SweepConfig(msgspec.Struct, **_STRUCT):
     grounds: Annotated[tuple[Ground, ...], _meta("-", "ground textures drawn from (equally "
                                                       "likely)")] = (
         "procedural", "grass", "gravel", "brick")
-    ground_photo_m: Annotated[_Range, _meta("m", "ground width of one photograph")] = (6.0, 6.0)
-    ground_clutter: Annotated[_Range, _meta("-", "density of the ground's dark clutter")] = (
-        0.0, 0.0)
+    ground_photo_m: Annotated[_Range | None, _meta("m", "ground width of one photograph; "
+                                                        "none: the scenario's")] = None
+    ground_clutter: Annotated[_Range | None, _meta("-", "density of the ground's dark clutter; "
+                                                        "none: the scenario's")] = None
     success_final_xy_m: Annotated[float, _meta("m", "success: final horizontal tracking error "
                                                     "at most this", gt=0)] = 0.1
     success_lost_s: Annotated[float, _meta("s", "success: while the plan is flown, the "

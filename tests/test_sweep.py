@@ -93,3 +93,17 @@ def test_bad_counts_are_usage_errors(capsys):
     assert cli.main(["sweep", "--scenario", "gust", "--runs", "0"]) == 2
     assert "at least 1" in capsys.readouterr().err
     assert cli.main(["sweep", "--scenario", "nope", "--runs", "2"]) == 2
+
+
+def test_the_ground_scale_and_clutter_are_drawn_when_their_ranges_are_set():
+    import msgspec
+    _, clutter = load_scenario("ground-clutter")
+    cfg, d = perturbed(clutter, 3)   # no ranges: the scenario's
+    assert (cfg.sim.ground_photo_m, cfg.sim.ground_clutter) == (20.0, 1.0)
+    sw = msgspec.structs.replace(clutter.sweep, ground_photo_m=(4.0, 40.0),
+                                 ground_clutter=(0.0, 1.0))
+    drawn, e = perturbed(msgspec.structs.replace(clutter, sweep=sw), 3)
+    assert 4.0 <= drawn.sim.ground_photo_m <= 40.0 and 0.0 <= drawn.sim.ground_clutter <= 1.0
+    assert drawn.sim.ground_photo_m != 20.0
+    assert {k: e[k] for k in d if not k.startswith("ground_")} == {
+        k: v for k, v in d.items() if not k.startswith("ground_")}   # drawn last
