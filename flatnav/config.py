@@ -201,6 +201,9 @@ class GustConfig(msgspec.Struct, **_STRUCT):
                        _meta("N", "peak force (world), reached mid-window")] = (0.0, 0.0, 0.0)
 
 
+Ground = Literal["procedural", "grass", "gravel", "brick", "moon"]
+
+
 class SimConfig(msgspec.Struct, **_STRUCT):
     """Simulation: integration step, rendering, sensor noise and video-link faults."""
     dt_s: Annotated[float, _meta("s", "RK4 step (1 kHz)", gt=0, le=0.1)] = 0.001
@@ -224,9 +227,8 @@ class SimConfig(msgspec.Struct, **_STRUCT):
     sun_azimuth_deg: Annotated[float, _meta("deg", "direction towards the sun, from world x "
                                                    "towards world y")] = 20.0
     gust: GustConfig = msgspec.field(default_factory=GustConfig)
-    ground: Annotated[Literal["procedural", "grass", "gravel", "brick"],
-                      _meta("", "ground texture: the procedural soil, or a photograph "
-                                "scikit-image ships (flatnav/ground.py)")] = "procedural"
+    ground: Annotated[Ground, _meta("", "ground texture: the procedural soil, or a photograph "
+                                        "scikit-image ships (flatnav/ground.py)")] = "procedural"
     ground_photo_m: Annotated[float, _meta("m", "ground width one photograph covers (it is "
                                                 "mirrored beyond)", gt=0)] = 6.0
     blur_sigma_px: Annotated[float, _meta("px", "Gaussian blur of the optics and the motion "
@@ -234,6 +236,10 @@ class SimConfig(msgspec.Struct, **_STRUCT):
     ground_exposure: Annotated[float, _meta("-", "gain on the photograph's grey levels "
                                                  "(< 1: a darker ground; the robot stays "
                                                  "black)", gt=0)] = 1.0
+    ground_clutter: Annotated[float, _meta("-", "density of the dark clutter painted on a "
+                                                "photographed ground (stones, tufts, gaps, "
+                                                "other dark objects; flatnav/ground.py); 0: "
+                                                "none", ge=0)] = 0.0
 
 
 class _Window(msgspec.Struct, **_STRUCT):
@@ -390,6 +396,15 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                                       "this much darker than its "
                                                       "neighbourhood's closing",
                                        ge=1, le=255)] = 55
+    side_tolerance: Annotated[float, _meta("-", "local detector: each side of a blob's "
+                                                "minimum-area rectangle within this fraction "
+                                                "of the robot's at the current altitude",
+                                           ge=0)] = 0.5
+    contrast_more: Annotated[tuple[int, ...], _meta("grey levels", "local detector: further "
+                                                       "contrast levels searched as well (a "
+                                                       "robot merged with dark ground at "
+                                                       "contrast_min stands alone at a "
+                                                       "higher one)")] = (85, 115)
     min_convexity: Annotated[float, _meta("-", "local detector: smallest pixel count over the "
                                                "count of the blob's convex hull (Pick)",
                                           ge=0, le=1)] = 0.8
@@ -402,14 +417,29 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
     core_fraction: Annotated[float, _meta("-", "local detector: the core must cover this "
                                                "fraction of the expected area", ge=0,
                                           le=1)] = 0.45
+    max_depth: Annotated[float, _meta("-", "local detector: the mean grey of a blob's darkest "
+                                           "core_fraction * expected area pixels is at most "
+                                           "this fraction of its ring's median (1-3 px "
+                                           "around it)", gt=0, le=1)] = 0.6
+    depth_weight: Annotated[float, _meta("-", "local detector: weight of the depth in the "
+                                              "score (the other terms weigh 1)",
+                                         ge=0)] = 3.0
+    max_ring_dark: Annotated[float, _meta("-", "local detector: at most this fraction of a "
+                                               "blob's ring is dark too (else it is part of "
+                                               "a dark patch)", ge=0, le=1)] = 0.3
+    max_score: Annotated[float, _meta("-", "local detector: the best candidate's score (without "
+                                           "association) is at most this, else no detection",
+                                      gt=0)] = 4.0
+    ambiguity_margin: Annotated[float, _meta("-", "local detector: the best two candidates' "
+                                                  "scores closer than this: ambiguous, no "
+                                                  "detection", ge=0)] = 0.8
+    association_weight: Annotated[float, _meta("-", "local detector: score per zone-of-"
+                                                    "interest half-size from the prediction",
+                                               ge=0)] = 1.0
     max_row_stagger_px: Annotated[float, _meta("px", "local detector: a torn frame's rows "
                                                      "stagger across the robot; refuse a "
                                                      "mean best row shift above this",
                                                ge=0)] = 0.7
-    reacquire_s: Annotated[_Pos | None, _meta("s", "local detector: while tracking, search "
-                                                   "the whole frame this often and move the "
-                                                   "track to a better blob outside the zone "
-                                                   "of interest; none: never")] = None
     confirm_frames: Annotated[int, _meta("frames", "a new track is tentative until this many "
                                                    "detections in a row agree; a miss or a "
                                                    "gated detection ends a tentative track "
@@ -475,9 +505,13 @@ class SweepConfig(msgspec.Struct, **_STRUCT):
     command_gap_s: Annotated[_Range, _meta("s", "length of a command-link gap "
                                                 "(faults.command_gaps; (0, 0): none)")] = (0.0, 0.0)
     command_gap_start_s: Annotated[_Range, _meta("s", "its start (sim time)")] = (6.0, 19.0)
-    grounds: Annotated[tuple[Literal["procedural", "grass", "gravel", "brick"], ...],
-                       _meta("-", "ground textures drawn from (equally likely)")] = (
+    grounds: Annotated[tuple[Ground, ...], _meta("-", "ground textures drawn from (equally "
+                                                      "likely)")] = (
         "procedural", "grass", "gravel", "brick")
+    ground_photo_m: Annotated[_Range | None, _meta("m", "ground width of one photograph; "
+                                                        "none: the scenario's")] = None
+    ground_clutter: Annotated[_Range | None, _meta("-", "density of the ground's dark clutter; "
+                                                        "none: the scenario's")] = None
     success_final_xy_m: Annotated[float, _meta("m", "success: final horizontal tracking error "
                                                     "at most this", gt=0)] = 0.1
     success_lost_s: Annotated[float, _meta("s", "success: while the plan is flown, the "

@@ -16,26 +16,42 @@ dark as the robot. Here:
    (``max_elongation``), and convexity: the pixel count over the count a convex shape with
    the blob's convex hull would have (Pick's theorem: hull area + half its perimeter + 1) must
    be at least ``min_convexity`` -- the robot is a rectangle, while a blob of ground gaps is
-   ragged; and a dark core: at least ``core_fraction`` of the expected area no brighter than
+   ragged; the sides of its minimum-area rectangle (``cv2.minAreaRect``) each within
+   ``side_tolerance`` of the robot's length and width at focal / altitude (a gap of the
+   robot's area is longer and thinner); and a dark core: at least ``core_fraction`` of the expected area no brighter than
    ``core_ratio`` times the closing (a ratio: the ground's exposure cancels) -- the drone's
    shadow at 15 m is a 2 px body in a blurred penumbra, as large as the robot at
    ``contrast_min`` but with a core of 8-14 px against the robot's 19-39 (of 36 expected);
-4. scoring: |ln(area / expected)| + (1 - convexity) + the core's deficit (1 - core / expected,
-   at least 0), plus, inside a zone of interest, the
-   distance to the prediction in units of the zone's half-size (association; the Kalman gate
-   in ``flatnav.tracker`` then refuses what is still too far);
+   then the surround: the mean of the blob's darkest core_fraction * expected pixels over
+   the median of its ring (1 to ``RING_PX`` px out) at most ``max_depth`` (the robot is
+   darker than its own surround, whatever the exposure), and at most ``max_ring_dark`` of
+   the ring dark too (a blob that is a piece of a dark patch is refused);
+4. scoring (lower is more like the robot, each term 1 at its criterion's limit):
+   |ln(area / expected)| and the minimum-area rectangle's |ln(side / expected side)|, both
+   sides, over ln(1 + ``area_tolerance``); the elongation and the convexity deficit over their
+   limits; ``depth_weight`` times the depth over ``max_depth``; the dark ring's share over
+   ``max_ring_dark``. The best score above ``max_score``: no detection. Inside a zone of
+   interest, plus ``association_weight`` times the distance to the prediction in units of the
+   zone's half-size (the Kalman gate in ``flatnav.tracker`` then refuses what is still too
+   far, and a refused candidate never replaces the track). The best two closer than
+   ``ambiguity_margin``: no detection (reason "ambiguous"): a wrong lock is worse than none.
+   Temporal agreement is the pipeline's (``flatnav.vision_pipeline``): a new track is
+   confirmed by ``confirm_frames`` whole-frame searches in a row that each find it, within
+   the gate, with no rival too close to call;
 5. a torn frame is refused (reason "torn"): the rows across the winner must line up
    (trimmed mean best row shift, :func:`row_stagger`, at most ``max_row_stagger_px``);
 6. the centroid of the winner with the contrast pixels within ``opening_px`` restored
    (as in ``flatnav.vision``).
 
 Cost: the black-hat is computed on the search window (plus half a kernel) only: 0.43-0.47 ms
-per tracked frame with the Kalman filter (``flatnav_app/bench.py``, ``vision_local_*``).
+per tracked frame with the Kalman filter (``flatnav_app/bench.py``, ``vision_local_*``),
+measured before the surround and rectangle terms of steps 3-4 existed.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -63,6 +79,7 @@ def convexity(blob: np.ndarray) -> float:
     return min(1.0, count / (cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0))
 
 
+RING_PX = 3   # the surround a blob is compared with: 1-3 px out (0.07-0.2 m at 15 m)
 STAGGER_SEARCH_PX = 3   # the link's per-line jitter is within +-3 px (flatnav/link_faults.py)
 STAGGER_EDGE_ROWS = 2
 
@@ -91,6 +108,83 @@ def row_stagger(frame: np.ndarray, left: int, top: int, width: int, height: int)
     return float(shifts[:-STAGGER_EDGE_ROWS].mean())
 
 
+@dataclass(frozen=True)
+class Candidate:
+    """A blob that passed the hard criteria, with what it is scored on."""
+    label: int
+    u: float          # centroid (window coordinates, px)
+    v: float
+    size: float       # |ln(area / expected)|
+    rect: float       # |ln(side / expected side)| of the minimum-area rectangle, both sides
+    elongation: float
+    convexity: float
+    depth: float      # mean grey of the blob's darkest pixels over the median of its ring
+    ring: float       # fraction of the ring that is dark too
+    own: float        # the score without association: lower is more like the target
+    level: int = 0    # index of the contrast level it was found at (0: contrast_min)
+
+
+def _ring(blob_box: np.ndarray, pad: int) -> tuple[np.ndarray, np.ndarray]:
+    """(blob, ring) masks on a box padded by ``pad``: the ring lies 1 to ``pad`` px out."""
+    blob = cv2.copyMakeBorder(blob_box, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=0)
+    near = cv2.dilate(blob, np.ones((3, 3), np.uint8))
+    far = cv2.dilate(blob, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
+    return blob > 0, (far > 0) & (near == 0)
+
+
+def score_candidates(grey: np.ndarray, closing: np.ndarray, dark: np.ndarray,
+                     labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray,
+                     expected: float, sides: tuple[float, float],
+                     cfg: VisionConfig) -> list[Candidate]:
+    """The blobs of ``labels`` that pass the size, shape, core and isolation criteria, scored
+    (module docstring, steps 3-4). ``grey``, ``closing`` and ``dark`` are of the window;
+    ``sides`` the robot's expected long and short sides (px)."""
+    h, w = labels.shape
+    pad = RING_PX
+    n_core = max(1, int(math.ceil(cfg.core_fraction * expected)))
+    sized = np.flatnonzero(np.abs(stats[1:, cv2.CC_STAT_AREA] - expected)
+                           <= cfg.area_tolerance * expected) + 1
+    out = []
+    for i in sized:
+        left, top, bw, bh, area = (int(s) for s in stats[i])
+        if left < pad or top < pad or left + bw > w - pad or top + bh > h - pad:
+            continue  # cut by (or too close to) the frame or the zone of interest
+        box = (slice(top, top + bh), slice(left, left + bw))
+        blob = (labels[box] == i).view(np.uint8)
+        inside = blob > 0
+        values = grey[box][inside]
+        core = np.count_nonzero(values <= cfg.core_ratio * closing[box][inside])
+        if core < cfg.core_fraction * expected:
+            continue  # no dark core: the drone's shadow (penumbra) or a shade of the ground
+        elong, conv = _elongation(blob), convexity(blob)
+        if elong > cfg.max_elongation or conv < cfg.min_convexity:
+            continue
+        big = (slice(top - pad, top + bh + pad), slice(left - pad, left + bw + pad))
+        _, ring = _ring(blob, pad)
+        ring_grey = float(np.median(grey[big][ring]))
+        darkest = np.partition(values, min(n_core, values.size) - 1)[:n_core]
+        depth = float(darkest.mean()) / max(ring_grey, 1.0)
+        ring_dark = float(np.count_nonzero(dark[big][ring])) / max(np.count_nonzero(ring), 1)
+        if depth > cfg.max_depth or ring_dark > cfg.max_ring_dark:
+            continue  # not darker than its own surround, or part of a dark patch
+        (_, _), (ra, rb), _ = cv2.minAreaRect(cv2.findNonZero(blob))
+        long_px, short_px = max(ra, rb) + 1.0, min(ra, rb) + 1.0   # pixel centres -> extent
+        off_long, off_short = abs(math.log(long_px / sides[0])), abs(math.log(short_px / sides[1]))
+        tol = math.log(1.0 + cfg.area_tolerance)
+        if max(off_long, off_short) > math.log(1.0 + cfg.side_tolerance):
+            continue  # not the robot's rectangle: a gap of its area is longer and thinner
+        rect = off_long + off_short
+        own = (abs(math.log(area / expected)) / tol + rect / tol
+               + (elong - 1.0) / (cfg.max_elongation - 1.0)
+               + (1.0 - conv) / max(1.0 - cfg.min_convexity, 1e-6)
+               + cfg.depth_weight * depth / cfg.max_depth
+               + ring_dark / max(cfg.max_ring_dark, 1e-6))
+        out.append(Candidate(int(i), float(centroids[i][0]), float(centroids[i][1]),
+                             abs(math.log(area / expected)), rect, elong, conv, depth,
+                             ring_dark, own))
+    return out
+
+
 def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
                  camera_cfg: CameraConfig, target_cfg: TargetConfig,
                  roi: Roi | None = None) -> Detection:
@@ -115,47 +209,50 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
     hat = hat[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
     grey = frame[r0:r1, c0:c1]
     closing = cv2.add(grey, hat)   # exact: hat = closing - grey >= 0
-    dark = (cv2.compare(hat, cfg.contrast_min, cv2.CMP_GE)
-            & cv2.compare(grey, cv2.multiply(closing, cfg.dark_ratio, dtype=cv2.CV_8U),
-                          cv2.CMP_LE)) // 255
-    if np.count_nonzero(dark) > cfg.max_dark_fraction * dark.size:
-        return Detection(False, reason="dark_frame")
+    thin = cv2.multiply(closing, cfg.dark_ratio, dtype=cv2.CV_8U)
     k = opening_kernel_px(cfg, camera_cfg, altitude_m)
-    mask = cv2.morphologyEx(dark, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
-    _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    sized = np.flatnonzero(np.abs(stats[1:, cv2.CC_STAT_AREA] - expected)
-                           <= cfg.area_tolerance * expected) + 1
+    scale = camera_cfg.focal_px / altitude_m
+    sides = (max(target_cfg.length_m, target_cfg.width_m) * scale,
+             min(target_cfg.length_m, target_cfg.width_m) * scale)
+    found: list[Candidate] = []
+    levels = []   # per contrast level: (dark, labels, stats)
+    for level, contrast in enumerate((cfg.contrast_min, *cfg.contrast_more)):
+        dark = (cv2.compare(hat, contrast, cv2.CMP_GE)
+                & cv2.compare(grey, thin, cv2.CMP_LE)) // 255
+        if level == 0 and np.count_nonzero(dark) > cfg.max_dark_fraction * dark.size:
+            return Detection(False, reason="dark_frame")
+        mask = cv2.morphologyEx(dark, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+        _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        levels.append((dark, labels, stats))
+        for c in score_candidates(grey, closing, dark, labels, stats, centroids, expected,
+                                  sides, cfg):
+            c = replace(c, level=level)
+            same = [i for i, f in enumerate(found)
+                    if math.hypot(f.u - c.u, f.v - c.v) <= sides[1]]   # one object, two levels
+            if not same:
+                found.append(c)
+            elif c.own < found[same[0]].own:
+                found[same[0]] = c
+    if not found:
+        return Detection(False, reason="no_candidate")
 
-    h, w = mask.shape
-    best, best_score, candidates = None, math.inf, 0
-    for i in sized:
-        left, top, bw, bh, area = (int(s) for s in stats[i])
-        if left == 0 or top == 0 or left + bw == w or top + bh == h:
-            continue  # cut by the frame or the zone of interest
-        blob = (labels[top:top + bh, left:left + bw] == i).view(np.uint8)
-        inside = blob > 0
-        core = np.count_nonzero(grey[top:top + bh, left:left + bw][inside]
-                                <= cfg.core_ratio * closing[top:top + bh, left:left + bw][inside])
-        if core < cfg.core_fraction * expected:
-            continue  # no dark core: the drone's shadow (penumbra) or a shade of the ground
-        elong = _elongation(blob)
-        conv = convexity(blob)
-        if elong > cfg.max_elongation or conv < cfg.min_convexity:
-            continue
-        candidates += 1
-        own = abs(math.log(area / expected)) + (1.0 - conv) + max(0.0, 1.0 - core / expected)
-        score = own
-        if roi is not None:
-            u, v = c0 + float(centroids[i][0]), r0 + float(centroids[i][1])
-            score += math.hypot((u - roi.u) / roi.half_u, (v - roi.v) / roi.half_v)
-        if score < best_score:
-            best, best_score, best_own = i, score, own
-    if best is None:
-        return Detection(False, candidates=0, reason="no_candidate")
-    left, top, bw, bh, _ = (int(x) for x in stats[best])
+    def total(c: Candidate) -> float:
+        if roi is None:
+            return c.own
+        return c.own + cfg.association_weight * math.hypot(
+            (c0 + c.u - roi.u) / roi.half_u, (r0 + c.v - roi.v) / roi.half_v)
+
+    ranked = sorted(found, key=total)
+    best = ranked[0]
+    if best.own > cfg.max_score:
+        return Detection(False, candidates=len(found), reason="no_candidate")
+    if len(ranked) > 1 and total(ranked[1]) - total(best) < cfg.ambiguity_margin:
+        return Detection(False, candidates=len(found), reason="ambiguous")
+    dark, labels, stats = levels[best.level]
+    left, top, bw, bh, _ = (int(x) for x in stats[best.label])
     if row_stagger(frame, c0 + left, r0 + top, bw, bh) > cfg.max_row_stagger_px:
-        return Detection(False, candidates=candidates, reason="torn")
+        return Detection(False, candidates=len(found), reason="torn")
     restore = np.ones((cfg.opening_px, cfg.opening_px), np.uint8)
-    u, v, area = _restored_centroid(dark, labels, stats[best], best, restore)
-    return Detection(True, c0 + u, r0 + v, area, candidates=candidates, reason="ok",
-                     score=best_own)
+    u, v, area = _restored_centroid(dark, labels, stats[best.label], best.label, restore)
+    return Detection(True, c0 + u, r0 + v, area, candidates=len(found), reason="ok",
+                     score=best.own)

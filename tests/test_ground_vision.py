@@ -1,7 +1,8 @@
 """Vision on photographed ground (flatnav/ground.py, flatnav/vision_local.py), at 15 m.
 
-Held out from the tuning: the local detector's defaults were tuned on grass and gravel,
-photographs 6 m wide, sequence seeds 0-5 (tests/ground_sequences.py). Here the seeds
+Held out from the tuning (docs/vision.md, "The split"): the local detector's defaults were
+tuned on grass and gravel, photographs 6 and 20 m wide, sequence seeds 0-7
+(tests/ground_sequences.py). Here the seeds
 (100-103: other photograph placements and rotations, target poses and headings, drift and
 noise) and the photograph's width (5 m) are new, and brick was never used.
 """
@@ -22,7 +23,7 @@ HELD_OUT_SEEDS = (100, 101, 102, 103)
 HELD_OUT_PHOTO_M = 5.0
 
 
-@pytest.fixture(scope="module", params=PHOTOS)
+@pytest.fixture(scope="module", params=("grass", "gravel", "brick"))   # moon: docs/vision.md
 def ground_run(request):
     runs = [run_sequence(request.param, s, photo_m=HELD_OUT_PHOTO_M,
                          overrides={"confirm_frames": 2}) for s in HELD_OUT_SEEDS]
@@ -48,14 +49,19 @@ def test_torn_frames_are_never_detections(ground_run):
     assert sum(r.torn_detected for r in runs) == 0
 
 
-def test_without_the_dark_core_the_shadow_is_followed():
+def test_without_the_dark_core_and_the_depth_the_shadow_is_a_rival():
     # the check can fail: the same sequences without the core (every blob pixel counts as
-    # core: neither its gate nor its score tell) lock onto the drone's shadow
+    # core) and without the depth against the blob's own surround (neither gate nor score)
+    # see the drone's shadow as a rival of the robot -- too close to call, or a tentative
+    # track moved between them -- and lose half the detections; either alone is enough
+    # (each removed alone keeps 94 % or more); the other rules still keep every detection
+    # on the robot
     runs = [run_sequence("gravel", s, photo_m=HELD_OUT_PHOTO_M,
-                         overrides={"confirm_frames": 2, "core_ratio": 1.0})
+                         overrides={"confirm_frames": 2, "core_ratio": 1.0,
+                                    "depth_weight": 0.0, "max_depth": 1.0})
             for s in HELD_OUT_SEEDS[:2]]
     assert sum(r.detected for r in runs) < 0.9 * sum(r.visible for r in runs)
-    assert max(r.max_err_px for r in runs) > 3.0
+    assert max(r.max_err_px for r in runs) <= 3.0
 
 
 def test_photographs_are_bundled_and_unknown_kinds_refused():
@@ -63,7 +69,7 @@ def test_photographs_are_bundled_and_unknown_kinds_refused():
         photo = load_ground_photo(kind)
         assert photo.dtype == np.uint8 and photo.ndim == 2 and photo.std() > 10
     with pytest.raises(ValueError, match="unknown ground photograph"):
-        load_ground_photo("moon")
+        load_ground_photo("sand")
 
 
 def test_pyramid_level_follows_the_pixel_footprint():
@@ -94,3 +100,14 @@ def test_blur_smooths_the_frame():
     sharp, blurred = frame(0.0).astype(float), frame(1.5).astype(float)
     assert np.abs(np.diff(blurred, axis=1)).mean() < 0.7 * np.abs(np.diff(sharp, axis=1)).mean()
     assert math.isclose(blurred.mean(), sharp.mean(), rel_tol=0.02)
+
+
+def test_clutter_is_seeded_and_none_leaves_the_photograph_as_it_was():
+    photo = load_ground_photo("gravel")
+    plain = PhotoGround(photo, 20.0, 3).levels[0]
+    assert np.array_equal(PhotoGround(photo, 20.0, 3, clutter=0.0).levels[0], plain)
+    a, b = (PhotoGround(photo, 20.0, 3, clutter=1.0).levels[0] for _ in range(2))
+    other = PhotoGround(photo, 20.0, 4, clutter=1.0).levels[0]
+    assert np.array_equal(a, b)
+    assert 0.02 < np.mean(a < plain - 10.0) < 0.5   # stones, tufts, gaps, dark objects
+    assert not np.array_equal(a, other)
