@@ -19,7 +19,7 @@ import pytest
 
 from conftest import ROOT, unique_prefix
 from flatnav.messages import SIM_STATE
-from services.manifest import MISSION, REPLAY
+from services.compose import MISSION, REPLAY
 from services.mcap_log import read_log
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(900)]
