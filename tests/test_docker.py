@@ -1,7 +1,7 @@
 """docker compose for real: build the image, ``up`` flies ``paper`` and ends by itself with
 the mission's code, the replay profile replays the recording, the recording in the volume
-has the ``sim/state`` of ``flatnav run --inproc`` byte for byte, then ``down -v``. Access
-control is on, as for a user: fresh secrets from ``python -m services.access`` (in the
+has the ``sim/state`` of ``flatnav run --inproc`` in the same image byte for byte, then
+``down -v``. Access control is on, as for a user: fresh secrets from ``python -m services.access`` (in the
 test's folder, named by ``FLATNAV_SECRETS``).
 
 Docker comes from ``../shared/tools/docker-offline start`` (beside the clone, where CI
@@ -115,11 +115,18 @@ def test_compose_up_flies_paper_ends_with_its_code_and_records_the_inproc_states
     assert down.returncode == 0, down.stderr[-1500:]
     log = read_log(tmp_path / "flight.mcap")
     assert log.truncated is None, f"the recording was not finished: {log.truncated}"
+    # the same flight in process, in the same image: the transport must change no byte. (The
+    # host's Python is another build: CPython 3.11.7 here against the image's Debian 3.11.2
+    # differ in the last bit of a projection from t = 6.7 s, in process as over Zenoh.)
     inproc = tmp_path / "inproc"
-    ref = subprocess.run([sys.executable, "-m", "flatnav_app.cli", "run", "--inproc", "--quiet",
-                          "--no-report", "--scenario", "paper", "--out", str(inproc)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    inproc.mkdir(mode=0o777)
+    inproc.chmod(0o777)
+    ref = _run(["docker", "run", "--rm", "--network", "none", "-v", f"{inproc}:/out",
+                "flatnav:latest", "python", "-m", "flatnav_app.cli", "run", "--inproc",
+                "--quiet", "--no-report", "--scenario", "paper", "--out", "/out/flight"],
+               UP_TIMEOUT_S, text=True)
     assert ref.returncode == 0, ref.stderr[-1500:]
+    inproc = inproc / "flight"
     docker_states, inproc_states = _states(tmp_path / "flight.mcap"), _states(inproc / "flight.mcap")
     assert len(docker_states) > 2000
     assert docker_states == inproc_states
