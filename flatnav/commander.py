@@ -62,7 +62,7 @@ class Commander:
         """The command for a usable state (truth, or a valid estimate)."""
         mode = self.planned(state.t)[1]
         if self.predictor is not None and state.is_finite():
-            self._update_rejoin(state)
+            self._update_rejoin(state, force, force_rate)
             if self.rejoin is not None:
                 mode = "rejoin"
         cfg = self.cfg
@@ -76,7 +76,7 @@ class Commander:
         return Decision(failsafe_command(self.cfg.control, self.cfg.vehicle, state),
                         self.commanded(state.t), "failsafe")
 
-    def _update_rejoin(self, state: VehicleState) -> None:
+    def _update_rejoin(self, state: VehicleState, force: Force, force_rate: Force) -> None:
         """Start a transition when the error's free response would grow by more than
         ``control.rejoin_growth_m`` (a disturbance: a gap, a gust, a restart), and until that
         transition's end re-plan from the vehicle whenever it would grow by more than
@@ -87,13 +87,13 @@ class Commander:
         if self.rejoin is not None and state.t >= self.rejoin.end:
             self.rejoin = None
         growth = self.predictor.growth(flat_errors(c, self.cfg.vehicle, state,
-                                                   self.commanded(state.t)))
+                                                   self.commanded(state.t), force, force_rate))
         disturbed = growth > c.rejoin_growth_m
         if self.rejoin is not None and state.t < self.rejoin.t0 + c.rejoin_replan_s:
             return
         if disturbed or (growth > c.rejoin_refine_m and state.t < self._refine_until):
             self.rejoin = plan_rejoin(c, self.cfg.limits, self.cfg.vehicle, state,
-                                      lambda t: self.planned(t)[0])
+                                      lambda t: self.planned(t)[0], force, force_rate)
             self.rejoins += 1
             if disturbed:
                 self._refine_until = self.rejoin.end

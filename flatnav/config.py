@@ -754,6 +754,23 @@ def config_from_dict(data: dict) -> Config:
     return cfg
 
 
+def known_keys_only(data: dict, cls: type = Config, where: str = "") -> tuple[dict, list[str]]:
+    """``data`` without the keys this version's config does not have (a recording made by an
+    older flatnav: a setting since removed), and those keys, dotted."""
+    fields = _fields(cls)
+    kept, dropped = {}, []
+    for key, value in data.items():
+        if key not in fields:
+            dropped.append(f"{where}{key}")
+            continue
+        tp = _unannotated(fields[key].type)
+        if isinstance(value, dict) and _is_section(tp):
+            value, more = known_keys_only(value, tp, f"{where}{key}.")
+            dropped += more
+        kept[key] = value
+    return kept, dropped
+
+
 def config_to_dict(cfg: Config) -> dict:
     """Nested plain dicts (tuples as lists): ``config_from_dict`` of it gives ``cfg`` back."""
     def lists(v: Any) -> Any:

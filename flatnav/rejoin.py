@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from flatnav.config import ControlConfig, LimitsConfig, VehicleConfig
-from flatnav.control import compute_command
+from flatnav.control import NO_FORCE, Force, compute_command
 from flatnav.flatness import lateral_derivatives, tilt_from_acceleration
 from flatnav.state import ReferenceSample, VehicleState
 
@@ -114,27 +114,35 @@ def vehicle_flat_state(s: VehicleState, w: tuple[float, float]) -> np.ndarray:
 
 
 def flat_errors(control: ControlConfig, vehicle: VehicleConfig, s: VehicleState,
-                ref: ReferenceSample) -> np.ndarray:
+                ref: ReferenceSample, force: Force = NO_FORCE,
+                force_rate: Force = NO_FORCE) -> np.ndarray:
     """(3, 4): reference minus vehicle, derivatives 0..3 (z: 0..1, the rest 0). The thrust
     acceleration is the one the law commands for ``ref`` (eq. 16: w = nu_z + g, w' = nu_z'),
-    as eq. 27's inversion in flatnav.control takes it."""
+    as eq. 27's inversion in flatnav.control takes it; with wind compensation (``force``,
+    per unit mass, and its rate) as the law takes it too: the thrust delivers w - f_z, and
+    the vehicle's accelerations and jerks are the thrust's plus f and f'."""
     zd = ref.z
+    fx, fy, fz = force
+    dfx, dfy, dfz = force_rate
     nu_z = zd[2] + control.k11 * (zd[1] - s.vz) + control.k12 * (zd[0] - s.z)
     nu_z1 = zd[3] + control.k11 * (zd[2] - nu_z) + control.k12 * (zd[1] - s.vz)
-    flat = vehicle_flat_state(s, (vehicle.g + nu_z, nu_z1))
+    flat = vehicle_flat_state(s, (vehicle.g + nu_z - fz, nu_z1 - dfz))
+    flat[0, 2:] += fx, dfx
+    flat[1, 2:] += fy, dfy
     e = np.array([ref.x[:4], ref.y[:4], zd[:4]]) - flat
     e[2, 2:] = 0.0
     return e
 
 
 def rejoin_errors(control: ControlConfig, vehicle: VehicleConfig, s: VehicleState,
-                  planned: ReferenceSample) -> np.ndarray:
+                  planned: ReferenceSample, force: Force = NO_FORCE,
+                  force_rate: Force = NO_FORCE) -> np.ndarray:
     """E^(k)(0) of the module docstring. The law's thrust depends on the commanded z, so x
     and y are matched for the thrust it commands once z is: z and z' the vehicle's, z'' and
     z''' the plan's."""
     z_matched = ReferenceSample(planned.t, planned.x, planned.y,
                                 (s.z, s.vz) + tuple(planned.z[2:]), planned.yaw)
-    e = flat_errors(control, vehicle, s, z_matched)
+    e = flat_errors(control, vehicle, s, z_matched, force, force_rate)
     e[2, :2] = planned.z[0] - s.z, planned.z[1] - s.vz
     return e
 
@@ -205,9 +213,11 @@ def _feasible(control: ControlConfig, limits: LimitsConfig, vehicle: VehicleConf
 
 
 def plan_rejoin(control: ControlConfig, limits: LimitsConfig, vehicle: VehicleConfig,
-                s: VehicleState, planned: Callable[[float], ReferenceSample]) -> Rejoin:
-    """The shortest feasible transition from ``s`` onto ``planned`` (the longest if none is)."""
-    errors = rejoin_errors(control, vehicle, s, planned(s.t))
+                s: VehicleState, planned: Callable[[float], ReferenceSample],
+                force: Force = NO_FORCE, force_rate: Force = NO_FORCE) -> Rejoin:
+    """The shortest feasible transition from ``s`` onto ``planned`` (the longest if none is);
+    ``force``, ``force_rate``: the compensated external force, as the law takes it."""
+    errors = rejoin_errors(control, vehicle, s, planned(s.t), force, force_rate)
     grid: dict[int, ReferenceSample] = {}
 
     def on_grid(k: int) -> ReferenceSample:

@@ -28,11 +28,12 @@ byte-identical.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from flatnav.config import Config, config_from_dict
+from flatnav.config import Config, config_from_dict, known_keys_only
 from flatnav.messages import (DEFAULT_PREFIX, LOCKSTEP_ACK, DecodeError, decode, payload_time,
                               topic, topic_for_key)
 from services.bus import InprocBus
@@ -41,6 +42,7 @@ from services.mcap_log import known_topics, read_log, recorded_config
 from services.replay_zenoh import ReplayProcessError, replay_process
 
 DEFAULT_TOL = 1e-9
+logger = logging.getLogger("flatnav.replay")
 
 
 class ReplayError(ValueError):
@@ -173,7 +175,11 @@ def replay(path: str | Path, service: str, cfg: Config | None = None,
     if cfg is None:
         if meta is None:
             raise ReplayError(f"{path}: no {'flatnav.config'} metadata: give --scenario")
-        cfg = config_from_dict(meta[0])
+        data, dropped = known_keys_only(meta[0])
+        if dropped:   # an older flatnav's recording: settings since removed
+            logger.warning("%s: the recorded config has %s, which this flatnav no longer has: "
+                         "ignored", path, ", ".join(dropped))
+        cfg = config_from_dict(data)
     prefix = meta[1] if meta else DEFAULT_PREFIX
     entry = manifest.nodes[service]
     in_keys = {topic(k).full_key(prefix) for k in entry.inputs}

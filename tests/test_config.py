@@ -231,3 +231,15 @@ def test_a_json_config_as_recorded_loads_as_a_scenario(tmp_path):
     path.write_text('{"mission": {"altitude_m": -1}}')
     with pytest.raises(ConfigError, match="altitude_m"):
         load_scenario(str(path))
+
+
+def test_an_older_recordings_removed_settings_are_named_and_left_out():
+    from flatnav.config import config_from_dict, known_keys_only
+
+    data = {"vision": {"reacquire_s": 0.5, "contrast_min": 60}, "retired": {"x": 1},
+            "control": {"k11": 3.0}}
+    kept, dropped = known_keys_only(data)
+    assert dropped == ["vision.reacquire_s", "retired"]
+    assert kept == {"vision": {"contrast_min": 60}, "control": {"k11": 3.0}}
+    cfg = config_from_dict(kept)
+    assert cfg.vision.contrast_min == 60 and cfg.control.k11 == 3.0

@@ -122,3 +122,23 @@ def test_a_levelled_vehicle_rejoins_without_the_free_response_swing():
     assert planned.max() < 0.25 * alone.max()
     assert commanded.max() < 0.01
     assert planned[-1] < 0.002
+
+
+def test_a_vehicle_held_against_a_compensated_wind_is_on_its_reference():
+    """Wind compensation: the law tilts the vehicle so that thrust plus the estimated force
+    deliver the reference's acceleration. That vehicle has no error (nothing to rejoin);
+    taken without the force, its tilt would read as an acceleration error of |f|."""
+    from flatnav.rejoin import states_on_reference
+
+    f, df = (0.5, -0.3, 0.2), (0.1, 0.05, 0.0)
+    ref = path_ref(0.0)                       # at rest before the path
+    held = ReferenceSample(ref.t, *(tuple(a - b for a, b in zip(axis, (0.0, 0.0, fa, dfa, 0.0)))
+                                    for axis, fa, dfa in zip((ref.x, ref.y, ref.z), f, df)),
+                           ref.yaw)
+    s = states_on_reference([held], VEHICLE.g)[0]
+    e = flat_errors(CONTROL, VEHICLE, s, ref, f, df)
+    np.testing.assert_allclose(e[:2], np.zeros((2, 4)), atol=1e-6)
+    assert GrowthPredictor(CONTROL).growth(e) < 1e-6
+    unaware = flat_errors(CONTROL, VEHICLE, s, ref)
+    np.testing.assert_allclose(unaware[:2, 2], f[:2], rtol=0.05)
+    assert GrowthPredictor(CONTROL).growth(unaware) > CONTROL.rejoin_growth_m

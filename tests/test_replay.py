@@ -6,7 +6,7 @@ import pytest
 from conftest import FIXTURES
 from flatnav.messages import VISION_TARGET
 from services.mcap_log import McapLog, read_log, recorded_config
-from services.replay import ReplayError, _differences, replay
+from services.replay import DEFAULT_TOL, ReplayError, _differences, replay
 
 
 def _replay_capturing(monkeypatch, *args, **kw):
@@ -26,8 +26,11 @@ def _replay_capturing(monkeypatch, *args, **kw):
 
 def _assert_matches_the_fixture(result, compared):
     """Every output matches with no mismatch, and every replayed payload decodes to the
-    value recorded: the committed fixtures were written before msgspec formatted the
-    floats (``1e-05`` is now ``0.00001``), so they are equal in value, not always in bytes."""
+    value recorded, within the replay's tolerance for floating point's last bits: the
+    committed fixtures were written before msgspec formatted the floats (``1e-05`` is now
+    ``0.00001``), so they are equal in value, not always in bytes, and on another machine
+    (an AVX-512 EPYC replays control's thrust 1.6397601862581463 for the recorded
+    ...461 from t = 7.27 s, the base commit as well)."""
     assert result.ok, result.summary()
     assert all(d.recorded > 0 and d.mismatched == 0 and d.replayed == d.recorded
                and d.identical + d.within_tol == d.recorded for d in result.topics), result.summary()
@@ -35,7 +38,8 @@ def _assert_matches_the_fixture(result, compared):
     for key, (recorded, replayed) in compared.items():
         assert len(recorded) == len(replayed) > 0, key
         for i, (a, b) in enumerate(zip(recorded, replayed)):
-            assert json.loads(a) == json.loads(b), f"{key} message {i}"
+            assert _differences(json.loads(a), json.loads(b), DEFAULT_TOL) == [], \
+                f"{key} message {i}"
 
 
 @pytest.mark.parametrize("service", ["vision", "planner", "control", "estimator"])

@@ -14,10 +14,11 @@ from services.scenarios import load_scenario
 from services.sim.node import ABORT_HOVER_S
 
 pytestmark = pytest.mark.timeout(240)
+# the errors are against the planned path (planner/plan and sim/state), which the watcher sees
 COMPARED = ("phase", "phase_detail", "sim_s", "frames", "detections", "vision_rms_px",
-            "rms_image_px", "altitude_settle_s")
-# against the commanded reference: access control keeps control/command from the watcher
-NOT_SEEN = ("rms_xy_m", "max_xy_m", "max_abs_u1")
+            "rms_image_px", "altitude_settle_s", "rms_xy_m", "max_xy_m")
+# the command's figures: access control keeps control/command from the watcher
+NOT_SEEN = ("max_abs_u1",)
 
 
 @pytest.mark.parametrize("scenario, phase", [("paper", "done"), ("paper-experiment", "abort")])

@@ -6,7 +6,10 @@ published, which the bus remembers: the recorder answers for it): in ``lockstep`
 command and the barrier (services/sim/node.py), in ``realtime`` it steps every
 control period of wall time (``control.rate_hz`` of the config). When a node comes
 back after a restart (or every node, after the router's), a lockstep sim sends again
-what its barrier waits on, and the flight goes on where it stopped. While a node of the
+what its barrier waits on, and the flight goes on where it stopped; so does a lockstep sim
+that has seen nothing new for ``STALL_RESEND_S`` (a liveliness token says a node is up, not
+that its subscriptions have reached every router: across several hosts the first state
+could be lost, and the flight stalled at t = 0). While a node of the
 flight is not alive, a lockstep sim holds (and says so): nothing goes by that the node
 should have seen or recorded.
 
@@ -30,6 +33,7 @@ from flatnav.messages import SIM_STATE
 log = logging.getLogger("flatnav.sim")
 GIL_SWITCH_S = 0.0005   # realtime: the longest the renderer keeps the stepping thread waiting
 JOIN_S = 2.0            # the frames thread's last renders at the stop
+STALL_RESEND_S = 1.0    # lockstep: nothing new this long, send again what the barrier waits on
 
 
 class SimDriver:
@@ -46,6 +50,9 @@ class SimDriver:
         self.next_tick = 0.0
         self._missing: set[str] = set()   # nodes whose token went away after the start
         self.slips = 0
+        self.stall_resends = 0
+        self._progress: tuple | None = None   # lockstep: what the barrier waits on, and since
+        self._progress_at = 0.0
         self._frames: queue.SimpleQueue | None = None
         if self.mode == "realtime":
             self._frames = queue.SimpleQueue()
@@ -80,6 +87,7 @@ class SimDriver:
                      ", ".join(sorted(back)), self.node.state.t)
             self.node.resend_waiting()
         if self.mode != "realtime":
+            self._resend_when_stalled(now)
             return None
         if now >= self.next_tick:
             self.node.tick()
@@ -94,11 +102,26 @@ class SimDriver:
         # state that much late (a +3 ms / -3 ms pair of intervals at 15 Hz)
         return self.next_tick - time.monotonic()
 
+    def _resend_when_stalled(self, now: float) -> None:
+        progress = (self.node.state.t, tuple(self.node.barrier.waiting_on()))
+        if progress != self._progress:
+            self._progress, self._progress_at = progress, now
+        elif now - self._progress_at >= STALL_RESEND_S and not self.node.held \
+                and not self.node.finished:
+            log.info("nothing new for %.1f s: sending again what the barrier waits on (%s; "
+                     "state of t = %.3f s)", now - self._progress_at,
+                     ", ".join(progress[1]) or "-", self.node.state.t)
+            self.stall_resends += 1
+            self._progress_at = now
+            self.node.resend_waiting()
+
     def finish(self) -> None:
         if self._frames is not None:
             self._frames.put(None)
             self._renderer.join(JOIN_S)
         log.info("stopped at t = %.3f s (finished %s, stale commands %d, real time: %d steps "
-                 "on an older command, %d slips, %d steps levelling on a lost link)",
+                 "on an older command, %d slips, %d steps levelling on a lost link; lockstep: %d "
+                 "resends after a stall)",
                  self.node.state.t, self.node.finished, self.node.stale_commands,
-                 self.node.late_commands, self.slips, self.node.link_lost_steps)
+                 self.node.late_commands, self.slips, self.node.link_lost_steps,
+                 self.stall_resends)
