@@ -34,12 +34,14 @@ DOWN_S = 0.7              # the router stays dead this long before its restart
 # (RMS, max) horizontal error against the planned path of a flight through a gap of about
 # 0.7-1 s at FAULT_AT_S, m: the path brakes hard there (0.35 rad of tilt) while the vehicle
 # levels and coasts; the transition of flatnav/rejoin.py takes it back. The recovery issue's
-# real-time target. Measured before the transition (the paper's law alone): router 1.76-2.81 m
-# RMS, 3.15-5.10 m max over 5 runs at a load of 2.5-12.
+# real-time target, for the router's restart, a control killed and held back 0.7 s (then its
+# start-up: out 1.0-1.1 s) and a control frozen 0.7 s. Measured on a quiet machine, 3 runs
+# each (2026-12-20): router 0.085 m / 0.287 m, control killed 0.084-0.096 m / 0.287 m,
+# frozen 0.068-0.069 m / 0.255-0.261 m. Before the transition (the paper's law alone):
+# router 1.76-2.81 m RMS, 3.15-5.10 m max over 5 runs at a load of 2.5-12; and before the
+# transitions were rate-limited, a restarted control fell behind its states in 1 of 4 runs
+# (10.5 m RMS).
 RECOVERY_BOUNDS = (0.2, 0.6)
-# A killed control is out longer than the router: 0.7 s held back, then its start-up (0.3 s
-# on a quiet machine, up to 1.2 s at a load of 13); measured <see docs/recovery.md>
-KILL_BOUNDS = (1.2, 3.5)
 MAX_TILT_DEG = 60.0
 LOST = re.compile(r"no fresh command since t = ([\d.]+) s: levelling and descending at "
                   r"t = ([\d.]+) s")
@@ -256,7 +258,8 @@ def test_control_sigkilled_mid_flight_gives_a_failsafe_within_0_3_s(tmp_path, mo
     assert last_t >= fault_t - 0.2           # the gap is the kill's
     assert failsafe_t - last_t <= 0.3
     assert metrics["phase"] == "done" and metrics["restarts"] == {"control": 1}
-    assert metrics["rms_xy_m"] <= KILL_BOUNDS[0] and metrics["max_xy_m"] <= KILL_BOUNDS[1]
+    assert metrics["rms_xy_m"] <= RECOVERY_BOUNDS[0], metrics["rms_xy_m"]
+    assert metrics["max_xy_m"] <= RECOVERY_BOUNDS[1], metrics["max_xy_m"]
     assert metrics["max_tilt_deg"] < MAX_TILT_DEG
 
 

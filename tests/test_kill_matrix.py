@@ -19,17 +19,14 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
 SERVICES = ("sim", "vision", "planner", "control", "recorder", "router")
 KILL_AT_S = {"climb": 2.0, "search": 5.1, "track": 10.0}   # sim time of each kill
-# Real time, per service: (RMS, max) horizontal error bounds, m. A dead control or router
-# stops the commands for about a second (the restart), the vehicle levels and sinks on its
-# own meanwhile (sim.link_loss_s) and drifts; measured up to 0.41 m RMS, 1.3 m max with one
-# kill in track; the others stay within 0.3 mm as without a kill.
-# Control's error depends on where in the path's turns the ~0.4 s gaps fall: on
-# 2026-12-15 at a load of 3-9 the base commit measured 1.22 m / 2.29 m and 2.16 m / 4.05 m
-# (failing the former 1.5 m / 3.5 m), this one 1.59-3.86 m RMS, 3.0-7.2 m max: after the
-# last gap (10 s, in a turn) the error grows from 2 cm to several metres, unsaturated, as
-# the controller brings the levelled vehicle back (an open question of flatnav/control.py).
-# The router restarts from a warm spare now: 0.11 m / 0.21 m.
-REALTIME_BOUNDS = {"control": (5.0, 10.0), "router": (1.5, 3.5)}
+# Real time, per service: (RMS, max) horizontal error against the planned path, m: the
+# recovery issue's real-time target. A dead control or router stops the commands (the
+# restart), the vehicle levels and sinks on its own meanwhile (sim.link_loss_s), and the
+# transition of flatnav/rejoin.py takes it back onto the plan. Measured on a quiet machine
+# on 2026-12-20: control 0.0009 m / 0.0052 m (restarted within the link-loss time), router
+# 0.095 m / 0.178 m; before the transition 1.59-3.86 m RMS, 3.0-7.2 m max (control) and
+# 0.11 m / 0.21 m (router); the others stay within 0.3 mm as without a kill.
+REALTIME_BOUNDS = {"control": (0.2, 0.6), "router": (0.2, 0.6)}
 QUIET_BOUNDS = (0.01, 0.02)
 
 
