@@ -336,10 +336,12 @@ def cmd_sweep(args) -> int:
 
     if args.runs < 1 or args.jobs < 1:
         return _fail("--runs and --jobs must be at least 1")
+    if args.retries is not None and args.retries < 0:
+        return _fail("--retries must be at least 0")
     name, _ = load_scenario(args.scenario)   # a bad scenario fails here, once
     out = Path(args.out)
     summary = sweep(args.scenario or name, args.runs, args.jobs, args.seed, out,
-                    progress=not args.quiet)
+                    progress=not args.quiet, retries=args.retries)   # None: RETRIES
     print(summary_text(summary))
     print(f"wrote {out / 'runs.csv'}, {out / 'summary.json'} and the plots in {out}")
     return EXIT_OK
@@ -405,7 +407,11 @@ def build_parser() -> argparse.ArgumentParser:
                                       "random disturbances")
     sw.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
     sw.add_argument("--runs", type=int, required=True, help="number of runs")
-    sw.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    sw.add_argument("--jobs", type=int, default=2,
+                    help="worker processes of the embedded Dask LocalCluster (default 2)")
+    sw.add_argument("--retries", type=int, default=None,
+                    help="a run whose worker died, or that raised, is flown again up to this "
+                         "often (default 3: RETRIES in flatnav_app/sweep.py)")
     sw.add_argument("--seed", type=int, default=0,
                     help="seed of the first run; run i has seed SEED + i (default 0)")
     sw.add_argument("--out", default="sweep", help="output folder (default: sweep)")
