@@ -341,7 +341,8 @@ def cmd_sweep(args) -> int:
     name, _ = load_scenario(args.scenario)   # a bad scenario fails here, once
     out = Path(args.out)
     summary = sweep(args.scenario or name, args.runs, args.jobs, args.seed, out,
-                    progress=not args.quiet, retries=args.retries)   # None: RETRIES
+                    progress=not args.quiet, retries=args.retries,   # None: RETRIES
+                    scheduler=args.scheduler)
     print(summary_text(summary))
     print(f"wrote {out / 'runs.csv'}, {out / 'summary.json'} and the plots in {out}")
     return EXIT_OK
@@ -409,6 +410,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--runs", type=int, required=True, help="number of runs")
     sw.add_argument("--jobs", type=int, default=2,
                     help="worker processes of the embedded Dask LocalCluster (default 2)")
+    sw.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                    help="run on the running Dask cluster of this scheduler (dask scheduler, "
+                         "dask worker: docs/campaigns.md) instead of an embedded one")
     sw.add_argument("--retries", type=int, default=None,
                     help="a run whose worker died, or that raised, is flown again up to this "
                          "often (default 3: RETRIES in flatnav_app/sweep.py)")

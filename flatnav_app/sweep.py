@@ -14,9 +14,11 @@ Where the tasks run (docs/campaigns.md):
 - with ``--scheduler tcp://HOST:PORT`` the workers of a running cluster (``dask scheduler``
   and ``dask worker`` started from Dask's own CLI, on as many hosts as wanted).
 
-A task whose worker dies is rescheduled on another worker by the scheduler (up to its
-``distributed.scheduler.allowed-failures``; the embedded cluster sets it to ``--retries``),
-and a task that raises is retried ``--retries`` times.
+A task whose worker dies is rescheduled on another worker by the scheduler, up to its
+``distributed.scheduler.allowed-failures`` (the embedded cluster sets it to ``--retries``);
+past it (``KilledWorker``) the sweep submits the run again, ``--retries`` times. A task that
+raises is retried ``--retries`` times by the scheduler (``submit(retries=)``). A run is pure,
+so a run flown twice gives the same row: the table holds each seed once.
 
 Outputs in ``--out``, written as the results arrive: ``runs/SEED.json`` (one file per run,
 its row and its wall time), ``runs.csv`` (one row per run: seed, draws, metrics, success;
@@ -55,7 +57,7 @@ METRICS = ("phase", "phase_detail", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_i
            "saturated_commands", "failsafe_commands", "gap_max_growth_m", "gap_max_recovery_s")
 PERCENTILES = (50, 90, 95, 99, 100)
 RETRIES = 3                 # a run whose worker died, or that raised, is flown again this often
-CONNECT_TIMEOUT_S = 30.0    # to reach the scheduler of --scheduler
+CONNECT_TIMEOUT_S = 30.0    # to reach the scheduler of --scheduler, and for its first worker
 WORST_SHOWN = 5
 
 
@@ -216,7 +218,9 @@ def _cluster(jobs: int, retries: int, scheduler: str | None, stack: ExitStack):
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        return stack.enter_context(Client(scheduler, timeout=CONNECT_TIMEOUT_S))
+        client = stack.enter_context(Client(scheduler, timeout=CONNECT_TIMEOUT_S))
+        client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)   # else the campaign would hang
+        return client
     stack.enter_context(dask.config.set({"distributed.scheduler.allowed-failures": retries}))
     cluster = stack.enter_context(LocalCluster(
         n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -246,7 +250,7 @@ def sweep(scenario: str, runs: int, jobs: int, seed: int, out: Path,
     summary. ``resume``: ``out`` holds this campaign, interrupted: fly only its missing seeds
     (the config flown is the one recorded in ``out/scenario.json``)."""
     from dask.base import tokenize
-    from distributed import as_completed
+    from distributed import KilledWorker, as_completed
 
     from flatnav.config import config_to_dict
     from services.scenarios import load_scenario
@@ -284,10 +288,29 @@ def sweep(scenario: str, runs: int, jobs: int, seed: int, out: Path,
             client = _cluster(jobs, retries, scheduler, stack) if todo else None
             workers = (sum(w["nthreads"] for w in client.scheduler_info()["workers"].values())
                        if client else 0)
-            futures = [client.submit(_fly, base, s, key=f"flatnav-run-{s}-{token}",
-                                     retries=retries, pure=False) for s in todo]
-            for fut, result in as_completed(futures, with_results=True):
-                s = result["row"]["seed"]
+
+            def submit(s: int, attempt: int = 0):
+                key = f"flatnav-run-{s}-{token}" + (f"-again{attempt}" if attempt else "")
+                return client.submit(_fly, base, s, key=key, retries=retries, pure=False)
+
+            first = [submit(s) for s in todo]
+            futures = {f.key: (s, 0) for f, s in zip(first, todo)}   # key: (seed, attempt)
+            stream = as_completed(first, with_results=True, raise_errors=False)
+            del first
+            for fut, result in stream:
+                s, attempt = futures.pop(fut.key)
+                if fut.status == "error":
+                    error = fut.exception()
+                    # the scheduler gave up after its allowed-failures (workers that died
+                    # flying it): submit it again, --retries times; a run that raised has
+                    # had its retries on the scheduler already
+                    if isinstance(error, KilledWorker) and attempt < retries:
+                        again = submit(s, attempt + 1)
+                        futures[again.key] = (s, attempt + 1)
+                        stream.add(again)
+                        fut.release()
+                        continue
+                    raise error
                 _write_atomic(out / "runs" / f"{s}.json", json.dumps(result) + "\n")
                 done[s] = result
                 table.add(dict(result["row"]))

@@ -2,18 +2,26 @@
 LocalCluster, a running cluster started with Dask's own CLI (a worker SIGKILLed mid-campaign),
 ``--resume``; the same seeds give the same table on one worker or many.
 
-Campaigns are small (4 runs of tests/fixtures/short.toml, 1-4 s each): the machine is shared.
+Campaigns are small (6 runs of tests/fixtures/short.toml, 1-4 s each): the machine is shared.
 """
 from __future__ import annotations
 
 import csv
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
 
 import pytest
 
 from flatnav_app.sweep import _Table, sweep
 
 SCENARIO = "tests/fixtures/short.toml"
-RUNS, FIRST = 4, 0
+RUNS, FIRST = 6, 0
+DASK = str(Path(sys.executable).with_name("dask"))   # Dask's own CLI, of this venv
 
 pytestmark = [pytest.mark.flight]
 
@@ -59,3 +67,79 @@ def test_two_local_workers_give_the_one_worker_table_row_for_row(reference, tmp_
     assert (out / "runs.csv").read_bytes() == ref_table
     assert [int(r["seed"]) for r in _rows(out / "runs.csv")] == list(range(FIRST, FIRST + RUNS))
     assert summary["flown"] == RUNS and summary["jobs"] == 2
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cluster(spawn, tmp_path, workers: int, scheduler_env: dict | None = None):
+    """``dask scheduler`` and ``workers`` ``dask worker`` processes on loopback, each stopped
+    by pid at teardown (the ``spawn`` fixture): (address, {name: worker process})."""
+    from distributed import Client
+
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    env = dict(os.environ)
+    spawn([DASK, "scheduler", "--host", "127.0.0.1", "--port", address.rpartition(":")[2],
+           "--no-dashboard"], {**env, **(scheduler_env or {})})
+    procs = {}
+    for i in range(workers):
+        # no nanny: the pid is the worker itself, so that a SIGKILL kills the worker
+        procs[f"w{i}"] = spawn([DASK, "worker", address, "--nthreads", "1", "--no-dashboard",
+                                "--no-nanny", "--host", "127.0.0.1", "--name", f"w{i}",
+                                "--death-timeout", "60",
+                                "--local-directory", str(tmp_path / f"w{i}")], env)
+    with Client(address, timeout=60) as client:
+        client.wait_for_workers(workers, timeout=60)
+    return address, procs
+
+
+def _kill_a_busy_worker(address, out: Path, procs: dict, killed: dict) -> None:
+    """Once the first run is in, SIGKILL a worker that is flying a run; note which, and the
+    seeds it held, in ``killed``."""
+    from distributed import Client
+
+    with Client(address, timeout=30) as client:
+        deadline = time.monotonic() + 300
+        while not any((out / "runs").glob("*.json")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        names = {a: w["name"] for a, w in client.scheduler_info()["workers"].items()}
+        while time.monotonic() < deadline:
+            busy = {a: keys for a, keys in client.processing().items() if keys}
+            if busy:
+                addr, keys = next(iter(busy.items()))
+                procs[names[addr]].send_signal(signal.SIGKILL)
+                killed.update(address=addr, seeds=[int(k.split("-")[2]) for k in keys])
+                return
+            time.sleep(0.05)
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("allowed_failures", [
+    None,   # Dask's default (3): the scheduler reschedules the runs of the dead worker
+    "0",    # the scheduler gives up at once (KilledWorker): the sweep submits them again
+])
+def test_a_running_cluster_from_the_dask_cli_finishes_with_a_worker_sigkilled(
+        reference, spawn, tmp_path, allowed_failures):
+    _, ref_table = reference
+    env = ({} if allowed_failures is None
+           else {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": allowed_failures})
+    address, procs = _cluster(spawn, tmp_path, 2, env)
+    out, killed = tmp_path / "cli", {}
+    killer = threading.Thread(target=_kill_a_busy_worker, args=(address, out, procs, killed))
+    killer.start()
+    try:
+        summary = sweep(SCENARIO, RUNS, 1, FIRST, out, progress=False, scheduler=address)
+    finally:
+        killer.join(timeout=60)
+    assert killed, "no worker was busy to be killed"
+    assert any(p.poll() == -signal.SIGKILL for p in procs.values())
+    assert summary["scheduler"] == address and summary["jobs"] == 2
+    # every run once, the one-worker table row for row
+    assert (out / "runs.csv").read_bytes() == ref_table
+    timing = {int(r["seed"]): r["worker"] for r in _rows(out / "timing.csv")}
+    assert sorted(timing) == list(range(FIRST, FIRST + RUNS))
+    # a run the killed worker held was flown again by the other one
+    assert any(timing[s] != killed["address"] for s in killed["seeds"])
