@@ -331,18 +331,44 @@ def cmd_plot(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from flatnav_app.sweep import summary_text, sweep
+    from flatnav_app.sweep import campaign_of, done_seeds, summary_text, sweep
     from services.scenarios import load_scenario
 
-    if args.runs < 1 or args.jobs < 1:
+    if args.resume is not None:
+        if args.scenario is not None or args.runs is not None or args.seed is not None:
+            return _fail("--resume DIR finishes the campaign recorded in DIR: drop --scenario, "
+                         "--runs and --seed")
+        out = Path(args.resume)
+        record = campaign_of(out)
+        if record is None:
+            return _fail(f"{out} holds no campaign (no campaign.json) to resume")
+        scenario, runs, seed = record["scenario"], record["runs"], record["first_seed"]
+    else:
+        if args.runs is None:
+            return _fail("--runs is required (or --resume DIR)")
+        scenario, runs, seed = args.scenario, args.runs, 0 if args.seed is None else args.seed
+        out = Path(args.out)
+    if runs < 1 or args.jobs < 1:
         return _fail("--runs and --jobs must be at least 1")
     if args.retries is not None and args.retries < 0:
         return _fail("--retries must be at least 0")
-    name, _ = load_scenario(args.scenario)   # a bad scenario fails here, once
-    out = Path(args.out)
-    summary = sweep(args.scenario or name, args.runs, args.jobs, args.seed, out,
-                    progress=not args.quiet, retries=args.retries,   # None: RETRIES
-                    scheduler=args.scheduler)
+    if args.resume is None:
+        name, _ = load_scenario(scenario)   # a bad scenario fails here, once
+        scenario = scenario or name
+        record = campaign_of(out)
+        if record is not None and not args.force:
+            n = len(done_seeds(out, record["first_seed"], record["runs"]))
+            return _fail(f"{out} holds a campaign ({record['scenario']}, {n} of "
+                         f"{record['runs']} runs done): --resume {out} finishes it, --force "
+                         f"starts anew, or choose another --out")
+    try:
+        summary = sweep(scenario, runs, args.jobs, seed, out, progress=not args.quiet,
+                        retries=args.retries,   # None: RETRIES
+                        scheduler=args.scheduler, resume=args.resume is not None)
+    except KeyboardInterrupt:
+        n = len(done_seeds(out, seed, runs))
+        return _fail(f"interrupted with {n} of {runs} runs done: flatnav sweep --resume {out} "
+                     f"flies the other {runs - n}", 130)
     print(summary_text(summary))
     print(f"wrote {out / 'runs.csv'}, {out / 'summary.json'} and the plots in {out}")
     return EXIT_OK
@@ -407,7 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="Monte-Carlo campaign: N in-process missions with "
                                       "random disturbances")
     sw.add_argument("--scenario", default=None, help="scenario name or TOML path (default: paper)")
-    sw.add_argument("--runs", type=int, required=True, help="number of runs")
+    sw.add_argument("--runs", type=int, default=None, help="number of runs (required unless "
+                    "--resume)")
     sw.add_argument("--jobs", type=int, default=2,
                     help="worker processes of the embedded Dask LocalCluster (default 2)")
     sw.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
@@ -416,9 +443,15 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--retries", type=int, default=None,
                     help="a run whose worker died, or that raised, is flown again up to this "
                          "often (default 3: RETRIES in flatnav_app/sweep.py)")
-    sw.add_argument("--seed", type=int, default=0,
+    sw.add_argument("--seed", type=int, default=None,
                     help="seed of the first run; run i has seed SEED + i (default 0)")
-    sw.add_argument("--out", default="sweep", help="output folder (default: sweep)")
+    sw.add_argument("--out", default="sweep", help="output folder (default: sweep); one that "
+                    "holds a campaign is refused unless --force or --resume")
+    sw.add_argument("--force", action="store_true",
+                    help="--out holds an earlier campaign: drop its runs and start anew")
+    sw.add_argument("--resume", default=None, metavar="DIR",
+                    help="finish the interrupted campaign in DIR: fly only the seeds without "
+                         "a result in DIR/runs (its scenario, runs and seeds are DIR's)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=cmd_sweep)
     ph = sub.add_parser("phantom", help="a stand-in for the Phantom beyond the radio: the "

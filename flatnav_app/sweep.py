@@ -170,7 +170,7 @@ def campaign_of(out: Path) -> dict | None:
         raise CampaignError(f"{path}: not a campaign record: {exc}") from None
 
 
-def _done(out: Path, first: int, runs: int) -> dict[int, dict]:
+def done_seeds(out: Path, first: int, runs: int) -> dict[int, dict]:
     """The results already in ``out/runs`` of the seeds ``first`` .. ``first + runs - 1``."""
     done = {}
     for seed in range(first, first + runs):
@@ -263,7 +263,7 @@ def sweep(scenario: str, runs: int, jobs: int, seed: int, out: Path,
         if record is None or any(record.get(k) != v for k, v in want.items()):
             raise CampaignError(f"{out} does not hold the campaign {want} (it holds {record})")
         _, base = load_scenario(str(out / "scenario.json"))
-        done = _done(out, seed, runs)
+        done = done_seeds(out, seed, runs)
     else:
         _, base = load_scenario(scenario)
         shutil.rmtree(out / "runs", ignore_errors=True)
@@ -337,7 +337,10 @@ def summary_text(s: dict) -> str:
              f"({100 * s['success_rate']:.1f} %, Wilson 95 % interval "
              f"{100 * lo:.1f}-{100 * hi:.1f} %)",
              "  final_xy_m   " + "  ".join(f"{k} {v:.3f}" for k, v in s["final_xy_m"].items()),
-             f"  {s['runs_per_minute']} runs/min with {s['jobs']} jobs ({s['wall_s']} s)",
+             f"  {s['runs_per_minute']} runs/min with {s['jobs']} worker threads on "
+             f"{s.get('scheduler', 'LocalCluster')} ({s['wall_s']} s"
+             + (f"; {s['flown']} runs flown now, {s['runs'] - s['flown']} before)"
+                if s.get("flown", s["runs"]) != s["runs"] else ")"),
              "  worst runs:"]
     lines += [f"    seed {w['seed']}: {w['phase']}, final {w['final_xy_m']}, success "
               f"{w['success']}  ->  {w['reproduce']}" for w in s["worst"]]

@@ -7,6 +7,7 @@ Campaigns are small (6 runs of tests/fixtures/short.toml, 1-4 s each): the machi
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import socket
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from flatnav_app import cli
 from flatnav_app.sweep import _Table, sweep
 
 SCENARIO = "tests/fixtures/short.toml"
@@ -143,3 +145,40 @@ def test_a_running_cluster_from_the_dask_cli_finishes_with_a_worker_sigkilled(
     assert sorted(timing) == list(range(FIRST, FIRST + RUNS))
     # a run the killed worker held was flown again by the other one
     assert any(timing[s] != killed["address"] for s in killed["seeds"])
+
+
+@pytest.mark.timeout(600)
+def test_resume_after_ctrl_c_flies_only_the_missing_seeds(reference, spawn, tmp_path, capsys):
+    _, ref_table = reference
+    out = tmp_path / "cut"
+    argv = ["sweep", "--scenario", SCENARIO, "--runs", str(RUNS), "--seed", str(FIRST),
+            "--jobs", "1", "--out", str(out), "--quiet"]
+    # its own process group, as a terminal's foreground job: Ctrl-C reaches all of it
+    proc = spawn([sys.executable, "-m", "flatnav_app.cli", *argv], dict(os.environ),
+                 start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while len(list((out / "runs").glob("*.json"))) < 2 and time.monotonic() < deadline:
+            assert proc.poll() is None, "the campaign ended before it was interrupted"
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=60) == 130
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    before = {f.name: (f.stat().st_mtime_ns, f.read_bytes()) for f in (out / "runs").glob("*.json")}
+    assert 2 <= len(before) < RUNS
+    # the same folder without --resume is refused
+    assert cli.main(argv) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert cli.main(["sweep", "--resume", str(out), "--jobs", "1", "--quiet"]) == 0
+    # the done seeds were not flown again: their files untouched, the summary counts the rest
+    assert {f.name: (f.stat().st_mtime_ns, f.read_bytes())
+            for f in (out / "runs").glob("*.json") if f.name in before} == before
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == RUNS and summary["flown"] == RUNS - len(before)
+    workers = {int(r["seed"]): r["worker"] for r in _rows(out / "timing.csv")}
+    done = {int(name.split(".")[0]) for name in before}
+    assert len({workers[s] for s in done} & {workers[s] for s in set(workers) - done}) == 0
+    # and the table is the uninterrupted campaign's
+    assert (out / "runs.csv").read_bytes() == ref_table
