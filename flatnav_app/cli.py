@@ -331,7 +331,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from flatnav_app.sweep import campaign_of, done_seeds, summary_text, sweep
+    from flatnav_app.sweep import RunFailed, campaign_of, done_seeds, summary_text, sweep
     from services.scenarios import load_scenario
 
     if args.resume is not None:
@@ -365,10 +365,11 @@ def cmd_sweep(args) -> int:
         summary = sweep(scenario, runs, args.jobs, seed, out, progress=not args.quiet,
                         retries=args.retries,   # None: RETRIES
                         scheduler=args.scheduler, resume=args.resume is not None)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, RunFailed) as exc:
         n = len(done_seeds(out, seed, runs))
-        return _fail(f"interrupted with {n} of {runs} runs done: flatnav sweep --resume {out} "
-                     f"flies the other {runs - n}", 130)
+        why = "interrupted" if isinstance(exc, KeyboardInterrupt) else str(exc)
+        return _fail(f"{why}; {n} of {runs} runs done: flatnav sweep --resume {out} flies the "
+                     f"other {runs - n}", 130 if isinstance(exc, KeyboardInterrupt) else EXIT_FAILED)
     print(summary_text(summary))
     print(f"wrote {out / 'runs.csv'}, {out / 'summary.json'} and the plots in {out}")
     return EXIT_OK

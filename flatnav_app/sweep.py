@@ -159,6 +159,10 @@ class CampaignError(ValueError):
     """An output folder that does not hold the campaign asked for (or holds another one)."""
 
 
+class RunFailed(RuntimeError):
+    """A run that could not be flown (it raised, or its workers died) after its retries."""
+
+
 def campaign_of(out: Path) -> dict | None:
     """The campaign recorded in ``out`` (campaign.json), or None."""
     path = out / "campaign.json"
@@ -310,7 +314,8 @@ def sweep(scenario: str, runs: int, jobs: int, seed: int, out: Path,
                         stream.add(again)
                         fut.release()
                         continue
-                    raise error
+                    raise RunFailed(f"run {s} failed after {retries} retries: "
+                                    f"{type(error).__name__}: {error}") from error
                 _write_atomic(out / "runs" / f"{s}.json", json.dumps(result) + "\n")
                 done[s] = result
                 table.add(dict(result["row"]))
