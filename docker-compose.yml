@@ -7,6 +7,8 @@
 #   docker compose --profile live up --exit-code-from mission   # + the Foxglove
 #       live view on ws://127.0.0.1:8765
 #   docker compose run --rm replay [--service NAME]   # replay the recording
+#   docker compose --profile campaign up --scale worker=4 --exit-code-from sweep
+#       sweep   # flatnav sweep on a Dask scheduler and 4 workers (docs/campaigns.md)
 #   docker compose down -v   # remove the containers and the recording's volume
 # One image, built once by the router service, shared by every service
 # (pull_policy: never on the others: nothing is pulled from a registry). The
@@ -161,7 +163,44 @@ services:
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-volumes: {flight-data: null}
+  scheduler:
+    image: flatnav:latest
+    pull_policy: never
+    profiles: [campaign]
+    command: [dask, scheduler, --host, 0.0.0.0, --port, '8786', --no-dashboard]
+    healthcheck:
+      test: [CMD, python, -c, 'import socket; socket.create_connection((''127.0.0.1'', 8786), 1)']
+      interval: 1s
+      timeout: 2s
+      retries: 60
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+  worker:
+    image: flatnav:latest
+    pull_policy: never
+    profiles: [campaign]
+    command: [dask, worker, 'tcp://scheduler:8786', --nthreads, '1', --no-dashboard]
+    depends_on:
+      scheduler: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+  sweep:
+    image: flatnav:latest
+    pull_policy: never
+    profiles: [campaign]
+    entrypoint: [python, -m, flatnav_app.cli, sweep, --scheduler, 'tcp://scheduler:8786', --out, /data/sweep,
+      --quiet]
+    command: [--scenario, paper, --runs, '20']
+    volumes: ['campaign-data:/data']
+    depends_on:
+      scheduler: {condition: service_healthy}
+      worker: {condition: service_started}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+volumes: {flight-data: null, campaign-data: null}
 secrets:
   flatnav-router.json5: {file: '${FLATNAV_SECRETS:-./secrets}/router.json5'}
   flatnav-users: {file: '${FLATNAV_SECRETS:-./secrets}/users.txt'}

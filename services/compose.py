@@ -3,7 +3,9 @@
 ``python -m services.compose > docker-compose.yml`` writes it; a test checks the committed
 file against it. One container per node of the profiles compose offers, the router, the
 mission watcher (``flatnav watch``, ending ``up`` with the mission's code), the replay
-profile, and access control's secrets (the files ``python -m services.access`` writes).
+profile, the campaign profile (``flatnav sweep`` on a Dask scheduler and workers,
+docs/campaigns.md), and access control's secrets (the files ``python -m services.access``
+writes).
 """
 
 from __future__ import annotations
@@ -62,6 +64,44 @@ def _compose_replay(manifest: Manifest, volumes: list[str], out: str) -> dict:
             "volumes": [f"{v}:ro" for v in volumes], "profiles": [REPLAY], **_compose_stop()}
 
 
+CAMPAIGN = "campaign"   # the compose profile (and volume prefix) of flatnav sweep on Dask
+CAMPAIGN_SERVICES = ("scheduler", "worker", "sweep")
+DASK_PORT = 8786        # the Dask scheduler's, on the compose network only (not published)
+CAMPAIGN_OUT = "/data/sweep"
+
+
+def _compose_campaign(scenario: str) -> dict:
+    """``docker compose --profile campaign up --scale worker=N --exit-code-from sweep sweep``:
+    a Dask scheduler, N single-threaded workers (``dask worker``, under its nanny) and
+    ``flatnav sweep --scheduler`` on them, its files in the ``campaign-data`` volume. No
+    router and no Zenoh: a run is an in-process mission."""
+    scheduler = f"tcp://scheduler:{DASK_PORT}"
+
+    def common() -> dict:   # anew for each service: no YAML anchors
+        return {"image": IMAGE, "pull_policy": "never", "profiles": [CAMPAIGN]}
+
+    return {
+        "scheduler": {**common(), "command": ["dask", "scheduler", "--host", "0.0.0.0", "--port",
+                                            str(DASK_PORT), "--no-dashboard"],
+                      "healthcheck": {"test": ["CMD", "python", "-c", "import socket; socket."
+                                               f"create_connection(('127.0.0.1', {DASK_PORT}), 1)"],
+                                      "interval": "1s", "timeout": "2s", "retries": 60},
+                      **_compose_stop()},
+        "worker": {**common(), "command": ["dask", "worker", scheduler, "--nthreads", "1",
+                                         "--no-dashboard"],
+                   "depends_on": {"scheduler": {"condition": "service_healthy"}},
+                   **_compose_stop()},
+        "sweep": {**common(),
+                  "entrypoint": ["python", "-m", "flatnav_app.cli", "sweep", "--scheduler",
+                                 scheduler, "--out", CAMPAIGN_OUT, "--quiet"],
+                  "command": ["--scenario", scenario, "--runs", "20"],
+                  "volumes": [f"{CAMPAIGN}-data:/data"],
+                  "depends_on": {"scheduler": {"condition": "service_healthy"},
+                                 "worker": {"condition": "service_started"}},
+                  **_compose_stop()},
+    }
+
+
 SECRETS_DIR = "secrets"          # next to docker-compose.yml, written by services.access
 SECRET_PREFIX = "flatnav-"
 RUN_SECRETS = "/run/secrets"     # where compose mounts them
@@ -78,7 +118,7 @@ def _secrets_hook(services: dict) -> dict:
     router["environment"] = {"ZENOH_CONFIG": f"{RUN_SECRETS}/{SECRET_PREFIX}router.json5"}
     router["secrets"] = [f"{SECRET_PREFIX}router.json5", f"{SECRET_PREFIX}users"]
     for name, svc in services.items():
-        if name in ("router", REPLAY):
+        if name in ("router", REPLAY, *CAMPAIGN_SERVICES):
             continue
         user = WATCH if name == MISSION else name
         files[user] = user + PASSWORD_SUFFIX
@@ -128,6 +168,8 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
     if recorder is not None and recorder.volumes and manifest.replayable():
         services[REPLAY] = _compose_replay(manifest, recorder.volumes,
                                            str(recorder.args[recorder.records]))
+    services.update(_compose_campaign(scenario))
+    volumes[f"{CAMPAIGN}-data"] = None
     secrets = _secrets_hook(services)
     header = ("# Generated from services/dataflow.yml by `python -m services.compose`;\n"
               "# tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.\n"
@@ -138,6 +180,8 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
               "#   docker compose --profile live up --exit-code-from mission   # + the Foxglove\n"
               "#       live view on ws://127.0.0.1:8765\n"
               "#   docker compose run --rm replay [--service NAME]   # replay the recording\n"
+              "#   docker compose --profile campaign up --scale worker=4 --exit-code-from sweep\n"
+              "#       sweep   # flatnav sweep on a Dask scheduler and 4 workers (docs/campaigns.md)\n"
               "#   docker compose down -v   # remove the containers and the recording's volume\n"
               "# One image, built once by the router service, shared by every service\n"
               "# (pull_policy: never on the others: nothing is pulled from a registry). The\n"

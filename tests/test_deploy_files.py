@@ -14,13 +14,14 @@ import pytest
 import yaml
 
 from conftest import ROOT
-from services.compose import COMPOSE_PROFILES, MISSION, REPLAY, compose_file
+from services.compose import (CAMPAIGN, CAMPAIGN_SERVICES, COMPOSE_PROFILES, DASK_PORT, MISSION,
+                              REPLAY, compose_file)
 from services.manifest import load_manifest
 
 MANIFEST = load_manifest(everything=True)
 IN_COMPOSE = [n for n, e in MANIFEST.nodes.items()
               if not e.profiles or set(e.profiles) & set(COMPOSE_PROFILES)]
-SERVICES = ("router", MISSION, *IN_COMPOSE, REPLAY)
+SERVICES = ("router", MISSION, *IN_COMPOSE, REPLAY, *CAMPAIGN_SERVICES)
 IMAGE = "flatnav:latest"
 
 
@@ -117,6 +118,33 @@ def test_the_replay_profile_reads_the_recording_read_only(compose):
     out = recorder["command"][recorder["command"].index("--out") + 1]
     assert args.log == out
     assert replay["volumes"] == [f"{v}:ro" for v in recorder["volumes"]]
+def test_the_campaign_profile_runs_flatnav_sweep_on_a_dask_scheduler_and_workers(compose):
+    services = compose["services"]
+    scheduler, worker, sweep = (services[n] for n in ("scheduler", "worker", "sweep"))
+    # a bare `docker compose up` does not start them
+    assert all(services[n]["profiles"] == [CAMPAIGN] for n in CAMPAIGN_SERVICES)
+    assert scheduler["command"][:2] == ["dask", "scheduler"]
+    assert scheduler["command"][scheduler["command"].index("--port") + 1] == str(DASK_PORT)
+    assert str(DASK_PORT) in " ".join(scheduler["healthcheck"]["test"])
+    assert "ports" not in scheduler, "the scheduler stays on the compose network"
+    address = f"tcp://scheduler:{DASK_PORT}"
+    # workers scale (--scale worker=N): no name, no port, no container_name of their own
+    assert worker["command"][:3] == ["dask", "worker", address]
+    assert worker["command"][worker["command"].index("--nthreads") + 1] == "1"
+    assert not {"container_name", "ports"} & set(worker)
+    assert worker["depends_on"] == {"scheduler": {"condition": "service_healthy"}}
+    args = _cli_args(sweep["entrypoint"] + sweep["command"])
+    assert args.command == "sweep" and args.scheduler == address and args.runs >= 1
+    assert (ROOT / "scenarios" / f"{args.scenario}.toml").is_file()
+    volume, _, path = sweep["volumes"][0].partition(":")
+    assert volume in compose["volumes"] and args.out.startswith(path + "/")
+    # no router, no Zenoh, no secrets: a run is an in-process mission
+    for name in CAMPAIGN_SERVICES:
+        assert "router" not in services[name].get("depends_on", {}) and "secrets" not in \
+            services[name] and not any(k.startswith("ZENOH") for k in _env(services[name]))
+    assert "--profile campaign up --scale worker=" in (ROOT / "docker-compose.yml").read_text()
+
+
 def test_access_control_comes_from_secrets(compose, tmp_path):
     """The compose secrets hook: the router's config and dictionary, each node's password,
     all files python -m services.access writes (and that the image never contains)."""
