@@ -173,8 +173,9 @@ class ControlConfig(msgspec.Struct, **_STRUCT):
                                                  "it by more than this", gt=0)] = 0.2
     rejoin_refine_m: Annotated[float, _meta("m", "until the end of a transition started "
                                                  "by rejoin_growth_m, start a new one from "
-                                                 "the vehicle when the growth exceeds this",
-                                            gt=0)] = 0.05
+                                                 "the vehicle when the growth exceeds this "
+                                                 "(above the estimate's noise, 0.084 m)",
+                                            gt=0)] = 0.1
     rejoin_replan_s: Annotated[float, _meta("s", "a transition is planned at most this often "
                                                  "(state time): a plan costs up to about 20 "
                                                  "ms, and a control that falls behind its "
