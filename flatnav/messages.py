@@ -226,23 +226,11 @@ class ImuSample(Message, frozen=True):
     accel: list[float]             # m/s^2 [3], specific force (+g up at rest)
 
 
-class StateEstimate(Message, frozen=True):
+# Derived from VehicleState: its JSON starts with the same 13 fields in the same order.
+class StateEstimate(VehicleState, frozen=True):
     """The ``sim/state`` fields estimated (flatnav/estimator.py), their standard
     deviations, the external force per unit mass and ``valid`` (control flies on it only
     while valid; ``reason`` says why not)."""
-    t: float
-    x: float
-    y: float
-    z: float
-    vx: float
-    vy: float
-    vz: float
-    roll: float
-    pitch: float
-    yaw: float
-    roll_rate: float
-    pitch_rate: float
-    yaw_rate: float
     std: list[float]               # the 12 values' standard deviations, same order
     force: list[float]             # external force / mass, world, m/s^2 [3]
     force_std: list[float]
@@ -251,9 +239,7 @@ class StateEstimate(Message, frozen=True):
     reason: str = ""
 
     def state(self) -> VehicleState:
-        return VehicleState(self.t, self.x, self.y, self.z, self.vx, self.vy, self.vz,
-                            self.roll, self.pitch, self.yaw, self.roll_rate, self.pitch_rate,
-                            self.yaw_rate)
+        return VehicleState(self.t, *self.values())
 
 
 MISSION_PHASES = ("climb", "search", "plan", "track", "descend", "done", "abort")

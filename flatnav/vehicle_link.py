@@ -31,16 +31,25 @@ class LinkStep:
     received: bool      # this period's command reached the vehicle
 
 
+def in_command_gap(cfg: Config, t: float) -> bool:
+    """Whether a scheduled ``faults.command_gaps`` window covers a command computed for ``t``."""
+    return any(g.start_s <= t < g.start_s + g.duration_s for g in cfg.faults.command_gaps)
+
+
+def link_lost(cfg: Config, t: float, last_t: float | None) -> bool:
+    """The rule: at ``t``, the latest command received (at ``last_t``) is too old to fly."""
+    return last_t is None or t - last_t > cfg.sim.link_loss_s
+
+
 class VehicleLink:
     def __init__(self, cfg: Config):
         self.cfg = cfg
-        self._gaps = tuple((g.start_s, g.start_s + g.duration_s) for g in cfg.faults.command_gaps)
         self.last_t: float | None = None      # time of the latest command received
         self._thrust = NO_THRUST
         self._airborne = False
 
     def in_gap(self, t: float) -> bool:
-        return any(a <= t < b for a, b in self._gaps)
+        return in_command_gap(self.cfg, t)
 
     def resume(self) -> None:
         """Resumed in flight: no command received yet, but not on the ground."""
@@ -55,7 +64,7 @@ class VehicleLink:
             self.last_t, self._thrust = cmd_t, tuple(thrust)
         if self.last_t is None and not self._airborne:
             return LinkStep(NO_THRUST, False, received)   # on the ground, not armed yet
-        if self.last_t is None or state.t - self.last_t > self.cfg.sim.link_loss_s:
+        if link_lost(self.cfg, state.t, self.last_t):
             out = failsafe_command(self.cfg.control, self.cfg.vehicle, state)
             return LinkStep(out.thrust, True, received)
         return LinkStep(self._thrust, False, received)

@@ -298,12 +298,13 @@ def test_a_second_recorder_is_one_folder_and_one_entry(tmp_path, monkeypatch):
     assert len(second["sim/state"]) == len(first["sim/state"]) > 0
 
 
-def test_the_architecture_picture_is_generated_from_the_manifest():
+@pytest.mark.parametrize("doc_path", ["docs/architecture.md", "README.md"])
+def test_the_dataflow_picture_is_generated_from_the_manifest(doc_path):
     from services.manifest import mermaid
 
-    doc = (ROOT / "docs" / "architecture.md").read_text()
+    doc = (ROOT / doc_path).read_text()
     assert f"```mermaid\n{mermaid(load_manifest(everything=True))}```" in doc, \
-        "docs/architecture.md is stale: paste `python -m services.manifest mermaid` into it"
+        f"{doc_path} is stale: paste `python -m services.manifest mermaid` into it"
 
 
 @pytest.mark.parametrize("argv, error", [
