@@ -144,7 +144,7 @@ services:
   recorder:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.recorder, --scenario, paper, --out, /data/flight.mcap]
+    command: [python, -m, services.recorder, --scenario, paper, --out, /data/flight.mcap, --mode, lockstep]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: recorder, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-recorder}
     depends_on:
       router: {condition: service_healthy}

@@ -9,8 +9,14 @@ and its rate f' (3): f is integrated from f', f' is a random walk (``force_rate_
 (flatnav/control.py, wind compensation).
 
 Prediction: eq. 1 itself (``dynamics.step`` without the ground contact, RK4, sub-steps of at
-most ``MAX_STEP_S``) driven by the *commanded* thrusts (``control/command``, zero-order hold
-from each command's time; in hardware in the loop the card's), with analytic Jacobians
+most ``MAX_STEP_S``) driven by the thrusts the vehicle applies: the *commanded* ones
+(``control/command``, zero-order hold from each command's time plus ``command_delay_s``; in
+hardware in the loop the card's) under the vehicle's link rule (flatnav/vehicle_link.py): a
+command computed for a time in a scheduled ``faults.command_gaps`` window never reached the
+vehicle and is not applied (on a real link the sender learns this from the link, and in
+hardware in the loop no card output comes back), and once the latest command applied is
+older than ``sim.link_loss_s`` the prediction flies the vehicle's failsafe
+(flatnav.control.failsafe_command on the estimate), as the vehicle does. With analytic Jacobians
 (flatnav/estimator_jacobians.py; the image's by finite differences) (on the ground with a
 thrust short of the weight the state is held instead);
 white process noise on the accelerations, random walks on the biases and the force.
@@ -33,10 +39,12 @@ the sensors' (docs/errata.md #7: vibration, and the barometer kept out of the st
 altitude loop).
 
 Late measurements: frames reach the estimator after the control ticks that followed them
-(vision's processing, the video link). The filter keeps a snapshot (x, P, thrust) at every
-tick for ``history_s`` and the events it applied since; a measurement older than the
-filter's time rewinds to the last snapshot before it and re-applies everything after it, in
-time order, so the estimate is the same whatever the delay within the history. Older than
+(vision's processing, the video link). The filter keeps a snapshot (x, P, the command
+applied, the events at its own time already in x) at every tick for ``history_s`` and the
+events it applied since; a measurement older than the filter's time rewinds to the last
+snapshot before it and re-applies everything after it, in time order, so the estimate is
+the same whatever the delay within the history. That includes the command computed for the
+snapshot's own time: in lockstep it arrives at the next tick, after the snapshot was taken. Older than
 the history: refused and counted (``late``).
 
 ``valid``: the filter is finite and its position and tilt deviations are below the
@@ -57,12 +65,13 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from flatnav.camera import project
 from flatnav.config import Config
-from flatnav.control import wrap_angle
+from flatnav.control import failsafe_command, wrap_angle
 from flatnav.dynamics import step
 from flatnav.estimator_jacobians import imu_jacobian, transition
 from flatnav.messages import ImuSample, StateEstimate, VisionTarget
 from flatnav.sensors import body_rates, specific_force
 from flatnav.state import VehicleState
+from flatnav.vehicle_link import in_command_gap, link_lost
 
 N = 24
 BG, BA, F, FR = slice(12, 15), slice(15, 18), slice(18, 21), slice(21, 24)
@@ -90,12 +99,20 @@ class Event:
     data: Any = field(compare=False)
 
 
+@dataclass(frozen=True)
+class Command:
+    thrust: tuple
+    computed_for_t: float   # the state's time it was computed for: the link rule's clock
+
+
 @dataclass
 class _Snapshot:
     t: float
     x: np.ndarray
     P: np.ndarray
     thrust: tuple
+    cmd_t: float | None
+    at_t: frozenset   # seqs of the events at time t already in x (a command for t comes later)
 
 
 class _Ekf(ExtendedKalmanFilter):
@@ -131,7 +148,9 @@ class Estimator:
             [max(sc.gyro_bias_std, 1e-4)] * 3, [max(sc.accel_bias_std, 1e-3)] * 3,
             [ec.init_force_std] * 3, [ec.init_force_rate_std] * 3])))
         self.t = start.t
-        self.thrust = (0.0, 0.0, 0.0, 0.0)
+        self.thrust = (0.0, 0.0, 0.0, 0.0)   # the latest command applied
+        self.cmd_t: float | None = None      # ... and the time it was computed for
+        self._at_t: tuple[float, set] = (start.t, set())   # the events applied at self.t
         self.snapshots: deque[_Snapshot] = deque([self._snapshot()])
         self.applied: list[Event] = []     # events after the oldest snapshot, in time order
         self._seq = 0
@@ -144,11 +163,19 @@ class Estimator:
     # -- the timeline ---------------------------------------------------------------------
 
     def _snapshot(self) -> _Snapshot:
-        return _Snapshot(self.t, self.kf.x.copy(), self.kf.P.copy(), self.thrust)
+        at_t = self._at_t[1] if self._at_t[0] == self.t else ()
+        return _Snapshot(self.t, self.kf.x.copy(), self.kf.P.copy(), self.thrust, self.cmd_t,
+                         frozenset(at_t))
 
     def event(self, kind: str, t: float, data: Any) -> Event:
         self._seq += 1
         return Event(t, self._seq, kind, data)
+
+    def command(self, computed_for_t: float, thrust) -> Event:
+        """The event of a command computed for the state at ``computed_for_t``: it acts from
+        ``command_delay_s`` later."""
+        return self.event("command", computed_for_t + self.ec.command_delay_s,
+                          Command(tuple(thrust), computed_for_t))
 
     def tick(self, t: float, events: list[Event]) -> StateEstimate:
         """Apply ``events`` (any times, the late ones re-applied from the history), move the
@@ -168,9 +195,12 @@ class Estimator:
             while len(self.snapshots) > 1 and self.snapshots[-1].t >= fresh[0].t:
                 redo_ticks.append(self.snapshots.pop().t)
             snap = self.snapshots[-1]
-            self.t, self.thrust = snap.t, snap.thrust
+            self.t, self.thrust, self.cmd_t = snap.t, snap.thrust, snap.cmd_t
             self.kf.x, self.kf.P = snap.x.copy(), snap.P.copy()
-            replay = [e for e in self.applied if e.t > snap.t]
+            self._at_t = (snap.t, set(snap.at_t))
+            # everything after the snapshot, and what came at its time after it was taken
+            replay = [e for e in self.applied
+                      if e.t > snap.t or (e.t == snap.t and e.seq not in snap.at_t)]
         for e in fresh:
             bisect.insort(self.applied, e)
         # re-apply in time order; the rewound ticks get their snapshots again
@@ -190,7 +220,7 @@ class Estimator:
         horizon = t - self.ec.history_s
         while len(self.snapshots) > 1 and self.snapshots[1].t <= horizon:
             self.snapshots.popleft()
-        cut = bisect.bisect_right([e.t for e in self.applied], self.snapshots[0].t)
+        cut = bisect.bisect_left([e.t for e in self.applied], self.snapshots[0].t)
         del self.applied[:cut]
         return self.estimate()
 
@@ -208,19 +238,28 @@ class Estimator:
             return out
         return f
 
-    def _resting(self) -> bool:
+    def _applied_thrust(self) -> tuple:
+        """The thrusts the vehicle applies now, by its link rule (the module docstring)."""
+        if self.cmd_t is None or not link_lost(self.cfg, self.t, self.cmd_t):
+            return self.thrust
+        state = VehicleState.from_vector(self.t, self.kf.x[:12])
+        return failsafe_command(self.cfg.control, self.v, state).thrust
+
+    def _resting(self, thrust: tuple) -> bool:
         """On the ground with a thrust that cannot lift it: the state is pinned (the ground
         contact is left out of the model: its Jacobian is not defined)."""
         x = self.kf.x
-        return x[2] <= REST_Z_M and sum(self.thrust) / self.v.m + x[20] <= self.v.g
+        return x[2] <= REST_Z_M and sum(thrust) / self.v.m + x[20] <= self.v.g
 
     def _predict_to(self, t: float) -> None:
-        if self._resting():
+        # held from here to t, as the vehicle holds a period's thrusts
+        thrust = self._applied_thrust()
+        if self._resting(thrust):
             self.t = max(self.t, t)
             return
         while t - self.t > 1e-12:
             dt = min(MAX_STEP_S, t - self.t)
-            model = self._model(self.thrust)
+            model = self._model(thrust)
             ec = self.ec
             q = np.zeros(N)
             q[3:6] = ec.accel_process_std ** 2 * dt
@@ -228,18 +267,25 @@ class Estimator:
             q[12:18] = ec.bias_walk_std ** 2 * dt
             q[F] = ec.force_walk_std ** 2 * dt
             q[FR] = ec.force_rate_walk_std ** 2 * dt
-            self.kf.F = transition(self.v, self.kf.x, self.thrust, dt)
+            self.kf.F = transition(self.v, self.kf.x, thrust, dt)
             self.kf.Q = np.diag(q)
             self.kf.predict(u=(model, dt))
             self.t += dt
         if t > self.t - 1e-9:
-            self.t = max(self.t, t)   # exact tick times, not sums of sub-steps
+            self.t = t   # exact tick times, not sums of sub-steps: events at a tick's time
+                         # are then at the filter's time, not before it
 
     # -- corrections ----------------------------------------------------------------------
 
     def _apply(self, e: Event) -> None:
+        if self._at_t[0] != self.t:
+            self._at_t = (self.t, set())
+        self._at_t[1].add(e.seq)
         if e.kind == "command":
-            self.thrust = tuple(e.data)
+            c: Command = e.data
+            if not in_command_gap(self.cfg, c.computed_for_t) and (
+                    self.cmd_t is None or c.computed_for_t >= self.cmd_t):
+                self.thrust, self.cmd_t = c.thrust, c.computed_for_t
             return
         self._kind = e.kind
         if e.kind == "imu":
@@ -255,7 +301,7 @@ class Estimator:
 
     def _imu(self, m: ImuSample) -> None:
         sc = self.cfg.sensors
-        u1 = sum(self.thrust) / self.v.m
+        u1 = sum(self._applied_thrust()) / self.v.m
 
         x = self.kf.x
         hx = np.concatenate([np.array(body_rates(x[6], x[7], x[9:12])) + x[BG],

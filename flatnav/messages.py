@@ -288,6 +288,9 @@ class Topic:
     key: str            # after the prefix, e.g. "sim/state"
     schema_name: str
     type: type
+    # one publisher, in time order: a subscriber's bus drops a message older than the last
+    # (False: several publish it, each in its own order; the barrier orders acks per member)
+    ordered: bool = True
     decoder: msgspec.json.Decoder = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -318,7 +321,7 @@ MISSION_STATUS = Topic("mission/status", "flatnav.MissionStatus", MissionStatus)
 CARD_OUTPUT = Topic("card/output", "flatnav.CardOutput", CardOutput)
 PLANNER_STATE = Topic("planner/state", "flatnav.PlannerState", PlannerState)
 VISION_TRACK = Topic("vision/track", "flatnav.VisionTrack", VisionTrack)
-LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck)
+LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck, ordered=False)
 CAMERA_IMAGE = Topic("camera/image", "foxglove.RawImage", RawImage)
 SENSORS_IMU = Topic("sensors/imu", "flatnav.ImuSample", ImuSample)
 SENSORS_ALTIMETER = Topic("sensors/altimeter", "flatnav.Altimeter", Altimeter)

@@ -83,7 +83,7 @@ class Bus:
             msg = decode(topic, payload)
             t = msg.time_s()
             last = self._last_t.get(key)
-            if last is not None and t < last:
+            if topic.ordered and last is not None and t < last:
                 raise DecodeError(f"time went backwards: {t!r} after {last!r}")
         except DecodeError as exc:
             self.drops.drop(topic.key, str(exc))

@@ -207,9 +207,12 @@ nodes:
   recorder:
     driver: services.recorder.driver:RecorderDriver
     inputs: ["**"]
-    delivery: batched
+    outputs: [lockstep/ack]   # of each state and target it has (services/recorder/driver.py)
+    delivery: batched   # its acks go out on arrival, not from this loop
+    priority: 45
+    lockstep: member   # the sim never steps past a state the recording does not hold
     stop: 1
     records: out
-    args: {out: /data/flight.mcap}
+    args: {out: /data/flight.mcap, mode: lockstep}
     args_type: services.recorder.args:RecorderArgs
     volumes: ["flight-data:/data"]

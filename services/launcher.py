@@ -159,7 +159,7 @@ class Launcher:
     def _argv(self, name: str) -> list[str]:
         e = self.manifest.nodes[name]
         args = dict(e.args)
-        if name == self.manifest.leader and "mode" in args:
+        if "mode" in args:   # the leader, and the members that act on the flight's mode
             args["mode"] = "realtime" if self.realtime else "lockstep"
         if e.records:
             parts = self.parts[name]

@@ -219,8 +219,11 @@ class Manifest:
         return [n for n in self.nodes if n != name
                 and set(self.nodes[n].outputs) & set(self.nodes[name].inputs)]
 
-    def lockstep_members(self) -> tuple[str, ...]:
-        return tuple(n for n, e in self.nodes.items() if e.lockstep == "member")
+    def lockstep_members(self, in_process: bool = False) -> tuple[str, ...]:
+        """The members; ``in_process``: only those that run on the in-process bus (there
+        the recorder is the bus's tap, not a member)."""
+        return tuple(n for n, e in self.nodes.items() if e.lockstep == "member"
+                     and (e.node or not in_process))
 
     def in_loop_members(self) -> tuple[str, ...]:
         return tuple(n for n, e in self.nodes.items() if e.lockstep == "member" and e.in_loop)
@@ -270,24 +273,27 @@ class Manifest:
         except ValueError as exc:
             raise ManifestError(f"{name}.args: {exc}") from None
 
-    def node_kwargs(self, name: str, args: dict[str, Arg] | None = None) -> dict:
-        """Keyword arguments of the node class: its args, and its lockstep role."""
+    def node_kwargs(self, name: str, args: dict[str, Arg] | None = None,
+                    in_process: bool = True) -> dict:
+        """Keyword arguments of the node class: its args, and its lockstep role
+        (``in_process``: the flight's nodes are those of :meth:`in_process`)."""
         e = self.nodes[name]
         kwargs = self.typed_args(name, args)
         if e.lockstep == "leader":
-            kwargs["lockstep_members"] = self.lockstep_members()
+            kwargs["lockstep_members"] = self.lockstep_members(in_process)
             kwargs["in_loop_members"] = self.in_loop_members()
         elif e.lockstep == "member":
             kwargs["service"] = name
         return kwargs
 
     def build_node(self, name: str, cfg, bus, args: dict[str, Arg] | None = None,
-                   restore=None):
-        """The node; ``restore``: its checkpoint, for a node restarted mid-flight."""
+                   restore=None, in_process: bool = True):
+        """The node; ``restore``: its checkpoint, for a node restarted mid-flight;
+        ``in_process``: on the in-process bus with the others (False: its own process)."""
         e = self.nodes[name]
         if e.node is None:
             return None
-        kwargs = self.node_kwargs(name, args)
+        kwargs = self.node_kwargs(name, args, in_process)
         if restore is not None:
             kwargs["restore"] = restore
         return load_class(e.node)(cfg, bus, **kwargs)

@@ -188,7 +188,8 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         if checkpoint is not None:
             log.info("restarted: going on from the checkpoint of t = %.3f s", checkpoint.t)
         try:
-            node = manifest.build_node(name, cfg, bus, node_args, restore=checkpoint)
+            node = manifest.build_node(name, cfg, bus, node_args, restore=checkpoint,
+                                       in_process=False)
         except (ValueError, ManifestError) as exc:
             log.error("%s", exc)
             return EXIT_CONFIG

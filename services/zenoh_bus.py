@@ -224,6 +224,15 @@ class ZenohBus(Bus):
                 self._session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
         self._subs[key].append((topic, handler, on_invalid))
 
+    def on_arrival(self, topic: Topic, handler: Handler) -> None:
+        """``handler`` on zenoh's thread as each valid message of ``topic`` arrives, before
+        any queue: the recorder acknowledges what it has without waiting for its writes."""
+        key = topic.full_key(self.prefix)
+
+        def on_sample(sample):
+            self._dispatch_direct(key, sample.payload.to_bytes(), [(topic, handler, None)])
+        self._declared.append(self._session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
+
     def _deliver_now(self, key: str, payload: bytes) -> None:
         """Direct delivery, on zenoh's thread (kept for later while the bus is held)."""
         with self.lock:
@@ -232,11 +241,11 @@ class ZenohBus(Bus):
             else:
                 self._dispatch_direct(key, payload)
 
-    def _dispatch_direct(self, key: str, payload: bytes) -> None:
+    def _dispatch_direct(self, key: str, payload: bytes, subs=None) -> None:
         if self._closed or self._error is not None:
             return
         try:
-            self._dispatch(key, payload, self._subs.get(key, []))
+            self._dispatch(key, payload, self._subs.get(key, []) if subs is None else subs)
         except BaseException as exc:   # raised again on the service's thread by spin()
             self._error = exc
             self._error_set.set()

@@ -34,18 +34,22 @@ def _cfg(imu=True, altimeter=True, **estimator) -> Config:
 HOVER_UP = 1.03   # thrust over the weight: a slow climb
 
 
-def _climb(cfg: Config, seconds: float, vision_delay_ticks: int = 0, vision: bool = True):
+def _climb(cfg: Config, seconds: float, vision_delay_ticks: int = 0, vision: bool = True,
+           varying_thrust: bool = False):
     """Fly the sim open loop on a slow climb with a little roll, feeding the estimator the
     sensor samples and exact target projections (``vision_delay_ticks`` late); the truth and
-    the estimate at each tick."""
+    the estimate at each tick. Each command reaches the estimator at the next tick, after the
+    snapshot at its own time, as in a lockstep flight; ``varying_thrust``: the thrusts
+    change at every period."""
     sim, est = Simulation(cfg), Estimator(cfg, start_state(cfg))
     w = cfg.vehicle.m * cfg.vehicle.g / 4 * HOVER_UP
-    thrust = (w * (1 - 1e-5), w * (1 + 1e-5), w * (1 + 1e-5), w * (1 - 1e-5))   # a slow roll
     late: list = []
     out = []
     target = np.array([*cfg.target.xy, 0.0])
     for k in range(round(seconds * cfg.control.rate_hz)):
-        events = [est.event("command", sim.state.t, thrust)]
+        d = 1e-3 * math.sin(0.9 * k) if varying_thrust else 1e-5
+        thrust = (w * (1 - d), w * (1 + d), w * (1 + d), w * (1 - d))   # a roll
+        events = [est.command(sim.state.t, thrust)]
         s = sim.state
         p = project(cfg.camera, target, [s.x, s.y, s.z], s.roll, s.pitch, s.yaw)
         if vision and k % 7 == 0 and p.visible:
@@ -112,27 +116,35 @@ def test_estimate_follows_a_climb_on_imu_altimeter_and_vision():
     assert est.counts["applied"] > 1000 and est.counts["gated"] == 0
 
 
-def test_a_late_frame_is_reapplied_from_the_history():
-    """The same frames on time or 5 ticks late: the same final estimate (the filter rewinds
-    to the snapshot before each and re-applies what followed)."""
+@pytest.mark.parametrize("varying_thrust", [False, True])
+def test_a_late_frame_is_reapplied_from_the_history(varying_thrust):
+    """The same frames on time or 5 ticks late: the same estimate once each frame is in (the
+    filter rewinds to the snapshot before each and re-applies what followed, including the
+    command for the snapshot's own time, which in lockstep arrives after the snapshot was
+    taken)."""
     cfg = _cfg()
-    on_time, _ = _climb(cfg, 3.0, vision_delay_ticks=0)
-    late, est = _climb(cfg, 3.0, vision_delay_ticks=5)
-    a, b = on_time[-1][1], late[-1][1]
+    on_time, _ = _climb(cfg, 6.0, vision_delay_ticks=0, varying_thrust=varying_thrust)
+    late, est = _climb(cfg, 6.0, vision_delay_ticks=5, varying_thrust=varying_thrust)
     assert est.counts["late"] == 0
-    assert [a.x, a.y, a.z, a.vx, a.roll] == pytest.approx([b.x, b.y, b.z, b.vx, b.roll],
-                                                          abs=1e-9)
-    assert a.std == pytest.approx(b.std, rel=1e-6)
+    # frames are taken at every 7th tick, so at k % 7 == 6 the late one is in too
+    compared = 0
+    for k in range(6, len(late), 7):
+        a, b = on_time[k][1], late[k][1]
+        assert [a.x, a.y, a.z, a.vx, a.roll, a.roll_rate] == pytest.approx(
+            [b.x, b.y, b.z, b.vx, b.roll, b.roll_rate], abs=1e-9), f"tick {k}"
+        assert a.std == pytest.approx(b.std, rel=1e-6)
+        compared += 1
+    assert compared == 85
     # and the frames mattered: without them the estimate is not the same
-    blind, _ = _climb(cfg, 3.0, vision=False)
-    assert abs(blind[-1][1].x - a.x) > 1e-6
+    blind, _ = _climb(cfg, 6.0, vision=False, varying_thrust=varying_thrust)
+    assert abs(blind[-1][1].x - on_time[-1][1].x) > 1e-3
 
 
 def test_measurements_too_old_or_not_finite_are_refused_not_fatal():
     cfg = _cfg()
     est = Estimator(cfg, start_state(cfg))
     for k in range(1, 101):
-        e = est.tick(k / 100.0, [est.event("command", (k - 1) / 100.0, (1.7,) * 4)])
+        e = est.tick(k / 100.0, [est.command((k - 1) / 100.0, (1.7,) * 4)])
     old = VisionTarget(t=0.1, detected=True, u=100.0, v=100.0, area=None, est_u=None,
                        est_v=None, est_area=None)
     nan = VisionTarget(t=1.0, detected=True, u=float("nan"), v=100.0, area=None, est_u=None,
@@ -148,7 +160,7 @@ def test_an_update_that_comes_out_non_finite_is_rolled_back():
     cfg = _cfg()
     est = Estimator(cfg, start_state(cfg))
     from flatnav.messages import Altimeter
-    est.tick(0.01, [est.event("command", 0.0, (1.7,) * 4)])
+    est.tick(0.01, [est.command(0.0, (1.7,) * 4)])
     x, P = est.kf.x.copy(), est.kf.P.copy()
     update = est.kf.update
 
@@ -309,7 +321,7 @@ def test_measurements_refused_in_a_row_invalidate_the_estimate():
     e = None
     for k in range(1, 41):
         t = k / 100.0
-        events = [est.event("command", t - 0.01, (0.0,) * 4)]
+        events = [est.command(t - 0.01, (0.0,) * 4)]
         if k % 2 == 0:
             events.append(est.event("altimeter", t, Altimeter(t=t, z=20.0)))
         e = est.tick(t, events)

@@ -70,11 +70,15 @@ def heartbeat(tmp_path, monkeypatch):
 def test_the_default_manifest_derives_the_flight():
     m = load_manifest()
     assert m.names == ["sim", "vision", "planner", "control", "estimator", "recorder"]
-    assert m.leader == "sim" and m.lockstep_members() == ("planner", "estimator")
-    # the sim learns who control may fly on from the manifest, not from a name in the core
+    assert m.leader == "sim"
+    assert m.lockstep_members() == ("planner", "estimator", "recorder")
+    # the sim learns who control may fly on from the manifest, not from a name in the core;
+    # on the in-process bus the recorder is the bus's tap, not a member
     assert m.node_kwargs("sim") == {"mode": "lockstep", "thrust_from": "control/command",
                                     "lockstep_members": ("planner", "estimator"),
                                     "in_loop_members": ("estimator",)}
+    assert m.node_kwargs("sim", in_process=False)["lockstep_members"] == (
+        "planner", "estimator", "recorder")
     assert m.node_kwargs("estimator")["service"] == "estimator"
     assert m.others("sim") == {"vision", "planner", "control", "estimator", "recorder"}
     assert m.replayable() == ["vision", "planner", "control", "estimator"]
@@ -83,6 +87,26 @@ def test_the_default_manifest_derives_the_flight():
                                ["recorder"]]
     assert [t.key for t in m.latched_inputs("control")] == ["planner/plan"]
     assert m.latched_inputs("planner") == []
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root (CAP_SYS_NICE)")
+def test_the_recorder_keeps_real_time_priority_only_on_the_threads_that_acknowledge():
+    """normal_priority in a child at SCHED_FIFO with a second thread (zenoh's, there):
+    lockstep leaves the thread at real time and the caller (the writer) at normal; real
+    time (every_thread) leaves none at real time."""
+    import subprocess
+    import sys
+
+    code = ("import os, threading; from services.priority import normal_priority; "
+            "os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(45)); "
+            "go = threading.Event(); t = threading.Thread(target=go.wait); t.start(); "
+            "tid = t.native_id; fifo = lambda x: os.sched_getscheduler(x) == os.SCHED_FIFO; "
+            "normal_priority(every_thread=False); a = (fifo(0), fifo(tid)); "
+            "normal_priority(every_thread=True); b = (fifo(0), fifo(tid)); "
+            "go.set(); t.join(); print(a, b)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, text=True,
+                         capture_output=True, timeout=60)
+    assert out.stdout.strip() == "(False, True) (False, False)", out.stderr
 
 
 @pytest.mark.parametrize("change, error", [
@@ -173,8 +197,10 @@ def test_the_critical_path_runs_at_real_time_priority_unless_told_not_to():
 
     m = load_manifest(None, "hil")
     assert all(m.nodes[n].priority > 0 for n in ("sim", "estimator", "control", "radio", "card"))
-    assert all(m.nodes[n].priority == 0 for n in ("planner", "recorder"))
+    assert m.nodes["planner"].priority == 0
     assert 0 < m.nodes["vision"].priority < m.nodes["sim"].priority   # frames, below the loop
+    # the recorder's acknowledging threads, below the loop and above the frames
+    assert m.nodes["vision"].priority < m.nodes["recorder"].priority < m.nodes["sim"].priority
     code = ("import logging, os, sys; from services.priority import set_priority; "
             "ok = set_priority(40, os.environ, logging.getLogger('t')); "
             "print(ok, os.sched_getscheduler(0) == os.SCHED_FIFO)")

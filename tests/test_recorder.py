@@ -3,8 +3,9 @@ from types import SimpleNamespace
 
 from conftest import hover_state
 from flatnav.config import Config
-from flatnav.messages import (LOCKSTEP_ACK, SIM_CAMERA, SIM_STATE, LockstepAck, RawImage, Time,
-                              encode)
+from flatnav.messages import (LOCKSTEP_ACK, SIM_CAMERA, SIM_STATE, VISION_TARGET, LockstepAck,
+                              RawImage, Time, VisionTarget, encode)
+from flatnav.lockstep import Barrier
 from services.manifest import load_manifest
 from services.mcap_log import read_log
 from services.recorder.driver import RESEND_MEMORY, RecorderDriver
@@ -17,6 +18,14 @@ class _Bus:
 
     def __init__(self):
         self.handlers = []
+        self.arrival = {}      # topic key -> handler of each message as it arrives
+        self.published = []    # (topic, message) the recorder sent: its acks
+
+    def on_arrival(self, topic, handler):
+        self.arrival[topic.key] = handler
+
+    def publish(self, topic, msg):
+        self.published.append((topic, msg))
 
     def serve_store(self, latest):
         pass
@@ -32,12 +41,17 @@ class _Bus:
 
     def send(self, topic, msg):
         payload = msg if isinstance(msg, bytes) else encode(msg)
+        if topic.key in self.arrival and not isinstance(msg, bytes):
+            self.arrival[topic.key](msg)
         for h in self.handlers:
             h(topic.full_key(PREFIX), payload)
 
 
 def _recorder(path):
-    ctx = SimpleNamespace(args={"out": str(path)}, cfg=Config(), manifest=load_manifest())
+    manifest = load_manifest()
+    ctx = SimpleNamespace(args={"out": str(path), "mode": "lockstep"}, cfg=Config(),
+                          manifest=manifest,
+                          name="recorder", entry=manifest.nodes["recorder"])
     bus = _Bus()
     return RecorderDriver(ctx, bus), bus
 
@@ -98,3 +112,27 @@ def test_what_a_killed_recorder_loses_is_bounded_by_messages(tmp_path):
     states = [p for k, p, _, _ in log.records if k.endswith("/sim/state")]
     assert log.truncated is not None and len(states) >= n - FLUSH_EVERY_MESSAGES
     assert states == [encode(hover_state(0.01 * i)) for i in range(len(states))]
+
+
+def test_in_lockstep_the_sim_steps_only_past_what_the_recorder_has(tmp_path):
+    """The recorder is a member of the sim's barrier: it acknowledges each state and target as
+    it arrives (and again when one is sent again), so a state lost on its way to the
+    recorder (a router killed with it queued) holds the sim until it is sent again."""
+    rec, bus = _recorder(tmp_path / "f.mcap")
+    barrier = Barrier(["recorder"])
+    barrier.state_published(0.0)
+    bus.send(SIM_STATE, hover_state(0.0))
+    target = VisionTarget(t=0.067, detected=False, u=None, v=None, area=None, est_u=None,
+                          est_v=None, est_area=None)
+    bus.send(VISION_TARGET, target)
+    for _, ack in bus.published:
+        barrier.on_ack(ack)
+    assert barrier.open
+    barrier.state_published(0.01)            # lost on its way: never reaches the recorder
+    assert not barrier.open and barrier.waiting_on() == ["recorder"]
+    bus.send(SIM_STATE, hover_state(0.01))   # sent again
+    barrier.on_ack(bus.published[-1][1])
+    assert barrier.open
+    assert [(a.input, a.input_t, a.next_t) for _, a in bus.published] == [
+        ("sim/state", 0.0, 0.0), ("vision/target", 0.067, 0.0), ("sim/state", 0.01, 0.01)]
+    assert all(topic is LOCKSTEP_ACK and a.service == "recorder" for topic, a in bus.published)

@@ -113,7 +113,7 @@ class EstimatorNode:
 
     def on_command(self, msg: ControlCommand | CardOutput) -> None:
         thrust = driven_thrusts(self.cfg.radio, msg.thrust) if self.link else tuple(msg.thrust)
-        self._add("command", msg.t + self.cfg.estimator.command_delay_s, thrust)
+        self._pending.append(self.filter.command(msg.t, thrust))
         self._commands.add(msg.t)
         self._run()
 

@@ -97,8 +97,12 @@ class PlannerNode:
         self.bus.publish(MISSION_STATUS, self._last_status)
 
     def _ack(self, topic: Topic, t: float) -> None:
-        self.bus.publish(LOCKSTEP_ACK, self.lockstep.ack(topic.key, t, self.now,
-                                                         self.mission.next_change_t()))
+        ack = self.lockstep.ack(topic.key, t, self.now, self.mission.next_change_t())
+        # the checkpoint holds what is acknowledged before the sim can step on the ack: a
+        # planner killed between the two came back from an older checkpoint, without the
+        # last target, and flew another plan
+        self._save()
+        self.bus.publish(LOCKSTEP_ACK, ack)
 
     def _again(self, topic: Topic, t: float) -> None:
         """An input handled already, sent again: its ack was lost (a router restart), and so
@@ -124,7 +128,8 @@ class PlannerNode:
             self._status()
         if awaited:
             self._ack(SIM_STATE, msg.t)
-        self._save()
+        else:
+            self._save()
 
     def on_target(self, msg: VisionTarget) -> None:
         if self.mission.phase not in TARGET_PHASES:
@@ -136,7 +141,6 @@ class PlannerNode:
         if self.state is not None and self.mission.on_target(msg.detected):
             self._plan(msg)
         self._ack(VISION_TARGET, msg.t)
-        self._save()
 
     def _plan(self, target: VisionTarget) -> None:
         if target.est_u is not None:

@@ -18,6 +18,12 @@ A message sent again is recorded once: a payload equal, byte for byte, to one of
 planner sends again after a restart of a node or of the router) is counted in ``resent``, not
 written. The replay then feeds it once, as the service handled it once.
 
+In lockstep the recorder is a member of the sim's barrier (services/dataflow.yml): it
+acknowledges each ``sim/state`` and ``vision/target`` as it arrives (on zenoh's thread, not
+after its writes), so the sim never steps past a state the recorder has not received. A state lost on its way (the router
+killed with it in its queue, or sent before the recorder's subscription reached a restarted
+router) is sent again by the sim until the recorder has it, as for any member.
+
 A restarted recorder writes the next part, which starts with the latest message of every
 latched topic (the plan, the mission status). The recorder is also the flight's memory: it answers a query on any key with the last
 payload it recorded there, so a restarted node (the sim, the planner) catches up from
@@ -35,9 +41,12 @@ import logging
 import time
 
 from flatnav.config import config_to_dict
-from flatnav.messages import BY_KEY, encode, payload_time, topic_for_key
+from flatnav.lockstep import Member
+from flatnav.messages import (BY_KEY, LOCKSTEP_ACK, SIM_STATE, VISION_TARGET, encode,
+                              payload_time, topic_for_key)
 from services.foxglove.convert import FoxgloveView
 from services.mcap_log import McapLog
+from services.priority import normal_priority
 
 log = logging.getLogger("flatnav.recorder")
 
@@ -66,6 +75,15 @@ class RecorderDriver:
         self.latest: dict[str, bytes] = {}   # the last payload of every key, for catching up
         bus.serve_store(self.latest)
         bus.subscribe_raw(self.on_payload)
+        lockstep = ctx.entry.lockstep == "member" and ctx.args.get("mode") == "lockstep"
+        normal_priority(every_thread=not lockstep)
+        if lockstep:
+            self.member = Member(ctx.name)
+            self._state_t = 0.0   # the latest state it has
+            # acked on arrival: the session has it (it is in the raw queue too), and the
+            # sim does not wait for the writes
+            bus.on_arrival(SIM_STATE, lambda msg: self._ack(SIM_STATE.key, msg.t))
+            bus.on_arrival(VISION_TARGET, lambda msg: self._ack(VISION_TARGET.key, msg.t))
         # a restarted recorder (a new part) starts with what the nodes latch: the plan
         for key in sorted({k for e in ctx.manifest.nodes.values() for k in e.latched}):
             msg = bus.fetch_latest(BY_KEY[key])
@@ -92,6 +110,12 @@ class RecorderDriver:
         self._unflushed += 1
         if self._unflushed >= FLUSH_EVERY_MESSAGES:
             self._flush(time.monotonic())
+
+    def _ack(self, key: str, t: float) -> None:
+        """Every state (and target) it has, resent ones too; awaited for every later state."""
+        if key == SIM_STATE.key:
+            self._state_t = max(self._state_t, t)
+        self.bus.publish(LOCKSTEP_ACK, self.member.ack(key, t, t, self._state_t))
 
     def _sent_again(self, key: str, t: float, payload: bytes) -> bool:
         recent = self._recent.setdefault(key, {})
