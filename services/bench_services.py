@@ -201,8 +201,10 @@ def recorder_load(recording: Path, speed: float, out: Path) -> dict:
     prefix = records[0][0].split("/", 1)[0]
     harness = Harness(clean_env(os.environ), prefix, "bench")
     target = out / "load.mcap"
+    # a load at a rate, not a lockstep flight: the recorder only records (no acks)
     proc = harness.spawn(service_argv("services.recorder", "--prefix", prefix, "--out",
-                                      str(target), "--log-level", "WARNING"),
+                                      str(target), "--mode", "realtime",
+                                      "--log-level", "WARNING"),
                          stderr=subprocess.DEVNULL)
     bus = ZenohBus(open_session(ZenohSettings.from_env(harness.env)), prefix, "load")
     try:

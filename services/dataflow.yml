@@ -209,7 +209,6 @@ nodes:
     inputs: ["**"]
     outputs: [lockstep/ack]   # of each state and target it has (services/recorder/driver.py)
     delivery: batched   # its acks go out on arrival, not from this loop
-    priority: 45
     lockstep: member   # the sim never steps past a state the recording does not hold
     stop: 1
     records: out

@@ -35,20 +35,6 @@ def set_priority(priority: int, env: Mapping[str, str], log: logging.Logger) -> 
     return True
 
 
-def normal_priority(every_thread: bool) -> None:
-    """The calling thread back to normal scheduling, and with ``every_thread`` the threads
-    zenoh started too (else they keep the process's priority). The recorder in lockstep
-    acknowledges on zenoh's threads, on the loop's round trip, while its writes stay below
-    every loop process; in real time it is not on the loop at all."""
-    tids = [int(t) for t in os.listdir("/proc/self/task")] if every_thread else [0]
-    for tid in tids:
-        try:
-            if os.sched_getscheduler(tid) == os.SCHED_FIFO:
-                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-        except OSError:   # a thread that ended meanwhile
-            pass
-
-
 def router_priority(manifest: Manifest) -> int:
     """The router carries every node's messages: the highest priority of them."""
     return max((e.priority for e in manifest.nodes.values()), default=0)

@@ -65,8 +65,9 @@ def test_paper_on_the_estimate_camera_only(tmp_path_factory):
     """No IMU, no altimeter: the commanded thrusts through eq. 1 and the frames."""
     _, m = _fly(tmp_path_factory, "paper", state="estimate", sensors="none")
     assert m["phase"] == "done" and m["failsafe_commands"] == 0
-    # measured 0.033 m RMS, 0.072 m max: bounds with 50 % margin
-    assert m["rms_xy_m"] <= 0.05 and m["max_xy_m"] <= 0.11 and m["rms_z_m"] <= 0.1
+    # measured 0.059 m RMS, 0.136 m max (0.033 m and 0.072 m before the estimator's replay
+    # fix of 2026-12-22, docs/flying.md): bounds with 50 % margin
+    assert m["rms_xy_m"] <= 0.09 and m["max_xy_m"] <= 0.2 and m["rms_z_m"] <= 0.1
 
 
 @pytest.mark.integration

@@ -89,26 +89,6 @@ def test_the_default_manifest_derives_the_flight():
     assert m.latched_inputs("planner") == []
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root (CAP_SYS_NICE)")
-def test_the_recorder_keeps_real_time_priority_only_on_the_threads_that_acknowledge():
-    """normal_priority in a child at SCHED_FIFO with a second thread (zenoh's, there):
-    lockstep leaves the thread at real time and the caller (the writer) at normal; real
-    time (every_thread) leaves none at real time."""
-    import subprocess
-    import sys
-
-    code = ("import os, threading; from services.priority import normal_priority; "
-            "os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(45)); "
-            "go = threading.Event(); t = threading.Thread(target=go.wait); t.start(); "
-            "tid = t.native_id; fifo = lambda x: os.sched_getscheduler(x) == os.SCHED_FIFO; "
-            "normal_priority(every_thread=False); a = (fifo(0), fifo(tid)); "
-            "normal_priority(every_thread=True); b = (fifo(0), fifo(tid)); "
-            "go.set(); t.join(); print(a, b)")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, text=True,
-                         capture_output=True, timeout=60)
-    assert out.stdout.strip() == "(False, True) (False, False)", out.stderr
-
-
 @pytest.mark.parametrize("change, error", [
     ({"planner": {"inputs": ["sim/nope"]}}, "planner.inputs: unknown topic 'sim/nope'"),
     ({"control": {"latched": ["sim/state"]}}, "control.latched: only outputs can be latched"),
@@ -197,10 +177,8 @@ def test_the_critical_path_runs_at_real_time_priority_unless_told_not_to():
 
     m = load_manifest(None, "hil")
     assert all(m.nodes[n].priority > 0 for n in ("sim", "estimator", "control", "radio", "card"))
-    assert m.nodes["planner"].priority == 0
+    assert all(m.nodes[n].priority == 0 for n in ("planner", "recorder"))
     assert 0 < m.nodes["vision"].priority < m.nodes["sim"].priority   # frames, below the loop
-    # the recorder's acknowledging threads, below the loop and above the frames
-    assert m.nodes["vision"].priority < m.nodes["recorder"].priority < m.nodes["sim"].priority
     code = ("import logging, os, sys; from services.priority import set_priority; "
             "ok = set_priority(40, os.environ, logging.getLogger('t')); "
             "print(ok, os.sched_getscheduler(0) == os.SCHED_FIFO)")

@@ -46,7 +46,6 @@ from flatnav.messages import (BY_KEY, LOCKSTEP_ACK, SIM_STATE, VISION_TARGET, en
                               payload_time, topic_for_key)
 from services.foxglove.convert import FoxgloveView
 from services.mcap_log import McapLog
-from services.priority import normal_priority
 
 log = logging.getLogger("flatnav.recorder")
 
@@ -75,9 +74,7 @@ class RecorderDriver:
         self.latest: dict[str, bytes] = {}   # the last payload of every key, for catching up
         bus.serve_store(self.latest)
         bus.subscribe_raw(self.on_payload)
-        lockstep = ctx.entry.lockstep == "member" and ctx.args.get("mode") == "lockstep"
-        normal_priority(every_thread=not lockstep)
-        if lockstep:
+        if ctx.entry.lockstep == "member" and ctx.args.get("mode") == "lockstep":
             self.member = Member(ctx.name)
             self._state_t = 0.0   # the latest state it has
             # acked on arrival: the session has it (it is in the raw queue too), and the
