@@ -44,8 +44,8 @@ applied, the events at its own time already in x) at every tick for ``history_s`
 events it applied since; a measurement older than the filter's time rewinds to the last
 snapshot before it and re-applies everything after it, in time order, so the estimate is
 the same whatever the delay within the history. That includes the command computed for the
-snapshot's own time: in lockstep it arrives at the next tick, after the snapshot was taken. Older than
-the history: refused and counted (``late``).
+snapshot's own time: in lockstep it arrives at the next tick, after the snapshot was taken.
+Older than the history: refused and counted (``late``).
 
 ``valid``: the filter is finite and its position and tilt deviations are below the
 ``valid_*`` limits; a target lost for seconds grows them (and ``valid`` falls); non-finite

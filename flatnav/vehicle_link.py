@@ -48,9 +48,6 @@ class VehicleLink:
         self._thrust = NO_THRUST
         self._airborne = False
 
-    def in_gap(self, t: float) -> bool:
-        return in_command_gap(self.cfg, t)
-
     def resume(self) -> None:
         """Resumed in flight: no command received yet, but not on the ground."""
         self._airborne = True
@@ -59,7 +56,7 @@ class VehicleLink:
              thrust=NO_THRUST) -> LinkStep:
         """The thrusts for the period starting at ``state``; ``cmd_t``/``thrust``: the
         latest command that arrived (None: none), computed for the state at ``cmd_t``."""
-        received = cmd_t is not None and not self.in_gap(cmd_t)
+        received = cmd_t is not None and not in_command_gap(self.cfg, cmd_t)
         if received and (self.last_t is None or cmd_t >= self.last_t):
             self.last_t, self._thrust = cmd_t, tuple(thrust)
         if self.last_t is None and not self._airborne:

@@ -14,4 +14,4 @@ class RecorderArgs(NodeArgs, frozen=True):
     mode: Annotated[Literal["lockstep", "realtime"], msgspec.Meta(
         description="the flight's: in lockstep it acknowledges each state and target as it "
                     "arrives (a member of the sim's barrier); in real time it only "
-                    "records, at normal priority")] = "lockstep"
+                    "records")] = "lockstep"

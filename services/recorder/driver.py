@@ -20,9 +20,10 @@ written. The replay then feeds it once, as the service handled it once.
 
 In lockstep the recorder is a member of the sim's barrier (services/dataflow.yml): it
 acknowledges each ``sim/state`` and ``vision/target`` as it arrives (on zenoh's thread, not
-after its writes), so the sim never steps past a state the recorder has not received. A state lost on its way (the router
-killed with it in its queue, or sent before the recorder's subscription reached a restarted
-router) is sent again by the sim until the recorder has it, as for any member.
+after its writes), so the sim never steps past a state the recorder has not received. A
+state lost on its way (the router killed with it in its queue, or sent before the
+recorder's subscription reached a restarted router) is sent again by the sim until the
+recorder has it, as for any member.
 
 A restarted recorder writes the next part, which starts with the latest message of every
 latched topic (the plan, the mission status). The recorder is also the flight's memory: it answers a query on any key with the last
