@@ -331,6 +331,10 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
                                                 "Mahalanobis distance", gt=0)] = 6.0
     history_s: Annotated[float, _meta("s", "how far back a late measurement is re-applied",
                                       gt=0)] = 0.5
+    checkpoint_period_s: Annotated[float, _meta("s", "how often the filter's checkpoint goes "
+                                                     "out (estimator/state, 9 kB): a restarted "
+                                                     "estimator predicts from it over what it "
+                                                     "missed", gt=0)] = 0.1
     command_delay_s: Annotated[float, _meta("s", "from a command's time to the vehicle "
                                                  "applying it, on the estimator's clock (radio "
                                                  "endpoint: the video's latency plus the "

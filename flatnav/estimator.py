@@ -47,6 +47,11 @@ the same whatever the delay within the history. That includes the command comput
 snapshot's own time: in lockstep it arrives at the next tick, after the snapshot was taken.
 Older than the history: refused and counted (``late``).
 
+Checkpoint (``checkpoint``/``restored``): x, P and the latest command applied, at the
+filter's time. A filter restored from one goes on from there with an empty history, and
+its first tick predicts over what the dead one had and it did not (the commands and
+samples since), under the same link rule.
+
 ``valid``: the filter is finite and its position and tilt deviations are below the
 ``valid_*`` limits; a target lost for seconds grows them (and ``valid`` falls); non-finite
 inputs are refused by the decoder before they get here. Pure: no clock, no I/O.
@@ -68,7 +73,7 @@ from flatnav.config import Config
 from flatnav.control import failsafe_command, wrap_angle
 from flatnav.dynamics import step
 from flatnav.estimator_jacobians import imu_jacobian, transition
-from flatnav.messages import ImuSample, StateEstimate, VisionTarget
+from flatnav.messages import EstimatorState, ImuSample, StateEstimate, VisionTarget
 from flatnav.sensors import body_rates, specific_force
 from flatnav.state import VehicleState
 from flatnav.vehicle_link import in_command_gap, link_lost
@@ -159,6 +164,27 @@ class Estimator:
         self._kind, self._fresh = "", True
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
         self._area_m2 = cfg.target.length_m * cfg.target.width_m
+
+    # -- checkpoint -----------------------------------------------------------------------
+
+    def checkpoint(self) -> EstimatorState:
+        return EstimatorState(t=self.t, x=self.kf.x.tolist(), p=self.kf.P.tolist(),
+                              thrust=list(self.thrust), cmd_t=self.cmd_t)
+
+    @classmethod
+    def restored(cls, cfg: Config, st: EstimatorState) -> "Estimator":
+        """The filter of checkpoint ``st`` (ValueError: not one of this filter's)."""
+        x, P = np.asarray(st.x, dtype=float), np.asarray(st.p, dtype=float)
+        if x.shape != (N,) or P.shape != (N, N) or len(st.thrust) != 4:
+            raise ValueError(f"not an estimator checkpoint: x {x.shape}, P {P.shape}, "
+                             f"{len(st.thrust)} thrusts (expected {N}, {N} x {N}, 4)")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            raise ValueError("not an estimator checkpoint: x or P not finite")
+        est = cls(cfg, VehicleState.from_vector(st.t, x[:12]))
+        est.kf.x, est.kf.P = x, P
+        est.thrust, est.cmd_t = tuple(st.thrust), st.cmd_t
+        est.snapshots = deque([est._snapshot()])
+        return est
 
     # -- the timeline ---------------------------------------------------------------------
 

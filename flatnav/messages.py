@@ -207,6 +207,17 @@ class VisionTrack(Message, frozen=True):
     gated_total: Int64
 
 
+class EstimatorState(Message, frozen=True):
+    """The estimator's checkpoint (flatnav/estimator.py): the filter at ``t``, so a restarted
+    estimator goes on from it rather than from nothing (its history of late frames is not in
+    it: a frame older than ``t`` is refused as late)."""
+    t: float
+    x: list[float]                    # the 24 states (flatnav/estimator.py's order)
+    p: list[list[float]]              # their 24 x 24 covariance
+    thrust: list[float]               # the latest command applied, N per rotor ...
+    cmd_t: float | None               # ... and the state's time it was computed for
+
+
 class CardOutput(Message, frozen=True):
     """What the joystick card drives: one accepted frame, or its own watchdog's neutral."""
     t: float                       # sim time when the card applied it (the card's clock)
@@ -321,6 +332,7 @@ MISSION_STATUS = Topic("mission/status", "flatnav.MissionStatus", MissionStatus)
 CARD_OUTPUT = Topic("card/output", "flatnav.CardOutput", CardOutput)
 PLANNER_STATE = Topic("planner/state", "flatnav.PlannerState", PlannerState)
 VISION_TRACK = Topic("vision/track", "flatnav.VisionTrack", VisionTrack)
+ESTIMATOR_STATE = Topic("estimator/state", "flatnav.EstimatorState", EstimatorState)
 LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck, ordered=False)
 CAMERA_IMAGE = Topic("camera/image", "foxglove.RawImage", RawImage)
 SENSORS_IMU = Topic("sensors/imu", "flatnav.ImuSample", ImuSample)
@@ -331,7 +343,7 @@ TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TAR
                              PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS,
                              SIM_ALTIMETER, LOCKSTEP_ACK, CARD_OUTPUT, PLANNER_STATE,
                              VISION_TRACK, CAMERA_IMAGE, SENSORS_IMU, SENSORS_ALTIMETER,
-                             STATE_ESTIMATE)
+                             STATE_ESTIMATE, ESTIMATOR_STATE)
 BY_KEY = {t.key: t for t in TOPICS}
 
 

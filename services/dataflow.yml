@@ -128,8 +128,11 @@ nodes:
     driver: services.estimator.driver:EstimatorDriver
     inputs: [sensors/imu, sensors/altimeter, control/command, card/output, vision/target,
              sim/state]
-    outputs: [state/estimate, lockstep/ack]
-    latched: [lockstep/ack]   # a restarted sim takes over every member's latest ack
+    outputs: [state/estimate, lockstep/ack, estimator/state]
+    # a restarted sim takes over every member's latest ack; a restarted estimator, the
+    # filter's checkpoint
+    latched: [lockstep/ack, estimator/state]
+    checkpoint: estimator/state
     delivery: direct
     priority: 50
     lockstep: member

@@ -131,10 +131,11 @@ def test_hil_on_the_estimate_completes(tmp_path):
 
 @pytest.mark.integration
 @pytest.mark.timeout(900)
-def test_a_killed_estimator_puts_control_in_failsafe_and_the_flight_ends(tmp_path, monkeypatch):
+def test_a_killed_estimator_goes_on_from_its_checkpoint(tmp_path, monkeypatch):
     """SIGKILL the estimator in mid-track of a lockstep flight on the estimate: the sim holds
-    until it is back; restarted without a checkpoint it says its estimates are invalid, so
-    control levels and descends (failsafe) instead of flying on a guess; nothing crashes."""
+    until it is back, and the restarted one goes on from the dead one's latest checkpoint
+    (at most ``checkpoint_period_s`` old): its estimates are valid and control never goes
+    to failsafe."""
     from services import launcher
     from services.mcap_log import load_messages
     from services.scenarios import scenario_path
@@ -142,7 +143,7 @@ def test_a_killed_estimator_puts_control_in_failsafe_and_the_flight_ends(tmp_pat
     prefix = unique_prefix()
     monkeypatch.setenv("FLATNAV_PREFIX", prefix)
     original = launcher.Launcher._on_truth
-    kill_t = 10.0
+    kill_t = 10.05   # the target truth of 10.067 s: between two checkpoints (10.0, 10.1)
 
     def kill_once(self, msg):
         original(self, msg)
@@ -153,10 +154,15 @@ def test_a_killed_estimator_puts_control_in_failsafe_and_the_flight_ends(tmp_pat
     monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_once)
     cfg = load_scenario("paper-estimate")[1]
     m = launcher.run_zenoh(cfg, str(scenario_path("paper-estimate")), tmp_path, progress=False)
-    assert m["phase"] == "done"
+    assert m["phase"] == "done" and m["restarts"].get("estimator") == 1
+    log_text = (tmp_path / "estimator.log").read_text()
+    assert "going on from the checkpoint" in log_text and "started mid-flight" not in log_text
     msgs = load_messages(tmp_path / "flight.mcap", prefix)
-    after = [c for c in msgs["control/command"] if c.t > kill_t + 0.5]
-    before = [c for c in msgs["control/command"] if c.t < kill_t]
-    assert after and all(c.mode == "failsafe" for c in after)
-    assert not any(c.mode == "failsafe" for c in before)
-    assert "started mid-flight" in (tmp_path / "estimator.log").read_text()
+    assert not any(c.mode == "failsafe" for c in msgs["control/command"])
+    assert all(e.valid for e in msgs["state/estimate"])
+    # measured: the estimate 0.021 m RMS off the truth (no kill: 0.018 m). The restart puts
+    # a 3 mm step in it, which the loop on the estimate amplifies as it does any estimation
+    # error (docs/flying.md): the flight 0.065 m RMS from the plan (no kill: 0.039 m), within
+    # the range of fault-free flights on held-out noise seeds (0.036-0.105 m)
+    assert m["estimate_rms_xy_m"] <= 0.03 and m["estimate_invalid"] == 0
+    assert m["rms_xy_m"] <= 0.1

@@ -1,6 +1,7 @@
 """The emulated sensors, the state estimator (flatnav/estimator.py) and control on it: unit
 tests on the pure core and the nodes on the in-process bus (issue 10)."""
 import math
+import re
 
 import msgspec
 import numpy as np
@@ -12,8 +13,8 @@ from flatnav.control import compute_command
 from flatnav.dynamics import advance
 from flatnav.estimator import Estimator
 from flatnav.lockstep import Barrier
-from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, STATE_ESTIMATE, LockstepAck,
-                              StateEstimate, VisionTarget)
+from flatnav.messages import (CONTROL_COMMAND, ESTIMATOR_STATE, LOCKSTEP_ACK, STATE_ESTIMATE,
+                              EstimatorState, LockstepAck, StateEstimate, VisionTarget)
 from flatnav.sensors import SensorModel, body_rates
 from flatnav.simulation import Simulation, start_state
 from flatnav.state import ReferenceSample, VehicleState
@@ -310,6 +311,97 @@ def test_an_estimator_restarted_mid_flight_is_never_valid():
         pass
     assert node.restarted and len(estimates) == 1
     assert not estimates[0].valid and "restarted" in estimates[0].reason
+
+
+def _tick(cfg: Config, sim: Simulation, filters: list, k: int, command: bool = True) -> list:
+    """One lockstep tick of ``_climb``'s flight (on-time frames), the same inputs to each
+    filter (``command``: with the tick's command); their estimates."""
+    w = cfg.vehicle.m * cfg.vehicle.g / 4 * HOVER_UP
+    d = 1e-3 * math.sin(0.9 * k)
+    thrust = (w * (1 - d), w * (1 + d), w * (1 + d), w * (1 - d))
+    s = sim.state
+    target = np.array([*cfg.target.xy, 0.0])
+    p = project(cfg.camera, target, [s.x, s.y, s.z], s.roll, s.pitch, s.yaw)
+    sim.advance(thrust)
+    samples = sim.take_samples()
+    out = []
+    for est in filters:
+        events = [est.command(s.t, thrust)] if command else []
+        if k % 7 == 0 and p.visible:
+            events.append(est.event("vision", s.t, VisionTarget(
+                t=s.t, detected=True, u=p.u, v=p.v, area=None, est_u=None, est_v=None,
+                est_area=None)))
+        events += [est.event("imu" if hasattr(m, "gyro") else "altimeter", m.t, m)
+                   for m in samples]
+        out.append(est.tick(sim.state.t, events))
+    return out
+
+
+def test_a_filter_restored_from_its_checkpoint_goes_on_as_the_original():
+    """The checkpoint, through its JSON, holds the whole filter: fed the same inputs from
+    then on, the restored filter gives the original's estimates; a first tick without its
+    command (the restarted one missed it) holds the checkpoint's thrusts, as the original
+    holds its own."""
+    cfg = _cfg()
+    sim, est = Simulation(cfg), Estimator(cfg, start_state(cfg))
+    for k in range(300):
+        _tick(cfg, sim, [est], k)
+    blob = msgspec.json.encode(est.checkpoint())
+    restored = Estimator.restored(cfg, msgspec.json.decode(blob, type=EstimatorState))
+    fresh = Estimator(cfg, sim.state)   # the truth, at rest's covariance: not the same
+    for k in range(300, 400):
+        a, b, c = _tick(cfg, sim, [est, restored, fresh], k, command=k > 300)
+        assert b.values() == a.values() and b.std == a.std, f"tick {k}"
+    assert c.std != a.std
+    assert restored.counts["applied"] > 0 and restored.counts["late"] == 0
+
+
+@pytest.mark.parametrize("change, error", [
+    (dict(x=[0.0] * 12), "x (12,)"),
+    (dict(p=[[0.0] * 24] * 23), "P (23, 24)"),
+    (dict(thrust=[1.0]), "1 thrusts"),
+    (dict(x=[float("inf")] * 24), "not finite"),
+])
+def test_a_checkpoint_that_is_not_the_filters_is_refused(change, error):
+    cfg = _cfg()
+    cp = msgspec.structs.replace(Estimator(cfg, start_state(cfg)).checkpoint(), **change)
+    with pytest.raises(ValueError, match=re.escape(error)):
+        Estimator.restored(cfg, cp)
+
+
+def _restarted_node(cfg: Config, restore) -> tuple:
+    bus = InprocBus()
+    node = EstimatorNode(cfg, bus, restore=restore)
+    estimates, checkpoints = [], []
+    bus.subscribe(STATE_ESTIMATE, estimates.append)
+    bus.subscribe(ESTIMATOR_STATE, checkpoints.append)
+    from flatnav.messages import SIM_STATE
+    bus.publish(SIM_STATE, VehicleState.at_rest(7.5, 0.0, 0.0, 0.0))
+    while bus.spin():
+        pass
+    for k in range(1, 25):   # a command for each tick, then the next state
+        bus.publish(CONTROL_COMMAND, _command(7.5 + (k - 1) * 0.01))
+        bus.publish(SIM_STATE, VehicleState.at_rest(7.5 + k * 0.01, 0.0, 0.0, 0.0))
+        while bus.spin():
+            pass
+    return node, estimates, checkpoints
+
+
+def test_an_estimator_restarted_from_a_checkpoint_goes_on_valid_and_checkpoints():
+    """Restarted with the dead one's checkpoint: valid estimates from the first tick (control
+    leaves its failsafe), and its own checkpoint every ``checkpoint_period_s`` of ticks."""
+    cfg = _cfg()
+    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
+                                                                       state="estimate"))
+    cp = msgspec.structs.replace(Estimator(cfg, start_state(cfg)).checkpoint(), t=7.45)
+    node, estimates, checkpoints = _restarted_node(cfg, cp)
+    assert not node.restarted and node.restored_from == 7.45
+    assert len(estimates) == 25 and all(e.valid for e in estimates)
+    # checkpoints at 0.1 s of ticks from the restored one's time
+    assert [c.t for c in checkpoints] == pytest.approx([7.55, 7.65])
+    # a checkpoint that is not the filter's: as without one
+    node, estimates, _ = _restarted_node(cfg, msgspec.structs.replace(cp, x=[0.0]))
+    assert node.restarted and not any(e.valid for e in estimates)
 
 
 def test_measurements_refused_in_a_row_invalidate_the_estimate():

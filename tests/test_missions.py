@@ -8,8 +8,8 @@ import math
 
 import pytest
 
-from flatnav.messages import (SENSORS_ALTIMETER, SENSORS_IMU, SIM_STATE, STATE_ESTIMATE,
-                              TOPICS)
+from flatnav.messages import (ESTIMATOR_STATE, SENSORS_ALTIMETER, SENSORS_IMU, SIM_STATE,
+                              STATE_ESTIMATE, TOPICS)
 from services.scenarios import load_scenario
 from services.manifest import load_manifest
 from services.inproc import run_inproc
@@ -70,7 +70,8 @@ def test_recording_has_every_topic_with_its_schema(paper):
         seen[key] = schema
     manifest = load_manifest()   # every output of the nodes that fly on the sim endpoint
     keys = {k for n in manifest.in_process() for k in manifest.nodes[n].outputs}
-    keys -= {SENSORS_IMU.key, SENSORS_ALTIMETER.key, STATE_ESTIMATE.key}   # off in paper
+    # off in paper
+    keys -= {SENSORS_IMU.key, SENSORS_ALTIMETER.key, STATE_ESTIMATE.key, ESTIMATOR_STATE.key}
     expected = {t.full_key(): t.schema_name for t in TOPICS if t.key in keys}
     assert len(expected) == 11
     assert {k: seen.get(k) for k in expected} == expected

@@ -34,9 +34,12 @@ the node stays idle.
 Inputs that do not decode (NaN, malformed) are refused by the bus and counted;
 ``REFUSED_INVALID`` of them within a second and the estimates are not ``valid``.
 
-The filter has no checkpoint (its covariance and history are too large to publish at the
-control rate): an estimator restarted mid-flight says so, and every estimate it publishes
-is invalid, so control levels and descends (failsafe) rather than fly on a guess.
+Every ``estimator.checkpoint_period_s`` of ticks the filter's checkpoint goes out on
+``estimator/state`` (the manifest's ``checkpoint``): a restarted estimator is built from the
+latest one and goes on from it (flatnav/estimator.py ``restored``), and control leaves its
+failsafe at the first valid estimate. Started mid-flight with none (or one that is not the
+filter's), it says so, and every estimate it publishes is invalid, so control levels and
+descends (failsafe) rather than fly on a guess.
 """
 
 from __future__ import annotations
@@ -48,10 +51,10 @@ import msgspec
 from flatnav.config import Config
 from flatnav.estimator import Estimator, Event, estimator_in_loop
 from flatnav.lockstep import Member
-from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, SENSORS_ALTIMETER,
-                              SENSORS_IMU, SIM_STATE, STATE_ESTIMATE, VISION_TARGET,
-                              Altimeter, CardOutput, ControlCommand, ImuSample,
-                              VisionTarget)
+from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, ESTIMATOR_STATE, LOCKSTEP_ACK,
+                              SENSORS_ALTIMETER, SENSORS_IMU, SIM_STATE, STATE_ESTIMATE,
+                              VISION_TARGET, Altimeter, CardOutput, ControlCommand,
+                              EstimatorState, ImuSample, VisionTarget)
 from flatnav.radio_link import driven_thrusts
 from flatnav.simulation import start_state
 from flatnav.state import VehicleState
@@ -67,22 +70,32 @@ _TIME_EPS = 1e-9
 class EstimatorNode:
     def __init__(self, cfg: Config, bus: Bus, mode: str = "lockstep",
                  thrust_from: str = CONTROL_COMMAND.key, service: str = "estimator",
-                 clock: str = "sim", link: bool = False):
+                 clock: str = "sim", link: bool = False,
+                 restore: EstimatorState | None = None):
         """Args as services/estimator/args.py types them (checked there: the manifest's
-        and the command line's); ``service``: its name as a lockstep member."""
+        and the command line's); ``service``: its name as a lockstep member; ``restore``:
+        the checkpoint of the estimator this one replaces."""
         self.cfg, self.bus, self.mode, self.clock = cfg, bus, mode, clock
         self.link = link   # the commands reach the vehicle through the radio link's codes
         # without a simulator control flies on the estimate: the estimator is always needed
         self.active = estimator_in_loop(cfg) or clock == "wall"
         self.lockstep = Member(service)
         self.filter = Estimator(cfg, start_state(cfg))
+        self.restored_from: float | None = None   # the checkpoint's time
+        if restore is not None:
+            try:
+                self.filter = Estimator.restored(cfg, restore)
+                self.restored_from = restore.t
+            except ValueError as exc:
+                log.error("checkpoint refused: %s", exc)
+        self._checkpoint_t: float | None = self.restored_from
         self.period = 1.0 / cfg.control.rate_hz
         self.invalid_inputs = 0
         self._pending: list[Event] = []
         self._ticks: list[float] = []          # state times waiting for their inputs
         self._last_tick: float | None = None
         self._commands: set[float] = set()     # times of the commands received, recent
-        self.restarted = False   # started mid-flight: no state to go on from (no checkpoint)
+        self.restarted = False   # started mid-flight with no checkpoint to go on from
         self._refused: list[int] = []   # inputs refused since each of the last ticks (1 s)
         self._refused_now = 0
         # the first target's time (clock wall: one later than FIRST_FRAME_WITHIN_S means restarted)
@@ -120,7 +133,8 @@ class EstimatorNode:
     def on_target(self, msg: VisionTarget) -> None:
         if self.first_target_t is None:
             self.first_target_t = msg.t
-            if self.clock == "wall" and msg.t > FIRST_FRAME_WITHIN_S:
+            if self.clock == "wall" and msg.t > FIRST_FRAME_WITHIN_S \
+                    and self.restored_from is None:
                 self._restarted(msg.t)
         if not self.lockstep.acknowledged(VISION_TARGET.key, msg.t):
             self._add("vision", msg.t, msg)
@@ -133,7 +147,8 @@ class EstimatorNode:
         if not self.active or (self._last_tick is not None and msg.t <= self._last_tick) \
                 or msg.t in self._ticks:
             return
-        if self._last_tick is None and not self._ticks and msg.t > 0.0:
+        if self._last_tick is None and not self._ticks and msg.t > 0.0 \
+                and self.restored_from is None:
             self._restarted(msg.t)
         self.tick(msg.t)
 
@@ -174,3 +189,7 @@ class EstimatorNode:
             self._last_tick = t
             self._commands = {c for c in self._commands if c >= t - self.period - _TIME_EPS}
             self.bus.publish(STATE_ESTIMATE, est)
+            period = self.cfg.estimator.checkpoint_period_s
+            if self._checkpoint_t is None or t >= self._checkpoint_t + period - _TIME_EPS:
+                self._checkpoint_t = t
+                self.bus.publish(ESTIMATOR_STATE, self.filter.checkpoint())
