@@ -22,16 +22,17 @@ from collections import Counter
 from flatnav.config import RadioConfig
 from flatnav.messages import CardOutput
 from flatnav.radio_link import (Deframer, Frame, Rejected, code_to_thrust, dac_words,
-                                key_bytes, neutral_codes, parse_frame, thrust_to_code)
+                                neutral_codes, parse_frame, thrust_to_code)
 
 SEQ_MOD = 1 << 16
 NEUTRAL_SEQ = -1    # the seq of a CardOutput the watchdog drove
 
 
 class Card:
-    def __init__(self, cfg: RadioConfig):
+    def __init__(self, cfg: RadioConfig, key: bytes | None = None):
+        """``key``: the signing key in the card's flash (None: it takes unsigned frames)."""
         self.cfg = cfg
-        self.key = key_bytes(cfg)
+        self.key = key
         self.window = [(thrust_to_code(cfg, i, cfg.thrust_min_n),
                         thrust_to_code(cfg, i, cfg.thrust_max_n)) for i in range(4)]
         self.deframer = Deframer()

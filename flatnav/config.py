@@ -475,8 +475,15 @@ class RadioConfig(msgspec.Struct, **_STRUCT):
     status_rate_hz: Annotated[float, _meta("Hz", "radio/status rate", ge=1)] = 2.0
     reconnect_max_s: Annotated[float, _meta("s", "longest wait between two attempts to reopen "
                                                  "a vanished port (back-off)", gt=0)] = 0.5
-    key_hex: Annotated[str | None, _meta("hex", "shared signing key, 32 hex digits (16 bytes); "
-                                             "none: unsigned frames")] = None
+    key_file: Annotated[str | None, _meta("path", "file of the shared signing key, 32 hex "
+                                              "digits (16 bytes), readable by its owner only; "
+                                              "FLATNAV_RADIO_KEY overrides it; neither: "
+                                              "unsigned frames. Never the key itself: the "
+                                              "config is recorded with every flight")] = None
+    counter_file: Annotated[str, _meta("path", "where the radio reserves its signed frames' "
+                                               "counters ahead (a restart starts above them "
+                                               "whatever the wall clock says)")] = \
+        "~/.local/state/flatnav/radio-counter"
     vref_v: Annotated[float, _meta("V", "DAC8564 reference voltage", gt=0)] = 2.5
     thrust_min_n: Annotated[float, _meta("N", "rotor thrust at volts_min", ge=0)] = 0.0
     thrust_max_n: Annotated[float, _meta("N", "rotor thrust at volts_max", gt=0)] = 3.0
@@ -744,12 +751,14 @@ def _validate_radio(r: RadioConfig, vehicle: VehicleConfig) -> None:
         if hi > r.vref_v:
             raise ConfigError(f"radio.volts_max[{i}]: {hi} V is above the DAC reference "
                               f"radio.vref_v = {r.vref_v} V")
-    if r.key_hex is not None and not re.fullmatch(r"[0-9a-fA-F]{32}", r.key_hex):
-        raise ConfigError("radio.key_hex: expected 32 hex digits (a 16-byte key)")
 
 
 def config_from_dict(data: dict) -> Config:
     """Defaults overridden by ``data`` (nested dicts as parsed from TOML)."""
+    if "key_hex" in (data.get("radio") or {}):
+        raise ConfigError("radio.key_hex: the signing key is never in a scenario (the config "
+                          "is recorded with every flight): put it in a file only you can read "
+                          "(chmod 600) named by radio.key_file, or in FLATNAV_RADIO_KEY")
     try:
         cfg = msgspec.convert(data, Config)
     except msgspec.ValidationError as exc:

@@ -29,17 +29,19 @@ import re
 
 from flatnav.config import RadioConfig
 from flatnav.messages import ControlCommand
-from flatnav.radio_link import COUNTER_MAX, Frame, codes_for, key_bytes, neutral_codes
+from flatnav.radio_link import COUNTER_MAX, Frame, codes_for, neutral_codes
 
 SEQ_MASK = 0xFFFF
 
 
 class RadioLink:
-    def __init__(self, cfg: RadioConfig, counter_base: int = 0):
+    def __init__(self, cfg: RadioConfig, counter_base: int = 0, signed: bool = False):
+        """``counter_base``: the first signed frame's counter; ``signed``: frames carry the
+        counter and a MAC (the writer holds the key)."""
         if not 0 <= counter_base <= COUNTER_MAX:
             raise ValueError(f"counter_base {counter_base} is not a 48-bit counter")
         self.cfg = cfg
-        self.signed = key_bytes(cfg) is not None
+        self.signed = signed
         self._neutral = neutral_codes(cfg)
         self._codes = self._neutral
         self._command_failsafe = False
@@ -102,6 +104,11 @@ class RadioLink:
         if last is not None and last >= timeout_at:
             return last + period_s
         return timeout_at
+
+    @property
+    def next_counter(self) -> int:
+        """The counter the next signed frame carries."""
+        return self._counter
 
     def next_frame(self, now: float) -> Frame:
         """The frame to send at ``now``: the latest valid command, or the watchdog's

@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import math
+import re
 import struct
 from dataclasses import dataclass
 from typing import Iterator, Sequence
@@ -87,8 +88,37 @@ def dac_words(codes: Sequence[int]) -> list[int]:
     return [(c << 16) | code for c, code in zip(DAC_CONTROL, codes)]
 
 
-def key_bytes(cal: RadioConfig) -> bytes | None:
-    return bytes.fromhex(cal.key_hex) if cal.key_hex else None
+def parse_key(text: str) -> bytes:
+    """The 16-byte signing key written as 32 hex digits (ValueError otherwise)."""
+    text = text.strip()
+    if not re.fullmatch(r"[0-9a-fA-F]{32}", text):
+        raise ValueError("expected 32 hex digits (a 16-byte key)")
+    return bytes.fromhex(text)
+
+
+# -- the signed stream's counter --------------------------------------------------------
+# It counts from wall time (COUNTER_UNIT_S units since COUNTER_EPOCH_S, as MAVLink 2
+# signing's timestamp), and from above the counters reserved by an earlier start: the
+# radio writes a reserve COUNTER_RESERVE ahead before sending up to it, so a radio
+# restarted with its clock set back (or before the epoch) still counts up.
+COUNTER_EPOCH_S = 1420070400.0   # 2015-01-01 00:00:00 UTC
+COUNTER_UNIT_S = 1e-5
+COUNTER_RESERVE = 1_000_000      # counters reserved at a time: 10^4 s of frames at 100 Hz
+
+
+def counter_start(wall_s: float, reserved: int | None) -> int:
+    """The first counter of a signed stream started at Unix time ``wall_s``, above the
+    ``reserved`` one of an earlier start (None: none known)."""
+    from_clock = math.floor((wall_s - COUNTER_EPOCH_S) / COUNTER_UNIT_S)
+    start = max(0, from_clock, reserved if reserved is not None else 0)
+    if start + COUNTER_RESERVE > COUNTER_MAX:
+        raise ValueError(f"counter {start} leaves no room below the 48-bit maximum")
+    return start
+
+
+def reserve_due(counter: int, reserved: int) -> bool:
+    """Whether the next reserve must be written before the frame of ``counter`` goes out."""
+    return counter >= reserved
 
 
 # -- CRC and COBS ----------------------------------------------------------------------

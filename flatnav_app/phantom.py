@@ -61,6 +61,7 @@ from services.manifest import load_manifest
 from services.launcher import SerialPair
 from services.mcap_log import McapLog, load_messages, read_log, recorded_config
 from services.priority import set_priority
+from services.signing import load_key
 
 CAMERA_PATH = "/camera.mjpg"
 JPEG_QUALITY = 95                # the video link's compression (the receiver's MJPEG)
@@ -164,14 +165,14 @@ class Phantom:
     """The vehicle: the card's firmware on the link's bytes, eq. 1 on the thrusts it drives,
     the camera; the messages of its truth, to record."""
 
-    def __init__(self, cfg: Config):
+    def __init__(self, cfg: Config, key: bytes | None = None):
         # eq. 1 steps at the simulator's own step (1 ms), each on the card's latest output:
         # the joystick voltages change when the card writes its DAC, whenever that is, not
         # on a control period of the flight's (the two clocks are not in step)
         self.period = cfg.sim.dt_s
         self.sim = Simulation(replace(cfg, control=replace(cfg.control,
                                                            rate_hz=1.0 / self.period)))
-        self.card = Card(cfg.radio)
+        self.card = Card(cfg.radio, key)
         self.output: CardOutput | None = None
         self._record_every = max(1, round(1.0 / (cfg.control.rate_hz * self.period)))
         self._steps = 0
@@ -216,7 +217,7 @@ def run_phantom(cfg: Config, out: Path, port: str | None = None, camera_port: in
     threading.Thread(target=server.serve_forever, name="camera-stream", daemon=True).start()
     url = f"http://127.0.0.1:{server.server_address[1]}{CAMERA_PATH}"
     log = McapLog(out / "phantom.mcap", PREFIX, config=config_to_dict(cfg))
-    phantom = Phantom(cfg)
+    phantom = Phantom(cfg, load_key(cfg.radio, os.environ))
     by_type = {SIM_STATE.type: SIM_STATE, SIM_TARGET_TRUTH.type: SIM_TARGET_TRUTH,
                CARD_OUTPUT.type: CARD_OUTPUT}
     frames = 0

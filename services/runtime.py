@@ -205,7 +205,11 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
             latest = {k: bus.fetch_latest(BY_KEY[k]) for k in entry.inputs}
             with bus.lock:
                 node.catch_up(latest)
-        driver = (load_class(entry.driver) if entry.driver else NodeDriver)(ctx, bus, node)
+        try:
+            driver = (load_class(entry.driver) if entry.driver else NodeDriver)(ctx, bus, node)
+        except ConfigError as exc:   # what it needs besides the config (a key file)
+            log.error("%s", exc)
+            return EXIT_CONFIG
         gc.collect()
         gc.freeze()   # start-up objects (modules, textures, tables) leave the GC's scans
         bus.declare_alive(name)

@@ -31,7 +31,7 @@ from services.runtime import ServiceContext
 
 KEY = "000102030405060708090a0b0c0d0e0f"
 CAL = RadioConfig()
-SIGNED = RadioConfig(key_hex=KEY)
+SIGNED = bytes.fromhex(KEY)   # the key in the card's flash (None: unsigned frames only)
 WINDOW = (thrust_to_code(CAL, 0, CAL.thrust_min_n), thrust_to_code(CAL, 0, CAL.thrust_max_n))
 CODES = (32768, 34078, 35389, 36700)
 PROFILE = "hil"   # the endpoint the card flies with (services/dataflow.yml)
@@ -48,8 +48,8 @@ def wire(body: bytes) -> bytes:
     return DELIMITER + cobs_encode(body + struct.pack("<H", crc16(body))) + DELIMITER
 
 
-def powered(cfg: RadioConfig = CAL, now: float = 0.0) -> Card:
-    card = Card(cfg)
+def powered(key: bytes | None = None, now: float = 0.0, cfg: RadioConfig = CAL) -> Card:
+    card = Card(cfg, key)
     assert card.tick(now).seq == NEUTRAL_SEQ   # the power-on neutral
     return card
 
@@ -105,23 +105,23 @@ def _corrupt_crc(w: bytes) -> bytes:
 
 
 REJECTIONS = {
-    "framing": (CAL, b"\x00\x09\x01\x02\x03\x00"),                    # block runs past the end
-    "length": (CAL, wire(_head()[:-1])),                               # a 13-byte body
-    "crc": (CAL, _corrupt_crc(frame())),
-    "version": (CAL, wire(_head(version=2))),
-    "length-flag": (CAL, wire(_head(flags=0x05))),                     # signed flag, 14 bytes
-    "unexpected_signature": (CAL, frame(counter=1, key=KEY)),
+    "framing": (None, b"\x00\x09\x01\x02\x03\x00"),                   # block runs past the end
+    "length": (None, wire(_head()[:-1])),                              # a 13-byte body
+    "crc": (None, _corrupt_crc(frame())),
+    "version": (None, wire(_head(version=2))),
+    "length-flag": (None, wire(_head(flags=0x05))),                    # signed flag, 14 bytes
+    "unexpected_signature": (None, frame(counter=1, key=KEY)),
     "mac": (SIGNED, frame(counter=1, key="ff" * 16)),
     "unsigned": (SIGNED, frame()),
-    "overrun": (CAL, b"\x00" + b"\x01" * 40 + b"\x00"),
+    "overrun": (None, b"\x00" + b"\x01" * 40 + b"\x00"),
 }
 
 
 @pytest.mark.parametrize("name", sorted(REJECTIONS))
 def test_each_rejection_is_counted_by_reason_and_changes_nothing(name):
-    cfg, bad = REJECTIONS[name]
-    card = powered(cfg)
-    good = frame(seq=9, counter=5, key=cfg.key_hex) if cfg.key_hex else frame(seq=9)
+    key, bad = REJECTIONS[name]
+    card = powered(key)
+    good = frame(seq=9, counter=5, key=key.hex()) if key else frame(seq=9)
     assert card.feed(bad, 0.1) == []
     assert card.rejected == {name.split("-")[0]: 1} and card.accepted == 0
     assert card.tick(0.4) is None                          # the power-on neutral still holds
@@ -168,7 +168,7 @@ def test_the_watchdog_drives_neutral_once_per_silence():
 
 
 def test_the_watchdog_reads_its_timeout_from_the_config_and_ignores_refused_frames():
-    card = powered(RadioConfig(card_timeout_s=0.1))
+    card = powered(cfg=RadioConfig(card_timeout_s=0.1))
     card.feed(frame(seq=1), 1.0)
     card.feed(_corrupt_crc(frame(seq=2)), 1.05)            # refused: does not feed it
     assert card.tick(1.099) is None and card.tick(1.1).seq == NEUTRAL_SEQ
@@ -210,7 +210,7 @@ chunks = st.one_of(
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.lists(chunks, min_size=1, max_size=30), st.booleans())
 def test_random_bytes_never_crash_and_never_drive_a_code_outside_the_window(parts, keyed):
-    card = Card(SIGNED if keyed else CAL)
+    card = Card(CAL, SIGNED if keyed else None)
     outs = []
     for i, data in enumerate(parts):
         outs += card.feed(data, 0.1 * i)

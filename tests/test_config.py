@@ -160,7 +160,7 @@ def test_a_toml_error_names_the_file_and_the_key(tmp_path):
     ({"radio": {"thrust_min_n": 0.5}}, "radio.thrust_max_n: the calibration [0.5, 3.0] N must "
                                        "cover the rotors' [0, vehicle.thrust_max_n = 3.0] N"),
     ({"radio": {"neutral_thrust_n": 3.5}}, "radio.neutral_thrust_n: 3.5 N is outside"),
-    ({"radio": {"key_hex": "abc"}}, "radio.key_hex: expected 32 hex digits"),
+    ({"radio": {"key_hex": "00" * 16}}, "radio.key_hex: the signing key is never in a scenario"),
 ])
 def test_bad_values_are_named(data, fragment):
     with pytest.raises(ConfigError) as err:

@@ -98,7 +98,7 @@ def test_the_hardware_path_encodes_from_the_core_too(flight):
     radio's status (flown end to end in tests/test_hil.py)."""
     from flatnav.card import Card
     from flatnav.radio import RadioLink
-    from flatnav.radio_link import encode_frame, key_bytes
+    from flatnav.radio_link import encode_frame
 
     msgs = flight[1]
     assert set(BY_KEY) - set(msgs) <= {"card/output", "radio/status", "camera/image"}
@@ -109,7 +109,7 @@ def test_the_hardware_path_encodes_from_the_core_too(flight):
     for k, cmd in enumerate(picked):
         now = 0.01 * (k + 1)
         link.on_command(cmd, now)
-        outputs += card.feed(encode_frame(link.next_frame(now), key_bytes(CFG.radio)), now)
+        outputs += card.feed(encode_frame(link.next_frame(now)), now)
     assert len(outputs) > len(picked) / 2
     for out in outputs:
         assert msgspec.json.decode(encode(out), type=BY_KEY["card/output"].type) == out

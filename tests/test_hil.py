@@ -7,6 +7,7 @@ from flatnav.messages import CARD_OUTPUT, CONTROL_COMMAND, RADIO_STATUS
 from flatnav.radio_link import code_to_thrust, codes_for, dac_words, neutral_codes
 from services.mcap_log import load_messages
 from services.scenarios import load_scenario
+from services.signing import KEY_VARIABLE
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
@@ -19,8 +20,13 @@ def hil_flight(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("hil")
     prefix = unique_prefix()
-    env = {**clean_env(os.environ), "FLATNAV_PREFIX": prefix}
-    scenario = str(FIXTURES / "short.toml")
+    # signed frames: the key in the environment of the radio and the card, never in the
+    # scenario; the counter reserve in the test's folder, not the user's
+    env = {**clean_env(os.environ), "FLATNAV_PREFIX": prefix, KEY_VARIABLE: "5a" * 16}
+    scenario = out / "signed.toml"
+    scenario.write_text(f'base = "{FIXTURES / "short.toml"}"\n\n[radio]\n'
+                        f'counter_file = "{out / "radio-counter"}"\n')
+    scenario = str(scenario)
     _, cfg = load_scenario(scenario)
     metrics = run_zenoh(cfg, scenario, out, progress=False, env=env, endpoint="hil")
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
@@ -34,6 +40,10 @@ def test_the_mission_flies_through_the_serial_link(hil_flight):
     assert m["radio_rejected_commands"] == 0 and m["radio_reconnects"] == 0
     assert m["rms_xy_m"] < 0.01   # 16-bit codes and the serial latency, against ~1 mm
     assert "0 steps levelling on a lost link" in (out / "sim.log").read_text()
+    # every frame signed, and the card took them: no MAC or replay refusals
+    assert "signed frames from counter" in (out / "radio.log").read_text()
+    assert int((out / "radio-counter").read_text()) > 0
+    assert "'rejected': {}" in (out / "card.log").read_text()
 
 
 def test_every_dac_word_stands_for_a_commanded_thrust(hil_flight):

@@ -16,7 +16,7 @@ import serial
 from conftest import ROOT, flatnav_argv
 from flatnav.config import Config
 from flatnav.messages import CARD_OUTPUT, SIM_STATE
-from flatnav.radio_link import Frame, codes_for, encode_frame, key_bytes
+from flatnav.radio_link import Frame, codes_for, encode_frame
 from flatnav_app.phantom import PREFIX, FrameFeed
 from services.mcap_log import load_messages
 
@@ -57,7 +57,7 @@ def test_link_frames_fly_it_and_the_camera_streams(tmp_path, spawn):
     assert set(where) == {"radio port", "camera"}, where
     lift = 1.3 * cfg.vehicle.m * cfg.vehicle.g / 4.0    # 30 % above the weight: it climbs
     codes = codes_for(cfg.radio, [lift] * 4)
-    key = key_bytes(cfg.radio)
+    key = None   # unsigned: no FLATNAV_RADIO_KEY, no radio.key_file
     with serial.serial_for_url(where["radio port"], baudrate=cfg.radio.baud) as port:
         cap = cv2.VideoCapture(where["camera"], cv2.CAP_FFMPEG)
         try:

@@ -18,12 +18,14 @@ from conftest import service_argv, spin_until
 from flatnav.config import Config, RadioConfig, config_from_dict
 from flatnav.messages import CONTROL_COMMAND, RADIO_STATUS, ControlCommand, RefPoint
 from flatnav.radio import RadioLink, Rn42Status, rn42_settings
-from flatnav.radio_link import (COUNTER_MAX, Deframer, Rejected, codes_for, encode_frame,
-                                neutral_codes, parse_frame)
+from flatnav.card import Card
+from flatnav.radio_link import (COUNTER_MAX, COUNTER_RESERVE, Deframer, Rejected, codes_for,
+                                counter_start, encode_frame, neutral_codes, parse_frame)
 from services.bus import InprocBus
 from services.manifest import load_manifest
-from services.radio.driver import RadioDriver, counter_base
+from services.radio.driver import RadioDriver
 from services.runtime import ServiceContext
+from services.signing import KEY_VARIABLE
 
 PROFILE = "hil"   # an endpoint the radio flies with (services/dataflow.yml)
 KEY = "00112233445566778899aabbccddeeff"
@@ -145,11 +147,10 @@ def test_the_sequence_number_wraps_at_16_bits():
 
 
 def test_signed_frames_count_strictly_up_from_the_base():
-    cfg = RadioConfig(key_hex=KEY)
     key = bytes.fromhex(KEY)
-    base = counter_base(time.time())
+    base = counter_start(time.time(), None)
     assert 0 < base < COUNTER_MAX
-    link = RadioLink(cfg, counter_base=base)
+    link = RadioLink(CAL, counter_base=base, signed=True)
     last = base - 1
     for i in range(50):
         if i % 7 == 0:
@@ -158,12 +159,69 @@ def test_signed_frames_count_strictly_up_from_the_base():
         assert frame.counter == last + 1
         last = frame.counter
     with pytest.raises(Rejected, match="replay"):   # the card refuses a counter used before
-        parse_frame(encode_frame(RadioLink(cfg, base).next_frame(0.0), key)[1:-1], key, last)
-    # a restarted radio starts above every counter the previous one sent
-    assert counter_base(time.time() + 1e-3) > last
+        parse_frame(encode_frame(RadioLink(CAL, base, signed=True).next_frame(0.0), key)[1:-1],
+                    key, last)
     for bad in (-1, COUNTER_MAX + 1):
         with pytest.raises(ValueError):
-            RadioLink(cfg, counter_base=bad)
+            RadioLink(CAL, counter_base=bad)
+
+
+def _card_takes(pty, card: Card, n: int, timeout_s: float) -> tuple[int, dict]:
+    """Feed what the radio writes to ``card`` until it accepted ``n`` frames (or
+    ``timeout_s`` passed): the frames it accepted, and its rejections."""
+    before = card.accepted
+    deadline = time.monotonic() + timeout_s
+    while card.accepted - before < n and time.monotonic() < deadline:
+        card.feed(pty.read_raw(0.01), time.monotonic())
+    return card.accepted - before, dict(card.rejected)
+
+
+def test_a_radio_restarted_with_its_clock_set_back_is_not_taken_for_a_replayer(pty, tmp_path):
+    """The same card (not reset) across radio starts whose wall clocks go back an hour, then
+    to 2001 (before the counter's 2015 epoch): every start's frames are accepted, because
+    each starts above the counters the one before reserved in ``radio.counter_file``; a
+    card reset takes the next start's too. (Without the reserve the second start's frames
+    are all refused as replays.)"""
+    key = bytes.fromhex(KEY)
+    cfg = _cfg(counter_file=str(tmp_path / "state" / "radio-counter"))
+    env = {KEY_VARIABLE: KEY}
+    card = Card(cfg.radio, key)
+    card.tick(time.monotonic())
+    starts = []
+    for wall in (1.8e9, 1.8e9 - 3600.0, 1.0e9, None):
+        if wall is None:
+            card, wall = Card(cfg.radio, key), 1.0e9   # a card reset, the clock still in 2001
+            card.tick(time.monotonic())
+        with radio_in_process(str(pty.link), cfg, wall_clock=lambda: wall, environ=env) as (
+                _, driver, pump):
+            starts.append(driver.writer.reserve.reserved - COUNTER_RESERVE)   # its first
+            accepted, rejected = _card_takes(pty, card, 10, 5.0)
+            pump()
+        assert accepted >= 10 and "replay" not in rejected, (wall, accepted, rejected)
+        _card_takes(pty, card, 1000, 0.05)   # what the stopping radio wrote last
+    assert starts == sorted(starts) and len(set(starts)) == 4
+    assert starts[0] == counter_start(1.8e9, None)   # the first start: from the clock
+
+
+def test_the_reserve_is_on_disk_before_any_frame_beyond_it_goes_out(pty, tmp_path, monkeypatch):
+    """With a reserve of 5 counters: whenever a frame is seen, the file already reserves
+    its counter (the file is read after the frame arrives, and only grows)."""
+    monkeypatch.setattr("services.signing.COUNTER_RESERVE", 5)
+    key_file = tmp_path / "radio.key"
+    key_file.write_text(KEY + "\n")
+    key_file.chmod(0o600)
+    counter_file = tmp_path / "radio-counter"
+    counter_file.write_text(f"{COUNTER_MAX // 2}\n")
+    cfg = _cfg(counter_file=str(counter_file), key_file=str(key_file))
+    counters: list[int] = []
+    with radio_in_process(str(pty.link), cfg, environ={}):
+        deadline = time.monotonic() + 5.0
+        while len(counters) < 30 and time.monotonic() < deadline:
+            counters += [f.counter for _, f in pty.frames(0.01, bytes.fromhex(KEY))]
+            if counters:
+                assert counters[-1] < int(counter_file.read_text())
+    assert counters[:30] == list(range(COUNTER_MAX // 2, COUNTER_MAX // 2 + 30))
+    assert int(counter_file.read_text()) >= counters[-1] + 1   # renewed 6 times or more
 
 
 def test_rn42_status_strings_even_split_across_reads():
@@ -265,7 +323,7 @@ def _cfg(**radio) -> Config:
 
 
 @contextmanager
-def radio_in_process(port: str, cfg: Config | None = None):
+def radio_in_process(port: str, cfg: Config | None = None, **driver_kwargs):
     """The service's driver on an in-process bus; ``poll`` stands in for the runtime loop."""
     manifest = load_manifest(profile=PROFILE)
     bus = InprocBus()
@@ -273,7 +331,7 @@ def radio_in_process(port: str, cfg: Config | None = None):
     bus.subscribe(RADIO_STATUS, status.append)
     ctx = ServiceContext("radio", cfg or _cfg(), manifest.nodes["radio"], manifest,
                          {"port": port})
-    driver = RadioDriver(ctx, bus)
+    driver = RadioDriver(ctx, bus, **driver_kwargs)
 
     def pump():
         driver.poll(time.monotonic())

@@ -25,7 +25,6 @@ from flatnav.radio_link import (CODE_MAX, COUNTER_MAX, DAC_CONTROL, Deframer, Fr
 
 CAL = RadioConfig()
 KEY = bytes.fromhex("000102030405060708090a0b0c0d0e0f")
-SIGNED = RadioConfig(key_hex=KEY.hex())
 DOC = (ROOT / "docs" / "radio-protocol.md").read_text()
 EXAMPLE_THRUSTS = (1.50, 1.60, 1.70, 1.80)
 EXAMPLE_CODES = (32768, 34078, 35389, 36700)
@@ -125,8 +124,8 @@ def test_the_worked_examples_of_the_document():
     assert _hex(cobs_decode(unsigned[1:-1])) in DOC and "CRC = 0xD9A9" in DOC
 
 
-def _card_outcome(stream: bytes, cfg: RadioConfig) -> list[int]:
-    card = Card(cfg)
+def _card_outcome(stream: bytes, key: bytes | None) -> list[int]:
+    card = Card(CAL, key)
     return [o.seq for o in card.feed(stream, 0.0) if o.seq != NEUTRAL_SEQ]
 
 
@@ -134,35 +133,35 @@ def _card_outcome(stream: bytes, cfg: RadioConfig) -> list[int]:
 def test_every_single_byte_substitution_of_a_frame_is_refused(signed):
     """Any one byte of frame 2, its delimiters included, changed to any other value: frame 2
     is refused, frames 1 and 3 are taken (the card is back in step at once)."""
-    key, cfg = (KEY, SIGNED) if signed else (None, CAL)
+    key = KEY if signed else None
     a, b, c = (encode_frame(Frame(s, EXAMPLE_CODES, True, False, 100 + s), key) for s in (1, 2, 3))
-    assert _card_outcome(a + b + c, cfg) == [1, 2, 3]
+    assert _card_outcome(a + b + c, key) == [1, 2, 3]
     tried = 0
     for i in range(len(b)):
         for value in range(256):
             if value != b[i]:
                 bad = b[:i] + bytes([value]) + b[i + 1:]
-                assert _card_outcome(a + bad + c, cfg) == [1, 3], (i, value)
+                assert _card_outcome(a + bad + c, key) == [1, 3], (i, value)
                 tried += 1
     assert tried == len(b) * 255
 
 
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 def test_every_deleted_or_inserted_byte_inside_a_frame_is_refused(signed):
-    key, cfg = (KEY, SIGNED) if signed else (None, CAL)
+    key = KEY if signed else None
     a, b, c = (encode_frame(Frame(s, EXAMPLE_CODES, True, False, 100 + s), key) for s in (1, 2, 3))
     for i in range(1, len(b) - 1):
-        assert _card_outcome(a + b[:i] + b[i + 1:] + c, cfg) == [1, 3], ("delete", i)
+        assert _card_outcome(a + b[:i] + b[i + 1:] + c, key) == [1, 3], ("delete", i)
     for i in range(1, len(b)):
         for value in range(1, 256):
-            assert _card_outcome(a + b[:i] + bytes([value]) + b[i:] + c, cfg) == [1, 3], (i, value)
+            assert _card_outcome(a + b[:i] + bytes([value]) + b[i:] + c, key) == [1, 3], (i, value)
 
 
 def test_a_lost_or_extra_delimiter_costs_nothing():
     a, b = encode_frame(Frame(1, EXAMPLE_CODES, True, False)), encode_frame(Frame(2, EXAMPLE_CODES,
                                                                                    True, False))
-    assert _card_outcome(a[:-1] + b, CAL) == [1, 2]          # the next frame's 0x00 ends it
-    assert _card_outcome(a + b"\x00\x00" + b, CAL) == [1, 2]
+    assert _card_outcome(a[:-1] + b, None) == [1, 2]          # the next frame's 0x00 ends it
+    assert _card_outcome(a + b"\x00\x00" + b, None) == [1, 2]
 
 
 def test_noise_longer_than_a_frame_is_an_overrun_and_the_next_frame_is_taken():
@@ -203,13 +202,13 @@ def _corrupt(rng: random.Random, wire: bytes) -> bytes:
     return wire[:1] + bytes(body) + wire[-1:]
 
 
-def _through_pty(stream: bytes, cfg: RadioConfig) -> tuple[Card, list]:
+def _through_pty(stream: bytes, key: bytes | None) -> tuple[Card, list]:
     """Write ``stream`` into the slave side (pyserial, as the radio does), read the master
     side into a card; the card and every output it drove."""
     master, slave = os.openpty()
     tty.setraw(slave)
     writer = serial.Serial(os.ttyname(slave), 115200)
-    card, outputs, received = Card(cfg), [], 0
+    card, outputs, received = Card(CAL, key), [], 0
 
     def write():
         for i in range(0, len(stream), 4096):
@@ -262,7 +261,7 @@ def _link_stream(signed: bool, seed: int):
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 def test_ten_thousand_frames_through_a_pty_with_corruption_forgeries_and_replays(signed):
     stream, intact, corrupted, forged, replayed = _link_stream(signed, seed=20240 + signed)
-    card, outputs = _through_pty(stream, SIGNED if signed else CAL)
+    card, outputs = _through_pty(stream, KEY if signed else None)
     accepted = [o.seq for o in outputs if o.seq != NEUTRAL_SEQ]
     assert accepted == intact                                 # every intact frame, in order
     assert not set(accepted) & set(corrupted)                 # no corrupted one

@@ -25,6 +25,7 @@ import tty
 import serial
 
 from services.card.node import CardNode
+from services.signing import load_key
 
 log = logging.getLogger("flatnav.card")
 
@@ -90,8 +91,9 @@ def open_port(spec: str, baud: int) -> FdPort | SerialPort:
 
 
 class CardDriver:
-    def __init__(self, ctx, bus, node=None):   # the entry has no node: built here, with its clock
-        self.node = CardNode(ctx.cfg, bus, ctx.args["clock"])
+    def __init__(self, ctx, bus, node=None, environ=os.environ):
+        # the entry has no node: built here, with its clock and the key in its "flash"
+        self.node = CardNode(ctx.cfg, bus, ctx.args["clock"], load_key(ctx.cfg.radio, environ))
         self.port = open_port(ctx.args["port"], ctx.cfg.radio.baud)
         self.port_name = ctx.args["port"]
         self.start = time.monotonic()

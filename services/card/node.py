@@ -26,11 +26,12 @@ DEFAULT_CLOCK = "sim"
 
 
 class CardNode:
-    def __init__(self, cfg: Config, bus: Bus, clock: str = DEFAULT_CLOCK):
+    def __init__(self, cfg: Config, bus: Bus, clock: str = DEFAULT_CLOCK,
+                 key: bytes | None = None):
         if clock not in CLOCKS:
             raise ValueError(f"card clock {clock!r} is not one of {CLOCKS}")
         self.bus, self.clock = bus, clock
-        self.card = Card(cfg.radio)
+        self.card = Card(cfg.radio, key)
         self.sim_t: float | None = None
         self.unpowered_bytes = 0
         if clock == "sim":

@@ -21,10 +21,11 @@ module is set up in command mode: ``$$$`` (answered ``CMD``), the settings of
 an answer it goes on sending frames: the card drops the stray bytes as noise.
 ``%CONNECT`` / ``%DISCONNECT`` arriving on the port set ``connected``.
 
-Signed frames count from ``counter_base``: wall time in 10 us units since 2015-01-01 UTC,
-as MAVLink 2 signing's timestamp. One frame per count at a few hundred frames/s never
-overtakes the clock, so a restarted radio starts above every counter it sent (unless the
-wall clock is set back).
+Signed frames: the key is read at the start (services/signing.py: ``FLATNAV_RADIO_KEY`` or
+``radio.key_file``, never the scenario). Their counter starts at
+:func:`flatnav.radio_link.counter_start`: from wall time, and above the reserve written in
+``radio.counter_file`` by the radio before (a clock set back, or before 2015, still counts
+up); the writer reserves the next counters on disk before it sends a frame beyond them.
 
 ``radio/status`` goes out at ``radio.status_rate_hz``, and at once when ``connected`` or
 ``failsafe`` changes. A writer thread that died of anything but the port fails the
@@ -34,6 +35,7 @@ service (the launcher restarts it) rather than leave it up and silent.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 
@@ -43,8 +45,9 @@ from flatnav.config import Config
 from flatnav.messages import RADIO_STATUS
 from flatnav.radio import (RN42_ENTER, RN42_ENTERED, RN42_EXIT, RN42_EXITED, RN42_OK,
                            Rn42Status, rn42_settings)
-from flatnav.radio_link import MAX_WIRE_LEN, encode_frame, key_bytes
+from flatnav.radio_link import MAX_WIRE_LEN, counter_start, encode_frame, reserve_due
 from services.radio.node import RadioNode
+from services.signing import CounterReserve, load_key
 
 log = logging.getLogger("flatnav.radio")
 
@@ -53,12 +56,6 @@ READ_TIMEOUT_S = 0.05    # blocking reads (the RN42's answers) wait at most this
 RN42_REPLY_S = 1.0       # longest wait for an answer of the RN42
 DRAIN_POLL_S = 0.002     # while the OS still holds a frame for the port
 JOIN_S = 2.0             # the writer thread's time to stop
-SIGNING_EPOCH_S = 1420070400.0   # 2015-01-01 00:00:00 UTC
-
-
-def counter_base(wall_s: float) -> int:
-    """The first counter of a signed stream started at Unix time ``wall_s``."""
-    return int((wall_s - SIGNING_EPOCH_S) * 1e5)
 
 
 def _queued(port) -> int:
@@ -67,11 +64,12 @@ def _queued(port) -> int:
 
 
 class SerialWriter(threading.Thread):
-    def __init__(self, cfg: Config, node: RadioNode):
+    def __init__(self, cfg: Config, node: RadioNode, key: bytes | None = None,
+                 reserve: CounterReserve | None = None):
         super().__init__(name="radio-writer", daemon=True)
         self.cfg, self.node = cfg.radio, node
         self.period = 1.0 / cfg.control.rate_hz
-        self.key = key_bytes(cfg.radio)
+        self.key, self.reserve = key, reserve
         self.stopping = threading.Event()
         self._opened_once = False
         self._open_error: str | None = None
@@ -136,7 +134,10 @@ class SerialWriter(threading.Thread):
             self._drain(port)
             if self.stopping.is_set():
                 return
-            port.write(encode_frame(self.node.take_frame(), self.key))
+            frame = self.node.take_frame()
+            if self.reserve is not None and reserve_due(frame.counter, self.reserve.reserved):
+                self.reserve.reserve(frame.counter)   # on disk before the frame goes out
+            port.write(encode_frame(frame, self.key))
             self.node.sent()
             if port.in_waiting:
                 self._on_input(status, port.read(port.in_waiting))
@@ -179,15 +180,23 @@ class SerialWriter(threading.Thread):
 
 
 class RadioDriver:
-    def __init__(self, ctx, bus, node=None):
+    def __init__(self, ctx, bus, node=None, wall_clock=time.time, environ=os.environ):
         cfg = ctx.cfg
         self.bus = bus
-        self.node = RadioNode(cfg, bus, ctx.args["port"] or cfg.radio.port,
-                              counter_base(time.time()))
+        key = load_key(cfg.radio, environ)
+        reserve, start = None, 0
+        if key is not None:
+            reserve = CounterReserve(cfg.radio.counter_file)
+            start = counter_start(wall_clock(), reserve.reserved)
+            reserve.reserve(start)
+            log.info("signed frames from counter %d (reserved up to %d in %s)", start,
+                     reserve.reserved, reserve.path)
+        self.node = RadioNode(cfg, bus, ctx.args["port"] or cfg.radio.port, start,
+                              signed=key is not None)
         self.period = 1.0 / cfg.radio.status_rate_hz
         self.next_status = 0.0
         self._shown: tuple[bool, bool] | None = None
-        self.writer = SerialWriter(cfg, self.node)
+        self.writer = SerialWriter(cfg, self.node, key, reserve)
         self.writer.start()
 
     def poll(self, now: float) -> float:

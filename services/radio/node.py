@@ -25,9 +25,10 @@ REJECT_LOG_EVERY_S = 1.0
 
 
 class RadioNode:
-    def __init__(self, cfg: Config, bus: Bus, port: str, counter_base: int):
+    def __init__(self, cfg: Config, bus: Bus, port: str, counter_base: int = 0,
+                 signed: bool = False):
         self.port = port
-        self.link = RadioLink(cfg.radio, counter_base)
+        self.link = RadioLink(cfg.radio, counter_base, signed)
         self.cond = threading.Condition()
         self.t = 0.0                 # latest command's sim time
         self.connected = False
