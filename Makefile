@@ -22,6 +22,7 @@ browser:
 	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; }
 
 test: $(BIN)/.installed browser
+	$(BIN)/python tests/prerequisites.py
 	$(BIN)/python -m pytest -q
 
 # the pure core, codecs and protocols: no process, no Zenoh, no flight (tests/conftest.py)

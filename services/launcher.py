@@ -109,12 +109,15 @@ class Launcher:
                  prefix: str | None = None, progress: bool = True, endpoint: str | None = None,
                  live_port: int | None = None, port: str | None = None,
                  camera: str | None = None,
-                 gate: tuple[str, Callable[[], None]] | None = None):
+                 gate: tuple[str, Callable[[], None]] | None = None,
+                 on_progress: Callable[["Launcher", float], None] | None = None):
         """``endpoint``: one of the manifest's (None: its default); ``live_port``, ``port``,
         ``camera``: the ``flatnav run`` options a node's ``run_args`` name (the live view's
         port, the radio endpoint's serial port and video source); ``gate``: (node, wait)
         spawns that node only once the others are alive and ``wait()`` returned (flatnav
-        bench's vehicles start together). Every node's part in the flight comes from its
+        bench's vehicles start together); ``on_progress(launcher, t)``: called at each of
+        the clock's progress messages, t its time (faults injected from outside: a signal
+        to :meth:`process`, as a user's kill would). Every node's part in the flight comes from its
         manifest entry (services/dataflow.yml): the clock, the actuator, the recorders, the
         pseudo-terminal's ends."""
         live = live_port is not None
@@ -122,6 +125,7 @@ class Launcher:
         self.endpoint = endpoint or self.manifest.default_endpoint
         self.profile = self.manifest.flight_profile(self.endpoint, live)
         self.gate = gate
+        self.on_progress = on_progress
         self.options = {"port": port, "camera": camera, "live": live_port}
         self.clock = self.manifest.clock
         clock = self.manifest.nodes[self.clock].clock
@@ -252,6 +256,19 @@ class Launcher:
         """The clock's progress topic (sim/target_truth; the estimate without a simulator)."""
         self.sim_t = msg.t
         self._last_sim_wall = time.monotonic()
+        if self.on_progress is not None:
+            self.on_progress(self, msg.t)
+
+    def process(self, name: str):
+        """The running process of node ``name``, or of the router (``"router"``); None while
+        it is down (killed, not yet back)."""
+        if name == "router":
+            proc = self.harness.router_proc
+        elif name in self.harness.alive:
+            proc = self.children[name].proc
+        else:
+            return None
+        return proc if proc is not None and proc.poll() is None else None
 
     def _on_status(self, msg: MissionStatus) -> None:
         self.phase = msg
@@ -339,12 +356,15 @@ def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
               progress: bool = True, env: dict[str, str] | None = None,
               manifest: Manifest | None = None, endpoint: str | None = None,
               live_port: int | None = None, port: str | None = None,
-              camera: str | None = None) -> dict:
+              camera: str | None = None,
+              on_progress: Callable[[Launcher, float], None] | None = None) -> dict:
     """``live_port``: also serve the Foxglove live view there (services/foxglove);
-    ``port``, ``camera``: the radio endpoint's serial port and video source."""
+    ``port``, ``camera``: the radio endpoint's serial port and video source;
+    ``on_progress``: as :class:`Launcher`'s."""
     launcher = Launcher(cfg, scenario, out, realtime, dict(os.environ if env is None else env),
                         manifest=manifest, progress=progress, endpoint=endpoint,
-                        live_port=live_port, port=port, camera=camera)
+                        live_port=live_port, port=port, camera=camera,
+                        on_progress=on_progress)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         wall = launcher.run()

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -32,13 +33,13 @@ _counter = itertools.count()
 # The pure core, codecs and protocols: no process, no Zenoh, no flight.
 FAST_MODULES = frozenset({
     "test_bench_tools", "test_camera", "test_card", "test_config", "test_control",
-    "test_decoders", "test_deploy_files", "test_dynamics", "test_encoding", "test_estimator",
-    "test_estimator_jacobians", "test_flatness_eq29", "test_ground_vision", "test_hil",
-    "test_image_path", "test_jet", "test_layering", "test_link_faults", "test_lockstep",
-    "test_mcap_log", "test_mission", "test_nodes", "test_planner", "test_radio",
-    "test_radio_endpoint", "test_radio_link", "test_render", "test_sim_endpoints",
-    "test_signing", "test_simulation", "test_speed_equivalence", "test_time_base",
-    "test_tracker",
+    "test_decoders", "test_deploy_files", "test_dynamics", "test_encoding",
+    "test_estimator", "test_estimator_jacobians", "test_flatness_eq29",
+    "test_ground_vision", "test_hil", "test_image_path", "test_jet", "test_layering",
+    "test_link_faults", "test_lockstep", "test_mcap_log", "test_mission", "test_nodes",
+    "test_planner", "test_prerequisites", "test_radio", "test_radio_endpoint",
+    "test_radio_link", "test_render", "test_signing", "test_sim_endpoints",
+    "test_simulation", "test_speed_equivalence", "test_time_base", "test_tracker",
     "test_virtual_robot", "test_vision", "test_vision_local",
 })
 
@@ -133,6 +134,34 @@ def wait_matched(bus, *topics, timeout_s: float = 10.0) -> bool:
     finally:
         for p in pubs:
             p.undeclare()
+
+
+class Fault:
+    """The fault tests' one way in: a ``run_zenoh(..., on_progress=...)`` callback
+    (services/launcher.py) that, at the first progress time at or after each of ``at_s``,
+    once ``launcher.process(service)`` is up (a service coming back from the last fault
+    gets it at a later message), sends it ``sig``, or calls ``action(launcher, proc, t)``
+    instead. ``service`` None: ``action(launcher, None, t)`` at each time. ``fired``: the
+    (time, mission phase) of each."""
+
+    def __init__(self, service: str | None, *at_s: float, sig: int = signal.SIGKILL,
+                 action=None):
+        self.service, self.sig, self.action = service, sig, action
+        self.pending = sorted(at_s)
+        self.fired: list[tuple[float, str]] = []
+
+    def __call__(self, launcher, t: float) -> None:
+        if not self.pending or t < self.pending[0]:
+            return
+        proc = None if self.service is None else launcher.process(self.service)
+        if self.service is not None and proc is None:
+            return
+        self.pending.pop(0)
+        self.fired.append((t, launcher.phase.phase))
+        if self.action is not None:
+            self.action(launcher, proc, t)
+        else:
+            proc.send_signal(self.sig)
 
 
 def hover_state(t: float, z: float = 15.0):

@@ -8,7 +8,7 @@ import os
 import msgspec
 import pytest
 
-from conftest import FIXTURES, unique_prefix
+from conftest import FIXTURES, Fault, unique_prefix
 from flatnav.messages import SIM_STATE
 from flatnav_app.cli import _with_state
 from services.inproc import run_inproc
@@ -142,18 +142,12 @@ def test_a_killed_estimator_goes_on_from_its_checkpoint(tmp_path, monkeypatch):
 
     prefix = unique_prefix()
     monkeypatch.setenv("FLATNAV_PREFIX", prefix)
-    original = launcher.Launcher._on_truth
-    kill_t = 10.05   # the target truth of 10.067 s: between two checkpoints (10.0, 10.1)
-
-    def kill_once(self, msg):
-        original(self, msg)
-        child = self.children["estimator"]
-        if msg.t >= kill_t and child.restarts == 0 and child.proc.poll() is None:
-            child.proc.kill()
-
-    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_once)
+    # at the target truth of 10.067 s: between two checkpoints (10.0, 10.1)
+    kill = Fault("estimator", 10.05)
     cfg = load_scenario("paper-estimate")[1]
-    m = launcher.run_zenoh(cfg, str(scenario_path("paper-estimate")), tmp_path, progress=False)
+    m = launcher.run_zenoh(cfg, str(scenario_path("paper-estimate")), tmp_path, progress=False,
+                           on_progress=kill)
+    assert [p for _, p in kill.fired] == ["track"]
     assert m["phase"] == "done" and m["restarts"].get("estimator") == 1
     log_text = (tmp_path / "estimator.log").read_text()
     assert "going on from the checkpoint" in log_text and "started mid-flight" not in log_text

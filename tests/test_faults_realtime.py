@@ -14,7 +14,7 @@ import time
 import msgspec
 import pytest
 
-from conftest import FIXTURES, processes_with, unique_prefix, wait_until
+from conftest import FIXTURES, Fault, processes_with, unique_prefix, wait_until
 from flatnav.messages import (CONTROL_COMMAND, SIM_ALTIMETER, ControlCommand, RefPoint, encode,
                               liveliness_key)
 from services.mcap_log import read_log
@@ -58,28 +58,20 @@ ZERO = ControlCommand(t=0.0, u=[0.0] * 4, thrust=[0.0] * 4,
                       saturated=False)
 
 
-def _fly(tmp_path, monkeypatch, fault):
+def _fly(tmp_path, fault):
     """Fly short.toml in real time; ``fault(launcher, t)`` once sim time reaches FAULT_AT_S."""
     from services import launcher
     from services.processes import clean_env
 
     prefix = unique_prefix()
-    original = launcher.Launcher._on_truth
-    fired = []   # the sim time of the fault
-
-    def on_truth(self, msg):
-        original(self, msg)
-        if not fired and msg.t >= FAULT_AT_S:
-            fired.append(msg.t)
-            fault(self, msg.t)
-
-    monkeypatch.setattr(launcher.Launcher, "_on_truth", on_truth)
+    once = Fault(None, FAULT_AT_S, action=lambda launcher, _proc, t: fault(launcher, t))
     env = {**clean_env(os.environ), "FLATNAV_PREFIX": prefix}
     metrics = launcher.run_zenoh(load_scenario(SCENARIO)[1], str(scenario_path(SCENARIO)),
-                                 tmp_path, realtime=True, progress=False, env=env)
+                                 tmp_path, realtime=True, progress=False, env=env,
+                                 on_progress=once)
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
-    assert fired, f"the flight never reached the fault: {metrics['phase_detail']}"
-    return metrics, prefix, fired[0]
+    assert once.fired, f"the flight never reached the fault: {metrics['phase_detail']}"
+    return metrics, prefix, once.fired[0][0]
 
 
 def _gap(tmp_path, fault_t):
@@ -140,7 +132,7 @@ class Rogue(threading.Thread):
 
 
 def test_a_rogue_client_is_refused_and_changes_nothing(tmp_path, monkeypatch):
-    quiet, _, _ = _fly(tmp_path / "undisturbed", monkeypatch, lambda launcher, t: None)
+    quiet, _, _ = _fly(tmp_path / "undisturbed", lambda launcher, t: None)
     rogues = []
 
     def start_rogue(launcher, t):
@@ -149,7 +141,7 @@ def test_a_rogue_client_is_refused_and_changes_nothing(tmp_path, monkeypatch):
         rogue.start()
 
     try:
-        metrics, prefix, _ = _fly(tmp_path, monkeypatch, start_rogue)
+        metrics, prefix, _ = _fly(tmp_path, start_rogue)
     finally:
         for r in rogues:
             r.stop.set()
@@ -213,7 +205,7 @@ def test_router_sigkilled_and_restarted_mid_flight(tmp_path, monkeypatch):
 
         threading.Thread(target=watch, daemon=True).start()
 
-    metrics, prefix, fault_t = _fly(tmp_path, monkeypatch, kill_router)
+    metrics, prefix, fault_t = _fly(tmp_path, kill_router)
     lost, back = _gap(tmp_path, fault_t)
     error = _error_when_back(tmp_path, prefix, float(back[1]))
     steps, drift, tilt0, tilt1, vz = (int(back[2]), float(back[4]), float(back[5]),
@@ -246,7 +238,7 @@ def test_control_sigkilled_mid_flight_gives_a_failsafe_within_0_3_s(tmp_path, mo
         monkeypatch.setattr(launcher, "_spawn", spawn_late)
         launcher.children["control"].proc.kill()
 
-    metrics, prefix, fault_t = _fly(tmp_path, monkeypatch, kill_control)
+    metrics, prefix, fault_t = _fly(tmp_path, kill_control)
     lost, back = _gap(tmp_path, fault_t)
     error = _error_when_back(tmp_path, prefix, float(back[1]))
     last_t, failsafe_t = float(lost[1]), float(lost[2])
@@ -282,7 +274,7 @@ def test_control_frozen_for_0_7_s_recovers_onto_the_planned_path(tmp_path, monke
         frozen["timer"] = timer
 
     try:
-        metrics, prefix, fault_t = _fly(tmp_path, monkeypatch, freeze_control)
+        metrics, prefix, fault_t = _fly(tmp_path, freeze_control)
     finally:
         if "timer" in frozen:       # never leave a stopped process behind
             frozen["timer"].join(5.0)

@@ -10,7 +10,8 @@ import threading
 import pytest
 
 from services.manifest import load_manifest
-from conftest import FIXTURES, flatnav_argv, processes_with, unique_prefix, wait_until
+from conftest import (FIXTURES, Fault, flatnav_argv, processes_with, unique_prefix,
+                      wait_until)
 from flatnav_app.cli import main as flatnav_main
 from flatnav.messages import (CONTROL_COMMAND, SENSORS_ALTIMETER, SENSORS_IMU, SIM_CAMERA, SIM_STATE,
                               STATE_ESTIMATE, TOPICS, VIEW_TOPICS)
@@ -173,17 +174,9 @@ def _fly_paper_killing(service, at_t, prefix, tmp_path, monkeypatch, **launcher_
     monkeypatch.setenv("FLATNAV_PREFIX", prefix)
     for name, value in launcher_constants.items():
         monkeypatch.setattr(launcher, name, value)
-    original = launcher.Launcher._on_truth
-
-    def kill_once(self, msg):
-        original(self, msg)
-        child = self.children[service]
-        if msg.t >= at_t and child.restarts == 0 and child.proc.poll() is None:
-            child.proc.kill()
-
-    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill_once)
     _, cfg = load_scenario("paper")
-    return launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
+    return launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False,
+                              on_progress=Fault(service, at_t))
 
 
 def test_lockstep_stall_is_a_clear_error_and_stops_everything(tmp_path, monkeypatch):
@@ -199,19 +192,10 @@ def test_lockstep_stall_is_a_clear_error_and_stops_everything(tmp_path, monkeypa
     monkeypatch.setenv("FLATNAV_PREFIX", prefix)
     monkeypatch.setattr(launcher, "LOCKSTEP_TIMEOUT_S", 3.0)
     monkeypatch.setattr(launcher, "STOP_TIMEOUT_S", 2.0)
-    original = launcher.Launcher._on_truth
-
-    def hang_once(self, msg):
-        original(self, msg)
-        child = self.children["planner"]
-        if msg.t >= 2.0 and not getattr(self, "hung", False):
-            self.hung = True
-            child.proc.send_signal(signal.SIGSTOP)
-
-    monkeypatch.setattr(launcher.Launcher, "_on_truth", hang_once)
     _, cfg = load_scenario("paper")
     with pytest.raises(LaunchError, match="stalled at t = "):
-        launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False)
+        launcher.run_zenoh(cfg, str(scenario_path("paper")), tmp_path, progress=False,
+                           on_progress=Fault("planner", 2.0, sig=signal.SIGSTOP))
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
     assert read_log(tmp_path / "flight.mcap").truncated is None
 

@@ -10,7 +10,7 @@ import os
 
 import pytest
 
-from conftest import FIXTURES, processes_with, unique_prefix, wait_until
+from conftest import FIXTURES, Fault, processes_with, unique_prefix, wait_until
 from flatnav.messages import SIM_STATE
 from services.mcap_log import read_log
 from services.scenarios import load_scenario, scenario_path
@@ -30,39 +30,20 @@ REALTIME_BOUNDS = {"control": (0.2, 0.6), "router": (0.2, 0.6)}
 QUIET_BOUNDS = (0.01, 0.02)
 
 
-def _fly_killing(service, scenario, tmp_path, monkeypatch, realtime):
+def _fly_killing(service, scenario, tmp_path, realtime):
     """Fly ``scenario`` with the launcher in this process; SIGKILL ``service`` once at each
     time of KILL_AT_S, when it is up. (metrics, prefix, phases seen at the kills)."""
     from services import launcher
     from services.processes import clean_env
 
     prefix = unique_prefix()
-    pending = sorted(KILL_AT_S.values())
-    phases = []
-    original = launcher.Launcher._on_truth
-
-    def kill(self, msg):
-        original(self, msg)
-        if not pending or msg.t < pending[0]:
-            return
-        if service == "router":
-            proc = self.harness.router_proc
-        elif service in self.harness.alive:
-            proc = self.children[service].proc
-        else:
-            return   # still coming back from the last kill: at the next frame
-        if proc.poll() is None:
-            pending.pop(0)
-            phases.append(self.phase.phase)
-            proc.kill()
-
-    monkeypatch.setattr(launcher.Launcher, "_on_truth", kill)
+    kill = Fault(service, *KILL_AT_S.values())
     env = {**clean_env(os.environ), "FLATNAV_PREFIX": prefix}
     _, cfg = load_scenario(scenario)
     metrics = launcher.run_zenoh(cfg, str(scenario_path(scenario)), tmp_path, realtime=realtime,
-                                 progress=False, env=env)
+                                 progress=False, env=env, on_progress=kill)
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
-    return metrics, prefix, phases
+    return metrics, prefix, [phase for _, phase in kill.fired]
 
 
 def _states(out, prefix):
@@ -85,9 +66,8 @@ def undisturbed(tmp_path_factory):
 
 
 @pytest.mark.parametrize("service", SERVICES)
-def test_lockstep_flight_is_unchanged_by_a_kill_in_each_phase(service, undisturbed, tmp_path,
-                                                             monkeypatch):
-    metrics, prefix, phases = _fly_killing(service, "paper", tmp_path, monkeypatch, False)
+def test_lockstep_flight_is_unchanged_by_a_kill_in_each_phase(service, undisturbed, tmp_path):
+    metrics, prefix, phases = _fly_killing(service, "paper", tmp_path, False)
     print(f"lockstep {service}: wall {metrics['wall_s']:.1f} s, restarts {metrics['restarts']}")
     assert phases == ["climb", "search", "track"]
     assert metrics["phase"] == "done" and metrics["restarts"] == {service: 3}
@@ -105,10 +85,8 @@ def test_lockstep_flight_is_unchanged_by_a_kill_in_each_phase(service, undisturb
 
 
 @pytest.mark.parametrize("service", SERVICES)
-def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_path,
-                                                                 monkeypatch):
-    metrics, _, phases = _fly_killing(service, str(FIXTURES / "short.toml"), tmp_path,
-                                      monkeypatch, True)
+def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_path):
+    metrics, _, phases = _fly_killing(service, str(FIXTURES / "short.toml"), tmp_path, True)
     assert phases == ["climb", "search", "track"]
     assert metrics["phase"] == "done" and metrics["restarts"] == {service: 3}
     rms, worst = REALTIME_BOUNDS.get(service, QUIET_BOUNDS)

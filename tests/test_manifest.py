@@ -10,6 +10,7 @@ import textwrap
 import pytest
 import yaml
 
+from prerequisites import may_use_fifo
 from conftest import FIXTURES, ROOT, unique_prefix
 from flatnav.messages import RADIO_STATUS
 from services.compose import compose_file
@@ -186,7 +187,7 @@ def test_the_critical_path_runs_at_real_time_priority_unless_told_not_to():
         env = {**os.environ, "FLATNAV_REALTIME_PRIORITY": env_value}
         out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, text=True,
                              capture_output=True, timeout=60).stdout.split()
-        may = os.geteuid() == 0
+        may = may_use_fifo(40)   # the capability (or RLIMIT_RTPRIO), not being root
         assert out == ([str(allowed and may)] * 2), out
 
 
