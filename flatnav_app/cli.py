@@ -138,8 +138,8 @@ def _with_state(cfg: Config, state: str | None, sensors: str | None) -> Config:
 
 # what ``flatnav run`` writes into its --out folder (the launcher appends to the logs, so a
 # restarted service's log goes on): a folder holding any of them holds a flight
-FLIGHT_FILES = ("flight.mcap", "flight.part*.mcap", "metrics.json", "*.log", "scenario.json",
-                "truth-metrics.json", "report", "plots")
+FLIGHT_FILES = ("flight.mcap", "flight.part*.mcap", "flight*.journal", "metrics.json", "*.log",
+                "scenario.json", "truth-metrics.json", "report", "plots")
 
 
 def _fresh_out(out: Path, force: bool) -> str | None:

@@ -107,9 +107,11 @@ class McapLog:
                 key, "protobuf", self._schemas[schema.name])
         return self._channels[(key, "protobuf")]
 
-    def write(self, key: str, payload: bytes, t: float) -> None:
+    def write(self, key: str, payload: bytes, t: float, sequence: int | None = None) -> None:
         """OSError once, when the file cannot take more (then every later message is only
-        counted in ``unrecorded``: what is on disk stays readable up to its last chunk)."""
+        counted in ``unrecorded``: what is on disk stays readable up to its last chunk).
+        ``sequence``: the message's MCAP sequence (the recorder's journal record; its views
+        get 0); None: the next of this file's own count."""
         if self.closed or self.failed:
             self.unrecorded += 1
             return
@@ -122,19 +124,22 @@ class McapLog:
                 pass   # recorded as it came
         png = compress_image(msg) if isinstance(msg, RawImage) else None
         if png is not None:
-            self._add(self._protobuf_channel(key, png), t, png.encode())
+            self._add(self._protobuf_channel(key, png), t, png.encode(), sequence)
         else:
-            self._add(self._channel(key), t, payload)
+            self._add(self._channel(key), t, payload, sequence)
         self.messages += 1
         if self._view is not None and msg is not None:
             for view_key, view_msg, view_t in self._view.feed(topic.key, msg):
                 full = f"{self.prefix}/{view_key}"
-                self._add(self._protobuf_channel(full, view_msg), view_t, view_msg.encode())
+                self._add(self._protobuf_channel(full, view_msg), view_t, view_msg.encode(),
+                          None if sequence is None else 0)
                 self.view_messages += 1
 
-    def _add(self, channel: int, t: float, data: bytes) -> None:
-        self._sequence += 1
-        self._guarded(self._writer.add_message, channel, _ns(t), data, _ns(t), self._sequence)
+    def _add(self, channel: int, t: float, data: bytes, sequence: int | None) -> None:
+        if sequence is None:
+            self._sequence += 1
+            sequence = self._sequence
+        self._guarded(self._writer.add_message, channel, _ns(t), data, _ns(t), sequence)
 
     def _guarded(self, op, *args) -> None:
         try:
@@ -201,6 +206,21 @@ def read_log(path: str | Path) -> LogContents:
             # back; struct.error is the reader's cut inside a record's fixed fields
             out.truncated = f"{type(exc).__name__}: {exc}"[:200]
     return out
+
+
+def last_sequence(path: str | Path) -> int:
+    """The highest message sequence a file holds in its whole chunks (0: none, or no file)."""
+    last = 0
+    try:
+        with open(path, "rb") as f:
+            for record in StreamReader(f).records:
+                if isinstance(record, Message):
+                    last = max(last, record.sequence)
+    except FileNotFoundError:
+        return 0
+    except (McapError, EOFError, ValueError, KeyError, struct.error):
+        pass   # cut: what was whole counts
+    return last
 
 
 def _raw_image_payload(schema: Schema, data: bytes) -> bytes:

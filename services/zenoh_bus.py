@@ -42,10 +42,10 @@ import json
 import os
 import queue
 import threading
-from collections import defaultdict
+from collections import defaultdict, deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Mapping
+from typing import Callable, Iterator, Mapping
 
 import zenoh
 
@@ -191,6 +191,7 @@ class ZenohBus(Bus):
         self._subs: dict[str, list[Subscription]] = defaultdict(list)
         self._raw: list[RawHandler] = []
         self._raw_sub: zenoh.Subscriber | None = None
+        self._arrived: deque | None = None   # raw samples, with on_arrival
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._served: dict[str, bytes | None] = {}   # key -> latest payload, for serve_latest
         self._declared: list = []   # subscribers and tokens, undeclared on close
@@ -224,15 +225,6 @@ class ZenohBus(Bus):
                 self._session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
         self._subs[key].append((topic, handler, on_invalid))
 
-    def on_arrival(self, topic: Topic, handler: Handler) -> None:
-        """``handler`` on zenoh's thread as each valid message of ``topic`` arrives, before
-        any queue: the recorder acknowledges what it has without waiting for its writes."""
-        key = topic.full_key(self.prefix)
-
-        def on_sample(sample):
-            self._dispatch_direct(key, sample.payload.to_bytes(), [(topic, handler, None)])
-        self._declared.append(self._session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
-
     def _deliver_now(self, key: str, payload: bytes) -> None:
         """Direct delivery, on zenoh's thread (kept for later while the bus is held)."""
         with self.lock:
@@ -241,11 +233,11 @@ class ZenohBus(Bus):
             else:
                 self._dispatch_direct(key, payload)
 
-    def _dispatch_direct(self, key: str, payload: bytes, subs=None) -> None:
+    def _dispatch_direct(self, key: str, payload: bytes) -> None:
         if self._closed or self._error is not None:
             return
         try:
-            self._dispatch(key, payload, self._subs.get(key, []) if subs is None else subs)
+            self._dispatch(key, payload, self._subs.get(key, []))
         except BaseException as exc:   # raised again on the service's thread by spin()
             self._error = exc
             self._error_set.set()
@@ -265,24 +257,44 @@ class ZenohBus(Bus):
             for key, payload in held:
                 self._dispatch_direct(key, payload)
 
-    def subscribe_raw(self, handler: RawHandler) -> None:
-        """Every payload under the prefix, undecoded (the recorder).
+    def subscribe_raw(self, handler: RawHandler, on_arrival: RawHandler | None = None) -> None:
+        """Every payload under the prefix, undecoded (the recorder), handed to ``handler`` by
+        :meth:`spin`, in arrival order; one subscriber per bus.
 
-        Queued by zenoh itself (a FIFO channel, no Python callback per sample):
-        handed to ``handler`` by :meth:`spin`, in arrival order.
+        Queued by zenoh itself (a FIFO channel, no Python callback per sample), or, with
+        ``on_arrival``, by a callback in order on zenoh's receive thread that first calls
+        ``on_arrival(key, payload)`` (the recorder's journal, before it acknowledges); then
+        ``handler`` gets a third argument, what ``on_arrival`` returned for that payload.
         """
-        if self._raw_sub is None:
+        if self._raw_sub is not None:
+            raise RuntimeError("one raw subscriber per bus")
+        self._raw.append(handler)
+        if on_arrival is None:
             self._raw_sub = self._session.declare_subscriber(
                 all_keys(self.prefix), zenoh.handlers.FifoChannel(RAW_QUEUE_CAPACITY))
-            self._declared.append(self._raw_sub)
-        self._raw.append(handler)
+        else:
+            arrived = self._arrived = deque()
+
+            def on_sample(sample):
+                key, payload = str(sample.key_expr), sample.payload.to_bytes()
+                arrived.append((key, payload, on_arrival(key, payload)))
+            self._raw_sub = self._session.declare_subscriber(all_keys(self.prefix),
+                                                             _on_zenoh_thread(on_sample))
+        self._declared.append(self._raw_sub)
+
+    def _raw_samples(self) -> Iterator[tuple]:
+        if self._arrived is not None:
+            while self._arrived:
+                yield self._arrived.popleft()
+            return
+        while (sample := self._raw_sub.try_recv()) is not None:
+            yield str(sample.key_expr), sample.payload.to_bytes()
 
     def _spin_raw(self) -> int:
         n = 0
-        while (sample := self._raw_sub.try_recv()) is not None:
-            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        for item in self._raw_samples():
             for handler in self._raw:
-                handler(key, payload)
+                handler(*item)
             n += 1
         return n
 

@@ -7,6 +7,7 @@ the service is back), so the 36 cases take 12 flights. The table of outcomes is 
 docs/services.md ("The kill matrix").
 """
 import os
+import re
 
 import pytest
 
@@ -72,16 +73,17 @@ def test_lockstep_flight_is_unchanged_by_a_kill_in_each_phase(service, undisturb
     assert phases == ["climb", "search", "track"]
     assert metrics["phase"] == "done" and metrics["restarts"] == {service: 3}
     flown = _states(tmp_path, prefix)
+    # every state of the flight in the files, once: a killed recorder's unwritten messages
+    # are taken from its journal into the next part (services/recorder/journal.py)
+    assert flown == undisturbed
     if service == "recorder":
-        # the flight is the same (the sim holds while the recorder is away); the files miss
-        # the last chunk each dead recorder had not flushed (at most FLUSH_EVERY_S of wall time)
-        kept = set(flown)
-        assert flown == [p for p in undisturbed if p in kept] and flown[-1] == undisturbed[-1]
-        assert len(flown) > len(undisturbed) / 2
         assert metrics["recording_parts"] == ["flight.mcap"] + [f"flight.part{i}.mcap"
                                                                  for i in (1, 2, 3)]
-    else:
-        assert flown == undisturbed
+        recovered = [int(n) for n in re.findall(r"journal: (\d+) messages its recorder",
+                                                "".join(p.read_text() for p in
+                                                        tmp_path.glob("recorder*.log")))]
+        print(f"recovered from the journals: {recovered}")
+        assert len(recovered) == 3 and not list(tmp_path.glob("*.journal"))
 
 
 @pytest.mark.parametrize("service", SERVICES)

@@ -17,12 +17,9 @@ class _Bus:
     prefix = PREFIX
 
     def __init__(self):
-        self.handlers = []
-        self.arrival = {}      # topic key -> handler of each message as it arrives
+        self.handler = self.on_arrival = None
         self.published = []    # (topic, message) the recorder sent: its acks
-
-    def on_arrival(self, topic, handler):
-        self.arrival[topic.key] = handler
+        self.queued = []       # arrived, not yet handed to the handler (as zenoh's queue)
 
     def publish(self, topic, msg):
         self.published.append((topic, msg))
@@ -30,21 +27,24 @@ class _Bus:
     def serve_store(self, latest):
         pass
 
-    def subscribe_raw(self, handler):
-        self.handlers.append(handler)
+    def subscribe_raw(self, handler, on_arrival=None):
+        self.handler, self.on_arrival = handler, on_arrival
 
     def fetch_latest(self, topic, timeout_s=2.0):
         return None
 
-    def spin(self, timeout=0.0):
-        return 0
+    def send(self, topic, msg, handled: bool = True):
+        """``handled``: the recorder's thread takes it at once (else it stays queued)."""
+        key, payload = topic.full_key(PREFIX), msg if isinstance(msg, bytes) else encode(msg)
+        self.queued.append((key, payload, self.on_arrival(key, payload)))
+        if handled:
+            self.spin()
 
-    def send(self, topic, msg):
-        payload = msg if isinstance(msg, bytes) else encode(msg)
-        if topic.key in self.arrival and not isinstance(msg, bytes):
-            self.arrival[topic.key](msg)
-        for h in self.handlers:
-            h(topic.full_key(PREFIX), payload)
+    def spin(self, timeout=0.0):
+        items, self.queued = self.queued, []
+        for item in items:
+            self.handler(*item)
+        return len(items)
 
 
 def _recorder(path):
@@ -136,3 +136,46 @@ def test_in_lockstep_the_sim_steps_only_past_what_the_recorder_has(tmp_path):
     assert [(a.input, a.input_t, a.next_t) for _, a in bus.published] == [
         ("sim/state", 0.0, 0.0), ("vision/target", 0.067, 0.0), ("sim/state", 0.01, 0.01)]
     assert all(topic is LOCKSTEP_ACK and a.service == "recorder" for topic, a in bus.published)
+
+
+def test_a_killed_recorders_messages_are_taken_from_its_journal_into_the_next_part(tmp_path):
+    """Killed (never closed) with messages it had received and not written, and some only
+    queued: the next recorder of the flight writes exactly those into its part, each once,
+    resends included only once, then removes the dead one's journal; a recorder that
+    finishes its part removes its own."""
+    from services.recorder.driver import FLUSH_EVERY_MESSAGES
+
+    first = tmp_path / "flight.mcap"
+    rec, bus = _recorder(first)
+    n = 3 * FLUSH_EVERY_MESSAGES + 11
+    sent = [hover_state(0.01 * i) for i in range(n)]
+    for i, st in enumerate(sent):
+        bus.send(SIM_STATE, st, handled=i < n - 5)   # the last 5 still in zenoh's queue
+    bus.send(SIM_STATE, sent[-8], handled=False)     # a resend of one it has
+    in_first = [p for k, p, _, _ in read_log(first).records if k.endswith("/sim/state")]
+    assert len(in_first) < n - 5                     # the unflushed chunk, as a SIGKILL leaves it
+    second = tmp_path / "flight.part1.mcap"
+    rec2, bus2 = _recorder(second)                   # the restart, while the first is dead
+    assert rec2.recovered == n - len(in_first)
+    assert not (tmp_path / "flight.mcap.journal").exists()
+    bus2.send(SIM_STATE, sent[-1])                   # the sim sends its waiting state again
+    bus2.send(SIM_STATE, sent[len(in_first) - 2])    # and a frame's, in the first part
+    bus2.send(SIM_STATE, hover_state(0.01 * n))
+    rec2.finish()
+    in_second = [p for k, p, _, _ in read_log(second).records if k.endswith("/sim/state")]
+    assert in_first + in_second == [encode(st) for st in sent + [hover_state(0.01 * n)]]
+    assert list(tmp_path.glob("*.journal")) == []
+
+
+def test_the_journal_reads_back_whole_records_only(tmp_path):
+    from services.recorder.journal import Journal, earlier_journals, read_journal
+
+    j = Journal(tmp_path / "flight.part2.mcap")
+    assert [j.append("a/b", b"x" * k) for k in (0, 3, 70000)] == [1, 2, 3]
+    whole = j.path.read_bytes()
+    j.path.write_bytes(whole[:-10])   # a record cut short (a full disk)
+    assert [(s, k, len(p)) for s, k, p in read_journal(j.path)] == [(1, "a/b", 0), (2, "a/b", 3)]
+    for name in ("flight.mcap", "flight.part1.mcap", "flight.part10.mcap", "other.mcap"):
+        (tmp_path / (name + ".journal")).write_bytes(b"")
+    assert [p.name for p in earlier_journals(tmp_path / "flight.part2.mcap")] == [
+        "flight.mcap.journal", "flight.part1.mcap.journal", "flight.part10.mcap.journal"]

@@ -18,15 +18,20 @@ A message sent again is recorded once: a payload equal, byte for byte, to one of
 planner sends again after a restart of a node or of the router) is counted in ``resent``, not
 written. The replay then feeds it once, as the service handled it once.
 
-In lockstep the recorder is a member of the sim's barrier (services/dataflow.yml): it
-acknowledges each ``sim/state`` and ``vision/target`` as it arrives (on zenoh's thread, not
-after its writes), so the sim never steps past a state the recorder has not received. A
+Every payload goes to the part's journal as it arrives, on zenoh's thread
+(services/recorder/journal.py: one write(2) each, the kernel's once it returns), before
+anything else is done with it. In lockstep the recorder is a member of the sim's barrier
+(services/dataflow.yml): it acknowledges each ``sim/state`` and ``vision/target`` right
+after journaling it, so the sim never steps past a state the recorder does not hold. A
 state lost on its way (the router killed with it in its queue, or sent before the
 recorder's subscription reached a restarted router) is sent again by the sim until the
 recorder has it, as for any member.
 
-A restarted recorder writes the next part, which starts with the latest message of every
-latched topic (the plan, the mission status). The recorder is also the flight's memory: it answers a query on any key with the last
+A restarted recorder writes the next part. It starts with what the dead recorders'
+journals hold beyond their parts (the records after each part's highest MCAP sequence,
+oldest part first; those journals are then removed), then the latest message of every
+latched topic (the plan, the mission status). A recorder that finishes its part removes
+its journal. So a killed recorder loses nothing it had received. The recorder is also the flight's memory: it answers a query on any key with the last
 payload it recorded there, so a restarted node (the sim, the planner) catches up from
 the bus even when the one that published it is the one that died.
 
@@ -40,13 +45,15 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
 from flatnav.config import config_to_dict
 from flatnav.lockstep import Member
 from flatnav.messages import (BY_KEY, LOCKSTEP_ACK, SIM_STATE, VISION_TARGET, encode,
                               payload_time, topic_for_key)
 from services.foxglove.convert import FoxgloveView
-from services.mcap_log import McapLog
+from services.mcap_log import McapLog, last_sequence
+from services.recorder.journal import Journal, earlier_journals, read_journal
 
 log = logging.getLogger("flatnav.recorder")
 
@@ -68,27 +75,61 @@ class RecorderDriver:
         self.invalid = 0
         self.unknown = 0
         self.resent = 0
+        self.recovered = 0   # messages taken from the dead recorders' journals
         self._recent: dict[str, dict[float, bytes]] = {}   # key -> {time: payload}, newest last
         self.t = 0.0
         self._last_flush = time.monotonic()
         self._unflushed = 0
         self.latest: dict[str, bytes] = {}   # the last payload of every key, for catching up
         bus.serve_store(self.latest)
-        bus.subscribe_raw(self.on_payload)
+        self.journal = Journal(ctx.args["out"])
+        self.member: Member | None = None
         if ctx.entry.lockstep == "member" and ctx.args.get("mode") == "lockstep":
             self.member = Member(ctx.name)
             self._state_t = 0.0   # the latest state it has
-            # acked on arrival: the session has it (it is in the raw queue too), and the
-            # sim does not wait for the writes
-            bus.on_arrival(SIM_STATE, lambda msg: self._ack(SIM_STATE.key, msg.t))
-            bus.on_arrival(VISION_TARGET, lambda msg: self._ack(VISION_TARGET.key, msg.t))
-        # a restarted recorder (a new part) starts with what the nodes latch: the plan
+            self._acked = {SIM_STATE.full_key(bus.prefix): SIM_STATE,
+                           VISION_TARGET.full_key(bus.prefix): VISION_TARGET}
+        bus.subscribe_raw(self.on_payload, on_arrival=self.on_arrival)
+        # a restarted recorder (a new part) starts with what the dead ones had received
+        # and not written, then with what the nodes latch: the plan
+        for old in earlier_journals(ctx.args["out"]):
+            self._recover(old)
+        self._flush(time.monotonic())
+        for old in earlier_journals(ctx.args["out"]):
+            old.unlink()
         for key in sorted({k for e in ctx.manifest.nodes.values() for k in e.latched}):
             msg = bus.fetch_latest(BY_KEY[key])
             if msg is not None:
                 self.on_payload(BY_KEY[key].full_key(bus.prefix), encode(msg))
 
-    def on_payload(self, key: str, payload: bytes) -> None:
+    def _recover(self, journal: Path) -> None:
+        """Write what a dead recorder journaled beyond its part's highest sequence; what its
+        part holds is only remembered, so that a resend of it is recorded once."""
+        part = journal.with_suffix("")
+        last, before = last_sequence(part), self.log.messages
+        for seq, key, payload in read_journal(journal):
+            if seq > last:
+                self.on_payload(key, payload)
+            elif (topic := topic_for_key(key, self.bus.prefix)) is not None \
+                    and (t := payload_time(topic, payload)) is not None:
+                self._sent_again(key, t, payload)
+        self.recovered += self.log.messages - before
+        log.info("%s: %d messages its recorder had received and not written into %s",
+                 journal.name, self.log.messages - before, part.name)
+
+    def on_arrival(self, key: str, payload: bytes) -> int:
+        """On zenoh's thread, in arrival order: journal it, then acknowledge a state or a
+        target (the sim does not wait for the part's writes); its journal record."""
+        seq = self.journal.append(key, payload)
+        topic = self._acked.get(key) if self.member is not None else None
+        if topic is not None:
+            t = payload_time(topic, payload)
+            if t is not None:
+                self._ack(topic.key, t)
+        return seq
+
+    def on_payload(self, key: str, payload: bytes, sequence: int = 0) -> None:
+        """``sequence``: its journal record (0: not journaled by this recorder)."""
         self.latest[key] = payload
         topic = topic_for_key(key, self.bus.prefix)
         if topic is None:
@@ -102,7 +143,7 @@ class RecorderDriver:
                     return
                 self.t = max(self.t, t)
         try:
-            self.log.write(key, payload, self.t)
+            self.log.write(key, payload, self.t, sequence)
         except OSError:   # a full disk must not stop the bus: report once, count the rest
             self._report_failure()
         self._unflushed += 1
@@ -152,6 +193,9 @@ class RecorderDriver:
             self.log.close()
         except OSError:
             self._report_failure()
-        log.info("%s: %d messages (%d invalid, %d on unknown keys), %d not recorded, %d sent "
-                 "again (recorded once)", self.log.path, self.log.messages, self.invalid,
-                 self.unknown, self.log.unrecorded, self.resent)
+        if not self.log.failed:
+            self.journal.remove()   # the part is whole
+        log.info("%s: %d messages (%d invalid, %d on unknown keys, %d from the journals of "
+                 "killed recorders), %d not recorded, %d sent again (recorded once)",
+                 self.log.path, self.log.messages, self.invalid, self.unknown, self.recovered,
+                 self.log.unrecorded, self.resent)
