@@ -31,9 +31,11 @@ A restarted recorder writes the next part. It starts with what the dead recorder
 journals hold beyond their parts (the records after each part's highest MCAP sequence,
 oldest part first; those journals are then removed), then the latest message of every
 latched topic (the plan, the mission status). A recorder that finishes its part removes
-its journal. So a killed recorder loses nothing it had received. The recorder is also the flight's memory: it answers a query on any key with the last
-payload it recorded there, so a restarted node (the sim, the planner) catches up from
-the bus even when the one that published it is the one that died.
+its journal. So a killed recorder loses nothing it had received.
+
+The recorder is also the flight's memory: it answers a query on any key with the last
+payload it recorded there, so a restarted node (the sim, the planner) catches up from the
+bus even when the one that published it is the one that died.
 
 A file that cannot grow (a full disk, a file-size limit: CPython ignores SIGXFSZ, so
 the write fails with EFBIG instead of killing the process) is reported once in the log; every
