@@ -13,8 +13,8 @@ from services.manifest import load_manifest
 from conftest import (FIXTURES, Fault, flatnav_argv, processes_with, unique_prefix,
                       wait_until)
 from flatnav_app.cli import main as flatnav_main
-from flatnav.messages import (CONTROL_COMMAND, SENSORS_ALTIMETER, SENSORS_IMU, SIM_CAMERA, SIM_STATE,
-                              STATE_ESTIMATE, TOPICS, VIEW_TOPICS)
+from flatnav.messages import (CONTROL_COMMAND, ESTIMATOR_STATE, SENSORS_ALTIMETER, SENSORS_IMU,
+                              SIM_CAMERA, SIM_STATE, STATE_ESTIMATE, TOPICS, VIEW_TOPICS)
 from services.mcap_log import McapLog, read_log, recorded_config
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.integration]
@@ -72,7 +72,7 @@ def test_every_topic_is_recorded_with_its_schema(paper_flights):
     keys = {k for e in manifest.nodes.values() for k in e.outputs}
     expected = {t.full_key(prefix): t.schema_name for t in TOPICS if t.key in keys}
     # a flight on the truth: no sensors, and the estimator idle (it publishes nothing)
-    idle = {SENSORS_IMU, SENSORS_ALTIMETER, STATE_ESTIMATE}
+    idle = {SENSORS_IMU, SENSORS_ALTIMETER, STATE_ESTIMATE, ESTIMATOR_STATE}
     expected = {k: v for k, v in expected.items() if k not in {t.full_key(prefix) for t in idle}}
     views = {t.full_key(prefix): t.schema_name for t in VIEW_TOPICS}   # the Foxglove views
     assert schemas == {**expected, **views} and len(expected) == 11

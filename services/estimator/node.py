@@ -170,11 +170,11 @@ class EstimatorNode:
     def _run(self) -> None:
         while self._ticks and self._ready(self._ticks[0]):
             t = self._ticks.pop(0)
-            prev = self._last_tick if self._last_tick is not None else t
+            prev = self._last_tick   # None at the first tick: no command or target yet
             take, keep = [], []
             for e in self._pending:
                 bound = t if e.kind in ("imu", "altimeter") or self.mode == "realtime" else prev
-                (take if e.t <= bound + _TIME_EPS else keep).append(e)
+                (take if bound is not None and e.t <= bound + _TIME_EPS else keep).append(e)
             self._pending = keep
             est = self.filter.tick(t, take)
             self._refused.append(self._refused_now)
