@@ -208,19 +208,19 @@ def read_log(path: str | Path) -> LogContents:
     return out
 
 
-def last_sequence(path: str | Path) -> int:
-    """The highest message sequence a file holds in its whole chunks (0: none, or no file)."""
-    last = 0
+def sequences(path: str | Path) -> set[int]:
+    """The message sequences a file holds in its whole chunks (none: no file)."""
+    held: set[int] = set()
     try:
         with open(path, "rb") as f:
             for record in StreamReader(f).records:
                 if isinstance(record, Message):
-                    last = max(last, record.sequence)
+                    held.add(record.sequence)
     except FileNotFoundError:
-        return 0
+        pass
     except (McapError, EOFError, ValueError, KeyError, struct.error):
         pass   # cut: what was whole counts
-    return last
+    return held
 
 
 def _raw_image_payload(schema: Schema, data: bytes) -> bytes:

@@ -28,8 +28,8 @@ recorder's subscription reached a restarted router) is sent again by the sim unt
 recorder has it, as for any member.
 
 A restarted recorder writes the next part. It starts with what the dead recorders'
-journals hold beyond their parts (the records after each part's highest MCAP sequence,
-oldest part first; those journals are then removed), then the latest message of every
+journals hold and their parts do not (by MCAP sequence, oldest part first; those journals
+are then removed), then the latest message of every
 latched topic (the plan, the mission status). A recorder that finishes its part removes
 its journal. So a killed recorder loses nothing it had received.
 
@@ -54,7 +54,7 @@ from flatnav.lockstep import Member
 from flatnav.messages import (BY_KEY, LOCKSTEP_ACK, SIM_STATE, VISION_TARGET, encode,
                               payload_time, topic_for_key)
 from services.foxglove.convert import FoxgloveView
-from services.mcap_log import McapLog, last_sequence
+from services.mcap_log import McapLog, sequences
 from services.recorder.journal import Journal, earlier_journals, read_journal
 
 log = logging.getLogger("flatnav.recorder")
@@ -105,12 +105,14 @@ class RecorderDriver:
                 self.on_payload(BY_KEY[key].full_key(bus.prefix), encode(msg))
 
     def _recover(self, journal: Path) -> None:
-        """Write what a dead recorder journaled beyond its part's highest sequence; what its
-        part holds is only remembered, so that a resend of it is recorded once."""
+        """Write what a dead recorder journaled and its part does not hold (by sequence: the
+        part's order is not the journal's, as the recorder's own acks come back to it from
+        inside the callback of the state they acknowledge); what its part holds is only
+        remembered, so that a resend of it is recorded once."""
         part = journal.with_suffix("")
-        last, before = last_sequence(part), self.log.messages
+        held, before = sequences(part), self.log.messages
         for seq, key, payload in read_journal(journal):
-            if seq > last:
+            if seq not in held:
                 self.on_payload(key, payload)
             elif (topic := topic_for_key(key, self.bus.prefix)) is not None \
                     and (t := payload_time(topic, payload)) is not None:

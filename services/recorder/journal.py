@@ -9,8 +9,8 @@ then removes the journal; a recorder that finishes its part removes its own.
 
 Record: ``<Q seq><I key length><I payload length>``, key (UTF-8), payload; ``seq`` counts
 from 1 and is the MCAP message sequence of the record in the part (services/mcap_log.py),
-so the part's highest sequence says where the journal goes on. A torn last record (a
-disk that filled) ends the read.
+so the part's sequences say which records it lacks. A torn last record (a disk that
+filled) ends the read.
 """
 
 from __future__ import annotations
