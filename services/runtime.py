@@ -28,6 +28,10 @@ is closed. Configuration: ``--scenario`` (name, TOML or JSON path, default
 read here once (``FLATNAV_PREFIX``, ``FLATNAV_MANIFEST``, ``ZENOH_*``, see
 services/zenoh_bus.py).
 
+A service still running ``STUCK_DUMP_S`` after the signal writes every thread's stack to
+its log (stderr), before the launcher's SIGKILL at ``STOP_TIMEOUT_S``: a service that does
+not stop says where it is stuck.
+
 Exit codes: 0 stopped by a signal (or the driver finished), 1 the service
 failed, 2 bad arguments or config, 4 no zenoh session (router unreachable).
 """
@@ -35,6 +39,7 @@ failed, 2 bad arguments or config, 4 no zenoh session (router unreachable).
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import gc
 import logging
 import os
@@ -50,12 +55,14 @@ from flatnav.messages import BY_KEY, DEFAULT_PREFIX
 from services.manifest import (Manifest, ManifestError, NodeEntry, arg_flag, load_class,
                                load_manifest)
 from services.priority import set_priority
+from services.processes import STOP_TIMEOUT_S
 from services.scenarios import load_scenario
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_BUS = 0, 1, 2, 4
 SPIN_S = 0.05    # longest wait for a message, so a signal is seen promptly
 BATCH_S = 0.02   # batched delivery: one wake-up per batch, not one per message
+STUCK_DUMP_S = 0.5 * STOP_TIMEOUT_S   # still running this long after the signal: stacks
 
 
 class Driver(Protocol):
@@ -176,6 +183,7 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
 
     def on_signal(signum, _frame):
         log.info("%s received: stopping", signal.Signals(signum).name)
+        faulthandler.dump_traceback_later(STUCK_DUMP_S)   # to stderr, the log
         stop.set()
 
     for sig in (signal.SIGTERM, signal.SIGINT):

@@ -43,7 +43,8 @@ def test_the_mission_flies_through_the_serial_link(hil_flight):
     # every frame signed, and the card took them: no MAC or replay refusals
     assert "signed frames from counter" in (out / "radio.log").read_text()
     assert int((out / "radio-counter").read_text()) > 0
-    assert "'rejected': {}" in (out / "card.log").read_text()
+    card_log = (out / "card.log").read_text()
+    assert "'rejected': {}" in card_log, card_log   # whole: a stuck card's stacks are in it
 
 
 def test_every_dac_word_stands_for_a_commanded_thrust(hil_flight):

@@ -32,6 +32,24 @@ MISBEHAVING = {
             def __init__(self, cfg, bus):
                 signal.signal(signal.SIGTERM, signal.SIG_IGN)
     ''',
+    # its driver takes 7 s to finish once stopped (past the runtime's STUCK_DUMP_S)
+    "stuck": '''
+        import time
+
+        class Node:
+            def __init__(self, cfg, bus):
+                pass
+
+        class Driver:
+            def __init__(self, ctx, bus, node):
+                pass
+
+            def poll(self, now):
+                return None
+
+            def finish(self):
+                time.sleep(7.0)
+    ''',
 }
 
 
@@ -48,6 +66,8 @@ def misbehaving(tmp_path, monkeypatch):
         data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
         data["nodes"][name] = {"node": f"{name}_svc.node:Node", "module": f"{name}_svc",
                                "inputs": ["sim/state"], "restart": 2}
+        if "class Driver" in MISBEHAVING[name]:
+            data["nodes"][name]["driver"] = f"{name}_svc.node:Driver"
         path = tmp_path / f"{name}.yml"
         path.write_text(yaml.safe_dump(data))
         monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path / "pkgs"), str(ROOT)]))
@@ -86,6 +106,18 @@ def test_a_service_that_ignores_sigterm_is_killed_after_the_grace_period(
     metrics = fly()
     assert metrics["phase"] == "done"
     assert "did not stop on SIGTERM: killing it" in caplog.text
+    assert wait_until(lambda: processes_with(prefix) == [], 10.0)
+
+
+def test_a_service_stuck_after_sigterm_writes_where_to_its_log(misbehaving, tmp_path,
+                                                              monkeypatch):
+    from services.runtime import STUCK_DUMP_S
+
+    prefix, fly = _run(misbehaving("stuck"), tmp_path, monkeypatch)
+    assert fly()["phase"] == "done"
+    log = (tmp_path / "stuck.log").read_text()
+    assert f"Timeout (0:00:{STUCK_DUMP_S:02.0f})!" in log
+    assert "in finish" in log.split("Timeout")[1], log   # the stack of the stuck driver
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
 
 
