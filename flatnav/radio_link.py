@@ -116,9 +116,10 @@ def counter_start(wall_s: float, reserved: int | None) -> int:
     return start
 
 
-def reserve_due(counter: int, reserved: int) -> bool:
-    """Whether the next reserve must be written before the frame of ``counter`` goes out."""
-    return counter >= reserved
+def next_reserve(counter: int, reserved: int | None) -> int | None:
+    """The reserve to write before the frame of ``counter`` goes out (None: the one written,
+    ``reserved``, still covers it)."""
+    return counter + COUNTER_RESERVE if reserved is None or counter >= reserved else None
 
 
 # -- CRC and COBS ----------------------------------------------------------------------

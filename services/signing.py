@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Mapping
 
 from flatnav.config import ConfigError, RadioConfig
-from flatnav.radio_link import COUNTER_RESERVE, parse_key
+from flatnav.radio_link import parse_key
 
 KEY_VARIABLE = "FLATNAV_RADIO_KEY"
 
@@ -71,9 +71,9 @@ class CounterReserve:
                                "counter (remove the file to count from the clock alone)")
         return int(text)
 
-    def reserve(self, counter: int) -> None:
-        """Reserve the counters up to ``counter`` + COUNTER_RESERVE, on disk before return."""
-        value = counter + COUNTER_RESERVE
+    def write(self, value: int) -> None:
+        """Reserve the counters below ``value`` (flatnav.radio_link.next_reserve), on disk
+        before return."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(self.path.name + ".tmp")
         try:

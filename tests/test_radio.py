@@ -166,16 +166,6 @@ def test_signed_frames_count_strictly_up_from_the_base():
             RadioLink(CAL, counter_base=bad)
 
 
-def _card_takes(pty, card: Card, n: int, timeout_s: float) -> tuple[int, dict]:
-    """Feed what the radio writes to ``card`` until it accepted ``n`` frames (or
-    ``timeout_s`` passed): the frames it accepted, and its rejections."""
-    before = card.accepted
-    deadline = time.monotonic() + timeout_s
-    while card.accepted - before < n and time.monotonic() < deadline:
-        card.feed(pty.read_raw(0.01), time.monotonic())
-    return card.accepted - before, dict(card.rejected)
-
-
 def test_a_radio_restarted_with_its_clock_set_back_is_not_taken_for_a_replayer(pty, tmp_path):
     """The same card (not reset) across radio starts whose wall clocks go back an hour, then
     to 2001 (before the counter's 2015 epoch): every start's frames are accepted, because
@@ -195,10 +185,10 @@ def test_a_radio_restarted_with_its_clock_set_back_is_not_taken_for_a_replayer(p
         with radio_in_process(str(pty.link), cfg, wall_clock=lambda: wall, environ=env) as (
                 _, driver, pump):
             starts.append(driver.writer.reserve.reserved - COUNTER_RESERVE)   # its first
-            accepted, rejected = _card_takes(pty, card, 10, 5.0)
+            accepted, rejected = pty.card_takes(card, 10, 5.0)
             pump()
         assert accepted >= 10 and "replay" not in rejected, (wall, accepted, rejected)
-        _card_takes(pty, card, 1000, 0.05)   # what the stopping radio wrote last
+        pty.card_takes(card, 1000, 0.05)   # what the stopping radio wrote last
     assert starts == sorted(starts) and len(set(starts)) == 4
     assert starts[0] == counter_start(1.8e9, None)   # the first start: from the clock
 
@@ -206,7 +196,7 @@ def test_a_radio_restarted_with_its_clock_set_back_is_not_taken_for_a_replayer(p
 def test_the_reserve_is_on_disk_before_any_frame_beyond_it_goes_out(pty, tmp_path, monkeypatch):
     """With a reserve of 5 counters: whenever a frame is seen, the file already reserves
     its counter (the file is read after the frame arrives, and only grows)."""
-    monkeypatch.setattr("services.signing.COUNTER_RESERVE", 5)
+    monkeypatch.setattr("flatnav.radio_link.COUNTER_RESERVE", 5)
     key_file = tmp_path / "radio.key"
     key_file.write_text(KEY + "\n")
     key_file.chmod(0o600)
@@ -299,6 +289,14 @@ class Pty:
         while len(out) < n and time.monotonic() < deadline:
             out += self.frames(0.01)
         return out[:n]
+
+    def card_takes(self, card: Card, n: int, timeout_s: float) -> tuple[int, dict]:
+        """Feed what the radio writes to ``card`` until it accepted ``n`` frames (or
+        ``timeout_s`` passed): the frames it accepted, and its rejections."""
+        before, deadline = card.accepted, time.monotonic() + timeout_s
+        while card.accepted - before < n and time.monotonic() < deadline:
+            card.feed(self.read_raw(0.01), time.monotonic())
+        return card.accepted - before, dict(card.rejected)
 
     def first(self, predicate, timeout_s: float) -> tuple | None:
         deadline = time.monotonic() + timeout_s

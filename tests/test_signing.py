@@ -4,7 +4,8 @@ others can read refused, a counter that survives the wall clock."""
 import pytest
 
 from flatnav.config import ConfigError, RadioConfig, config_from_dict
-from flatnav.radio_link import COUNTER_EPOCH_S, COUNTER_MAX, COUNTER_RESERVE, counter_start
+from flatnav.radio_link import (COUNTER_EPOCH_S, COUNTER_MAX, COUNTER_RESERVE, counter_start,
+                                next_reserve)
 from services.signing import KEY_VARIABLE, CounterReserve, SigningError, load_key
 
 KEY = "000102030405060708090a0b0c0d0e0f"
@@ -67,7 +68,10 @@ def test_the_reserve_is_written_whole_and_read_back(tmp_path):
     path = tmp_path / "state" / "radio-counter"
     reserve = CounterReserve(path)
     assert reserve.reserved is None                                 # first use
-    reserve.reserve(1000)
+    assert next_reserve(1000, reserve.reserved) == 1000 + COUNTER_RESERVE
+    assert next_reserve(1000 + COUNTER_RESERVE - 1, 1000 + COUNTER_RESERVE) is None
+    assert next_reserve(1000 + COUNTER_RESERVE, 1000 + COUNTER_RESERVE) == 1000 + 2 * COUNTER_RESERVE
+    reserve.write(next_reserve(1000, reserve.reserved))
     assert reserve.reserved == 1000 + COUNTER_RESERVE
     assert CounterReserve(path).reserved == 1000 + COUNTER_RESERVE
     assert not (tmp_path / "state" / "radio-counter.tmp").exists()

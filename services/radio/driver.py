@@ -45,7 +45,7 @@ from flatnav.config import Config
 from flatnav.messages import RADIO_STATUS
 from flatnav.radio import (RN42_ENTER, RN42_ENTERED, RN42_EXIT, RN42_EXITED, RN42_OK,
                            Rn42Status, rn42_settings)
-from flatnav.radio_link import MAX_WIRE_LEN, counter_start, encode_frame, reserve_due
+from flatnav.radio_link import MAX_WIRE_LEN, counter_start, encode_frame, next_reserve
 from services.radio.node import RadioNode
 from services.signing import CounterReserve, load_key
 
@@ -135,8 +135,9 @@ class SerialWriter(threading.Thread):
             if self.stopping.is_set():
                 return
             frame = self.node.take_frame()
-            if self.reserve is not None and reserve_due(frame.counter, self.reserve.reserved):
-                self.reserve.reserve(frame.counter)   # on disk before the frame goes out
+            if self.reserve is not None and (
+                    value := next_reserve(frame.counter, self.reserve.reserved)) is not None:
+                self.reserve.write(value)   # on disk before the frame goes out
             port.write(encode_frame(frame, self.key))
             self.node.sent()
             if port.in_waiting:
@@ -188,7 +189,7 @@ class RadioDriver:
         if key is not None:
             reserve = CounterReserve(cfg.radio.counter_file)
             start = counter_start(wall_clock(), reserve.reserved)
-            reserve.reserve(start)
+            reserve.write(next_reserve(start, reserve.reserved))   # start >= reserved
             log.info("signed frames from counter %d (reserved up to %d in %s)", start,
                      reserve.reserved, reserve.path)
         self.node = RadioNode(cfg, bus, ctx.args["port"] or cfg.radio.port, start,
