@@ -263,7 +263,7 @@ def test_the_estimator_node_waits_for_the_command_and_acknowledges_targets():
     bus.publish(CONTROL_COMMAND, _command(0.0))
     while bus.spin():
         pass
-    assert [e.t for e in estimates] == [0.0, 0.01] and node.invalid_inputs == 0
+    assert [e.t for e in estimates] == [0.0, 0.01] and node.loop.refused_inputs == 0
 
 
 def _command(t: float):
@@ -309,7 +309,7 @@ def test_an_estimator_restarted_mid_flight_is_never_valid():
     bus.publish(SIM_STATE, VehicleState.at_rest(7.5, 3.0, -2.0, 15.0))
     while bus.spin():
         pass
-    assert node.restarted and len(estimates) == 1
+    assert node.loop.restarted_at is not None and len(estimates) == 1
     assert not estimates[0].valid and "restarted" in estimates[0].reason
 
 
@@ -395,13 +395,13 @@ def test_an_estimator_restarted_from_a_checkpoint_goes_on_valid_and_checkpoints(
                                                                        state="estimate"))
     cp = msgspec.structs.replace(Estimator(cfg, start_state(cfg)).checkpoint(), t=7.45)
     node, estimates, checkpoints = _restarted_node(cfg, cp)
-    assert not node.restarted and node.restored_from == 7.45
+    assert node.loop.restarted_at is None and node.loop.restored_from == 7.45
     assert len(estimates) == 25 and all(e.valid for e in estimates)
     # checkpoints at 0.1 s of ticks from the restored one's time
     assert [c.t for c in checkpoints] == pytest.approx([7.55, 7.65])
     # a checkpoint that is not the filter's: as without one
     node, estimates, _ = _restarted_node(cfg, msgspec.structs.replace(cp, x=[0.0]))
-    assert node.restarted and not any(e.valid for e in estimates)
+    assert node.loop.restarted_at is not None and not any(e.valid for e in estimates)
 
 
 def test_measurements_refused_in_a_row_invalidate_the_estimate():
@@ -442,6 +442,6 @@ def test_refused_inputs_make_the_estimate_invalid_and_never_crash():
     bus.publish(SIM_STATE, VehicleState.at_rest(0.01, 0.0, 0.0, 0.0))
     while bus.spin():
         pass
-    assert node.invalid_inputs == 6
+    assert node.loop.refused_inputs == 6
     assert [e.valid for e in estimates] == [True, False]
     assert "6 inputs refused" in estimates[-1].reason

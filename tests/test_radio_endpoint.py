@@ -120,7 +120,7 @@ def test_the_wall_clock_starts_from_the_fastest_of_the_first_targets():
     for k in range(SYNC_TARGETS - 1):
         _arrive(bus, clock, k * FRAME, w0 + k * FRAME + latency[k])
         assert driver.poll(clock.now) == pytest.approx(PERIOD)   # not started yet
-    assert node.first_target_t == 0.0
+    assert node.loop.first_target_t == 0.0
     k = SYNC_TARGETS - 1
     _arrive(bus, clock, k * FRAME, w0 + k * FRAME + latency[k])
     assert driver.origin is None
@@ -134,7 +134,7 @@ def test_the_wall_clock_starts_from_the_fastest_of_the_first_targets():
     first = round((w0 + k * FRAME + latency[k] - driver.origin) / PERIOD + 0.5)
     assert ts == pytest.approx([(first + i) * PERIOD for i in range(len(ts))])   # on the grid
     assert ts[-1] == pytest.approx(0.9 - 0.003, abs=PERIOD)
-    assert not node.restarted and all(e.valid for e in got)
+    assert node.loop.restarted_at is None and all(e.valid for e in got)
 
 
 def _first_tick(bus, driver, now: float) -> float:
@@ -164,7 +164,7 @@ def test_a_first_target_long_after_the_start_means_a_restarted_estimator():
     for k in range(SYNC_TARGETS):
         _arrive(bus, clock, 30.0 + k * FRAME, 5.0 + k * FRAME)
     _first_tick(bus, driver, clock.now)
-    assert node.restarted and got and not got[0].valid
+    assert node.loop.restarted_at is not None and got and not got[0].valid
     assert got[0].t == pytest.approx(30.0 + (SYNC_TARGETS - 1) * FRAME, abs=PERIOD)
 
 
