@@ -225,7 +225,8 @@ def _estimate(t: float, valid: bool, z: float = 0.0) -> StateEstimate:
                          reason="" if valid else "test")
 
 
-def test_control_on_an_invalid_estimate_is_failsafe():
+def test_control_on_an_invalid_estimate_is_failsafe(caplog):
+    caplog.set_level("INFO", logger="flatnav.control")
     cfg = _cfg()
     cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
                                                                        state="estimate"))
@@ -239,6 +240,9 @@ def test_control_on_an_invalid_estimate_is_failsafe():
         pass
     assert [c.mode for c in commands] == ["hover", "failsafe"]
     assert [c.t for c in commands] == [0.0, 0.01]
+    # each change of mode logged once, a failsafe with why
+    assert [r.getMessage() for r in caplog.records if r.name == "flatnav.control"] == [
+        "t = 0.000 s: None -> hover", "t = 0.010 s: hover -> failsafe (estimate not valid: test)"]
 
 
 def test_the_estimator_node_waits_for_the_command_and_acknowledges_targets():

@@ -139,7 +139,8 @@ def test_the_radio_endpoint_flies_the_phantom_in_closed_loop(tmp_path, spawn):
                          cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert cmp.returncode == 0, cmp.stderr
     m = json.loads((flight / "truth-metrics.json").read_text())
-    assert m["phase"] == "done" and m["failsafe_commands"] == 0
+    assert m["phase"] == "done" and m["failsafe_commands"] == 0, \
+        (flight / "control.log").read_text()[-3000:]   # its changes of mode, with why
     # measured 2026-12-15 over 9 runs on a quiet machine: 0.090-0.155 m RMS, 0.13-0.27 m
     # max, estimate 0.028-0.071 m, command -> vehicle 4.7-5.8 ms, video 3.3-3.7 ms; the
     # bounds leave room for a loaded machine (the paper's settings, without the delays,

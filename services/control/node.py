@@ -8,10 +8,12 @@ simulator's ``sim/state``, or ``estimate``, the estimator's ``state/estimate``
 (level and descend, on the estimate's attitude). With ``control.wind_compensation`` the
 command compensates the estimator's external force (flatnav.control._law); flying on the
 truth, it then waits for the estimate of the same time, so the lockstep flight stays
-deterministic.
+deterministic. Every change of mode is logged, with why for a failsafe.
 """
 
 from __future__ import annotations
+
+import logging
 
 from flatnav.commander import Commander, Decision
 from flatnav.config import Config
@@ -21,6 +23,7 @@ from flatnav.messages import (CONTROL_COMMAND, PLANNER_PLAN, SIM_STATE, STATE_ES
 from flatnav.state import VehicleState
 from services.bus import Bus
 
+log = logging.getLogger("flatnav.control")
 STATES = ("truth", "estimate")
 
 
@@ -34,6 +37,7 @@ class ControlNode:
         self.commander = Commander(cfg)
         self.last_state: VehicleState | None = None
         self.invalid_states = 0
+        self.mode: str | None = None
         self._truth: VehicleState | None = None       # truth + compensation: waiting state
         self._estimate: StateEstimate | None = None   # ... and the latest estimate
         if state == "truth":
@@ -59,7 +63,8 @@ class ControlNode:
         elif not msg.valid:
             self.invalid_states += 1
             self.last_state = msg.state()
-            self._publish(msg.t, self.commander.failsafe(msg.state()))
+            self._publish(msg.t, self.commander.failsafe(msg.state()),
+                          f"estimate not valid: {msg.reason}")
         else:
             self.on_state(msg.state(), *(self._force(msg) if self.compensate else ()))
 
@@ -81,10 +86,15 @@ class ControlNode:
         """A state that does not decode (NaN, malformed): level and descend on the last good one."""
         self.invalid_states += 1
         if self.last_state is not None:
-            self._publish(self.last_state.t, self.commander.failsafe(self.last_state))
+            self._publish(self.last_state.t, self.commander.failsafe(self.last_state),
+                          f"state refused: {reason}")
 
-    def _publish(self, t: float, d: Decision) -> None:
+    def _publish(self, t: float, d: Decision, why: str = "") -> None:
         out, ref = d.out, d.ref
+        if d.mode != self.mode:
+            why = why or out.reason
+            log.info("t = %.3f s: %s -> %s%s", t, self.mode, d.mode, f" ({why})" if why else "")
+            self.mode = d.mode
         self.bus.publish(CONTROL_COMMAND, ControlCommand(
             t=t, u=list(out.u), thrust=list(out.thrust),
             ref=RefPoint(x=ref.x[0], y=ref.y[0], z=ref.z[0], yaw=ref.yaw[0]),
