@@ -21,9 +21,10 @@ browser:
 	  { echo "installing chromium (Debian's package) for the report's browser test"; \
 	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; }
 
+# the 25 slowest tests are listed at the end (the 12 min target, README)
 test: $(BIN)/.installed browser
 	$(BIN)/python tests/prerequisites.py
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=25
 
 # the pure core, codecs and protocols: no process, no Zenoh, no flight (tests/conftest.py)
 test-fast: $(BIN)/.installed

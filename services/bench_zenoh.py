@@ -62,7 +62,7 @@ class _BarePing:
 
     def __init__(self, session: zenoh.Session, prefix: str, payload: bytes):
         self.payload = payload
-        self.pongs: queue.SimpleQueue = queue.SimpleQueue()
+        self.pongs: queue.Queue = queue.Queue()   # not SimpleQueue: see services/zenoh_bus.py
         self.sub = session.declare_subscriber(f"{prefix}/pong", _direct(
             lambda s: self.pongs.put(None)))
         self.pub = session.declare_publisher(f"{prefix}/ping")
@@ -96,7 +96,7 @@ class _StatePing:
 
     def __init__(self, bus: ZenohBus, cfg: Config):
         self.bus, self.cfg, self.i = bus, cfg, 0
-        self.replies: queue.SimpleQueue = queue.SimpleQueue()
+        self.replies: queue.Queue = queue.Queue()   # not SimpleQueue: see services/zenoh_bus.py
         bus.subscribe(CONTROL_COMMAND, lambda m: self.replies.put(m.t))
 
     def __call__(self) -> float:

@@ -28,7 +28,11 @@ ordering; tests/test_zenoh.py checks the order). Two ways to deliver:
 
 - queued (default): the callback only puts the raw payload in one inbox;
   :meth:`ZenohBus.spin` delivers the inbox on the caller's thread, in arrival
-  order. For nodes that work long on a message (vision).
+  order. For nodes that work long on a message (vision). The inbox is a ``queue.Queue``,
+  not a ``SimpleQueue``: on CPython 3.11 a ``SimpleQueue.get(timeout=...)`` that a signal
+  handler interrupts for longer than the timeout waits forever (its remaining timeout
+  goes negative, which means no timeout). A card whose SIGTERM came during a 2 ms wait
+  thus never saw its stop, once no message came any more (tests/test_zenoh.py).
 - ``direct``: the callback delivers at once, under :attr:`ZenohBus.lock`
   (the service loop takes the same lock, so node code stays single-threaded).
   No thread hand-off on the lockstep round trip (sim, control, planner); an
@@ -187,7 +191,7 @@ class ZenohBus(Bus):
         self.drops = DropCounter(name)
         self._last_t: dict[str, float] = {}
         self._session = session
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._inbox: queue.Queue = queue.Queue()
         self._subs: dict[str, list[Subscription]] = defaultdict(list)
         self._raw: list[RawHandler] = []
         self._raw_sub: zenoh.Subscriber | None = None

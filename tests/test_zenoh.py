@@ -1,9 +1,11 @@
 """Integration over real Zenoh on loopback: the transport, one service, the recorder."""
 import hashlib
+import itertools
 import json
 import os
 import signal
 import subprocess
+import threading
 import time
 
 import pytest
@@ -37,6 +39,42 @@ def test_settings_from_the_environment(tmp_path):
     bad.write_text("{mode: ")
     with pytest.raises(ZenohConfigError, match="bad.json5"):
         ZenohSettings.from_env({"ZENOH_CONFIG": str(bad)}).to_config()
+
+
+@pytest.mark.timeout(20)
+def test_spin_returns_when_a_signal_handler_outlasts_its_wait(bus_factory):
+    """A SIGTERM handled during spin's wait, for longer than the wait, must not make the
+    wait endless (a card stopping after its last message never exited: CPython 3.11's
+    SimpleQueue.get(timeout) waits forever then)."""
+    bus = bus_factory("idle")
+    main = threading.get_ident()
+    handled, done = threading.Event(), threading.Event()
+
+    def slow_handler(*_):
+        time.sleep(0.02)
+        handled.set()
+
+    def interrupt_the_waits():
+        delays = itertools.cycle((0.001, 0.002, 0.003, 0.004))
+        while not done.is_set():   # one signal at a time, at varied points of the waits
+            time.sleep(next(delays))
+            handled.clear()
+            signal.pthread_kill(main, signal.SIGUSR1)
+            handled.wait(1.0)
+
+    previous = signal.signal(signal.SIGUSR1, slow_handler)
+    kicker = threading.Thread(target=interrupt_the_waits)
+    kicker.start()
+    try:
+        t0 = time.monotonic()
+        for _ in range(40):
+            bus.spin(timeout=0.005)
+        took = time.monotonic() - t0
+    finally:
+        done.set()
+        kicker.join()
+        signal.signal(signal.SIGUSR1, previous)
+    assert took < 5.0   # 40 waits of 5 ms and 20 ms handlers: about 1 s
 
 
 def test_bus_delivers_in_order_and_drops_bad_input(bus_factory):
