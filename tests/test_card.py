@@ -5,10 +5,8 @@ a real pseudo-terminal, and as its own process on Zenoh."""
 from __future__ import annotations
 
 import logging
-import os
 import struct
 import time
-import tty
 from contextlib import contextmanager
 
 import pytest
@@ -17,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import hover_state, service_argv, spin_until, stop_process
+from ptys import PtyPair
 from flatnav.card import NEUTRAL_SEQ, Card
 from flatnav.config import RadioConfig, config_from_dict
 from flatnav.messages import CARD_OUTPUT, SIM_STATE
@@ -266,25 +265,22 @@ def test_an_unknown_clock_is_refused():
         _node("gps")
 
 
-class Pty:
-    """A pseudo-terminal pair: the card reads the master; the radio's side is the slave,
-    opened by path with pyserial as the radio does, and closed to make the master see EIO."""
+class Pty(PtyPair):
+    """The card reads the master; the radio's side is the slave, opened by path with
+    pyserial as the radio does, and closed to make the master see EIO."""
 
     def __init__(self):
-        self.master, slave = os.openpty()
-        tty.setraw(slave)
-        self.path = os.ttyname(slave)
-        os.close(slave)
+        super().__init__(keep_slave=False)
         self.ser: serial.Serial | None = None
 
-    def open(self) -> None:
+    def radio_opens(self) -> None:
         self.ser = serial.Serial(self.path, 115200)
 
-    def write(self, data: bytes) -> None:
+    def radio_writes(self, data: bytes) -> None:
         self.ser.write(data)
         self.ser.flush()
 
-    def close(self) -> None:
+    def radio_closes(self) -> None:
         if self.ser is not None:
             self.ser.close()
             self.ser = None
@@ -296,11 +292,8 @@ def pty():
     try:
         yield p
     finally:
-        p.close()
-        try:
-            os.close(p.master)
-        except OSError:
-            pass                                             # the driver closed it
+        p.radio_closes()
+        p.close()   # the master too, unless the driver closed it
 
 
 @contextmanager
@@ -336,16 +329,16 @@ def test_driver_reads_a_pseudo_terminal_and_survives_its_other_side_closing(pty,
     caplog.set_level(logging.INFO, "flatnav.card")
     with card_in_process(f"fd:{pty.master}") as (bus, got, pump, driver):
         assert pump(lambda g: g) and got[0].seq == NEUTRAL_SEQ     # power-on neutral
-        pty.open()
-        pty.write(b"".join(frame(seq=s) for s in range(1, 11)))
+        pty.radio_opens()
+        pty.radio_writes(b"".join(frame(seq=s) for s in range(1, 11)))
         assert pump(lambda g: len(_seqs(g)) == 10), _seqs(got)
         assert _seqs(got) == list(range(1, 11)) and got[-1].codes == list(CODES)
-        pty.close()                                        # the master now reads EIO
+        pty.radio_closes()                                     # the master now reads EIO
         errors = driver.port_errors
         assert pump(lambda g: g[-1].seq == NEUTRAL_SEQ)    # the watchdog, 0.5 s later
         assert pump(lambda g: driver.port_errors > errors)
-        pty.open()                                         # the radio is back
-        pty.write(b"%CONNECT,000666A1B2C3,0\r\n" + frame(seq=11))
+        pty.radio_opens()                                      # the radio is back
+        pty.radio_writes(b"%CONNECT,000666A1B2C3,0\r\n" + frame(seq=11))
         assert pump(lambda g: _seqs(g)[-1:] == [11]), _seqs(got)
     assert driver.node.card.rejected == {"framing": 1}     # the RN42 status string
     finish = [r.getMessage() for r in caplog.records if "bytes read" in r.getMessage()]
@@ -372,14 +365,14 @@ def test_service_process_on_zenoh_runs_on_sim_time(harness, tmp_path, pty):
         assert proc.poll() is None, log.read_text()
 
     harness.wait_alive(["card"], timeout_s=30.0, check=check)
-    pty.open()
+    pty.radio_opens()
     early = frame(seq=1)
-    pty.write(early)                                       # no vehicle yet: the card is off
+    pty.radio_writes(early)                                    # no vehicle yet: the card is off
     time.sleep(0.3)
     bus.publish(SIM_STATE, hover_state(12.0))
     assert spin_until(bus, lambda: got, 5.0), log.read_text()
     assert [(o.seq, o.t) for o in got] == [(NEUTRAL_SEQ, 12.0)]   # power-on, at sim time
-    pty.write(b"".join(frame(seq=s) for s in range(2, 52)))
+    pty.radio_writes(b"".join(frame(seq=s) for s in range(2, 52)))
     assert spin_until(bus, lambda: _seqs(got)[-1:] == [51], 5.0), log.read_text()
     assert _seqs(got) == list(range(2, 52)) and {o.t for o in got} == {12.0}
     bus.publish(SIM_STATE, hover_state(12.6))               # 0.6 s of sim time, no frame

@@ -6,15 +6,14 @@ from __future__ import annotations
 import logging
 import math
 import os
-import select
 import time
-import tty
 from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 
 from conftest import service_argv, spin_until
+from ptys import PtyPair
 from flatnav.config import Config, RadioConfig, config_from_dict
 from flatnav.messages import CONTROL_COMMAND, RADIO_STATUS, ControlCommand, RefPoint
 from flatnav.radio import RadioLink, Rn42Status, rn42_settings
@@ -231,36 +230,21 @@ def test_rn42_settings():
 
 # -- the service over a real pseudo-terminal pair ------------------------------------
 
-class Pty:
-    """A pseudo-terminal pair behind a stable path (a symlink, like /dev/rfcomm0): the
-    radio opens the path; the test reads frames from the master."""
+class Pty(PtyPair):
+    """A pseudo-terminal pair behind a stable path (a symlink, like /dev/rfcomm0), a new pair
+    on each :meth:`open`: the radio opens the path; the test reads frames from the master."""
 
     def __init__(self, link: Path):
         self.link = link
-        self.master = self.slave = None
         self.open()
 
     def open(self) -> None:
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)
+        super().__init__()
         tmp = self.link.with_suffix(".new")
         tmp.unlink(missing_ok=True)
-        tmp.symlink_to(os.ttyname(self.slave))
+        tmp.symlink_to(self.path)
         os.replace(tmp, self.link)
         self.deframer = Deframer()
-
-    def close(self) -> None:
-        for fd in (self.master, self.slave):
-            if fd is not None:
-                os.close(fd)
-        self.master = self.slave = None
-
-    def write(self, data: bytes) -> None:
-        os.write(self.master, data)
-
-    def read_raw(self, timeout_s: float) -> bytes:
-        ready, _, _ = select.select([self.master], [], [], max(0.0, timeout_s))
-        return os.read(self.master, 4096) if ready else b""
 
     def frames(self, timeout_s: float = 0.0, key: bytes | None = None) -> list[tuple]:
         """(arrival time, frame) of what arrives within ``timeout_s`` (at least one read)."""

@@ -15,7 +15,6 @@ import subprocess
 import sys
 import threading
 import time
-import tty
 from pathlib import Path
 
 import cv2
@@ -23,6 +22,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, processes_with, unique_prefix, wait_until
+from ptys import PtyPair
 from flatnav.card import Card
 from flatnav.config import Config
 from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, MISSION_PHASES, STATE_ESTIMATE,
@@ -246,10 +246,8 @@ class PtyReader:
     """The far end of the radio's port: reads the pty's master, decodes with the card."""
 
     def __init__(self, cfg: Config):
-        self.master, self.slave = os.openpty()
-        for fd in (self.master, self.slave):
-            tty.setraw(fd)
-        self.device = os.ttyname(self.slave)
+        self.pty = PtyPair()
+        self.device = self.pty.path
         self.card = Card(cfg.radio)
         self.outputs = []
         self.stopping = threading.Event()
@@ -257,22 +255,18 @@ class PtyReader:
         self.thread.start()
 
     def _read(self) -> None:
-        import select
-
         while not self.stopping.is_set():
-            ready, _, _ = select.select([self.master], [], [], 0.05)
-            if ready:
-                try:
-                    data = os.read(self.master, 4096)
-                except OSError:
-                    return
+            try:
+                data = self.pty.read_raw(0.05)
+            except OSError:
+                return
+            if data:
                 self.outputs.extend(self.card.feed(data, time.monotonic()))
 
     def close(self) -> None:
         self.stopping.set()
         self.thread.join(5.0)
-        for fd in (self.master, self.slave):
-            os.close(fd)
+        self.pty.close()
 
 
 def _fly(tmp_path: Path, seconds: float, interrupt_after: int | None = None):

@@ -4,11 +4,8 @@ frames with random corruption, forgeries and replays through a real pseudo-termi
 into the card (flatnav/card.py)."""
 from __future__ import annotations
 
-import os
 import random
-import select
 import threading
-import tty
 
 import pytest
 import serial
@@ -16,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT
+from ptys import PtyPair
 from flatnav.card import NEUTRAL_SEQ, Card
 from flatnav.config import RadioConfig
 from flatnav.radio_link import (CODE_MAX, COUNTER_MAX, DAC_CONTROL, Deframer, Frame, Rejected,
@@ -205,9 +203,8 @@ def _corrupt(rng: random.Random, wire: bytes) -> bytes:
 def _through_pty(stream: bytes, key: bytes | None) -> tuple[Card, list]:
     """Write ``stream`` into the slave side (pyserial, as the radio does), read the master
     side into a card; the card and every output it drove."""
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    writer = serial.Serial(os.ttyname(slave), 115200)
+    pty = PtyPair()
+    writer = serial.Serial(pty.path, 115200)
     card, outputs, received = Card(CAL, key), [], 0
 
     def write():
@@ -219,16 +216,14 @@ def _through_pty(stream: bytes, key: bytes | None) -> tuple[Card, list]:
     thread.start()
     try:
         while received < len(stream):
-            ready, _, _ = select.select([master], [], [], 5.0)
-            assert ready, f"the pseudo-terminal stalled after {received} bytes"
-            data = os.read(master, 65536)
+            data = pty.read_raw(5.0)
+            assert data, f"the pseudo-terminal stalled after {received} bytes"
             received += len(data)
             outputs += card.feed(data, received * BYTE_S)
         thread.join(5.0)
     finally:
         writer.close()
-        os.close(slave)
-        os.close(master)
+        pty.close()
     return card, outputs
 
 

@@ -51,7 +51,7 @@ from pathlib import Path
 
 from flatnav.config import config_to_dict
 from flatnav.lockstep import Member
-from flatnav.messages import (BY_KEY, LOCKSTEP_ACK, SIM_STATE, VISION_TARGET, encode,
+from flatnav.messages import (BY_KEY, LOCKSTEP_ACK, SIM_STATE, VISION_TARGET, Topic, encode,
                               payload_time, topic_for_key)
 from services.foxglove.convert import FoxgloveView
 from services.mcap_log import McapLog, sequences
@@ -86,6 +86,7 @@ class RecorderDriver:
         bus.serve_store(self.latest)
         self.journal = Journal(ctx.args["out"])
         self.member: Member | None = None
+        self._acked: dict[str, Topic] = {}   # key -> the topic of what it acknowledges
         if ctx.entry.lockstep == "member" and ctx.args.get("mode") == "lockstep":
             self.member = Member(ctx.name)
             self._state_t = 0.0   # the latest state it has
@@ -125,7 +126,7 @@ class RecorderDriver:
         """On zenoh's thread, in arrival order: journal it, then acknowledge a state or a
         target (the sim does not wait for the part's writes); its journal record."""
         seq = self.journal.append(key, payload)
-        topic = self._acked.get(key) if self.member is not None else None
+        topic = self._acked.get(key)
         if topic is not None:
             t = payload_time(topic, payload)
             if t is not None:
