@@ -47,9 +47,9 @@ class EstimatorLoop:
     def __init__(self, cfg: Config, mode: str = "lockstep", clock: str = "sim",
                  restore: EstimatorState | None = None):
         """``mode`` ``lockstep`` or ``realtime``, ``clock`` ``sim`` or ``wall`` (as
-        services/estimator/args.py types them); ``restore``: the checkpoint of the estimator this one replaces; one that is not
-        the filter's is refused (:attr:`refused_checkpoint` says why), as if there were
-        none."""
+        services/estimator/args.py types them); ``restore``: the checkpoint of the
+        estimator this one replaces; one that is not the filter's is refused
+        (:attr:`refused_checkpoint` says why), as if there were none."""
         self.cfg, self.mode, self.clock = cfg, mode, clock
         self.filter = Estimator(cfg, start_state(cfg))
         self.restored_from: float | None = None   # the checkpoint's time

@@ -70,7 +70,8 @@ def test_the_reserve_is_written_whole_and_read_back(tmp_path):
     assert reserve.reserved is None                                 # first use
     assert next_reserve(1000, reserve.reserved) == 1000 + COUNTER_RESERVE
     assert next_reserve(1000 + COUNTER_RESERVE - 1, 1000 + COUNTER_RESERVE) is None
-    assert next_reserve(1000 + COUNTER_RESERVE, 1000 + COUNTER_RESERVE) == 1000 + 2 * COUNTER_RESERVE
+    assert next_reserve(1000 + COUNTER_RESERVE, 1000 + COUNTER_RESERVE) \
+        == 1000 + 2 * COUNTER_RESERVE
     reserve.write(next_reserve(1000, reserve.reserved))
     assert reserve.reserved == 1000 + COUNTER_RESERVE
     assert CounterReserve(path).reserved == 1000 + COUNTER_RESERVE

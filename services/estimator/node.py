@@ -12,13 +12,13 @@ first targets' arrivals (services/estimator/driver.py; the least latency of them
 the loopback, is the clocks' offset; a target that comes ahead of the tick waits for it).
 Which inputs a tick applies, when its estimate is not valid and when its checkpoint goes out
 are flatnav/estimator_loop.py's rules; this node decodes, calls them and publishes. The
-thrusts are the commands (``thrust_from`` control/command) or, in hardware in the loop, what the card drives
-(card/output, as the sim takes them): after the radio link the commands reach the vehicle
-late and on the card's own clock, and a filter driven by the commands diverges. On the
-radio endpoint (``link``) there is no card output to read: the commands are taken through
-the link's DAC codes (flatnav/radio_link.py ``driven_thrusts``), as the card will drive
-them. When control does not depend on the estimator (``estimator_in_loop``: truth state, no wind compensation)
-the node stays idle.
+thrusts are the commands (``thrust_from`` control/command) or, in hardware in the loop,
+what the card drives (card/output, as the sim takes them): after the radio link the
+commands reach the vehicle late and on the card's own clock, and a filter driven by the
+commands diverges. On the radio endpoint (``link``) there is no card output to read: the
+commands are taken through the link's DAC codes (flatnav/radio_link.py
+``driven_thrusts``), as the card will drive them. When control does not depend on the
+estimator (``estimator_in_loop``: truth state, no wind compensation) the node stays idle.
 
 Inputs that do not decode (NaN, malformed) are refused by the bus, counted and logged.
 The filter's checkpoint goes out on ``estimator/state`` (the manifest's ``checkpoint``): a
