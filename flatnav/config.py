@@ -229,7 +229,7 @@ class SimConfig(msgspec.Struct, **_STRUCT):
                                                    "towards world y")] = 20.0
     gust: GustConfig = msgspec.field(default_factory=GustConfig)
     ground: Annotated[Ground, _meta("", "ground texture: the procedural soil, or a photograph "
-                                        "scikit-image ships (flatnav/ground.py)")] = "procedural"
+                                        "scikit-image ships (flatnav/sim/ground.py)")] = "procedural"
     ground_photo_m: Annotated[float, _meta("m", "ground width one photograph covers (it is "
                                                 "mirrored beyond)", gt=0)] = 6.0
     blur_sigma_px: Annotated[float, _meta("px", "Gaussian blur of the optics and the motion "
@@ -239,7 +239,7 @@ class SimConfig(msgspec.Struct, **_STRUCT):
                                                  "black)", gt=0)] = 1.0
     ground_clutter: Annotated[float, _meta("-", "density of the dark clutter painted on a "
                                                 "photographed ground (stones, tufts, gaps, "
-                                                "other dark objects; flatnav/ground.py); 0: "
+                                                "other dark objects; flatnav/sim/ground.py); 0: "
                                                 "none", ge=0)] = 0.0
 
 

@@ -30,7 +30,7 @@ import msgspec
 from flatnav.config import Config
 from flatnav.estimator import Estimator, Event
 from flatnav.messages import EstimatorState, StateEstimate, VisionTarget
-from flatnav.simulation import start_state
+from flatnav.mission import start_state
 
 REFUSED_INVALID = 5   # inputs refused (NaN, malformed) within the last second: not valid
 FIRST_FRAME_WITHIN_S = 2.0   # a camera's first frame comes within this of its start

@@ -73,6 +73,13 @@ class RawImage(Message, frozen=True):
     def time_s(self) -> float:
         return stamp_time(self.timestamp)
 
+    @classmethod
+    def mono8(cls, t: float, frame) -> "RawImage":
+        """A camera frame at sim time ``t``: ``frame`` a (height, width) uint8 array."""
+        h, w = frame.shape
+        return cls(timestamp=stamp(t), frame_id="camera", width=int(w), height=int(h),
+                   encoding="mono8", step=int(w), data=frame.tobytes())
+
 
 class TargetTruth(Message, frozen=True):
     t: float
@@ -85,7 +92,7 @@ class Altimeter(Message, frozen=True):
     """Added to the topics of docs/conventions.md: an altitude ``z``, m. On ``sim/altimeter``
     the altitude above the ground sampled with each frame (same ``t``), so that vision needs
     no control-rate state stream; on ``sensors/altimeter`` a barometer-like altitude above
-    the take-off point, with noise (flatnav/sensors.py)."""
+    the take-off point, with noise (flatnav/sim/sensors.py)."""
     t: float
     z: float
 

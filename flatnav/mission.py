@@ -9,12 +9,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flatnav.config import MissionConfig
+from flatnav.config import Config, MissionConfig
+from flatnav.state import VehicleState
 
 
 # Phases in which the mission still uses vision targets (to decide when to plan);
 # afterwards the offline plan is flown and targets only go to the log.
 TARGET_PHASES = ("climb", "search")
+
+
+def start_state(cfg: Config) -> VehicleState:
+    """On the ground at the take-off point, at rest."""
+    m = cfg.mission
+    return VehicleState.at_rest(0.0, m.start_xy[0], m.start_xy[1], 0.0, m.start_yaw)
 
 
 @dataclass(frozen=True)

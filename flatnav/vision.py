@@ -29,7 +29,7 @@ Additions to the paper, each with its config field:
   pixels within ``opening_px`` of it (the opening shaves the corners of an
   8x6 px target, which costs sub-pixel accuracy).
 
-Pixel convention (OpenCV's, as ``flatnav.render`` samples the image): the
+Pixel convention (OpenCV's, as ``flatnav.sim.render`` samples the image): the
 pixel of column i, row j is at (u, v) = (i, j).
 
 Bad input (not a 2-D uint8 array of the camera's size, bad altitude) gives

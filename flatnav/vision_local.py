@@ -2,7 +2,7 @@
 section 5 (Fig. 9) with a local threshold instead of the global one.
 
 The paper binarizes with one grey level, which holds on light bare soil; on a photographed
-ground (grass, gravel, brick: ``flatnav.ground``) the gaps and shadows of the ground are as
+ground (grass, gravel, brick: ``flatnav.sim.ground``) the gaps and shadows of the ground are as
 dark as the robot. Here:
 
 1. local contrast: the morphological black-hat (closing minus frame) with a square of
@@ -80,7 +80,7 @@ def convexity(blob: np.ndarray) -> float:
 
 
 RING_PX = 3   # the surround a blob is compared with: 1-3 px out (0.07-0.2 m at 15 m)
-STAGGER_SEARCH_PX = 3   # the link's per-line jitter is within +-3 px (flatnav/link_faults.py)
+STAGGER_SEARCH_PX = 3   # the link's per-line jitter is within +-3 px (flatnav/sim/link_faults.py)
 STAGGER_EDGE_ROWS = 2
 
 

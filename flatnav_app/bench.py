@@ -363,7 +363,7 @@ def bench_vision_local(repeat: int, ctx: dict) -> list[dict]:
     through the pipeline while tracking (zone of interest), and over the whole frame."""
     import numpy as np
 
-    from flatnav.render import Renderer
+    from flatnav.sim.render import Renderer
     from flatnav.state import VehicleState
     from flatnav.vision_local import detect_local
     from flatnav.vision_pipeline import VisionPipeline

@@ -10,8 +10,8 @@ What the flight stack meets is what the real vehicle gives it:
   (``http://127.0.0.1:PORT/camera.mjpg``), which OpenCV's ``VideoCapture`` (the camera
   service) opens like the video receiver's stream;
 - the vehicle: eq. 1 on those thrusts, on wall time, one simulator step (``sim.dt_s``) at a
-  time on the card's latest output (flatnav/simulation.py, the scenario's vehicle, target
-  and ground), rendered by flatnav/render.py at ``camera.rate_hz``.
+  time on the card's latest output (flatnav/sim/simulation.py, the scenario's vehicle, target
+  and ground), rendered by flatnav/sim/render.py at ``camera.rate_hz``.
 
 The truth goes to ``OUT/phantom.mcap`` (``sim/state`` every control period, the target's
 true projection, the card's outputs, on the phantom's clock) and ``OUT/phantom.json``
@@ -55,7 +55,7 @@ from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, SIM_STATE, SIM_TARGE
                               VISION_TARGET, CardOutput, Message, encode)
 from flatnav.metrics import compute_metrics
 from flatnav.radio_link import driven_thrusts
-from flatnav.simulation import Simulation
+from flatnav.sim.simulation import Simulation
 from flatnav.state import VehicleState
 from services.manifest import load_manifest
 from services.launcher import SerialPair

@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flatnav.config import config_from_dict
-from flatnav.link_faults import LinkFaults
-from flatnav.render import Renderer, target_truth
+from flatnav.sim.link_faults import LinkFaults
+from flatnav.sim.render import Renderer, target_truth
 from flatnav.state import VehicleState
 from flatnav.vision_pipeline import VisionPipeline
 
@@ -36,7 +36,7 @@ class SequenceResult:
 
 
 def tear(frame: np.ndarray, rng: np.random.Generator, r0: int) -> np.ndarray:
-    """The link's tearing (flatnav.link_faults): rows from r0 shifted, per-line jitter."""
+    """The link's tearing (flatnav.sim.link_faults): rows from r0 shifted, per-line jitter."""
     img = frame.copy()
     h, w = img.shape
     shift = int(rng.choice([-1, 1]) * rng.integers(4, w // 4 + 1))

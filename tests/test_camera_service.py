@@ -13,8 +13,8 @@ import pytest
 from conftest import ROOT, service_argv, spin_until
 from flatnav.config import Config
 from flatnav.messages import CAMERA_IMAGE
-from flatnav.render import Renderer
-from flatnav.simulation import start_state
+from flatnav.mission import start_state
+from flatnav.sim.render import Renderer
 from services.camera.capture import to_mono8
 from services.vision.node import frame_from_message
 

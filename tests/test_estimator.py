@@ -15,8 +15,10 @@ from flatnav.estimator import Estimator
 from flatnav.lockstep import Barrier
 from flatnav.messages import (CONTROL_COMMAND, ESTIMATOR_STATE, LOCKSTEP_ACK, STATE_ESTIMATE,
                               EstimatorState, LockstepAck, StateEstimate, VisionTarget)
-from flatnav.sensors import SensorModel, body_rates
-from flatnav.simulation import Simulation, start_state
+from flatnav.mission import start_state
+from flatnav.sensors import body_rates
+from flatnav.sim.sensors import SensorModel
+from flatnav.sim.simulation import Simulation
 from flatnav.state import ReferenceSample, VehicleState
 from services.bus import InprocBus
 from services.control.node import ControlNode

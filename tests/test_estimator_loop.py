@@ -9,7 +9,7 @@ from flatnav.config import Config
 from flatnav.estimator import Estimator
 from flatnav.estimator_loop import FIRST_FRAME_WITHIN_S, REFUSED_INVALID, EstimatorLoop
 from flatnav.messages import Altimeter, VisionTarget
-from flatnav.simulation import start_state
+from flatnav.mission import start_state
 from flatnav.state import VehicleState
 
 CFG = Config()

@@ -1,4 +1,4 @@
-"""Vision on photographed ground (flatnav/ground.py, flatnav/vision_local.py), at 15 m.
+"""Vision on photographed ground (flatnav/sim/ground.py, flatnav/vision_local.py), at 15 m.
 
 Held out from the tuning (docs/vision.md, "The split"): the local detector's defaults were
 tuned on grass and gravel, photographs 6 and 20 m wide, sequence seeds 0-7
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from flatnav.config import config_from_dict
-from flatnav.ground import PHOTOS, PhotoGround, load_ground_photo
-from flatnav.render import Renderer
+from flatnav.sim.ground import PHOTOS, PhotoGround, load_ground_photo
+from flatnav.sim.render import Renderer
 from flatnav.state import VehicleState
 from ground_sequences import run_sequence
 

@@ -5,21 +5,25 @@
     services/      adapters: may import flatnav, never flatnav_app
     flatnav_app/   entry points (cli, bench, plots): may import both
 
-Checked on the source (every import statement, also inside functions), so a lazy
-import cannot hide a dependency.
+Two checks, both on the source (every import statement, also inside functions), so a lazy
+import cannot hide a dependency: import-linter's contracts in pyproject.toml (the layers, the
+core's third-party libraries, and the flight software never importing the simulated world,
+flatnav/sim/), and below, for what import-linter does not see, the standard library modules
+the core must not use.
 """
 import ast
+import shutil
+import sys
 from pathlib import Path
 
 import pytest
+from importlinter import configuration
+from importlinter.application import use_cases
 
 from conftest import ROOT
 
-FORBIDDEN = {
-    "flatnav": {"services", "flatnav_app", "zenoh", "time", "socket", "subprocess",
-                "threading", "signal", "os", "datetime", "asyncio", "mcap"},
-    "services": {"flatnav_app"},
-}
+FORBIDDEN = {"flatnav": {"time", "socket", "subprocess", "threading", "signal", "os", "datetime",
+                         "asyncio"}}
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -54,3 +58,36 @@ def test_the_contract_catches_a_violation(tmp_path, monkeypatch):
     (core / "bad.py").write_text("def f():\n    import time\n    return time.time()\n")
     monkeypatch.setattr("test_layering.ROOT", tmp_path)
     assert _violations("flatnav") == ["flatnav/bad.py imports time"]
+
+
+def lint_imports(config: Path) -> bool:
+    """import-linter's check, without its command line (which reconfigures logging and so
+    disables every logger made before it: the other tests' caplog would see nothing)."""
+    configuration.configure()
+    return use_cases.lint_imports(str(config), cache_dir=None, no_logo=True)
+
+
+def test_the_import_linter_contracts_are_kept():
+    assert lint_imports(ROOT / "pyproject.toml")
+
+
+def test_the_world_contract_catches_a_violation(tmp_path, monkeypatch):
+    # the core copied under another name (the real one is imported already), and control
+    # importing the renderer inside a function: the contract of pyproject.toml breaks
+    copy = tmp_path / "core_copy"
+    shutil.copytree(ROOT / "flatnav", copy, ignore=shutil.ignore_patterns("__pycache__"))
+    for path in copy.rglob("*.py"):
+        path.write_text(path.read_text().replace("flatnav.", "core_copy."))
+    with open(copy / "control.py", "a") as f:
+        f.write("\n\ndef _view():\n    from core_copy.sim.render import Renderer\n"
+                "    return Renderer\n")
+    (tmp_path / "contracts.toml").write_text(
+        '[tool.importlinter]\nroot_packages = ["core_copy"]\n\n'
+        '[[tool.importlinter.contracts]]\nname = "world"\ntype = "forbidden"\n'
+        'source_modules = ["core_copy.*"]\nforbidden_modules = ["core_copy.sim"]\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    config = tmp_path / "contracts.toml"
+    assert not lint_imports(config)
+    (copy / "control.py").write_text((copy / "control.py").read_text().split("\n\ndef _view")[0])
+    assert lint_imports(config)
+    sys.modules.pop("core_copy", None)

@@ -1,10 +1,10 @@
-"""Video-link faults (flatnav/link_faults.py)."""
+"""Video-link faults (flatnav/sim/link_faults.py)."""
 
 import numpy as np
 import pytest
 
 from flatnav.config import SimConfig
-from flatnav.link_faults import LinkFaults
+from flatnav.sim.link_faults import LinkFaults
 
 RATE = 15.0
 

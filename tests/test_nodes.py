@@ -8,7 +8,6 @@ from flatnav.config import Config
 from flatnav.messages import (CONTROL_COMMAND, LOCKSTEP_ACK, PLANNER_PLAN, SIM_CAMERA, SIM_STATE,
                               VISION_TARGET, ControlCommand, LockstepAck, RawImage, RefPoint,
                               encode, stamp, to_builtins)
-from flatnav.simulation import image_message
 from flatnav.state import VehicleState
 from services.bus import InprocBus
 from services.control.node import ControlNode
@@ -77,7 +76,7 @@ def test_control_ignores_an_infeasible_plan_and_tracks_a_feasible_one():
 
 
 def _frame_msg(t, img):
-    return image_message(t, img)
+    return RawImage.mono8(t, img)
 
 
 def test_vision_reports_no_detection_on_degenerate_frames():

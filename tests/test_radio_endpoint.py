@@ -5,7 +5,7 @@ manifest without a sim, the metrics without ``sim/state``.
 The flight test is real: a pseudo-terminal pair is the radio's port (the radio writes to the
 slave device, the test reads the master and decodes what arrives with the card emulator,
 flatnav/card.py), and a video file written here with OpenCV from rendered frames
-(flatnav/render.py) is the camera."""
+(flatnav/sim/render.py) is the camera."""
 from __future__ import annotations
 
 import json
@@ -30,7 +30,7 @@ from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, MISSION_PHASES, S
 from flatnav.metrics import compute_metrics
 from flatnav.radio_link import neutral_codes
 from flatnav.reference import climb_profile, climb_reference
-from flatnav.render import Renderer
+from flatnav.sim.render import Renderer
 from flatnav.state import VehicleState
 from services.bus import InprocBus
 from services.estimator.driver import SYNC_TARGETS, EstimatorDriver

@@ -1,4 +1,4 @@
-"""Rendered frames against the camera model of eq. 5 (flatnav/render.py)."""
+"""Rendered frames against the camera model of eq. 5 (flatnav/sim/render.py)."""
 
 import math
 import time
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flatnav.config import CameraConfig, SimConfig, TargetConfig, VehicleConfig, VisionConfig
-from flatnav.render import Renderer, target_truth
+from flatnav.sim.render import Renderer, target_truth
 from flatnav.state import VehicleState
 
 CAM, TARGET, VEHICLE = CameraConfig(), TargetConfig(), VehicleConfig()

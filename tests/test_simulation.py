@@ -1,8 +1,9 @@
-"""The simulated vehicle and camera (flatnav/simulation.py): stepping and frame slots."""
+"""The simulated vehicle and camera (flatnav/sim/simulation.py): stepping and frame slots."""
 import math
 
 from flatnav.config import Config
-from flatnav.simulation import Simulation, start_state
+from flatnav.mission import start_state
+from flatnav.sim.simulation import Simulation
 
 CFG = Config()
 HOVER = (CFG.vehicle.m * CFG.vehicle.g / 4,) * 4

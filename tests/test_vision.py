@@ -29,7 +29,7 @@ SUPERSAMPLING = 8
 
 
 def _fill(cover: np.ndarray, points) -> None:
-    """Fill a polygon given in pixel coordinates (pixel i is centred on i, as in flatnav.render)."""
+    """Fill a polygon given in pixel coordinates (pixel i is centred on i, as in flatnav.sim.render)."""
     p = np.round(((np.asarray(points, float) + 0.5) * SUPERSAMPLING - 0.5) * 16).astype(np.int32)
     cv2.fillPoly(cover, [p], 255, lineType=cv2.LINE_8, shift=4)
 

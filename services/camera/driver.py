@@ -22,8 +22,7 @@ import time
 
 import cv2
 
-from flatnav.messages import CAMERA_IMAGE
-from flatnav.simulation import image_message
+from flatnav.messages import CAMERA_IMAGE, RawImage
 from services.camera.capture import SourceError, is_file, open_source, to_mono8
 
 log = logging.getLogger("flatnav.camera")
@@ -109,7 +108,7 @@ class CameraDriver:
             return self._backoff
 
     def _publish(self, t: float, frame) -> None:
-        self.bus.publish(CAMERA_IMAGE, image_message(t, to_mono8(frame, self.cam.width,
+        self.bus.publish(CAMERA_IMAGE, RawImage.mono8(t, to_mono8(frame, self.cam.width,
                                                                   self.cam.height)))
         self.published += 1
 

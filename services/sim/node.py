@@ -1,4 +1,4 @@
-"""sim service: the vehicle and camera of flatnav/simulation.py on the bus.
+"""sim service: the vehicle and camera of flatnav/sim/simulation.py on the bus.
 
 Two ways to advance one control period (ZOH thrusts):
 
@@ -35,14 +35,14 @@ import math
 from typing import Callable, Iterable
 
 from flatnav.config import Config
-from flatnav.lockstep import Barrier
 from flatnav.estimator import estimator_in_loop
+from flatnav.lockstep import Barrier
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS,
                               SENSORS_ALTIMETER, SENSORS_IMU, SIM_ALTIMETER, SIM_CAMERA,
                               SIM_STATE, SIM_TARGET_TRUTH, VISION_TARGET, CardOutput,
                               ControlCommand, ImuSample, LockstepAck, MissionStatus)
 from flatnav.mission import TARGET_PHASES
-from flatnav.simulation import Frame, FrameSlot, Simulation
+from flatnav.sim.simulation import Frame, FrameSlot, Simulation
 from flatnav.vehicle_link import VehicleLink
 from services.bus import Bus
 

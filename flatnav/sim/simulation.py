@@ -22,10 +22,11 @@ import numpy as np
 from flatnav.camera import project
 from flatnav.config import Config
 from flatnav.dynamics import gusts_force, stepper
-from flatnav.link_faults import LinkFaults
 from flatnav.messages import Altimeter, RawImage, TargetTruth, stamp, stamp_time
-from flatnav.render import Renderer
-from flatnav.sensors import SensorModel
+from flatnav.mission import start_state
+from flatnav.sim.link_faults import LinkFaults
+from flatnav.sim.render import Renderer
+from flatnav.sim.sensors import SensorModel
 from flatnav.state import VehicleState
 
 FRAME_SLOT_EPS_S = 1e-9   # a slot at t counts as reached by a step ending at t
@@ -43,18 +44,6 @@ class Frame:
     truth: TargetTruth              # published for every slot, delivered or not
     altimeter: Altimeter | None     # None when the link lost the frame
     image: RawImage | None
-
-
-def start_state(cfg: Config) -> VehicleState:
-    """On the ground at the take-off point, at rest."""
-    m = cfg.mission
-    return VehicleState.at_rest(0.0, m.start_xy[0], m.start_xy[1], 0.0, m.start_yaw)
-
-
-def image_message(t: float, frame: np.ndarray) -> RawImage:
-    h, w = frame.shape
-    return RawImage(timestamp=stamp(t), frame_id="camera", width=int(w), height=int(h),
-                    encoding="mono8", step=int(w), data=frame.tobytes())
 
 
 class Simulation:
@@ -145,4 +134,4 @@ class Simulation:
         image = self.renderer.render(s, rng)
         if corrupted:
             image = self.faults.corrupt(image, rng)
-        return Frame(truth, Altimeter(t=t_frame, z=s.z), image_message(t_frame, image))
+        return Frame(truth, Altimeter(t=t_frame, z=s.z), RawImage.mono8(t_frame, image))

@@ -13,7 +13,7 @@ A frame is composed of, in order:
    +-8 m around the target (the coarse layer upsampled + finer octaves, so the
    switch between layers only adds detail) used when the vehicle is low; or, with
    ``sim.ground`` set, a real photograph (grass, gravel, brick, moon) and its
-   clutter (``flatnav.ground``);
+   clutter (``flatnav.sim.ground``);
 2. the black target robot (``TargetConfig``), an oriented rectangle on the
    ground, rasterized by pixel-centre sampling (its pixel area is unbiased);
 3. the quadrotor's own shadow (section 5: the reason for the opening): body,
@@ -41,7 +41,7 @@ import numpy as np
 
 from flatnav.camera import body_rotation, camera_rotation, project
 from flatnav.config import CameraConfig, SimConfig, TargetConfig, VehicleConfig
-from flatnav.ground import PhotoGround, load_ground_photo
+from flatnav.sim.ground import PhotoGround, load_ground_photo
 from flatnav.state import VehicleState
 
 MIN_HEIGHT_M = 0.1
