@@ -311,6 +311,36 @@ def cmd_replay(args) -> int:
     return EXIT_OK if result.ok else EXIT_MISMATCH
 
 
+def cmd_play(args) -> int:
+    import secrets
+    import signal
+    import threading
+
+    from flatnav.playback import PlayError, PlayOptions
+    from services.play import Status, play
+    from services.zenoh_bus import ZenohConfigError
+
+    topics = None if args.topics is None else tuple(t for t in args.topics.split(",") if t)
+    options = PlayOptions(rate=args.rate, max_speed=args.max, start_s=args.start,
+                          end_s=args.end, topics=topics, loop=args.loop)
+    prefix = args.prefix or f"play/{secrets.token_hex(4)}"
+    stop = threading.Event()
+    handlers = {sig: signal.signal(sig, lambda *_: stop.set())   # Ctrl-C: a clean end
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    print(f"playing {args.log} under the key prefix {prefix} on "
+          f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG') or '-'}",
+          file=sys.stderr, flush=True)
+    try:
+        sent = play(args.log, options, os.environ, prefix, stop, Status(not args.quiet))
+    except (PlayError, ZenohConfigError) as exc:
+        return _fail(str(exc))
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    print(f"{'stopped' if stop.is_set() else 'played'}: {sent} messages under {prefix}")
+    return EXIT_OK
+
+
 def cmd_plot(args) -> int:
     from flatnav_app.flight_plots import PlotError, plot_flight, write_report
 
@@ -483,6 +513,26 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--tol", type=float, default=1e-9,
                     help="absolute and relative tolerance on numbers (default 1e-9; 0: equal)")
     rp.set_defaults(func=cmd_replay)
+    pb = sub.add_parser("play", help="publish a recording's bus messages on the router of "
+                                     "ZENOH_CONNECT, on their recorded timing")
+    pb.add_argument("log", help="the MCAP recording")
+    speed = pb.add_mutually_exclusive_group()
+    speed.add_argument("--rate", type=float, default=1.0,
+                       help="times the recorded pace (default 1.0; 2: twice as fast)")
+    speed.add_argument("--max", action="store_true",
+                       help="as fast as possible, in recorded order")
+    pb.add_argument("--start", type=float, default=0.0, metavar="S",
+                    help="from S s of flight time (from the recording's first message)")
+    pb.add_argument("--end", type=float, default=None, metavar="S",
+                    help="to S s of flight time (default: the recording's end)")
+    pb.add_argument("--topics", default=None, metavar="T1,T2",
+                    help="topic keys after the prefix, e.g. sim/camera,sim/altimeter "
+                         "(default: every recorded bus topic)")
+    pb.add_argument("--loop", action="store_true", help="start again at the end, until stopped")
+    pb.add_argument("--prefix", default=None,
+                    help="the key prefix to publish under (default: play/<random>)")
+    pb.add_argument("--quiet", action="store_true", help="no status line")
+    pb.set_defaults(func=cmd_play)
     pl = sub.add_parser("plot", help="the paper's figures from a recording")
     pl.add_argument("log", help="the MCAP recording")
     pl.add_argument("--out", default=None, help="output folder (default: plots/ beside LOG)")

@@ -37,7 +37,7 @@ FAST_MODULES = frozenset({
     "test_estimator", "test_estimator_jacobians", "test_flatness_eq29",
     "test_ground_vision", "test_hil", "test_image_path", "test_jet", "test_layering",
     "test_link_faults", "test_lockstep", "test_mcap_log", "test_mission", "test_nodes",
-    "test_planner", "test_prerequisites", "test_radio", "test_radio_endpoint",
+    "test_planner", "test_play", "test_prerequisites", "test_radio", "test_radio_endpoint",
     "test_radio_link", "test_render", "test_signing", "test_sim_endpoints",
     "test_simulation", "test_speed_equivalence", "test_time_base", "test_tracker",
     "test_virtual_robot", "test_vision", "test_vision_local",

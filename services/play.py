@@ -1,0 +1,102 @@
+"""``flatnav play LOG.mcap``: a recording's bus messages published again, on their timing.
+
+To watch an old flight as if it flew now (Foxglove, ``flatnav watch``), to feed a new
+build of a service (vision) from a recorded flight, or to demo without a vehicle. The
+recording's payloads go out byte for byte as they were recorded (camera frames, stored as
+PNG, as the RawImage payloads they were: services/mcap_log.py), under a key prefix of
+their own, so that they never mix with a flight on the same router.
+
+This is the clock and the session around the schedule (flatnav/playback.py, pure): it
+joins the router of ``ZENOH_CONNECT`` / ``ZENOH_CONFIG`` as ``flatnav watch`` does (it
+never starts one of its own), publishes each message when its time comes, shows one status
+line, and ends at the schedule's end or when ``stop`` is set (SIGINT, SIGTERM), with its
+session closed.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Mapping
+
+from mcap.writer import MCAP0_MAGIC
+
+from flatnav.messages import DEFAULT_PREFIX, topic_for_key
+from flatnav.playback import PlayError, PlayOptions, Recorded, schedule
+from services.mcap_log import read_log, recorded_config
+from services.processes import Harness
+from services.zenoh_bus import ZenohConfigError, ZenohSettings
+
+STATUS_EVERY_S = 0.25   # the status line's refresh
+
+
+def read_recording(path: str | Path) -> list[Recorded]:
+    """The bus messages of a recording (topics after its prefix; the Foxglove views, which
+    never crossed the bus, left out), in recorded order; PlayError for a file that is not
+    an MCAP recording."""
+    path = Path(path)
+    if not path.is_file():
+        raise PlayError(f"{path}: no such recording")
+    with open(path, "rb") as f:
+        if f.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
+            raise PlayError(f"{path}: not an MCAP recording")
+    log = read_log(path)
+    meta = recorded_config(log)
+    prefix = meta[1] if meta else DEFAULT_PREFIX
+    out = []
+    for key, payload, t, _ in log.records:
+        topic = topic_for_key(key, prefix)
+        if topic is not None:
+            out.append(Recorded(topic.key, payload, t))
+    return out
+
+
+class Status:
+    """One line on ``stream``, rewritten in place on a terminal (a line a second if not)."""
+
+    def __init__(self, enabled: bool, stream=sys.stderr):
+        self.enabled, self.stream = enabled, stream
+        self._tty = enabled and stream.isatty()
+        self._last = -1e9
+
+    def show(self, flight_s: float, sent: int, wall_s: float, rate: str,
+             end: bool = False) -> None:
+        every = STATUS_EVERY_S if self._tty else 1.0
+        if not self.enabled or (wall_s - self._last < every and not end):
+            return
+        self._last = wall_s
+        pace = f"{sent / wall_s:7.0f} msg/s" if wall_s > 0 else ""
+        line = f"  flight {flight_s:7.2f} s  sent {sent:7d}  {pace}  rate {rate}"
+        self.stream.write(f"\r{line}" + ("\n" if end else "") if self._tty else line + "\n")
+        self.stream.flush()
+
+
+def play(path: str | Path, options: PlayOptions, env: Mapping[str, str], prefix: str,
+         stop: threading.Event, status: Status | None = None,
+         clock: Callable[[], float] = time.monotonic) -> int:
+    """Publish the recording at ``path`` under ``prefix`` on the router ``env`` names, as
+    ``options`` say; the number of messages sent. PlayError (bad options or file) and
+    ZenohConfigError (no router) before anything is sent."""
+    sends = schedule(read_recording(path), options)
+    settings = ZenohSettings.from_env(env)
+    if not (settings.connect or settings.config_file):
+        raise ZenohConfigError("no router to play to: set ZENOH_CONNECT (e.g. "
+                               "tcp/127.0.0.1:7447) or ZENOH_CONFIG")
+    status = status or Status(False)
+    rate = "max" if options.max_speed else f"{options.rate:g}x"
+    harness = Harness(env, prefix, "play")
+    sent, flight_s, wall0 = 0, 0.0, clock()
+    try:
+        for s in sends:
+            wait = wall0 + s.at_s - clock()
+            if (wait > 0 and stop.wait(wait)) or stop.is_set():
+                break
+            harness.bus.publish_raw(f"{prefix}/{s.topic}", s.payload)
+            sent, flight_s = sent + 1, s.flight_s
+            status.show(flight_s, sent, clock() - wall0, rate)
+    finally:
+        harness.close()
+        status.show(flight_s, sent, clock() - wall0, rate, end=True)
+    return sent
