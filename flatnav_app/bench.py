@@ -203,6 +203,24 @@ def bench_recorder(repeat: int, ctx: dict) -> list[dict]:
                  r["offered"], f"{r['recorded']} of {r['offered']} messages in the file", 0)]
 
 
+PLAY_RECORDING = Path(__file__).resolve().parent.parent / "tests" / "fixtures" / "control.mcap"
+
+
+def bench_play(repeat: int, ctx: dict) -> dict:
+    """``flatnav play --rate 1``: how far from its recorded offset each message arrives."""
+    from services.bench_services import play_timing
+
+    r = play_timing(PLAY_RECORDING, 1.0)
+    off = sorted(abs(x) for x in r["late_s"])
+    p99 = off[min(len(off) - 1, int(0.99 * len(off)))] * 1e3 if off else float("nan")
+    return _row("play_rate1_offset_p99", p99, "ms", "<= 20", p99 <= 20.0, len(off),
+                f"tests/fixtures/control.mcap ({r['scheduled']} messages over 17.5 s) played "
+                f"as its own process to a subscriber here: |arrival - recorded offset|, both "
+                f"from the first message; median {statistics.median(off) * 1e3:.2f} ms, max "
+                f"{off[-1] * 1e3:.1f} ms; {r['received']} of {r['scheduled']} received, exit "
+                f"code {r['exit_code']}")
+
+
 REALTIME_RATES_HZ = (100.0, 500.0)   # the paper's control rate, and five times it
 
 
@@ -402,7 +420,7 @@ def _met(r: dict) -> str:
 # measures the bare process whose RSS the services' peak RSS is compared with
 BENCHMARKS = (bench_codec, bench_planner, bench_mission_inproc, bench_vision, bench_vision_local,
               bench_startup, bench_mission_zenoh, bench_rss, bench_round_trip, bench_recorder,
-              bench_realtime, bench_scale)
+              bench_realtime, bench_play, bench_scale)
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> int:

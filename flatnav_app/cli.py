@@ -317,7 +317,7 @@ def cmd_play(args) -> int:
     import threading
 
     from flatnav.playback import PlayError, PlayOptions
-    from services.play import Status, play
+    from services.play import Keys, Status, play
     from services.zenoh_bus import ZenohConfigError
 
     topics = None if args.topics is None else tuple(t for t in args.topics.split(",") if t)
@@ -331,7 +331,9 @@ def cmd_play(args) -> int:
           f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG') or '-'}",
           file=sys.stderr, flush=True)
     try:
-        sent = play(args.log, options, os.environ, prefix, stop, Status(not args.quiet))
+        with Keys(stop) as keys:   # on a terminal: space pauses, q quits
+            sent = play(args.log, options, os.environ, prefix, stop, Status(not args.quiet),
+                        keys.paused)
     except (PlayError, ZenohConfigError) as exc:
         return _fail(str(exc))
     finally:

@@ -11,6 +11,8 @@ Each figure comes with the baseline it is compared with, measured in the same ru
   are stopped; the sim's own count of steps on an older command comes from its log.
 - :func:`recorder_load`: a recording's payloads published to the recorder service at a
   multiple of their real-time rate; what reached the file, against what was sent.
+- :func:`play_timing`: ``flatnav play`` of a recording as its own process; when each message
+  reached a subscriber here, against its place in the schedule (flatnav/playback.py).
 
 Every child is stopped by pid (services/processes.py) on every path.
 """
@@ -234,3 +236,29 @@ def recorder_load(recording: Path, speed: float, out: Path) -> dict:
             "offered_per_s": len(records) / span if span > 0 else float("nan"),
             "sent_per_s": len(records) / sent_s, "mb_per_s": sum(len(p) for _, p, _ in records)
             / sent_s / 1e6, "speed": speed}
+
+
+def play_timing(recording: Path, rate: float, timeout_s: float = 600.0) -> dict:
+    """``flatnav play --rate RATE`` of ``recording`` to a subscriber of this process: each
+    message's arrival, from the first one's, minus its schedule offset, from the first's
+    (s; positive: late); messages scheduled and received."""
+    from flatnav.playback import PlayOptions, schedule
+    from services.play import read_recording
+
+    offsets = [s.at_s for s in schedule(read_recording(recording), PlayOptions(rate=rate))]
+    prefix = "bench-play"
+    harness = Harness(clean_env(os.environ), prefix, "bench")
+    arrivals: list[float] = []
+    try:
+        harness.bus.subscribe_raw(lambda *_: None,
+                                  on_arrival=lambda *_: arrivals.append(time.monotonic()))
+        proc = harness.spawn([sys.executable, "-m", "flatnav_app.cli", "play", str(recording),
+                              "--rate", f"{rate:g}", "--quiet", "--prefix", prefix],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc.wait(timeout=timeout_s)
+        harness.bus.spin(timeout=0.5)   # what is still on its way
+    finally:
+        harness.close()
+    late = [(a - arrivals[0]) - (o - offsets[0]) for a, o in zip(arrivals, offsets)]
+    return {"scheduled": len(offsets), "received": len(arrivals), "late_s": late,
+            "exit_code": proc.returncode}

@@ -9,15 +9,20 @@ their own, so that they never mix with a flight on the same router.
 This is the clock and the session around the schedule (flatnav/playback.py, pure): it
 joins the router of ``ZENOH_CONNECT`` / ``ZENOH_CONFIG`` as ``flatnav watch`` does (it
 never starts one of its own), publishes each message when its time comes, shows one status
-line, and ends at the schedule's end or when ``stop`` is set (SIGINT, SIGTERM), with its
-session closed.
+line, and ends at the schedule's end or when ``stop`` is set (SIGINT, SIGTERM; ``q`` on a
+terminal), with its session closed. On a terminal, space pauses and resumes (:class:`Keys`):
+the schedule resumes where it was, later by the pause.
 """
 
 from __future__ import annotations
 
+import os
+import select
 import sys
+import termios
 import threading
 import time
+import tty
 from pathlib import Path
 from typing import Callable, Mapping
 
@@ -30,6 +35,7 @@ from services.processes import Harness
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
 
 STATUS_EVERY_S = 0.25   # the status line's refresh
+KEY_POLL_S = 0.1        # how soon a key, or a pause, is noticed
 
 
 def read_recording(path: str | Path) -> list[Recorded]:
@@ -62,36 +68,86 @@ class Status:
         self._last = -1e9
 
     def show(self, flight_s: float, sent: int, wall_s: float, rate: str,
-             end: bool = False) -> None:
+             end: bool = False, paused: bool = False) -> None:
         every = STATUS_EVERY_S if self._tty else 1.0
-        if not self.enabled or (wall_s - self._last < every and not end):
+        if not self.enabled or (wall_s - self._last < every and not (end or paused)):
             return
         self._last = wall_s
         pace = f"{sent / wall_s:7.0f} msg/s" if wall_s > 0 else ""
-        line = f"  flight {flight_s:7.2f} s  sent {sent:7d}  {pace}  rate {rate}"
-        self.stream.write(f"\r{line}" + ("\n" if end else "") if self._tty else line + "\n")
+        line = (f"  flight {flight_s:7.2f} s  sent {sent:7d}  {pace}  rate {rate}"
+                f"{'  paused (space: resume)' if paused else ''}")
+        self.stream.write(f"\r{line}\x1b[K" + ("\n" if end else "") if self._tty
+                          else line + "\n")
         self.stream.flush()
+
+
+class Keys:
+    """Space toggles :attr:`paused`, ``q`` sets ``stop``: read from stdin when it is a
+    terminal (in cbreak mode, which keeps Ctrl-C; its settings are restored on exit)."""
+
+    def __init__(self, stop: threading.Event, stream=sys.stdin):
+        self.stop, self.stream = stop, stream
+        self.paused = threading.Event()
+        self._done = threading.Event()
+        self._saved = None
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> "Keys":
+        if self.stream.isatty():
+            self._saved = termios.tcgetattr(self.stream)
+            tty.setcbreak(self.stream)
+            self._thread = threading.Thread(target=self._read, name="play-keys", daemon=True)
+            self._thread.start()
+        return self
+
+    def _read(self) -> None:
+        while not (self._done.is_set() or self.stop.is_set()):
+            if select.select([self.stream], [], [], KEY_POLL_S)[0]:
+                key = os.read(self.stream.fileno(), 1).decode(errors="replace")
+                if key == " ":
+                    self.paused.clear() if self.paused.is_set() else self.paused.set()
+                elif key in ("q", "Q"):
+                    self.stop.set()
+
+    def __exit__(self, *exc) -> None:
+        self._done.set()
+        if self._thread is not None:
+            self._thread.join()
+            termios.tcsetattr(self.stream, termios.TCSADRAIN, self._saved)
 
 
 def play(path: str | Path, options: PlayOptions, env: Mapping[str, str], prefix: str,
          stop: threading.Event, status: Status | None = None,
+         paused: threading.Event | None = None,
          clock: Callable[[], float] = time.monotonic) -> int:
     """Publish the recording at ``path`` under ``prefix`` on the router ``env`` names, as
-    ``options`` say; the number of messages sent. PlayError (bad options or file) and
-    ZenohConfigError (no router) before anything is sent."""
+    ``options`` say, holding while ``paused`` is set; the number of messages sent.
+    PlayError (bad options or file) and ZenohConfigError (no router) before anything is
+    sent."""
     sends = schedule(read_recording(path), options)
     settings = ZenohSettings.from_env(env)
     if not (settings.connect or settings.config_file):
         raise ZenohConfigError("no router to play to: set ZENOH_CONNECT (e.g. "
                                "tcp/127.0.0.1:7447) or ZENOH_CONFIG")
     status = status or Status(False)
+    paused = paused or threading.Event()
     rate = "max" if options.max_speed else f"{options.rate:g}x"
     harness = Harness(env, prefix, "play")
     sent, flight_s, wall0 = 0, 0.0, clock()
     try:
         for s in sends:
-            wait = wall0 + s.at_s - clock()
-            if (wait > 0 and stop.wait(wait)) or stop.is_set():
+            while not stop.is_set():
+                if paused.is_set():   # the schedule moves on by the pause
+                    held = clock()
+                    status.show(flight_s, sent, held - wall0, rate, paused=True)
+                    while paused.is_set() and not stop.wait(KEY_POLL_S):
+                        pass
+                    wall0 += clock() - held
+                wait = wall0 + s.at_s - clock()
+                if wait <= 0:
+                    break
+                stop.wait(min(wait, KEY_POLL_S))
+            if stop.is_set():
                 break
             harness.bus.publish_raw(f"{prefix}/{s.topic}", s.payload)
             sent, flight_s = sent + 1, s.flight_s

@@ -3,14 +3,17 @@ and a recording played over real Zenoh into a fresh vision service (integration)
 import json
 import signal
 import subprocess
+import termios
+import threading
 
 import pytest
 
-from conftest import FIXTURES, ROOT, flatnav_argv, spin_until, wait_matched
+from conftest import FIXTURES, ROOT, flatnav_argv, spin_until, wait_matched, wait_until
+from ptys import PtyPair
 from flatnav.messages import SIM_ALTIMETER, SIM_CAMERA
 from flatnav.playback import PlayError, PlayOptions, Recorded, schedule
 from services.mcap_log import read_log
-from services.play import read_recording
+from services.play import Keys, read_recording
 
 VISION = FIXTURES / "vision.mcap"
 RECORDS = [Recorded("a", b"a0", 10.0), Recorded("b", b"b0", 10.5), Recorded("a", b"a1", 11.0),
@@ -109,6 +112,22 @@ def test_the_command_needs_a_router(monkeypatch, capsys):
         monkeypatch.delenv(key, raising=False)
     assert main(["play", str(VISION)]) == 2
     assert "no router to play to: set ZENOH_CONNECT" in capsys.readouterr().err
+
+
+def test_on_a_terminal_space_pauses_and_resumes_and_q_quits():
+    pair = PtyPair()
+    stop = threading.Event()
+    with open(pair.path, "rb", buffering=0) as terminal:
+        before = termios.tcgetattr(terminal)
+        with Keys(stop, terminal) as keys:
+            pair.write(b" ")
+            assert wait_until(keys.paused.is_set, 5.0)
+            pair.write(b"x ")
+            assert wait_until(lambda: not keys.paused.is_set(), 5.0) and not stop.is_set()
+            pair.write(b"q")
+            assert wait_until(stop.is_set, 5.0)
+        assert termios.tcgetattr(terminal) == before
+    pair.close()
 
 
 def _vision_config(tmp_path):
