@@ -36,6 +36,7 @@ class Recorded(msgspec.Struct, frozen=True):
 
 
 class PlayOptions(msgspec.Struct, frozen=True, kw_only=True):
+    """The command's options (``flatnav play --help``), checked by :func:`schedule`."""
     rate: float = 1.0
     max_speed: bool = False          # as fast as possible, in order
     start_s: float = 0.0             # flight time from the recording's first message
@@ -98,6 +99,9 @@ def schedule(records: Sequence[Recorded], options: PlayOptions) -> Iterator[Send
                         f"{options.start_s:g} and {end:g} s")
     scale = 0.0 if options.max_speed else 1.0 / options.rate
     lap_s = (end - options.start_s) * scale
+    if options.loop and not options.max_speed and lap_s == 0:
+        raise PlayError(f"--loop over {options.start_s:g} to {end:g} s: the window has no "
+                        "length to repeat (--max repeats it as fast as it goes)")
     return _sends(window, t0, options.start_s, scale, lap_s, options.loop)
 
 

@@ -1,7 +1,8 @@
 """``flatnav play LOG.mcap``: a recording's bus messages published again, on their timing.
 
-To watch an old flight as if it flew now (Foxglove, ``flatnav watch``), to feed a new
-build of a service (vision) from a recorded flight, or to demo without a vehicle. The
+To watch an old flight as if it flew now (the live view, ``python -m services.foxglove``),
+to feed a new build of a service (vision) from a recorded flight, or to demo without a
+vehicle. The
 recording's payloads go out byte for byte as they were recorded (camera frames, stored as
 PNG, as the RawImage payloads they were: services/mcap_log.py), under a key prefix of
 their own, so that they never mix with a flight on the same router.
@@ -24,7 +25,7 @@ import threading
 import time
 import tty
 from pathlib import Path
-from typing import Callable, Mapping
+from typing import Mapping
 
 from mcap.writer import MCAP0_MAGIC
 
@@ -118,8 +119,7 @@ class Keys:
 
 def play(path: str | Path, options: PlayOptions, env: Mapping[str, str], prefix: str,
          stop: threading.Event, status: Status | None = None,
-         paused: threading.Event | None = None,
-         clock: Callable[[], float] = time.monotonic) -> int:
+         paused: threading.Event | None = None) -> int:
     """Publish the recording at ``path`` under ``prefix`` on the router ``env`` names, as
     ``options`` say, holding while ``paused`` is set; the number of messages sent.
     PlayError (bad options or file) and ZenohConfigError (no router) before anything is
@@ -133,17 +133,17 @@ def play(path: str | Path, options: PlayOptions, env: Mapping[str, str], prefix:
     paused = paused or threading.Event()
     rate = "max" if options.max_speed else f"{options.rate:g}x"
     harness = Harness(env, prefix, "play")
-    sent, flight_s, wall0 = 0, 0.0, clock()
+    sent, flight_s, wall0 = 0, 0.0, time.monotonic()
     try:
         for s in sends:
             while not stop.is_set():
                 if paused.is_set():   # the schedule moves on by the pause
-                    held = clock()
+                    held = time.monotonic()
                     status.show(flight_s, sent, held - wall0, rate, paused=True)
                     while paused.is_set() and not stop.wait(KEY_POLL_S):
                         pass
-                    wall0 += clock() - held
-                wait = wall0 + s.at_s - clock()
+                    wall0 += time.monotonic() - held
+                wait = wall0 + s.at_s - time.monotonic()
                 if wait <= 0:
                     break
                 stop.wait(min(wait, KEY_POLL_S))
@@ -151,8 +151,8 @@ def play(path: str | Path, options: PlayOptions, env: Mapping[str, str], prefix:
                 break
             harness.bus.publish_raw(f"{prefix}/{s.topic}", s.payload)
             sent, flight_s = sent + 1, s.flight_s
-            status.show(flight_s, sent, clock() - wall0, rate)
+            status.show(flight_s, sent, time.monotonic() - wall0, rate)
     finally:
         harness.close()
-        status.show(flight_s, sent, clock() - wall0, rate, end=True)
+        status.show(flight_s, sent, time.monotonic() - wall0, rate, end=True)
     return sent

@@ -71,6 +71,7 @@ def test_recorded_order_is_kept_when_a_time_steps_back():
     (PlayOptions(start_s=2.5, end_s=3.5), "no message of a, b between 2.5 and 3.5 s"),
     (PlayOptions(topics=("a", "sim/nope")), "not in the recording: sim/nope (it holds a, b)"),
     (PlayOptions(topics=()), "--topics names no topic"),
+    (PlayOptions(start_s=4.0, loop=True), "--loop over 4 to 4 s: the window has no length"),
 ])
 def test_bad_options_are_refused_before_anything_is_sent(options, message):
     with pytest.raises(PlayError, match=message.replace("(", r"\(").replace(")", r"\)")):
