@@ -317,24 +317,28 @@ def cmd_play(args) -> int:
     import threading
 
     from flatnav.playback import PlayError, PlayOptions
-    from services.play import Keys, Status, play
+    from services.play import Keys, Status, play, prepare
     from services.zenoh_bus import ZenohConfigError
 
     topics = None if args.topics is None else tuple(t for t in args.topics.split(",") if t)
     options = PlayOptions(rate=args.rate, max_speed=args.max, start_s=args.start,
                           end_s=args.end, topics=topics, loop=args.loop)
     prefix = args.prefix or f"play/{secrets.token_hex(4)}"
+    try:
+        sends = prepare(args.log, options, os.environ)
+    except (PlayError, ZenohConfigError) as exc:
+        return _fail(str(exc))
+    print(f"playing {args.log} under the key prefix {prefix} on "
+          f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG')}",
+          file=sys.stderr, flush=True)
     stop = threading.Event()
     handlers = {sig: signal.signal(sig, lambda *_: stop.set())   # Ctrl-C: a clean end
                 for sig in (signal.SIGINT, signal.SIGTERM)}
-    print(f"playing {args.log} under the key prefix {prefix} on "
-          f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG') or '-'}",
-          file=sys.stderr, flush=True)
     try:
         with Keys(stop) as keys:   # on a terminal: space pauses, q quits
-            sent = play(args.log, options, os.environ, prefix, stop, Status(not args.quiet),
+            sent = play(sends, options, os.environ, prefix, stop, Status(not args.quiet),
                         keys.paused)
-    except (PlayError, ZenohConfigError) as exc:
+    except ZenohConfigError as exc:
         return _fail(str(exc))
     finally:
         for sig, handler in handlers.items():

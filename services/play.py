@@ -25,12 +25,12 @@ import threading
 import time
 import tty
 from pathlib import Path
-from typing import Mapping
+from typing import Iterator, Mapping
 
 from mcap.writer import MCAP0_MAGIC
 
 from flatnav.messages import DEFAULT_PREFIX, topic_for_key
-from flatnav.playback import PlayError, PlayOptions, Recorded, schedule
+from flatnav.playback import PlayError, PlayOptions, Recorded, Send, schedule
 from services.mcap_log import read_log, recorded_config
 from services.processes import Harness
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
@@ -117,18 +117,22 @@ class Keys:
             termios.tcsetattr(self.stream, termios.TCSADRAIN, self._saved)
 
 
-def play(path: str | Path, options: PlayOptions, env: Mapping[str, str], prefix: str,
-         stop: threading.Event, status: Status | None = None,
-         paused: threading.Event | None = None) -> int:
-    """Publish the recording at ``path`` under ``prefix`` on the router ``env`` names, as
-    ``options`` say, holding while ``paused`` is set; the number of messages sent.
-    PlayError (bad options or file) and ZenohConfigError (no router) before anything is
-    sent."""
+def prepare(path: str | Path, options: PlayOptions, env: Mapping[str, str]) -> Iterator[Send]:
+    """What :func:`play` will send of the recording at ``path``: PlayError (bad options or
+    file) or ZenohConfigError (no router named in ``env``) before anything is sent."""
     sends = schedule(read_recording(path), options)
     settings = ZenohSettings.from_env(env)
     if not (settings.connect or settings.config_file):
         raise ZenohConfigError("no router to play to: set ZENOH_CONNECT (e.g. "
                                "tcp/127.0.0.1:7447) or ZENOH_CONFIG")
+    return sends
+
+
+def play(sends: Iterator[Send], options: PlayOptions, env: Mapping[str, str], prefix: str,
+         stop: threading.Event, status: Status | None = None,
+         paused: threading.Event | None = None) -> int:
+    """Publish ``sends`` (:func:`prepare`) under ``prefix`` on the router ``env`` names,
+    each at its time, holding while ``paused`` is set; the number of messages sent."""
     status = status or Status(False)
     paused = paused or threading.Event()
     rate = "max" if options.max_speed else f"{options.rate:g}x"
