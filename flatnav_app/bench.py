@@ -76,7 +76,7 @@ def bench_mission_inproc(repeat: int, ctx: dict) -> dict:
 def bench_mission_zenoh(repeat: int, ctx: dict) -> list[dict]:
     """Lockstep flights over Zenoh; the peak RSS of every service in the first one, against
     a bare zenoh-python process (bench_startup measures it in the same run)."""
-    from services.bench_services import fly
+    from services.bench.runs import fly
     from services.scenarios import load_scenario, scenario_path
 
     _, cfg = load_scenario("paper")
@@ -107,7 +107,7 @@ def bench_rss(repeat: int, ctx: dict) -> list[dict]:
 
 
 def bench_startup(repeat: int, ctx: dict) -> list[dict]:
-    from services.bench_services import BARE_NAME, startup_times
+    from services.bench.runs import BARE_NAME, startup_times
 
     r = startup_times(max(1, repeat // 3))
     ctx["bare_rss_mib"] = r["bare_rss_mib"]
@@ -122,7 +122,7 @@ def bench_startup(repeat: int, ctx: dict) -> list[dict]:
 
 
 def bench_round_trip(repeat: int, ctx: dict) -> dict:
-    from services.bench_zenoh import round_trips
+    from services.bench.round_trip import round_trips
 
     r = round_trips(n=100 * repeat)
     spread = f"{min(r['round_ratios']):.2f}-{max(r['round_ratios']):.2f}"
@@ -132,7 +132,7 @@ def bench_round_trip(repeat: int, ctx: dict) -> dict:
                 f"{r['control_us']:.0f} us vs the fastest bare zenoh-python echo "
                 f"{r['bare_us']:.0f} us ({r['payload_bytes']} B), same router, interleaved; "
                 f"{len(r['round_ratios'])} rounds: {spread}; layer by layer "
-                f"(services/bench_zenoh.py): {layers}")
+                f"(services/bench/round_trip.py): {layers}")
 
 
 def bench_vision(repeat: int, ctx: dict) -> dict:
@@ -191,7 +191,7 @@ RECORDER_LOAD = 10.0   # times the paper flight's real-time message rate
 
 
 def bench_recorder(repeat: int, ctx: dict) -> list[dict]:
-    from services.bench_services import recorder_load
+    from services.bench.runs import recorder_load
 
     r = recorder_load(ctx["recording"], RECORDER_LOAD, ctx["tmp"])
     return [_row("recorder_msgs_per_s", r["sent_per_s"], "msg/s", None, None, r["offered"],
@@ -208,7 +208,7 @@ PLAY_RECORDING = Path(__file__).resolve().parent.parent / "tests" / "fixtures" /
 
 def bench_play(repeat: int, ctx: dict) -> dict:
     """``flatnav play --rate 1``: how far from its recorded offset each message arrives."""
-    from services.bench_services import play_timing
+    from services.bench.runs import play_timing
 
     r = play_timing(PLAY_RECORDING, 1.0)
     off = sorted(abs(x) for x in r["late_s"])
@@ -232,7 +232,7 @@ def bench_realtime(repeat: int, ctx: dict) -> list[dict]:
 
     from flatnav.config import config_to_dict
     from flatnav.metrics import compute_metrics
-    from services.bench_services import fly, period_jitter, timer_jitter
+    from services.bench.runs import fly, period_jitter, timer_jitter
     from services.inproc import run_inproc
     from services.mcap_log import load_messages
     from services.scenarios import load_scenario
@@ -309,9 +309,9 @@ def _scale_rows(r: dict, scenario: str, services: str) -> list[dict]:
 
 def bench_scale(repeat: int, ctx: dict) -> list[dict]:
     """K whole flights in --realtime at once, each under its own prefix, on one router
-    process (services/bench_scale.py): late steps, state -> command round trip and the
+    process (services/bench/scale.py): late steps, state -> command round trip and the
     router's CPU per K, then the largest K within 1 % and the cost per vehicle (fits)."""
-    from services.bench_scale import linear_fit, scale_sweep
+    from services.bench.scale import linear_fit, scale_sweep
     from services.manifest import load_manifest
     from services.scenarios import load_scenario, scenario_path
 

@@ -99,7 +99,7 @@ def _rule(rule_id: str, messages: list[str], flow: str, keys: Iterable[str]) -> 
 
 
 def _prefixes(prefix: str | Sequence[str]) -> list[str]:
-    """One key prefix, or several: flights sharing one router (services/bench_scale.py), each
+    """One key prefix, or several: flights sharing one router (services/bench/scale.py), each
     user with the same rights under every prefix."""
     return [prefix] if isinstance(prefix, str) else list(prefix)
 

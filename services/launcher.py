@@ -15,7 +15,7 @@ manifest entry (services/dataflow.yml; in brackets below).
 3. Wait for their liveliness tokens; the leader (the sim) starts by itself
    once it sees the others. With a ``gate`` (node, wait), that node is spawned only once
    the others are alive and ``wait()`` has returned: flights sharing one router start
-   together (services/bench_scale.py holds back each flight's control, a quick start).
+   together (services/bench/scale.py holds back each flight's control, a quick start).
 4. Watch: progress from the clock's topic [``clock.progress``: ``sim/target_truth``, 15 Hz,
    small: the launcher does not take the control-rate traffic], the end from
    ``mission/status``. Nothing new for ``LOCKSTEP_TIMEOUT_S`` is an error naming the

@@ -15,7 +15,7 @@ launcher (``flatnav run``), replay over Zenoh, the benchmarks and the tests.
   (``ZENOH_USER``, ``ZENOH_PASSWORD_FILE``). The harness's own role is ``role`` (the
   launcher only watches; by default, on its private router, it may do anything: tests,
   replay and benchmarks drive nodes with it). ``flights``: the key prefixes of more flights
-  sharing that router (services/bench_scale.py): its access control covers them too, and
+  sharing that router (services/bench/scale.py): its access control covers them too, and
   their launchers join it with ``FLATNAV_CREDENTIALS`` = :attr:`Harness.credentials`' folder.
   Joining a router with access control
   (``ZENOH_CONNECT``), it takes the credentials in ``FLATNAV_CREDENTIALS`` (a folder

@@ -1,4 +1,4 @@
-"""K vehicles on one router (services/bench_scale.py): the round trip from
+"""K vehicles on one router (services/bench/scale.py): the round trip from
 the subscriber's arrivals, an access control over several prefixes, and K = 1, 2 flights of
 ``short`` in real time on one router process (figures present and sane, never timed)."""
 import os
@@ -9,7 +9,7 @@ from conftest import processes_with
 from flatnav.messages import CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint, encode
 from flatnav.state import VehicleState
 from services.access import access_control, roles
-from services.bench_scale import linear_fit, round_trips
+from services.bench.scale import linear_fit, round_trips
 from services.manifest import load_manifest
 
 
@@ -56,7 +56,7 @@ def test_access_control_over_several_prefixes_gives_each_the_same_rights():
 def test_k_vehicles_share_one_router(tmp_path, monkeypatch):
     """``flatnav bench --quick``'s scaling rows: K = 1 and 2 flights of ``short`` in real
     time on one router process, each under its own prefix."""
-    import services.bench_scale as bench_scale
+    import services.bench.scale as bench_scale
     from flatnav_app.bench import bench_scale as bench
     from services.mcap_log import read_log
 

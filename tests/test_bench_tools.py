@@ -11,7 +11,7 @@ import pytest
 from flatnav.messages import CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint, encode
 from flatnav.state import VehicleState
 from services import mcap_diff
-from services.bench_services import (BARE_NAME, peak_rss_mib, period_jitter, recorder_load,
+from services.bench.runs import (BARE_NAME, peak_rss_mib, period_jitter, recorder_load,
                                      startup_times)
 from services.mcap_log import McapLog, read_log
 

@@ -74,7 +74,7 @@ def test_an_unusable_endpoint_is_a_bus_error(spawn):
 
 @pytest.mark.integration
 def test_the_round_trip_benchmark_runs_both_sides():
-    from services.bench_zenoh import round_trips
+    from services.bench.round_trip import round_trips
 
     r = round_trips(n=20, rounds=2)
     assert r["n"] == 40 and r["bare_us"] > 0 and r["control_us"] > 0

@@ -20,7 +20,7 @@ kind in turn (``ROUNDS`` rounds of ``n``): this machine's load moves them alike,
 ratio of the medians is the figure, and its spread over the rounds is reported. The
 child processes are stopped by pid in ``finally``.
 
-``python -m services.bench_zenoh echo PREFIX bare|codec|bus`` is the echo child.
+``python -m services.bench.round_trip echo PREFIX bare|codec|bus`` is the echo child.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from flatnav.config import Config
 from flatnav.messages import (CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint, decode,
                               encode)
 from flatnav.state import VehicleState
-from services.processes import Harness, clean_env, service_argv, stop_process
+from services.processes import Harness, clean_env, service_argv
 from services.zenoh_bus import ZenohBus, ZenohSettings, open_session
 
 READY_TIMEOUT_S = 60.0
@@ -121,7 +121,7 @@ def round_trips(n: int = 400, rounds: int = ROUNDS) -> dict:
     buses: list[ZenohBus] = []
     try:
         payload = encode(_hover_state(12.345678901234, cfg))
-        echoes = [harness.spawn(service_argv("services.bench_zenoh", "echo", f"{prefix}/{k}", k),
+        echoes = [harness.spawn(service_argv("services.bench.round_trip", "echo", f"{prefix}/{k}", k),
                                 stdout=subprocess.PIPE) for k in KINDS[:3]]
         control = harness.spawn(service_argv("services.control", "--prefix", prefix,
                                              "--log-level", "WARNING"))

@@ -38,7 +38,7 @@ import zenoh
 
 from flatnav.config import Config
 from flatnav.messages import CONTROL_COMMAND, SIM_STATE, decode
-from services.bench_services import cpu_s, sim_log_counts
+from services.bench.runs import cpu_s, sim_log_counts
 from services.launcher import Launcher
 from services.processes import STARTUP_TIMEOUT_S, Harness, clean_env
 from services.zenoh_bus import ZenohSettings, open_session

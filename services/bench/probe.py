@@ -1,4 +1,4 @@
-"""``python -m services.bench_probe PREFIX OUT``: the arrival times of ``sim/state`` under
+"""``python -m services.bench.probe PREFIX OUT``: the arrival times of ``sim/state`` under
 PREFIX, as a consumer on the loop's critical path sees them (flatnav bench's real-time
 jitter).
 

@@ -36,7 +36,7 @@ from services.launcher import Launcher
 from services.manifest import load_manifest
 from services.mcap_log import read_log
 from services.processes import Harness, clean_env, service_argv, stop_process
-from services.bench_probe import PROBE
+from services.bench.probe import PROBE
 from services.zenoh_bus import ZenohBus, ZenohSettings, open_session
 
 READY_TIMEOUT_S = 60.0
@@ -134,7 +134,7 @@ def startup_times(repeat: int = 3) -> dict:
 
 def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
     """One flight of ``scenario`` over Zenoh; wall and sim time, peak RSS and CPU per service,
-    wall arrival times of ``sim/state`` (services/bench_probe.py), the sim's late steps and
+    wall arrival times of ``sim/state`` (services/bench/probe.py), the sim's late steps and
     slips (real time). The router is its own process, as in ``flatnav run``."""
     out.mkdir(parents=True, exist_ok=True)
     harness = Harness(clean_env(os.environ), f"benchfly{os.getpid()}", "bench",
@@ -151,7 +151,7 @@ def fly(cfg: Config, scenario: str, out: Path, realtime: bool) -> dict:
     sub = session.declare_subscriber(SIM_STATE.full_key(harness.bus_prefix),
                                      zenoh.handlers.Callback(on_state, indirect=False))
     probe_out = out / "arrivals.json"
-    probe = harness.spawn([sys.executable, "-m", "services.bench_probe", harness.bus_prefix,
+    probe = harness.spawn([sys.executable, "-m", "services.bench.probe", harness.bus_prefix,
                            str(probe_out)], stderr=subprocess.DEVNULL)
     try:
         harness.wait_alive([PROBE], READY_TIMEOUT_S)
