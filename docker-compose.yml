@@ -141,6 +141,17 @@ services:
     profiles: [live]
     ports: ['127.0.0.1:8765:8765']
     secrets: [flatnav-foxglove]
+  memory:
+    image: flatnav:latest
+    pull_policy: never
+    command: [python, -m, services.memory, --scenario, paper]
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: memory, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-memory}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+    secrets: [flatnav-memory]
   recorder:
     image: flatnav:latest
     pull_policy: never
@@ -213,4 +224,5 @@ secrets:
   flatnav-radio: {file: '${FLATNAV_SECRETS:-./secrets}/radio.password'}
   flatnav-camera: {file: '${FLATNAV_SECRETS:-./secrets}/camera.password'}
   flatnav-foxglove: {file: '${FLATNAV_SECRETS:-./secrets}/foxglove.password'}
+  flatnav-memory: {file: '${FLATNAV_SECRETS:-./secrets}/memory.password'}
   flatnav-recorder: {file: '${FLATNAV_SECRETS:-./secrets}/recorder.password'}

@@ -207,6 +207,12 @@ nodes:
     compose_args: {host: 0.0.0.0}
     ports: ["127.0.0.1:8765:8765"]
 
+  memory:
+    driver: services.memory.driver:MemoryDriver
+    inputs: ["**"]      # the last payload of every key, answered to queries (services/memory)
+    delivery: batched   # remembered on arrival; nobody waits for it
+    stop: 1
+
   recorder:
     driver: services.recorder.driver:RecorderDriver
     inputs: ["**"]

@@ -38,7 +38,7 @@ def test_the_rules_derive_from_the_manifest():
     # commanded thrusts: issue 10); the live-view bridge does not need them
     assert readers == {"sim", "radio", "estimator"}
     assert _rule_users(acl, "declare_subscriber", "ingress", "p/control/command") == readers
-    assert _rule_users(acl, "declare_subscriber", "ingress", "p/**") == {"recorder"}
+    assert _rule_users(acl, "declare_subscriber", "ingress", "p/**") == {"memory", "recorder"}
     assert _rule_users(acl, "put", "ingress", "p/sim/state") == {"sim"}
     # a node added to the manifest gets exactly what its entry declares
     for name, role in roles(manifest).items():

@@ -5,7 +5,8 @@ switch), on 10.201.0.0/24, all inside namespaces this test creates and deletes:
 
 - ``r`` 10.201.0.1: ``python -m services.router``;
 - ``a`` 10.201.0.2: the sim and the recorder (and ``flatnav watch``, which ends the flight);
-- ``b`` 10.201.0.3: vision, planner, the estimator and control.
+- ``b`` 10.201.0.3: vision, planner, the estimator, control and the memory (apart from the
+  recorder, the other memory).
 
 ``paper`` flies in lockstep across them; the recording's ``sim/state`` must be byte-identical
 to ``flatnav run --inproc`` on one host. With TLS, the router listens on ``tls/`` only, with
@@ -35,7 +36,8 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 
 SUBNET = "10.201.0"
 HOSTS = {"r": 1, "a": 2, "b": 3}                 # host -> last byte of its address
-PLACEMENT = {"a": ("sim", "recorder"), "b": ("vision", "planner", "estimator", "control")}
+PLACEMENT = {"a": ("sim", "recorder"),
+             "b": ("vision", "planner", "estimator", "control", "memory")}
 PORT = 7447
 ROUTER_UP_S = 30.0
 FLIGHT_TIMEOUT_S = 300.0

@@ -1,6 +1,8 @@
 """The kill matrix: SIGKILL each service once in each phase (climb, search, track), in
 lockstep and in real time. Lockstep: the flight is the one flown without a crash, state
-for state. Real time: the mission completes within the bounds below.
+for state. Real time: the mission completes within the bounds below. Double faults: the
+recorder together with the nodes that restart from the bus's memory, and the router with
+control, in lockstep.
 
 One flight per service and mode (its three kills in the same flight, each waiting until
 the service is back), so the 36 cases take 12 flights. The table of outcomes is in
@@ -18,7 +20,12 @@ from services.scenarios import load_scenario, scenario_path
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
-SERVICES = ("sim", "vision", "planner", "control", "recorder", "router")
+SERVICES = ("sim", "vision", "planner", "control", "memory", "recorder", "router")
+# before services/memory, recorder+sim stalled (the restarted sim found no state and began
+# again at t = 0), recorder+planner planned the mission again (1.83 m RMS off the first
+# plan, 500 states more) and recorder+vision flew 1801 states differently (by 1e-11)
+DOUBLE_FAULTS = (("recorder", "sim"), ("recorder", "vision"), ("recorder", "planner"),
+                 ("router", "control"))
 KILL_AT_S = {"climb": 2.0, "search": 5.1, "track": 10.0}   # sim time of each kill
 # Real time, per service: (RMS, max) horizontal error against the planned path, m: the
 # recovery issue's real-time target. A dead control or router stops the commands (the
@@ -31,20 +38,25 @@ REALTIME_BOUNDS = {"control": (0.2, 0.6), "router": (0.2, 0.6)}
 QUIET_BOUNDS = (0.01, 0.02)
 
 
-def _fly_killing(service, scenario, tmp_path, realtime):
-    """Fly ``scenario`` with the launcher in this process; SIGKILL ``service`` once at each
-    time of KILL_AT_S, when it is up. (metrics, prefix, phases seen at the kills)."""
+def _fly_killing(services, scenario, tmp_path, realtime):
+    """Fly ``scenario`` with the launcher in this process; SIGKILL each of ``services`` (a
+    name or a tuple of names, killed at the same progress message) once at each time of
+    KILL_AT_S, when it is up. (metrics, prefix, phases seen at the kills)."""
     from services import launcher
     from services.processes import clean_env
 
     prefix = unique_prefix()
-    kill = Fault(service, *KILL_AT_S.values())
+    kills = [Fault(s, *KILL_AT_S.values())
+             for s in ((services,) if isinstance(services, str) else services)]
     env = {**clean_env(os.environ), "FLATNAV_PREFIX": prefix}
     _, cfg = load_scenario(scenario)
     metrics = launcher.run_zenoh(cfg, str(scenario_path(scenario)), tmp_path, realtime=realtime,
-                                 progress=False, env=env, on_progress=kill)
+                                 progress=False, env=env,
+                                 on_progress=lambda *a: [kill(*a) for kill in kills])
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
-    return metrics, prefix, [phase for _, phase in kill.fired]
+    phases = {tuple(phase for _, phase in k.fired) for k in kills}
+    assert len(phases) == 1, phases   # each kill of a double fault in the same phase
+    return metrics, prefix, list(phases.pop())
 
 
 def _states(out, prefix):
@@ -84,6 +96,15 @@ def test_lockstep_flight_is_unchanged_by_a_kill_in_each_phase(service, undisturb
                                                         tmp_path.glob("recorder*.log")))]
         print(f"recovered from the journals: {recovered}")
         assert len(recovered) == 3 and not list(tmp_path.glob("*.journal"))
+
+
+@pytest.mark.parametrize("services", DOUBLE_FAULTS, ids="+".join)
+def test_lockstep_flight_is_unchanged_by_two_kills_at_once_in_each_phase(services, undisturbed,
+                                                                          tmp_path):
+    metrics, prefix, phases = _fly_killing(services, "paper", tmp_path, False)
+    assert phases == ["climb", "search", "track"]
+    assert metrics["phase"] == "done" and metrics["restarts"] == {s: 3 for s in services}
+    assert _states(tmp_path, prefix) == undisturbed
 
 
 @pytest.mark.parametrize("service", SERVICES)

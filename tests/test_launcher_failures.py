@@ -131,7 +131,10 @@ def test_the_children_die_with_a_sigkilled_launcher(tmp_path, spawn):
     sim_log = tmp_path / "sim.log"
     assert wait_until(lambda: sim_log.exists() and "starting" in sim_log.read_text(), 60.0)
     children = [p for p in processes_with(prefix) if p != launcher.pid]
-    assert len(children) == 8, children   # the router, its warm spare, the six services
+    from services.manifest import load_manifest
+
+    # the router, its warm spare and every node of the flight
+    assert len(children) == 2 + len(load_manifest().names), children
     launcher.send_signal(signal.SIGKILL)
     launcher.wait(10)
     assert wait_until(lambda: processes_with(prefix) == [], 15.0), processes_with(prefix)

@@ -70,7 +70,8 @@ def heartbeat(tmp_path, monkeypatch):
 
 def test_the_default_manifest_derives_the_flight():
     m = load_manifest()
-    assert m.names == ["sim", "vision", "planner", "control", "estimator", "recorder"]
+    assert m.names == ["sim", "vision", "planner", "control", "estimator", "memory",
+                       "recorder"]
     assert m.leader == "sim"
     assert m.lockstep_members() == ("planner", "estimator", "recorder")
     # the sim learns who control may fly on from the manifest, not from a name in the core;
@@ -81,11 +82,12 @@ def test_the_default_manifest_derives_the_flight():
     assert m.node_kwargs("sim", in_process=False)["lockstep_members"] == (
         "planner", "estimator", "recorder")
     assert m.node_kwargs("estimator")["service"] == "estimator"
-    assert m.others("sim") == {"vision", "planner", "control", "estimator", "recorder"}
+    assert m.others("sim") == {"vision", "planner", "control", "estimator", "memory",
+                             "recorder"}
     assert m.replayable() == ["vision", "planner", "control", "estimator"]
     assert m.in_process() == ["sim", "vision", "planner", "control", "estimator"]
     assert m.stop_groups() == [["sim", "vision", "planner", "control", "estimator"],
-                               ["recorder"]]
+                               ["memory", "recorder"]]
     assert [t.key for t in m.latched_inputs("control")] == ["planner/plan"]
     assert m.latched_inputs("planner") == []
 

@@ -29,8 +29,10 @@ recorder has it, as for any member.
 
 A restarted recorder writes the next part. It starts with what the dead recorders'
 journals hold and their parts do not (by MCAP sequence, oldest part first; those journals
-are then removed), then the latest message of every
-latched topic (the plan, the mission status). A recorder that finishes its part removes
+are then removed), then the latest message the bus's memory holds on every key (the plan,
+the mission status, and what went out while no recorder was alive: a target published as
+the recorder died with its node), each taken as if it had just arrived (acknowledged in
+lockstep; one it already holds is recorded once). A recorder that finishes its part removes
 its journal. So a killed recorder loses nothing it had received.
 
 The recorder is also the flight's memory: it answers a query on any key with the last
@@ -46,6 +48,7 @@ chunk, and the flight goes on.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from pathlib import Path
 
@@ -65,6 +68,7 @@ FLUSH_EVERY_MESSAGES = 50   # messages per chunk at most (a SIGKILL loses at mos
                             # whose recording is then 4 % larger than in 512 kB chunks
 DRAIN_QUIET_S = 0.3     # on stop, keep recording until nothing arrived for this long
 DRAIN_MAX_S = 5.0       # but never longer than this
+SENT_AGAIN = -1         # on_arrival's record for a payload it holds already (not journaled)
 RESEND_MEMORY = 16      # payloads per key kept to recognise one sent again (the sim resends
                         # every frame still awaited, and the state)
 
@@ -79,6 +83,7 @@ class RecorderDriver:
         self.resent = 0
         self.recovered = 0   # messages taken from the dead recorders' journals
         self._recent: dict[str, dict[float, bytes]] = {}   # key -> {time: payload}, newest last
+        self._recent_lock = threading.Lock()
         self.t = 0.0
         self._last_flush = time.monotonic()
         self._unflushed = 0
@@ -100,10 +105,12 @@ class RecorderDriver:
         self._flush(time.monotonic())
         for old in earlier_journals(ctx.args["out"]):
             old.unlink()
-        for key in sorted({k for e in ctx.manifest.nodes.values() for k in e.latched}):
+        for key in sorted(BY_KEY):
             msg = bus.fetch_latest(BY_KEY[key])
             if msg is not None:
-                self.on_payload(BY_KEY[key].full_key(bus.prefix), encode(msg))
+                full = BY_KEY[key].full_key(bus.prefix)
+                payload = encode(msg)
+                self.on_payload(full, payload, self.on_arrival(full, payload))
 
     def _recover(self, journal: Path) -> None:
         """Write what a dead recorder journaled and its part does not hold (by sequence: the
@@ -123,19 +130,25 @@ class RecorderDriver:
                  journal.name, self.log.messages - before, part.name)
 
     def on_arrival(self, key: str, payload: bytes) -> int:
-        """On zenoh's thread, in arrival order: journal it, then acknowledge a state or a
-        target (the sim does not wait for the part's writes); its journal record."""
-        seq = self.journal.append(key, payload)
-        topic = self._acked.get(key)
-        if topic is not None:
-            t = payload_time(topic, payload)
-            if t is not None:
-                self._ack(topic.key, t)
+        """On zenoh's thread, in arrival order: journal it unless it was sent again (so the
+        next recorder never writes a second copy from the journal), then acknowledge a state
+        or a target, resent ones too (the sim does not wait for the part's writes); its
+        journal record, or SENT_AGAIN."""
+        topic = topic_for_key(key, self.bus.prefix)
+        t = None if topic is None else payload_time(topic, payload)
+        seq = (SENT_AGAIN if t is not None and self._sent_again(key, t, payload)
+               else self.journal.append(key, payload))
+        if key in self._acked and t is not None:
+            self._ack(topic.key, t)
         return seq
 
-    def on_payload(self, key: str, payload: bytes, sequence: int = 0) -> None:
-        """``sequence``: its journal record (0: not journaled by this recorder)."""
+    def on_payload(self, key: str, payload: bytes, sequence: int | None = None) -> None:
+        """``sequence``: what :meth:`on_arrival` returned (its journal record, 0 when the
+        journal cannot grow, SENT_AGAIN); None: taken over from a dead recorder's journal,
+        not journaled by this one, recorded with sequence 0."""
         self.latest[key] = payload
+        if sequence == SENT_AGAIN:
+            return
         topic = topic_for_key(key, self.bus.prefix)
         if topic is None:
             self.unknown += 1
@@ -144,11 +157,11 @@ class RecorderDriver:
             if t is None:
                 self.invalid += 1
             else:
-                if self._sent_again(key, t, payload):
+                if sequence is None and self._sent_again(key, t, payload):
                     return
                 self.t = max(self.t, t)
         try:
-            self.log.write(key, payload, self.t, sequence)
+            self.log.write(key, payload, self.t, sequence or 0)
         except OSError:   # a full disk must not stop the bus: report once, count the rest
             self._report_failure()
         self._unflushed += 1
@@ -162,14 +175,17 @@ class RecorderDriver:
         self.bus.publish(LOCKSTEP_ACK, self.member.ack(key, t, t, self._state_t))
 
     def _sent_again(self, key: str, t: float, payload: bytes) -> bool:
-        recent = self._recent.setdefault(key, {})
-        if recent.get(t) == payload:
-            self.resent += 1
-            return True
-        recent[t] = payload
-        if len(recent) > RESEND_MEMORY:
-            del recent[next(iter(recent))]
-        return False
+        """On zenoh's thread for what arrives, on the service's for what a restarted recorder
+        takes over: under a lock, so that either order records a message once."""
+        with self._recent_lock:
+            recent = self._recent.setdefault(key, {})
+            if recent.get(t) == payload:
+                self.resent += 1
+                return True
+            recent[t] = payload
+            if len(recent) > RESEND_MEMORY:
+                del recent[next(iter(recent))]
+            return False
 
     def _report_failure(self) -> None:
         log.error("%s cannot grow (%s): recording stopped at t = %.3f s, the file reads back "
