@@ -445,6 +445,12 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                                      "stagger across the robot; refuse a "
                                                      "mean best row shift above this",
                                                ge=0)] = 0.7
+    max_ground_slip_px: Annotated[float, _meta("px", "local detector: a static target moves "
+                                                     "with the ground; a track that slips "
+                                                     "farther than this against the ground's "
+                                                     "image motion since it started is "
+                                                     "dropped and its place in the image "
+                                                     "refused (0: no check)", ge=0)] = 2.0
     confirm_frames: Annotated[int, _meta("frames", "a new track is tentative until this many "
                                                    "detections in a row agree; a miss or a "
                                                    "gated detection ends a tentative track "

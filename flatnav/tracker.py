@@ -85,6 +85,7 @@ class TargetTracker:
         self._t_measured: float | None = None  # time of the last accepted measurement
         self.gated_total = 0                  # outliers rejected since construction
         self._hits = 0                        # accepted measurements of the current track
+        self.starts = 0                       # tracks started (a new value: a new track)
 
     @property
     def tracking(self) -> bool:
@@ -110,6 +111,7 @@ class TargetTracker:
         self._kf = kf
         self._t_measured = t
         self._hits = 1
+        self.starts += 1
 
     def _predicted(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(F, Q, x, P) of the prediction ``dt`` after the last step, filter untouched."""
@@ -193,6 +195,7 @@ class TargetTracker:
             kf.P = np.array(p, float)
             self._kf = kf
             self._hits = self._cfg.confirm_frames   # a checkpointed track counts as confirmed
+            self.starts += 1                        # ... and as a new track
 
     def roi(self, t: float | None = None) -> Roi | None:
         """Zone of interest for the frame at ``t`` (default: one frame period after the last

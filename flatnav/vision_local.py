@@ -37,7 +37,9 @@ dark as the robot. Here:
    ``ambiguity_margin``: no detection (reason "ambiguous"): a wrong lock is worse than none.
    Temporal agreement is the pipeline's (``flatnav.vision_pipeline``): a new track is
    confirmed by ``confirm_frames`` whole-frame searches in a row that each find it, within
-   the gate, with no rival too close to call;
+   the gate, with no rival too close to call; and a track must move with the ground
+   (``max_ground_slip_px``): a blob fixed to the camera, the drone's shadow on dark ground,
+   is dropped and its place refused;
 5. a torn frame is refused (reason "torn"): the rows across the winner must line up
    (trimmed mean best row shift, :func:`row_stagger`, at most ``max_row_stagger_px``);
 6. the centroid of the winner with the contrast pixels within ``opening_px`` restored

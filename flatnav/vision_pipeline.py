@@ -10,17 +10,39 @@ never replaces a confirmed track; so do the detections of a tentative track
 (``vision.confirm_frames``, reason "tentative"); with the local detector a tentative track
 is confirmed by whole-frame searches, not its zone of interest. A track dropped after
 ``vision.lost_after_frames`` misses is reported (reason "lost", :attr:`VisionPipeline.lost_total`)
-and the next track is acquired by the same rules as the first. The frame's reason
-(:attr:`VisionPipeline.reason`: the detector's "ok", "ambiguous", "no_candidate", "torn", ...,
-or the pipeline's "gated", "tentative", "lost") stays off the bus message, whose fields are
-the paper's.
+and the next track is acquired by the same rules as the first.
+
+With the local detector a track must move with the ground (``vision.max_ground_slip_px``; 0:
+no check): the target is static (``TargetConfig`` has no motion), so its image motion since it
+was first seen is the ground's. The ground's shift since that first frame is measured by phase
+correlation of the two frames (halved, ``cv2.phaseCorrelate``; a peak under ``MIN_RESPONSE``,
+two frames with no ground in common, measures nothing) on every second accepted detection of
+a track (``CHECK_EVERY``). A new track found within ``RESUME_PX`` of where an earlier one was
+last seen, less than ``RESUME_S`` before, is the same blob found again: it continues that
+track's first frame and position (tentative tracks on one blob, each ended by a miss, would
+otherwise each start afresh and never slip far enough), and is checked at once. A track whose
+detection lies farther than ``max_ground_slip_px`` from its first position moved by the shift
+is dropped (reason "slipping", :attr:`VisionPipeline.slipped_total`), and the place it was
+found in the image is refused to the next acquisitions (reason "camera_fixed": within
+``CAMERA_FIXED_PX``, for the pipeline's life). Past ``REANCHOR_PX`` of shift the current frame
+becomes the reference. What this catches is a blob fixed to the camera, not to the ground:
+the drone's own shadow over dark ground, which on photographed gravel passes every criterion
+of the detector and outscores the robot (docs/vision.md). It is caught only once the vehicle
+has drifted ``max_ground_slip_px`` against the ground since the blob was first seen: until
+then, a confirmed one goes out. A moving target would be dropped as well.
+
+The frame's reason (:attr:`VisionPipeline.reason`: the detector's "ok", "ambiguous",
+"no_candidate", "torn", ..., or the pipeline's "gated", "tentative", "lost", "slipping",
+"camera_fixed") stays off the bus message, whose fields are the paper's.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
@@ -28,6 +50,57 @@ from flatnav.messages import VisionTarget
 from flatnav.tracker import TargetTracker, TrackEstimate
 from flatnav.vision import Detection, detect
 from flatnav.vision_local import detect_local
+
+
+GROUND_SCALE = 2          # the ground's shift is measured on the frame halved (0.2 ms)
+MIN_RESPONSE = 0.4        # a weaker peak: no ground in common, no measurement (the tuning
+#                           sequences' frames: 0.54 and up; unrelated random grounds: 0.03-0.3)
+REANCHOR_PX = 40.0        # past this shift the track's first frame is replaced by the current
+CAMERA_FIXED_PX = 20.0    # a refused place: the +-3 deg rocking moves it +-10 px each way
+MAX_CAMERA_FIXED = 8      # places remembered (the oldest forgotten)
+CHECK_EVERY = 2           # the shift is measured on every second detection of a track (cost)
+RESUME_PX = 6.0           # a new track this close to where an earlier one was last seen
+RESUME_S = 1.0            # ... within this time continues its ground reference
+MAX_ANCHORS = 8           # ground references kept (the oldest forgotten)
+
+
+class GroundShift:
+    """Image shift (px, full frame) of the ground between a reference frame and later ones."""
+
+    def __init__(self, frame: np.ndarray):
+        self._ref = self._small(frame)
+        h, w = self._ref.shape
+        self._window = cv2.createHanningWindow((w, h), cv2.CV_32F)
+
+    @staticmethod
+    def _small(frame: np.ndarray) -> np.ndarray:
+        h, w = frame.shape
+        return cv2.resize(frame, (w // GROUND_SCALE, h // GROUND_SCALE),
+                          interpolation=cv2.INTER_AREA).astype(np.float32)
+
+    def since(self, frame: np.ndarray) -> tuple[float, float] | None:
+        """(du, dv) of the ground from the reference frame to ``frame``; None when the
+        correlation is too weak to say (no ground in common)."""
+        (du, dv), response = cv2.phaseCorrelate(self._ref, self._small(frame), self._window)
+        if not response >= MIN_RESPONSE:
+            return None
+        return GROUND_SCALE * du, GROUND_SCALE * dv
+
+
+@dataclass
+class _Anchor:
+    """A blob's ground reference: the frame it was first seen in, where, and where last."""
+    track: int               # TargetTracker.starts of the track it belongs to
+    ground: GroundShift
+    u0: float
+    v0: float
+    last_t: float
+    count: int = 0           # detections since
+    last_u: float = math.nan
+    last_v: float = math.nan
+
+    def __post_init__(self):
+        self.last_u, self.last_v = self.u0, self.v0
 
 
 class VisionPipeline:
@@ -39,6 +112,11 @@ class VisionPipeline:
         self._detect = detect_local if vision_cfg.detector == "local" else detect
         self.reason = ""        # why this frame's detection is what it is (module docstring)
         self.lost_total = 0     # tracks dropped after too many misses
+        self.slipped_total = 0  # tracks dropped for not moving with the ground
+        self.slip = math.nan    # the last slip measured (px; module docstring)
+        self.camera_fixed: list[tuple[float, float]] = []   # places refused (module docstring)
+        self._slip = (vision_cfg.max_ground_slip_px if vision_cfg.detector == "local" else 0.0)
+        self._anchors: list[_Anchor] = []   # ground references of the blobs tracked lately
 
     def process(self, frame: np.ndarray, t: float, altitude_m: float) -> VisionTarget | None:
         """``vision/target`` fields for the frame taken at ``t`` (s) from ``altitude_m`` (m).
@@ -56,13 +134,59 @@ class VisionPipeline:
         search = None if self._detect is detect_local and not self.tracker.confirmed else roi
         detection = self._detect(frame, altitude_m, self._vision, self._camera, self._target,
                                  search)
+        if self._slip and detection.detected and not self.tracker.tracking and any(
+                math.hypot(detection.u - u, detection.v - v) <= CAMERA_FIXED_PX
+                for u, v in self.camera_fixed):
+            detection = Detection(False, candidates=detection.candidates, reason="camera_fixed")
         estimate = self._step(t, detection)
+        if self._slip and detection.detected and estimate.tracking and not estimate.gated:
+            estimate, detection = self._ground_check(frame, t, detection, estimate)
         if estimate.gated or not estimate.confirmed:   # an outlier, or not confirmed yet
             detection = Detection(False, candidates=detection.candidates,
                                   reason="gated" if estimate.gated else "tentative")
         if self.reason != "lost":
             self.reason = detection.reason
         return _message(t, detection, estimate) if estimate.valid else None
+
+    def _ground_check(self, frame: np.ndarray, t: float, detection: Detection,
+                      estimate: TrackEstimate) -> tuple[TrackEstimate, Detection]:
+        """The track's detection against the ground's shift since the blob was first seen
+        (module docstring): the track dropped when it slipped."""
+        track, u, v = self.tracker.starts, detection.u, detection.v
+        current = [a for a in self._anchors if a.track == track]
+        check = True
+        if current:
+            a = current[0]
+            a.count += 1
+            check = a.count % CHECK_EVERY == 0
+        else:   # a new track: a blob seen before (the nearest), or a new one
+            seen = [a for a in self._anchors if t - a.last_t <= RESUME_S
+                    and math.hypot(u - a.last_u, v - a.last_v) <= RESUME_PX]
+            if not seen:
+                self._remember(_Anchor(track, GroundShift(frame), u, v, t))
+                return estimate, detection
+            a = min(seen, key=lambda a: math.hypot(u - a.last_u, v - a.last_v))
+            a.track = track
+        a.last_u, a.last_v, a.last_t = u, v, t
+        shift = a.ground.since(frame) if check else None
+        if shift is None:
+            return estimate, detection
+        self.slip = math.hypot(u - a.u0 - shift[0], v - a.v0 - shift[1])
+        if self.slip > self._slip:
+            self.tracker.reset()
+            self._anchors.remove(a)
+            self.slipped_total += 1
+            self.camera_fixed = [*self.camera_fixed, (u, v)][-MAX_CAMERA_FIXED:]
+            return (TrackEstimate(t, True, False),
+                    Detection(False, candidates=detection.candidates, reason="slipping"))
+        if math.hypot(*shift) > REANCHOR_PX:
+            self._anchors.remove(a)
+            self._remember(_Anchor(track, GroundShift(frame), u, v, t))
+        return estimate, detection
+
+    def _remember(self, anchor: _Anchor) -> None:
+        self._anchors = [a for a in self._anchors
+                         if anchor.last_t - a.last_t <= RESUME_S][-(MAX_ANCHORS - 1):] + [anchor]
 
     def _step(self, t: float, detection: Detection | None) -> TrackEstimate:
         was_tracking = self.tracker.tracking

@@ -1,7 +1,10 @@
 """The figures of docs/vision.md: the split it fixes (tuning or held-out sequences of
 tests/ground_sequences.py), per ground, for the local detector and the paper's:
 
-    python tests/ground_figures.py held-out|tuning [SEEDS]
+    python tests/ground_figures.py held-out|tuning [SEEDS [SKIP]]
+
+SEEDS: how many of the split's seeds (default: all), after the first SKIP (default 0):
+``held-out 8`` runs seeds 100-107, ``held-out 8 8`` seeds 108-115.
 
 Per ground and detector: visible clean frames, detections within 3 px of the truth, wrong
 locks (detections of clean or corrupted frames more than 3 px and more than 5 px off; a
@@ -26,9 +29,10 @@ SPLIT = {"tuning": (("grass", "gravel"), (6.0, 20.0), (0.0, 1.0), range(0, 8)),
 DETECTORS = (("local", {"confirm_frames": 3}), ("paper", {}))   # as the ground scenarios
 
 
-def figures(split: str, n_seeds: int | None = None, detectors=DETECTORS) -> list[dict]:
+def figures(split: str, n_seeds: int | None = None, detectors=DETECTORS,
+            skip: int = 0) -> list[dict]:
     grounds, widths, clutters, seeds = SPLIT[split]
-    seeds = list(seeds)[:n_seeds]
+    seeds = list(seeds)[skip:][:n_seeds]
     rows = []
     for ground in grounds:
         for photo_m in widths:
@@ -62,4 +66,5 @@ def _line(r: dict) -> str:
 if __name__ == "__main__":
     print("| ground | photo m | clutter | detector | within 3 px | wrong > 3 px | wrong > 5 px "
           "| median px | max px | torn taken |\n|---|---|---|---|---|---|---|---|---|---|")
-    figures(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else None)
+    figures(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else None,
+            skip=int(sys.argv[3]) if len(sys.argv) > 3 else 0)

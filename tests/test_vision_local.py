@@ -178,3 +178,69 @@ def test_a_gated_candidate_never_replaces_the_track_and_the_loss_is_reported():
     after = [m.detected for m, _ in jumped[len(held) + 1:]]
     assert after == [False] * (cfg.confirm_frames - 1) + [True] * (len(after) - 1)
     assert jumped[-1][0].est_u == pytest.approx(175.0, abs=1.0)
+
+
+def _drifting(rng, n, fixed=(), on_ground=(), drift_px=1.0, noise=3.0):
+    """``n`` frames of textured ground drifting ``drift_px`` to the right per frame, with robots
+    at ``fixed`` image places (fixed to the camera: a shadow) and at ``on_ground`` places of the
+    first frame (they drift with the ground). ``fixed`` and ``on_ground`` are (u, v, yaw)."""
+    h, w = CAM.height, CAM.width
+    pad = int(math.ceil(n * drift_px)) + 2
+    coarse = rng.uniform(120, 200, ((h + 2 * pad) // 6 + 2, (w + 2 * pad) // 6 + 2))
+    terrain = cv2.resize(coarse.astype(np.float32), (w + 2 * pad, h + 2 * pad),
+                         interpolation=cv2.INTER_CUBIC)
+    px_per_m = CAM.focal_px / 15.0
+    frames = []
+    for k in range(n):
+        shift = np.float32([[1, 0, k * drift_px - pad], [0, 1, -pad]])
+        ground = cv2.warpAffine(terrain, shift, (w, h), flags=cv2.INTER_LINEAR)
+        cover = np.zeros((h * SUPERSAMPLING, w * SUPERSAMPLING), np.uint8)
+        for u, v, yaw in [*fixed, *((u + k * drift_px, v, yaw) for u, v, yaw in on_ground)]:
+            _fill(cover, _rectangle((u, v), ROBOT[0] * px_per_m / 2, ROBOT[1] * px_per_m / 2,
+                                    yaw))
+        coverage = cv2.resize(cover.astype(np.float32) / 255.0, (w, h),
+                              interpolation=cv2.INTER_AREA)
+        image = ground * (1 - coverage) + 25.0 * coverage + rng.normal(0, noise, (h, w))
+        frames.append(np.clip(np.round(image), 0, 255).astype(np.uint8))
+    return frames
+
+
+def test_a_blob_fixed_to_the_camera_is_dropped_and_its_place_refused():
+    # the drone's shadow on dark ground looks like the robot but stays put in the image while
+    # the ground drifts under it: dropped once it slipped max_ground_slip_px, then refused
+    frames = _drifting(np.random.default_rng(15), 14, fixed=[(100.0, 70.0, 0.4)])
+    p = _pipeline()
+    out = [(p.process(f, k / 15, 15.0), p.reason) for k, f in enumerate(frames)]
+    reasons = [r for _, r in out]
+    assert "slipping" in reasons and p.slipped_total == 1
+    drop = reasons.index("slipping")
+    # published while it had slipped 2 px or less (1 px a frame), then never again
+    assert [m.detected for m, _ in out[:drop]] == [False] + [True] * (drop - 1)
+    assert drop <= 1 + LOCAL.max_ground_slip_px + LOCAL.confirm_frames
+    assert all(not m.detected and r == "camera_fixed" for m, r in out[drop + 1:])
+    assert p.camera_fixed and math.hypot(p.camera_fixed[0][0] - 100.0,
+                                         p.camera_fixed[0][1] - 70.0) < 1.0
+
+
+def test_a_target_moving_with_the_ground_is_kept():
+    frames = _drifting(np.random.default_rng(16), 14, on_ground=[(100.0, 70.0, 0.4)])
+    p = _pipeline()
+    out = [p.process(f, k / 15, 15.0) for k, f in enumerate(frames)]
+    assert [m.detected for m in out] == [False] + [True] * 13
+    assert p.slipped_total == 0 and p.slip < 0.5
+    assert out[-1].u == pytest.approx(113.0, abs=0.5)
+
+
+def test_a_blob_found_again_keeps_its_ground_reference():
+    # a camera-fixed blob seen in short runs (missed every third frame): each run is a new
+    # tentative track, which alone would slip too little before it is confirmed; it continues
+    # the ground reference of the run before, so the slip since the first sighting counts
+    cfg = msgspec.structs.replace(LOCAL, confirm_frames=3, max_ground_slip_px=2.5)
+    rng = np.random.default_rng(17)
+    seen = _drifting(rng, 12, fixed=[(100.0, 70.0, 0.4)])
+    bare = _drifting(np.random.default_rng(17), 12)   # the same ground without the blob
+    frames = [bare[k] if k in (2, 5) else seen[k] for k in range(12)]
+    p = _pipeline(cfg)
+    out = [(p.process(f, k / 15, 15.0), p.reason) for k, f in enumerate(frames)]
+    assert not any(m.detected for m, _ in out)
+    assert p.slipped_total == 1 and [r for _, r in out][3] == "slipping"
