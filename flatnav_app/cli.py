@@ -317,19 +317,26 @@ def cmd_play(args) -> int:
     import threading
 
     from flatnav.playback import PlayError, PlayOptions
-    from services.play import Keys, Status, play, prepare
+    import tempfile
+
+    from services.play import Keys, Status, play, prepare, recorded_scenario
     from services.zenoh_bus import ZenohConfigError
 
     topics = None if args.topics is None else tuple(t for t in args.topics.split(",") if t)
     options = PlayOptions(rate=args.rate, max_speed=args.max, start_s=args.start,
                           end_s=args.end, topics=topics, loop=args.loop)
     prefix = args.prefix or f"play/{secrets.token_hex(4)}"
+    live_dir = tempfile.TemporaryDirectory(prefix="flatnav-play-") if args.live else None
     try:
         sends = prepare(args.log, options, os.environ)
+        live = None if live_dir is None else (
+            recorded_scenario(args.log, Path(live_dir.name)), args.live,
+            Path(live_dir.name) / "foxglove.log")
     except (PlayError, ZenohConfigError) as exc:
         return _fail(str(exc))
     print(f"playing {args.log} under the key prefix {prefix} on "
-          f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG')}",
+          f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG')}"
+          + (f"; live view on ws://127.0.0.1:{args.live}" if args.live else ""),
           file=sys.stderr, flush=True)
     stop = threading.Event()
     handlers = {sig: signal.signal(sig, lambda *_: stop.set())   # Ctrl-C: a clean end
@@ -337,12 +344,14 @@ def cmd_play(args) -> int:
     try:
         with Keys(stop) as keys:   # on a terminal: space pauses, q quits
             sent = play(sends, options, os.environ, prefix, stop, Status(not args.quiet),
-                        keys.paused)
-    except ZenohConfigError as exc:
+                        keys.paused, live)
+    except (PlayError, ZenohConfigError) as exc:
         return _fail(str(exc))
     finally:
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
+        if live_dir is not None:
+            live_dir.cleanup()
     print(f"{'stopped' if stop.is_set() else 'played'}: {sent} messages under {prefix}")
     return EXIT_OK
 
@@ -537,6 +546,9 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--loop", action="store_true", help="start again at the end, until stopped")
     pb.add_argument("--prefix", default=None,
                     help="the key prefix to publish under (default: play/<random>)")
+    pb.add_argument("--live", nargs="?", type=int, const=LIVE_PORT, default=None,
+                    metavar="PORT", help="show it in Foxglove as flatnav run --live does: "
+                    f"the WebSocket on PORT (default {LIVE_PORT})")
     pb.add_argument("--quiet", action="store_true", help="no status line")
     pb.set_defaults(func=cmd_play)
     pl = sub.add_parser("plot", help="the paper's figures from a recording")

@@ -12,11 +12,14 @@ joins the router of ``ZENOH_CONNECT`` / ``ZENOH_CONFIG`` as ``flatnav watch`` do
 never starts one of its own), publishes each message when its time comes, shows one status
 line, and ends at the schedule's end or when ``stop`` is set (SIGINT, SIGTERM; ``q`` on a
 terminal), with its session closed. On a terminal, space pauses and resumes (:class:`Keys`):
-the schedule resumes where it was, later by the pause.
+the schedule resumes where it was, later by the pause. With a live view (``--live``), the
+Foxglove bridge of ``flatnav run --live`` runs beside it under the same prefix, with the
+recording's config, and stops with it.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import select
 import sys
@@ -29,10 +32,12 @@ from typing import Iterator, Mapping
 
 from mcap.writer import MCAP0_MAGIC
 
+from flatnav.config import config_from_dict, config_to_dict, known_keys_only
 from flatnav.messages import DEFAULT_PREFIX, topic_for_key
 from flatnav.playback import PlayError, PlayOptions, Recorded, Send, schedule
+from services.manifest import LIVE_PROFILE, arg_flags, load_manifest
 from services.mcap_log import read_log, recorded_config
-from services.processes import Harness
+from services.processes import Harness, StartupError, service_argv
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
 
 STATUS_EVERY_S = 0.25   # the status line's refresh
@@ -128,17 +133,61 @@ def prepare(path: str | Path, options: PlayOptions, env: Mapping[str, str]) -> I
     return sends
 
 
+def recorded_scenario(path: str | Path, folder: Path) -> Path:
+    """The recording's config as a scenario file in ``folder`` (what the live view renders
+    with: the camera, the target, the ground); PlayError when none is recorded."""
+    meta = recorded_config(read_log(path))
+    if meta is None:
+        raise PlayError(f"{path}: no config recorded (the live view needs the flight's)")
+    scenario = folder / "recorded-config.json"
+    scenario.write_text(json.dumps(config_to_dict(config_from_dict(
+        known_keys_only(meta[0])[0]))))
+    return scenario
+
+
+def start_live_view(harness: Harness, scenario: Path, port: int, prefix: str,
+                    log_path: Path) -> None:
+    """The live view of ``flatnav run --live`` (the manifest's nodes of the live profile,
+    their ``live`` run arg set to ``port``), under the play's prefix, up before the first
+    message goes out; stopped with the harness."""
+    manifest = load_manifest(everything=True)
+    names = [n for n, e in manifest.nodes.items() if LIVE_PROFILE in e.profiles]
+    procs = [harness.spawn(service_argv(
+        manifest.module(name), "--scenario", str(scenario), "--prefix", prefix, "--profile",
+        LIVE_PROFILE, *arg_flags({arg: port for arg, opt in manifest.nodes[name].run_args.items()
+                                  if opt == "live"})), log_path) for name in names]
+
+    def tail() -> str:
+        lines = log_path.read_text(errors="replace").splitlines() if log_path.is_file() else []
+        return "; its log ends: " + " | ".join(lines[-3:]) if lines else ""
+
+    def exited() -> None:
+        for proc in procs:
+            if proc.poll() is not None:
+                raise PlayError(f"the live view exited with code {proc.poll()} before it "
+                                f"came up{tail()}")
+    try:
+        harness.wait_alive(names, check=exited)
+    except StartupError as exc:
+        raise PlayError(f"the live view did not come up: {exc}{tail()}") from None
+
+
 def play(sends: Iterator[Send], options: PlayOptions, env: Mapping[str, str], prefix: str,
          stop: threading.Event, status: Status | None = None,
-         paused: threading.Event | None = None) -> int:
+         paused: threading.Event | None = None,
+         live: tuple[Path, int, Path] | None = None) -> int:
     """Publish ``sends`` (:func:`prepare`) under ``prefix`` on the router ``env`` names,
-    each at its time, holding while ``paused`` is set; the number of messages sent."""
+    each at its time, holding while ``paused`` is set; the number of messages sent.
+    ``live``: (scenario, port, log) of a live view to show them in (:func:`start_live_view`)."""
     status = status or Status(False)
     paused = paused or threading.Event()
     rate = "max" if options.max_speed else f"{options.rate:g}x"
     harness = Harness(env, prefix, "play")
     sent, flight_s, wall0 = 0, 0.0, time.monotonic()
     try:
+        if live is not None:
+            start_live_view(harness, live[0], live[1], prefix, live[2])
+            wall0 = time.monotonic()
         for s in sends:
             while not stop.is_set():
                 if paused.is_set():   # the schedule moves on by the pause

@@ -10,7 +10,7 @@ import pytest
 
 from conftest import FIXTURES, ROOT, flatnav_argv, spin_until, wait_matched, wait_until
 from ptys import PtyPair
-from flatnav.messages import SIM_ALTIMETER, SIM_CAMERA
+from flatnav.messages import SIM_ALTIMETER, SIM_CAMERA, VIEW_ANNOTATIONS
 from flatnav.playback import PlayError, PlayOptions, Recorded, schedule
 from services.mcap_log import read_log
 from services.play import Keys, read_recording
@@ -185,3 +185,27 @@ def test_ctrl_c_ends_a_looping_play_cleanly(harness):
     assert out.decode().startswith("stopped: ") and "flight" in err.decode()
     assert set(seen) <= {f"{prefix}/{t}" for t in ("sim/camera", "sim/altimeter",
                                                    "vision/target")}
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(120)
+def test_a_play_with_live_shows_the_recording_in_foxglove(harness):
+    """--live: the bridge of flatnav run --live, under the play's prefix and with the
+    recording's config, is up before the first frame; a WebSocket client sees the frames."""
+    from foxglove_client import LiveClient
+    from services.processes import free_port
+
+    port, prefix = free_port(), harness.bus.prefix
+    client = LiveClient(port, seconds=3.0)   # the fixture's 33 frames come every 0.2 s
+    client.start()
+    played = harness.spawn(flatnav_argv("play", str(VISION), "--rate", "1", "--quiet",
+                                        "--prefix", prefix, "--live", str(port)), cwd=ROOT,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    out, err = played.communicate(timeout=90)
+    client.join(timeout=30)
+    assert played.returncode == 0, err.decode()
+    assert client.error is None, client.error
+    camera = SIM_CAMERA.full_key(prefix)
+    assert camera in {c["topic"] for c in client.channels.values()}
+    assert len(client.arrivals.get(camera, [])) >= 12   # about 15 in the 3 s counted
+    assert client.arrivals.get(VIEW_ANNOTATIONS.full_key(prefix))   # the recorded targets
