@@ -48,10 +48,10 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Mapping, Protocol
+from typing import Iterable, Mapping, Protocol
 
 from flatnav.config import Config, ConfigError
-from flatnav.messages import BY_KEY, DEFAULT_PREFIX
+from flatnav.messages import BY_KEY, DEFAULT_PREFIX, Topic, encode
 from services.manifest import (Manifest, ManifestError, NodeEntry, arg_flag, load_class,
                                load_manifest)
 from services.priority import set_priority
@@ -105,6 +105,14 @@ def latest_of_each(topic, msgs: list) -> list:
         if m.service not in latest or m.time_s() > latest[m.service].time_s():
             latest[m.service] = m
     return sorted(latest.values(), key=lambda m: m.time_s())
+
+
+def latest_payloads(bus, topics: Iterable[Topic]) -> dict[str, bytes]:
+    """``bus.fetch_latest`` of each of ``topics``, encoded, by full key (in the order of
+    ``topics``; those no peer holds left out): what a starting memory takes over."""
+    latest = ((topic, bus.fetch_latest(topic)) for topic in topics)
+    return {topic.full_key(bus.prefix): encode(msg) for topic, msg in latest
+            if msg is not None}
 
 
 def _arg_type(default):

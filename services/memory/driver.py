@@ -13,19 +13,19 @@ frames) it has again within a period.
 
 from __future__ import annotations
 
-from flatnav.messages import BY_KEY, encode
+from flatnav.messages import BY_KEY
+from services.runtime import NodeDriver, latest_payloads
 
 
-class MemoryDriver:
+class MemoryDriver(NodeDriver):
     def __init__(self, ctx, bus, node=None):
-        self.bus = bus
+        super().__init__(ctx, bus, node)
         self.latest: dict[str, bytes] = {}
         bus.serve_store(self.latest)
         bus.subscribe_raw(self._handled, on_arrival=self._remember)
-        for key in sorted({k for e in ctx.manifest.nodes.values() for k in e.latched}):
-            msg = bus.fetch_latest(BY_KEY[key])
-            if msg is not None:
-                self.latest.setdefault(BY_KEY[key].full_key(bus.prefix), encode(msg))
+        latched = sorted({k for e in ctx.manifest.nodes.values() for k in e.latched})
+        for key, payload in latest_payloads(bus, (BY_KEY[k] for k in latched)).items():
+            self.latest.setdefault(key, payload)
 
     def _remember(self, key: str, payload: bytes) -> None:
         """On zenoh's thread, as it arrives: the next query already gets it."""
@@ -33,10 +33,3 @@ class MemoryDriver:
 
     def _handled(self, key: str, payload: bytes, _remembered) -> None:
         pass
-
-    def poll(self, now: float) -> float | None:
-        return None
-
-    def finish(self) -> None:
-        while self.bus.spin():
-            pass

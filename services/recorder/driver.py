@@ -54,11 +54,12 @@ from pathlib import Path
 
 from flatnav.config import config_to_dict
 from flatnav.lockstep import Member
-from flatnav.messages import (BY_KEY, LOCKSTEP_ACK, SIM_STATE, VISION_TARGET, Topic, encode,
+from flatnav.messages import (BY_KEY, LOCKSTEP_ACK, SIM_STATE, VISION_TARGET, Topic,
                               payload_time, topic_for_key)
 from services.foxglove.convert import FoxgloveView
 from services.mcap_log import McapLog, sequences
 from services.recorder.journal import Journal, earlier_journals, read_journal
+from services.runtime import latest_payloads
 
 log = logging.getLogger("flatnav.recorder")
 
@@ -105,12 +106,8 @@ class RecorderDriver:
         self._flush(time.monotonic())
         for old in earlier_journals(ctx.args["out"]):
             old.unlink()
-        for key in sorted(BY_KEY):
-            msg = bus.fetch_latest(BY_KEY[key])
-            if msg is not None:
-                full = BY_KEY[key].full_key(bus.prefix)
-                payload = encode(msg)
-                self.on_payload(full, payload, self.on_arrival(full, payload))
+        for key, payload in latest_payloads(bus, (BY_KEY[k] for k in sorted(BY_KEY))).items():
+            self.on_payload(key, payload, self.on_arrival(key, payload))
 
     def _recover(self, journal: Path) -> None:
         """Write what a dead recorder journaled and its part does not hold (by sequence: the
