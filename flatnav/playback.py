@@ -59,15 +59,18 @@ def recorded_topics(records: Sequence[Recorded]) -> list[str]:
     return list(dict.fromkeys(r.topic for r in records))
 
 
-def _checked(records: Sequence[Recorded], options: PlayOptions) -> tuple[str, ...]:
-    """The topics to play; PlayError when an option does not fit."""
+def _checked(records: Sequence[Recorded], options: PlayOptions
+             ) -> tuple[tuple[str, ...], float, float]:
+    """The topics to play, the recording's first time and its length; PlayError when an
+    option does not fit."""
     if not records:
         raise PlayError("the recording holds no bus messages")
     if not options.max_speed and not options.rate > 0:
         raise PlayError(f"--rate must be > 0 (got {options.rate:g})")
     if options.start_s < 0:
         raise PlayError(f"--start must be >= 0 s (got {options.start_s:g})")
-    length = max(r.t for r in records) - min(r.t for r in records)
+    t0 = min(r.t for r in records)
+    length = max(r.t for r in records) - t0
     if options.start_s > length:
         raise PlayError(f"--start {options.start_s:g} s is beyond the end of the recording "
                         f"({length:.3f} s of flight)")
@@ -75,22 +78,21 @@ def _checked(records: Sequence[Recorded], options: PlayOptions) -> tuple[str, ..
         raise PlayError(f"--end {options.end_s:g} s is before --start {options.start_s:g} s")
     known = recorded_topics(records)
     if options.topics is None:
-        return tuple(known)
+        return tuple(known), t0, length
     if not options.topics:
         raise PlayError("--topics names no topic")
     unknown = [t for t in options.topics if t not in known]
     if unknown:
         raise PlayError(f"not in the recording: {', '.join(unknown)} (it holds "
                         f"{', '.join(sorted(known))})")
-    return options.topics
+    return options.topics, t0, length
 
 
 def schedule(records: Sequence[Recorded], options: PlayOptions) -> Iterator[Send]:
     """The messages to send, in recorded order, with their send times (endless with
     ``loop``). The options are checked before the first is yielded: PlayError."""
-    topics = set(_checked(records, options))
-    t0 = min(r.t for r in records)
-    length = max(r.t for r in records) - t0
+    topics, t0, length = _checked(records, options)
+    topics = set(topics)
     end = length if options.end_s is None else min(options.end_s, length)
     window = [r for r in records
               if r.topic in topics and options.start_s <= r.t - t0 <= end]

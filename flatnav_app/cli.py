@@ -319,20 +319,25 @@ def cmd_play(args) -> int:
     from flatnav.playback import PlayError, PlayOptions
     import tempfile
 
-    from services.play import Keys, Status, play, prepare, recorded_scenario
+    from services.play import Keys, Status, open_recording, play, prepare, recorded_scenario
     from services.zenoh_bus import ZenohConfigError
 
     topics = None if args.topics is None else tuple(t for t in args.topics.split(",") if t)
     options = PlayOptions(rate=args.rate, max_speed=args.max, start_s=args.start,
                           end_s=args.end, topics=topics, loop=args.loop)
     prefix = args.prefix or f"play/{secrets.token_hex(4)}"
+    try:
+        log = open_recording(args.log)
+        sends = prepare(log, options, os.environ)
+    except (PlayError, ZenohConfigError) as exc:
+        return _fail(str(exc))
     live_dir = tempfile.TemporaryDirectory(prefix="flatnav-play-") if args.live else None
     try:
-        sends = prepare(args.log, options, os.environ)
         live = None if live_dir is None else (
-            recorded_scenario(args.log, Path(live_dir.name)), args.live,
+            recorded_scenario(log, Path(live_dir.name)), args.live,
             Path(live_dir.name) / "foxglove.log")
-    except (PlayError, ZenohConfigError) as exc:
+    except PlayError as exc:
+        live_dir.cleanup()
         return _fail(str(exc))
     print(f"playing {args.log} under the key prefix {prefix} on "
           f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG')}"

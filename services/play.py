@@ -36,7 +36,7 @@ from flatnav.config import config_from_dict, config_to_dict, known_keys_only
 from flatnav.messages import DEFAULT_PREFIX, topic_for_key
 from flatnav.playback import PlayError, PlayOptions, Recorded, Send, schedule
 from services.manifest import LIVE_PROFILE, arg_flags, load_manifest
-from services.mcap_log import read_log, recorded_config
+from services.mcap_log import LogContents, read_log, recorded_config
 from services.processes import Harness, StartupError, service_argv
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
 
@@ -44,17 +44,21 @@ STATUS_EVERY_S = 0.25   # the status line's refresh
 KEY_POLL_S = 0.1        # how soon a key, or a pause, is noticed
 
 
-def read_recording(path: str | Path) -> list[Recorded]:
-    """The bus messages of a recording (topics after its prefix; the Foxglove views, which
-    never crossed the bus, left out), in recorded order; PlayError for a file that is not
-    an MCAP recording."""
+def open_recording(path: str | Path) -> LogContents:
+    """The recording read back (payloads as they crossed the bus); PlayError for a file that
+    is not an MCAP recording."""
     path = Path(path)
     if not path.is_file():
         raise PlayError(f"{path}: no such recording")
     with open(path, "rb") as f:
         if f.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
             raise PlayError(f"{path}: not an MCAP recording")
-    log = read_log(path)
+    return read_log(path)
+
+
+def bus_messages(log: LogContents) -> list[Recorded]:
+    """The bus messages of a recording (topics after its prefix; the Foxglove views, which
+    never crossed the bus, left out), in recorded order."""
     meta = recorded_config(log)
     prefix = meta[1] if meta else DEFAULT_PREFIX
     out = []
@@ -63,6 +67,11 @@ def read_recording(path: str | Path) -> list[Recorded]:
         if topic is not None:
             out.append(Recorded(topic.key, payload, t))
     return out
+
+
+def read_recording(path: str | Path) -> list[Recorded]:
+    """:func:`bus_messages` of the recording at ``path`` (:func:`open_recording`)."""
+    return bus_messages(open_recording(path))
 
 
 class Status:
@@ -122,10 +131,11 @@ class Keys:
             termios.tcsetattr(self.stream, termios.TCSADRAIN, self._saved)
 
 
-def prepare(path: str | Path, options: PlayOptions, env: Mapping[str, str]) -> Iterator[Send]:
-    """What :func:`play` will send of the recording at ``path``: PlayError (bad options or
-    file) or ZenohConfigError (no router named in ``env``) before anything is sent."""
-    sends = schedule(read_recording(path), options)
+def prepare(log: LogContents, options: PlayOptions, env: Mapping[str, str]) -> Iterator[Send]:
+    """What :func:`play` will send of the recording ``log`` (:func:`open_recording`):
+    PlayError (bad options) or ZenohConfigError (no router named in ``env``) before anything
+    is sent."""
+    sends = schedule(bus_messages(log), options)
     settings = ZenohSettings.from_env(env)
     if not (settings.connect or settings.config_file):
         raise ZenohConfigError("no router to play to: set ZENOH_CONNECT (e.g. "
@@ -133,12 +143,12 @@ def prepare(path: str | Path, options: PlayOptions, env: Mapping[str, str]) -> I
     return sends
 
 
-def recorded_scenario(path: str | Path, folder: Path) -> Path:
+def recorded_scenario(log: LogContents, folder: Path) -> Path:
     """The recording's config as a scenario file in ``folder`` (what the live view renders
     with: the camera, the target, the ground); PlayError when none is recorded."""
-    meta = recorded_config(read_log(path))
+    meta = recorded_config(log)
     if meta is None:
-        raise PlayError(f"{path}: no config recorded (the live view needs the flight's)")
+        raise PlayError("the recording holds no config (the live view needs the flight's)")
     scenario = folder / "recorded-config.json"
     scenario.write_text(json.dumps(config_to_dict(config_from_dict(
         known_keys_only(meta[0])[0]))))
