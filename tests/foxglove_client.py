@@ -8,19 +8,20 @@ import struct
 import threading
 import time
 
-from flatnav.messages import SIM_CAMERA
-
 
 class LiveClient(threading.Thread):
     """A Foxglove WebSocket client (protocol foxglove.sdk.v1): subscribes to every channel
-    advertised and counts the messages of each, with their arrival wall times."""
+    advertised and counts the messages of each, with their arrival wall times, until the
+    server closes (the end of the flight or of the play)."""
 
-    def __init__(self, port: int, seconds: float):
+    def __init__(self, port: int):
         super().__init__(daemon=True)
-        self.port, self.seconds = port, seconds
+        self.port = port
         self.channels: dict[int, dict] = {}
         self.arrivals: dict[str, list[float]] = {}
         self.payloads: dict[str, bytes] = {}
+        self.statuses: list[dict] = []          # the server's status messages
+        self.closed_at: float | None = None     # when the server closed (monotonic)
         self.error: Exception | None = None
 
     def run(self):
@@ -43,16 +44,18 @@ class LiveClient(threading.Thread):
                     raise
                 await asyncio.sleep(0.2)
         topics: dict[int, str] = {}
-        end = None
         async with ws:
-            while end is None or time.monotonic() < end:
+            while True:
                 try:
-                    m = await asyncio.wait_for(ws.recv(), 1.0)
-                except asyncio.TimeoutError:
-                    continue
+                    m = await ws.recv()
+                except websockets.ConnectionClosedOK:
+                    self.closed_at = time.monotonic()
+                    return
                 if isinstance(m, str):
                     d = json.loads(m)
-                    if d["op"] == "advertise":
+                    if d["op"] == "status":
+                        self.statuses.append(d)
+                    elif d["op"] == "advertise":
                         subs = []
                         for c in d["channels"]:
                             self.channels[c["id"]] = c
@@ -62,7 +65,5 @@ class LiveClient(threading.Thread):
                     continue
                 _, sid, _ = struct.unpack_from("<BIQ", m)
                 topic = topics[sid]
-                if end is None and topic.endswith(SIM_CAMERA.key):
-                    end = time.monotonic() + self.seconds   # count from the first frame
                 self.arrivals.setdefault(topic, []).append(time.monotonic())
                 self.payloads[topic] = m[13:]

@@ -246,7 +246,7 @@ def test_a_websocket_client_watches_a_realtime_flight_without_changing_it(tmp_pa
     port, prefix = free_port(), unique_prefix()
     env = clean_env(__import__("os").environ)
     env["FLATNAV_PREFIX"] = prefix
-    client = LiveClient(port, seconds=8.0)
+    client = LiveClient(port)
     client.start()
     proc = spawn(flatnav_argv("run", "--realtime", "--live", str(port), "--scenario",
                               str(FIXTURES / "short.toml"), "--out", str(tmp_path),
@@ -255,7 +255,16 @@ def test_a_websocket_client_watches_a_realtime_flight_without_changing_it(tmp_pa
     output, _ = proc.communicate(timeout=200)
     client.join(timeout=30)
     assert proc.returncode == 0, output
-    assert client.error is None, client.error
+    assert client.error is None and client.closed_at is not None, client.error
+    # the viewer saw the whole flight: the camera from its start to its end, and the
+    # server closed only once the flight was over
+    spans = {topic: (round(t[0] - client.closed_at, 2), round(t[-1] - client.closed_at, 2),
+                     len(t)) for topic, t in client.arrivals.items()}
+    seen = (f"per topic, first and last arrival (s before the close) and count: {spans}; "
+            f"the server's statuses: {client.statuses}")
+    tf, camera = (client.arrivals.get(t.full_key(prefix), [0.0]) for t in (VIEW_TRANSFORMS,
+                                                                           SIM_CAMERA))
+    assert camera[-1] - camera[0] >= 14.0 and abs(camera[0] - tf[0]) < 1.0, seen
     advertised = {c["topic"]: c["schemaName"] for c in client.channels.values()}
     assert advertised == {**{t.full_key(prefix): t.schema_name for t in VIEW_TOPICS},
                           SIM_CAMERA.full_key(prefix): COMPRESSED_IMAGE}

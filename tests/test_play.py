@@ -196,7 +196,7 @@ def test_a_play_with_live_shows_the_recording_in_foxglove(harness):
     from services.processes import free_port
 
     port, prefix = free_port(), harness.bus.prefix
-    client = LiveClient(port, seconds=3.0)   # the fixture's 33 frames come every 0.2 s
+    client = LiveClient(port)
     client.start()
     played = harness.spawn(flatnav_argv("play", str(VISION), "--rate", "1", "--quiet",
                                         "--prefix", prefix, "--live", str(port)), cwd=ROOT,
@@ -207,5 +207,5 @@ def test_a_play_with_live_shows_the_recording_in_foxglove(harness):
     assert client.error is None, client.error
     camera = SIM_CAMERA.full_key(prefix)
     assert camera in {c["topic"] for c in client.channels.values()}
-    assert len(client.arrivals.get(camera, [])) >= 12   # about 15 in the 3 s counted
+    assert len(client.arrivals.get(camera, [])) >= 30, client.arrivals.keys()   # of the 33
     assert client.arrivals.get(VIEW_ANNOTATIONS.full_key(prefix))   # the recorded targets
