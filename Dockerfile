@@ -1,5 +1,5 @@
 # One image for every flatnav service (docker-compose.yml runs each as its own container):
-# `python -m services.<name>`, the standalone router by default. Nothing is fetched at run time.
+# `python -m services.node NAME`, the standalone router by default. Nothing is fetched at run time.
 FROM python:3.11-slim
 
 ENV PYTHONUNBUFFERED=1 PIP_DISABLE_PIP_VERSION_CHECK=1

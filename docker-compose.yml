@@ -47,7 +47,7 @@ services:
   sim:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.sim, --scenario, paper, --mode, lockstep, --thrust-from, control/command]
+    command: [python, -m, services.node, sim, --scenario, paper, --mode, lockstep, --thrust-from, control/command]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: sim, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-sim}
     depends_on:
       router: {condition: service_healthy}
@@ -59,7 +59,7 @@ services:
   vision:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.vision, --scenario, paper, --image, sim/camera]
+    command: [python, -m, services.node, vision, --scenario, paper, --image, sim/camera]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: vision, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-vision}
     depends_on:
       router: {condition: service_healthy}
@@ -70,7 +70,7 @@ services:
   planner:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.planner, --scenario, paper, --state, sim/state]
+    command: [python, -m, services.node, planner, --scenario, paper, --state, sim/state]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: planner, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-planner}
     depends_on:
       router: {condition: service_healthy}
@@ -81,7 +81,7 @@ services:
   control:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.control, --scenario, paper, --state, '']
+    command: [python, -m, services.node, control, --scenario, paper, --state, '']
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: control, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-control}
     depends_on:
       router: {condition: service_healthy}
@@ -92,8 +92,8 @@ services:
   estimator:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.estimator, --scenario, paper, --mode, lockstep, --thrust-from, control/command,
-      --clock, sim, --link, 'False']
+    command: [python, -m, services.node, estimator, --scenario, paper, --mode, lockstep, --thrust-from,
+      control/command, --clock, sim, --link, 'False']
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: estimator, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-estimator}
     depends_on:
       router: {condition: service_healthy}
@@ -104,7 +104,7 @@ services:
   radio:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.radio, --scenario, paper, --profile, hardware, --port, /dev/rfcomm0]
+    command: [python, -m, services.node, radio, --scenario, paper, --profile, hardware, --port, /dev/rfcomm0]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: radio, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-radio}
     depends_on:
       router: {condition: service_healthy}
@@ -130,8 +130,8 @@ services:
   foxglove:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.foxglove, --scenario, paper, --profile, live, --host, 0.0.0.0, --port,
-      '8765']
+    command: [python, -m, services.node, foxglove, --scenario, paper, --profile, live, --host, 0.0.0.0,
+      --port, '8765']
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: foxglove, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-foxglove}
     depends_on:
       router: {condition: service_healthy}
@@ -144,7 +144,7 @@ services:
   memory:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.memory, --scenario, paper]
+    command: [python, -m, services.node, memory, --scenario, paper]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: memory, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-memory}
     depends_on:
       router: {condition: service_healthy}
@@ -155,7 +155,8 @@ services:
   recorder:
     image: flatnav:latest
     pull_policy: never
-    command: [python, -m, services.recorder, --scenario, paper, --out, /data/flight.mcap, --mode, lockstep]
+    command: [python, -m, services.node, recorder, --scenario, paper, --out, /data/flight.mcap, --mode,
+      lockstep]
     environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: recorder, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-recorder}
     depends_on:
       router: {condition: service_healthy}

@@ -115,7 +115,7 @@ def bench_startup(repeat: int, ctx: dict) -> list[dict]:
     rows = [_row("startup_bare_zenoh", bare * 1e3, "ms", None, None, r["runs"],
                  "spawn to liveliness token: python, zenoh-python, a session, a token", 0)]
     rows += [_row(f"startup_{name}", s * 1e3, "ms", None, None, r["runs"],
-                  f"python -m services.{name}: spawn to liveliness token, "
+                  f"python -m services.node {name}: spawn to liveliness token, "
                   f"{s / bare:.1f}x the bare zenoh-python child", 0)
              for name, s in r["startup_s"].items() if name != BARE_NAME]
     return rows

@@ -2,7 +2,7 @@
 
 Each node's struct lives in its folder (``services/<name>/args.py``) and the manifest names
 it (``args_type``). The manifest's values are checked against it when the manifest is read,
-the command line's (``python -m services.<name> --<arg> VALUE``) when the service starts,
+the command line's (``python -m services.node NAME --<arg> VALUE``) when the service starts,
 so a wrong value fails with one line naming the node and the arg, before any bus or
 process. A struct may also check one arg against another (``__post_init__``).
 """

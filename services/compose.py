@@ -22,7 +22,7 @@ COMPOSE_PROFILES = ("hardware", "live")   # profiles docker compose offers
 
 def _service_command(manifest: Manifest, name: str, scenario: str, args: dict,
                      profiles: list[str]) -> list[str]:
-    cmd = ["python", "-m", manifest.module(name), "--scenario", scenario]
+    cmd = ["python", "-m", *manifest.entry_point(name), "--scenario", scenario]
     if profiles:
         cmd += ["--profile", profiles[0]]
     return cmd + arg_flags(args)

@@ -2,8 +2,8 @@
 # The launcher (`flatnav run`), the in-process run (`--inproc`), replay, the sim's wait
 # list, access control, the CLI's choices and docker-compose.yml (services/compose.py) all
 # derive from it; no node is known there by its name. A new service is a folder
-# services/<name>/ (node.py, args.py, and a __main__.py that calls services.runtime.main)
-# and one entry here.
+# services/<name>/ (node.py, args.py) and one entry here; `python -m services.node NAME`
+# runs it as its own process (services/node.py).
 #
 # endpoints: `flatnav run --endpoint NAME`: the profile it flies (below; the default endpoint
 #   is the one without), and wall_time: on wall time, never lockstep (a serial link, a real
@@ -14,6 +14,9 @@
 #              node that only runs as a process, such as the recorder)
 #   driver     module:Class that runs it as a process instead of a plain node (optional):
 #              Class(ctx, bus, node_or_none), ctx a services.runtime.ServiceContext
+#   module     what `python -m` runs for it as a process (default: services.node NAME);
+#              one that does more than services.runtime.main (the camera: its source
+#              checked before it joins the bus)
 #   inputs     topic keys it subscribes to ("**": every key under the prefix)
 #   outputs    topic keys it publishes
 #   latched    outputs a newcomer can ask for (a restarted node gets the latest one)
@@ -180,6 +183,7 @@ nodes:
   camera:
     # a real video source (device, file, stream) on camera/image, for the real Phantom
     driver: services.camera.driver:CameraDriver
+    module: services.camera   # an unopenable source exits 2 before the bus (its __main__.py)
     inputs: []
     outputs: [camera/image]
     delivery: queued

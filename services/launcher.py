@@ -9,8 +9,8 @@ manifest entry (services/dataflow.yml; in brackets below).
    the lockstep sim sends again what its barrier waits on), with access control on:
    fresh credentials for this run, each service its own user and the rights its
    manifest entry needs (services/access.py); the launcher itself only watches.
-2. ``python -m services.<name>`` for every node of the endpoint's selection, with its
-   args; the leader's ``--mode`` is ``realtime`` or ``lockstep``, a recorder's file
+2. ``python -m services.node NAME`` (services/node.py; or the node's own ``module``) for
+   every node of the endpoint's selection, with its args; the leader's ``--mode`` is ``realtime`` or ``lockstep``, a recorder's file
    [``records``] the next part, the ``flatnav run`` options a node takes [``run_args``].
 3. Wait for their liveliness tokens; the leader (the sim) starts by itself
    once it sees the others. With a ``gate`` (node, wait), that node is spawned only once
@@ -176,7 +176,7 @@ class Launcher:
         if self.serial is not None:
             args.update({arg: self.serial.device if end == "device" else f"fd:{self.serial.master}"
                          for arg, end in e.pty.items()})
-        argv = service_argv(self.manifest.module(name), "--scenario", self.scenario,
+        argv = service_argv(*self.manifest.entry_point(name), "--scenario", self.scenario,
                             "--prefix", self.prefix)
         if self.profile:
             argv += ["--profile", self.profile]

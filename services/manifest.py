@@ -59,7 +59,7 @@ class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     outputs: list[str] = []
     node: str | None = None            # module:Class, built as Class(cfg, bus, **args)
     driver: str | None = None          # module:Class that runs it as a process
-    module: str | None = None          # what `python -m` runs (default services.<name>)
+    module: str | None = None          # what `python -m` runs (default: services.node NAME)
     latched: list[str] = []
     checkpoint: str | None = None      # an output it restores from when restarted
     delivery: Literal["direct", "queued", "batched"] = "queued"
@@ -187,8 +187,11 @@ class Manifest:
         e = self.endpoints[endpoint or self.default_endpoint]
         return ",".join(p for p in (e.profile, LIVE_PROFILE if live else None) if p) or None
 
-    def module(self, name: str) -> str:
-        return self.nodes[name].module or f"services.{name}"
+    def entry_point(self, name: str) -> list[str]:
+        """What follows ``python -m`` to run the node as its own process: its own
+        ``module``, or ``services.node NAME`` (services/node.py)."""
+        module = self.nodes[name].module
+        return [module] if module else ["services.node", name]
 
     @property
     def leader(self) -> str | None:
@@ -345,7 +348,7 @@ def arg_flag(key: str) -> str:
 
 
 def arg_flags(args: dict[str, Arg]) -> list[str]:
-    """A node's args as ``python -m services.<name>`` takes them."""
+    """A node's args as ``python -m services.node NAME`` takes them."""
     return [x for key, value in args.items() for x in (arg_flag(key), str(value))]
 
 

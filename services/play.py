@@ -1,11 +1,10 @@
 """``flatnav play LOG.mcap``: a recording's bus messages published again, on their timing.
 
-To watch an old flight as if it flew now (the live view, ``python -m services.foxglove``),
-to feed a new build of a service (vision) from a recorded flight, or to demo without a
-vehicle. The
-recording's payloads go out byte for byte as they were recorded (camera frames, stored as
-PNG, as the RawImage payloads they were: services/mcap_log.py), under a key prefix of
-their own, so that they never mix with a flight on the same router.
+To watch an old flight as if it flew now (the live view, ``python -m services.node
+foxglove``), to feed a new build of a service (vision) from a recorded flight, or to demo
+without a vehicle. The recording's payloads go out byte for byte as they were recorded
+(camera frames, stored as PNG, as the RawImage payloads they were: services/mcap_log.py),
+under a key prefix of their own, so that they never mix with a flight on the same router.
 
 This is the clock and the session around the schedule (flatnav/playback.py, pure): it
 joins the router of ``ZENOH_CONNECT`` / ``ZENOH_CONFIG`` as ``flatnav watch`` does (it
@@ -163,7 +162,7 @@ def start_live_view(harness: Harness, scenario: Path, port: int, prefix: str,
     manifest = load_manifest(everything=True)
     names = [n for n, e in manifest.nodes.items() if LIVE_PROFILE in e.profiles]
     procs = [harness.spawn(service_argv(
-        manifest.module(name), "--scenario", str(scenario), "--prefix", prefix, "--profile",
+        *manifest.entry_point(name), "--scenario", str(scenario), "--prefix", prefix, "--profile",
         LIVE_PROFILE, *arg_flags({arg: port for arg, opt in manifest.nodes[name].run_args.items()
                                   if opt == "live"})), log_path) for name in names]
 

@@ -1,6 +1,7 @@
 """Services as processes on a router: start the router, spawn, wait for liveliness, stop.
 
-One helper for everything that runs ``python -m services.<name>`` processes: the
+One helper for everything that runs services as processes (``python -m services.node
+NAME``, the router): the
 launcher (``flatnav run``), replay over Zenoh, the benchmarks and the tests.
 
 - :class:`Harness` joins the router named by ``ZENOH_CONNECT`` / ``ZENOH_CONFIG``
@@ -215,13 +216,17 @@ class Harness:
                 time.sleep(POLL_S)
 
     def _child_env(self, argv: list[str], user: str | None) -> dict[str, str]:
-        """The child's credentials: ``user``'s, or those of the service ``-m services.<name>``
-        runs, or the harness's own."""
+        """The child's credentials: ``user``'s, or those of the service the child runs
+        (``-m services.node NAME``, or ``-m services.<name>``: the router), or the
+        harness's own."""
         if self.credentials is None:
             return self.env
         if user is None:
             module = argv[2] if len(argv) > 2 and argv[1] == "-m" else ""
-            name = module.split(".")[1] if module.startswith("services.") else ""
+            if module == "services.node":
+                name = argv[3] if len(argv) > 3 else ""
+            else:
+                name = module.split(".")[1] if module.startswith("services.") else ""
             user = name if name in self.credentials.users else self.name
         return {**self.env, **self.credentials.env(user)}
 

@@ -10,7 +10,7 @@ publishes is compared, topic by topic and in order, with what was recorded.
 
 - ``inproc`` (default): the node on the in-process transport of the Bus, each
   input delivered before the next.
-- ``zenoh``: ``python -m services.<name>`` as its own process on a private
+- ``zenoh``: ``python -m services.node NAME`` as its own process on a private
   router on loopback; the inputs are published from one session (so they
   arrive in order), and the outputs are collected until they stop coming.
 
@@ -199,8 +199,8 @@ def replay(path: str | Path, service: str, cfg: Config | None = None,
         replayed = _replay_inproc(manifest, service, cfg, prefix, feed, out_keys)
     else:
         try:
-            replayed = replay_process(manifest.module(service), service, cfg, prefix, feed,
-                                      out_keys, {k: len(v) for k, v in recorded.items()})
+            replayed = replay_process(manifest.entry_point(service), service, cfg, prefix,
+                                      feed, out_keys, {k: len(v) for k, v in recorded.items()})
         except ReplayProcessError as exc:
             raise ReplayError(str(exc)) from None
     result = ReplayResult(service, len(feed), truncated=log.truncated)

@@ -1,7 +1,7 @@
 """``flatnav replay --transport zenoh``: the service as its own process, fed over Zenoh.
 
 A private router on a free loopback port (services/processes.py),
-``python -m <module>`` with the recorded config (a JSON file) and prefix, one
+``python -m`` and the node's entry point (``services.node NAME``, or its own module) with the recorded config (a JSON file) and prefix, one
 session that publishes the
 recorded inputs in order and collects every output payload. Collection ends
 when each output topic has as many messages as the recording (then
@@ -30,7 +30,7 @@ class ReplayProcessError(RuntimeError):
     """The service process could not be run for the replay."""
 
 
-def replay_process(module: str, service: str, cfg: Config, prefix: str, feed, out_keys,
+def replay_process(entry_point: list[str], service: str, cfg: Config, prefix: str, feed, out_keys,
                    expected: dict[str, int]) -> dict[str, list[bytes]]:
     replayed: dict[str, list[bytes]] = {k: [] for k in out_keys}
     with tempfile.TemporaryDirectory() as tmp:
@@ -38,14 +38,14 @@ def replay_process(module: str, service: str, cfg: Config, prefix: str, feed, ou
         config.write_text(json.dumps(config_to_dict(cfg)))
         harness = Harness(clean_env(os.environ), prefix, "replay")
         try:
-            proc = harness.spawn(service_argv(module, "--scenario", str(config), "--prefix",
+            proc = harness.spawn(service_argv(*entry_point, "--scenario", str(config), "--prefix",
                                               prefix, "--log-level", "WARNING"))
             harness.bus.subscribe_raw(lambda key, payload: replayed[key].append(payload)
                                       if key in replayed else None)
 
             def exited() -> None:
                 if proc.poll() is not None:
-                    raise ReplayProcessError(f"{module} exited with code {proc.poll()} "
+                    raise ReplayProcessError(f"{' '.join(entry_point)} exited with code {proc.poll()} "
                                              "before it came up")
             try:
                 harness.wait_alive([service], check=exited)

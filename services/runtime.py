@@ -1,4 +1,4 @@
-"""What every ``python -m services.<name>`` runs: its manifest entry on a Zenoh session.
+"""What every ``python -m services.node NAME`` runs: its manifest entry on a Zenoh session.
 
 :func:`main` reads the node's entry in the dataflow manifest (services/manifest.py)
 and builds, from (config, bus, entry):
@@ -124,7 +124,7 @@ def _arg_type(default):
 def build_parser(name: str, entry: NodeEntry,
                  arg_help: Mapping[str, str] | None = None) -> argparse.ArgumentParser:
     """``arg_help``: what each arg means (:meth:`Manifest.arg_help`)."""
-    p = argparse.ArgumentParser(prog=f"python -m services.{name}",
+    p = argparse.ArgumentParser(prog=f"python -m services.node {name}",
                                 description=f"flatnav {name} service on Zenoh")
     p.add_argument("--scenario", default=None,
                    help="scenario name, TOML or JSON path (default: paper)")

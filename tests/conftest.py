@@ -246,7 +246,14 @@ def spawn():
 
 
 def service_argv(name: str, *extra: str) -> list[str]:
-    return [sys.executable, "-m", f"services.{name}", *extra]
+    """Node ``name`` of the manifest as the launcher runs it (its entry point: ``python -m
+    services.node NAME``, or its own module), or ``python -m services.<name>`` for what is
+    no node (the standalone router)."""
+    from services.manifest import load_manifest
+
+    manifest = load_manifest(everything=True)
+    entry = manifest.entry_point(name) if name in manifest.nodes else [f"services.{name}"]
+    return [sys.executable, "-m", *entry, *extra]
 
 
 def flatnav_argv(*args: str) -> list[str]:

@@ -40,6 +40,13 @@ def _env(service: dict) -> dict:
     return service.get("environment") or {}
 
 
+def _runnable(module: str) -> bool:
+    """``python -m module`` runs something of the tree: a module file, or a package's
+    ``__main__.py``."""
+    path = ROOT.joinpath(*module.split("."))
+    return path.with_suffix(".py").is_file() or (path / "__main__.py").is_file()
+
+
 def _port(endpoint: str) -> str:
     proto, _, address = endpoint.partition("/")
     assert proto == "tcp", endpoint
@@ -57,10 +64,10 @@ def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name):
 
     command = compose["services"][name]["command"]
     assert isinstance(command, list), "use the exec form: a list"
-    module = "services.router" if name == "router" else MANIFEST.module(name)
-    assert command[:3] == ["python", "-m", module]
-    assert (ROOT.joinpath(*module.split(".")) / "__main__.py").is_file()
-    args = command[3:]
+    entry = ["services.router"] if name == "router" else MANIFEST.entry_point(name)
+    assert command[:2 + len(entry)] == ["python", "-m", *entry]
+    assert _runnable(entry[0]), f"python -m {entry[0]}: no such module in the image"
+    args = command[2 + len(entry):]
     if name == "router":
         assert args == [], "the router takes no arguments (its environment configures it)"
         return
@@ -254,9 +261,8 @@ def test_dockerfile_runs_the_router_module(dockerfile):
     assert len(cmd) == 1
     argv = json.loads(cmd[0])   # the exec form: no shell between the signal and python
     assert argv[:2] == ["python", "-m"]
-    module = argv[2].split(".")
     assert argv[2] == "services.router"
-    assert (ROOT.joinpath(*module) / "__main__.py").is_file()
+    assert _runnable(argv[2])
 
 
 def test_dockerfile_copies_what_exists_and_what_the_install_needs(dockerfile):

@@ -147,8 +147,8 @@ def test_realtime_vision_killed_mid_track_is_restarted(tmp_path, spawn):
     lines: list[str] = []
     threading.Thread(target=_watch_stderr, args=(proc, lines), daemon=True).start()
     assert wait_until(lambda: sum("phase track" in ln for ln in lines) >= 2, 120.0), "".join(lines)
-    vision = [pid for pid in processes_with(prefix) if "services.vision" in
-              open(f"/proc/{pid}/cmdline", "rb").read().decode(errors="replace")]
+    vision = [pid for pid in processes_with(prefix) if b"services.node\0vision\0" in
+              open(f"/proc/{pid}/cmdline", "rb").read()]
     assert len(vision) == 1, vision
     os.kill(vision[0], signal.SIGKILL)
     out, _ = proc.communicate(timeout=120)

@@ -184,7 +184,7 @@ def fly_across(hosts: Hosts, tmp_path, transport: str, sites: bool) -> tuple[str
             args = dict(manifest.nodes[name].args)
             if name == "recorder":
                 args["out"] = str(recording)
-            argv = [sys.executable, "-m", manifest.module(name), "--scenario", "paper",
+            argv = [sys.executable, "-m", *manifest.entry_point(name), "--scenario", "paper",
                     "--prefix", prefix, *arg_flags(args)]
             with open(logs / f"{name}.log", "ab") as log:
                 nodes[name] = hosts.popen(host, argv, env[host], log)

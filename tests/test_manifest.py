@@ -217,11 +217,11 @@ def test_a_wrong_role_or_arg_is_refused_when_the_manifest_is_read(tmp_path, chan
 
 
 def _renamed_manifest(tmp_path):
-    """The default manifest with every node renamed (its module kept): what the launcher
-    does must follow from the entries' roles alone."""
+    """The default manifest with every node renamed (its entry kept, so `python -m
+    services.node NAME_x` runs it): what the launcher does must follow from the entries'
+    roles alone."""
     data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
-    data["nodes"] = {f"{name}_x": {**e, "module": f"services.{name}"}
-                     for name, e in data["nodes"].items()}
+    data["nodes"] = {f"{name}_x": e for name, e in data["nodes"].items()}
     path = tmp_path / "renamed.yml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -242,6 +242,7 @@ def test_the_launcher_knows_the_nodes_by_their_roles_not_their_names(tmp_path):
     assert (sim.endpoint, sim.clock, sim.wall_clock, sim.realtime) == ("sim", "sim_x", False,
                                                                         False)
     assert sim.progress_topic.key == "sim/target_truth"
+    assert sim._argv("sim_x")[1:4] == ["-m", "services.node", "sim_x"]
     assert _flags(sim._argv("recorder_x"))["--out"] == str(tmp_path / "sim" / "flight.mcap")
     assert _flags(sim._argv("recorder_x"))["--out"] == str(tmp_path / "sim" / "flight.part1.mcap")
     assert _flags(sim._argv("foxglove_x"))["--port"] == "0"   # --live 0: a free port
@@ -327,7 +328,7 @@ def test_a_service_refuses_a_wrong_arg_before_any_bus_in_one_line(argv, error):
 
     # no router anywhere: a service that got as far as its session would not exit at once
     env = {**clean_env(os.environ), "ZENOH_CONNECT": "tcp/127.0.0.1:9"}
-    proc = subprocess.run([sys.executable, "-m", "services.sim", *argv], cwd=ROOT, env=env,
+    proc = subprocess.run([sys.executable, "-m", "services.node", "sim", *argv], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
     errors = [line for line in proc.stderr.splitlines() if " ERROR " in line]
@@ -339,7 +340,25 @@ def test_a_services_help_says_what_each_arg_means():
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-m", "services.estimator", "--help"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=60).stdout
+    out = subprocess.run([sys.executable, "-m", "services.node", "estimator", "--help"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60).stdout
     assert "the commands reach the vehicle through the radio link's codes" in " ".join(
         out.split())
+
+
+@pytest.mark.parametrize("argv", [["nosuch"], []], ids=["unknown", "none"])
+def test_an_unknown_node_exits_2_with_one_line_naming_the_manifests_nodes(argv):
+    """``python -m services.node NAME``: a NAME the manifest does not have (or none) is
+    refused before any bus, in one line that names the nodes there are."""
+    import subprocess
+    import sys
+
+    from services.processes import clean_env
+
+    env = {**clean_env(os.environ), "ZENOH_CONNECT": "tcp/127.0.0.1:9"}   # no router
+    proc = subprocess.run([sys.executable, "-m", "services.node", *argv], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert all(name in lines[0] for name in load_manifest().names), proc.stderr

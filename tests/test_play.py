@@ -144,7 +144,7 @@ def _vision_config(tmp_path):
 @pytest.mark.integration
 @pytest.mark.timeout(180)
 def test_played_frames_make_a_fresh_vision_find_the_recorded_targets(harness, tmp_path):
-    """Every recorded frame and altitude, played at --max into python -m services.vision
+    """Every recorded frame and altitude, played at --max into python -m services.node vision
     under the play's prefix: its targets are the recording's, byte for byte."""
     from services.processes import service_argv
 
@@ -152,8 +152,9 @@ def test_played_frames_make_a_fresh_vision_find_the_recorded_targets(harness, tm
     targets = []
     harness.bus.subscribe_raw(lambda key, payload: targets.append(payload)
                               if key == f"{prefix}/vision/target" else None)
-    harness.spawn(service_argv("services.vision", "--scenario", str(_vision_config(tmp_path)),
-                               "--prefix", prefix, "--log-level", "WARNING"), cwd=ROOT)
+    harness.spawn(service_argv("services.node", "vision", "--scenario",
+                               str(_vision_config(tmp_path)), "--prefix", prefix,
+                               "--log-level", "WARNING"), cwd=ROOT)
     harness.wait_alive(["vision"])
     assert wait_matched(harness.bus, SIM_CAMERA, SIM_ALTIMETER)
     played = harness.spawn(flatnav_argv("play", str(VISION), "--max", "--quiet", "--prefix",

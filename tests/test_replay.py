@@ -52,7 +52,7 @@ def test_fixture_replays_exactly(service, monkeypatch):
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("service", ["vision", "planner", "control", "estimator"])
 def test_fixture_replays_exactly_through_the_service_process(service, monkeypatch):
-    """python -m services.<name> on a private loopback router, fed over Zenoh."""
+    """python -m services.node NAME on a private loopback router, fed over Zenoh."""
     result, compared = _replay_capturing(monkeypatch, FIXTURES / f"{service}.mcap", service,
                                          transport="zenoh")
     _assert_matches_the_fixture(result, compared)

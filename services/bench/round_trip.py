@@ -12,8 +12,8 @@ two is what that layer costs:
 - ``bus``: the project's bus at both ends (``ZenohBus``, direct delivery): the bench
   publishes the state and decodes the command, the child is a node that answers every
   state with a fixed command.
-- ``control``: the real control service (``python -m services.control``) on the other end:
-  the control law, the reference and the mixer added.
+- ``control``: the real control service (``python -m services.node control``) on the other
+  end: the control law, the reference and the mixer added.
 
 All go through the same embedded router on loopback, in the same run, one ping of each
 kind in turn (``ROUNDS`` rounds of ``n``): this machine's load moves them alike, so the
@@ -123,7 +123,7 @@ def round_trips(n: int = 400, rounds: int = ROUNDS) -> dict:
         payload = encode(_hover_state(12.345678901234, cfg))
         echoes = [harness.spawn(service_argv("services.bench.round_trip", "echo", f"{prefix}/{k}", k),
                                 stdout=subprocess.PIPE) for k in KINDS[:3]]
-        control = harness.spawn(service_argv("services.control", "--prefix", prefix,
+        control = harness.spawn(service_argv("services.node", "control", "--prefix", prefix,
                                              "--log-level", "WARNING"))
         for echo in echoes:
             if echo.stdout.readline().strip() != b"ready":

@@ -2,7 +2,7 @@
 
 Each figure comes with the baseline it is compared with, measured in the same run:
 
-- :func:`startup_times`: wall time from spawning ``python -m services.<name>`` to its
+- :func:`startup_times`: wall time from spawning ``python -m services.node NAME`` to its
   liveliness token on the router, against a bare child (Python, zenoh, a session and a
   token, nothing of flatnav).
 - :func:`fly`: a whole flight (services/launcher.py) joined to a router of this process, so
@@ -109,7 +109,7 @@ def startup_times(repeat: int = 3) -> dict:
         for _ in range(repeat):
             for name in times:
                 argv = (_bare_argv(prefix) if name == BARE_NAME else
-                        service_argv(manifest.module(name), "--prefix", prefix,
+                        service_argv(*manifest.entry_point(name), "--prefix", prefix,
                                      "--log-level", "WARNING",
                                      *(["--out", os.devnull] if name == "recorder" else [])))
                 t0 = time.perf_counter()
@@ -204,7 +204,7 @@ def recorder_load(recording: Path, speed: float, out: Path) -> dict:
     harness = Harness(clean_env(os.environ), prefix, "bench")
     target = out / "load.mcap"
     # a load at a rate, not a lockstep flight: the recorder only records (no acks)
-    proc = harness.spawn(service_argv("services.recorder", "--prefix", prefix, "--out",
+    proc = harness.spawn(service_argv("services.node", "recorder", "--prefix", prefix, "--out",
                                       str(target), "--mode", "realtime",
                                       "--log-level", "WARNING"),
                          stderr=subprocess.DEVNULL)
