@@ -203,19 +203,22 @@ def bench_recorder(repeat: int, ctx: dict) -> list[dict]:
                  r["offered"], f"{r['recorded']} of {r['offered']} messages in the file", 0)]
 
 
-PLAY_RECORDING = Path(__file__).resolve().parent.parent / "tests" / "fixtures" / "control.mcap"
+PLAY_TOPICS = ("sim/state", "planner/plan", "control/command")   # the control loop's
 
 
 def bench_play(repeat: int, ctx: dict) -> dict:
-    """``flatnav play --rate 1``: how far from its recorded offset each message arrives."""
+    """``flatnav play --rate 1`` of the control loop's topics of the in-process paper flight
+    (bench_mission_inproc's recording): how far from its recorded offset each message
+    arrives."""
     from services.bench.runs import play_timing
 
-    r = play_timing(PLAY_RECORDING, 1.0)
+    r = play_timing(ctx["recording"], 1.0, PLAY_TOPICS)
     off = sorted(abs(x) for x in r["late_s"])
     p99 = off[min(len(off) - 1, int(0.99 * len(off)))] * 1e3 if off else float("nan")
     return _row("play_rate1_offset_p99", p99, "ms", "<= 20", p99 <= 20.0, len(off),
-                f"tests/fixtures/control.mcap ({r['scheduled']} messages over 17.5 s) played "
-                f"as its own process to a subscriber here: |arrival - recorded offset|, both "
+                f"{', '.join(PLAY_TOPICS)} of the --inproc paper flight ({r['scheduled']} "
+                f"messages over {r['span_s']:.1f} s) played as its own process to a "
+                f"subscriber here: |arrival - recorded offset|, both "
                 f"from the first message; median {statistics.median(off) * 1e3:.2f} ms, max "
                 f"{off[-1] * 1e3:.1f} ms; {r['received']} of {r['scheduled']} received, exit "
                 f"code {r['exit_code']}")
@@ -276,7 +279,7 @@ SCALE_K = (1, 2, 4, 6, 8)   # vehicles on one router; --quick: 1 and 2
 SCALE_K_QUICK = (1, 2)
 SCALE_ALWAYS = 4            # flown whatever the late share: the growth needs a few points
 SCALE_BREAK = 0.05          # past it, a late share far above 1 %: the sweep stops there
-SHORT = Path(__file__).resolve().parent.parent / "tests" / "fixtures" / "short.toml"
+SHORT = "short"   # --quick: scenarios/short.toml, the path in 10 s
 
 
 def _nan(x: float | None) -> float:
@@ -316,7 +319,7 @@ def bench_scale(repeat: int, ctx: dict) -> list[dict]:
     from services.scenarios import load_scenario, scenario_path
 
     quick = ctx.get("quick", False)
-    spec = str(SHORT) if quick else "paper"
+    spec = SHORT if quick else "paper"
     name, cfg = load_scenario(spec)
     runs = scale_sweep(cfg, str(scenario_path(spec)), ctx["tmp"] / "scale",
                        SCALE_K_QUICK if quick else SCALE_K, SCALE_BREAK,

@@ -5,6 +5,8 @@
     services/      adapters: may import flatnav, never flatnav_app
     flatnav_app/   entry points (cli, bench, plots): may import both
 
+The installed packages also name no file of tests/ (a non-editable install has none).
+
 Two checks, both on the source (every import statement, also inside functions), so a lazy
 import cannot hide a dependency: import-linter's contracts in pyproject.toml (the layers, the
 core's third-party libraries, and the flight software never importing the simulated world,
@@ -12,6 +14,7 @@ flatnav/sim/), and below, for what import-linter does not see, the standard libr
 the core must not use.
 """
 import ast
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -91,3 +94,26 @@ def test_the_world_contract_catches_a_violation(tmp_path, monkeypatch):
     (copy / "control.py").write_text((copy / "control.py").read_text().split("\n\ndef _view")[0])
     assert lint_imports(config)
     sys.modules.pop("core_copy", None)
+
+
+PACKAGES = ("flatnav", "services", "flatnav_app")   # what pyproject.toml installs
+TEST_PATH = re.compile(r"(\.\./)*(tests|fixtures)(/[\w./-]*)?")
+
+
+def _test_paths(package: str) -> list[str]:
+    """String constants of the package's code (docstrings aside) that name tests/ or a
+    fixture: a path joined from ``"tests"``, or written ``"tests/fixtures/..."``."""
+    out = []
+    for path in sorted((ROOT / package).rglob("*.py")):
+        tree = ast.parse(path.read_text(), str(path))
+        docstrings = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Expr)}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) \
+                    and id(node) not in docstrings and TEST_PATH.fullmatch(node.value):
+                out.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.value!r}")
+    return out
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_the_installed_packages_read_no_test_files(package):
+    assert _test_paths(package) == []

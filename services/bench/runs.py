@@ -238,14 +238,17 @@ def recorder_load(recording: Path, speed: float, out: Path) -> dict:
             / sent_s / 1e6, "speed": speed}
 
 
-def play_timing(recording: Path, rate: float, timeout_s: float = 600.0) -> dict:
-    """``flatnav play --rate RATE`` of ``recording`` to a subscriber of this process: each
-    message's arrival, from the first one's, minus its schedule offset, from the first's
-    (s; positive: late); messages scheduled and received."""
+def play_timing(recording: Path, rate: float, topics: tuple[str, ...] | None = None,
+                timeout_s: float = 600.0) -> dict:
+    """``flatnav play --rate RATE [--topics ...]`` of ``recording`` (``topics``: only those;
+    None: every one) to a subscriber of this process: each message's arrival, from the first
+    one's, minus its schedule offset, from the first's (s; positive: late); messages
+    scheduled and received, and the schedule's span (s)."""
     from flatnav.playback import PlayOptions, schedule
     from services.play import read_recording
 
-    offsets = [s.at_s for s in schedule(read_recording(recording), PlayOptions(rate=rate))]
+    offsets = [s.at_s for s in schedule(read_recording(recording),
+                                        PlayOptions(rate=rate, topics=topics))]
     prefix = "bench-play"
     harness = Harness(clean_env(os.environ), prefix, "bench")
     arrivals: list[float] = []
@@ -253,7 +256,8 @@ def play_timing(recording: Path, rate: float, timeout_s: float = 600.0) -> dict:
         harness.bus.subscribe_raw(lambda *_: None,
                                   on_arrival=lambda *_: arrivals.append(time.monotonic()))
         proc = harness.spawn([sys.executable, "-m", "flatnav_app.cli", "play", str(recording),
-                              "--rate", f"{rate:g}", "--quiet", "--prefix", prefix],
+                              "--rate", f"{rate:g}", "--quiet", "--prefix", prefix,
+                              *(["--topics", ",".join(topics)] if topics else [])],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         proc.wait(timeout=timeout_s)
         harness.bus.spin(timeout=0.5)   # what is still on its way
@@ -261,4 +265,5 @@ def play_timing(recording: Path, rate: float, timeout_s: float = 600.0) -> dict:
         harness.close()
     late = [(a - arrivals[0]) - (o - offsets[0]) for a, o in zip(arrivals, offsets)]
     return {"scheduled": len(offsets), "received": len(arrivals), "late_s": late,
+            "span_s": offsets[-1] - offsets[0] if offsets else 0.0,
             "exit_code": proc.returncode}
