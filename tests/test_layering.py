@@ -5,7 +5,8 @@
     services/      adapters: may import flatnav, never flatnav_app
     flatnav_app/   entry points (cli, bench, plots): may import both
 
-The installed packages also name no file of tests/ (a non-editable install has none).
+The installed packages also name no file of tests/ (a non-editable install has none), and
+the core keeps no manifest node's name in a constant (a node's part is its manifest entry's).
 
 Two checks, both on the source (every import statement, also inside functions), so a lazy
 import cannot hide a dependency: import-linter's contracts in pyproject.toml (the layers, the
@@ -117,3 +118,22 @@ def _test_paths(package: str) -> list[str]:
 @pytest.mark.parametrize("package", PACKAGES)
 def test_the_installed_packages_read_no_test_files(package):
     assert _test_paths(package) == []
+
+
+def _node_name_constants(package: str) -> list[str]:
+    """Module-level constants of the package that hold the name of a manifest node (such as
+    ``ESTIMATOR = "estimator"``): a node's name and part belong to services/dataflow.yml."""
+    from services.manifest import load_manifest
+
+    names = set(load_manifest(everything=True).names)
+    out = []
+    for path in sorted((ROOT / package).rglob("*.py")):
+        for node in ast.parse(path.read_text(), str(path)).body:
+            value = node.value if isinstance(node, (ast.Assign, ast.AnnAssign)) else None
+            if isinstance(value, ast.Constant) and value.value in names:
+                out.append(f"{path.relative_to(ROOT)}:{node.lineno} {value.value!r}")
+    return out
+
+
+def test_the_core_names_no_node():
+    assert _node_name_constants("flatnav") == []
