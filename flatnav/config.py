@@ -595,6 +595,11 @@ def _fields(cls: type) -> dict[str, msgspec.structs.FieldInfo]:
     return {f.name: f for f in msgspec.structs.fields(cls)}
 
 
+def estimator_in_loop(cfg: Config) -> bool:
+    """Whether control depends on the estimator (its estimate or its force)."""
+    return cfg.control.state == "estimate" or cfg.control.wind_compensation
+
+
 def describe(cls: type = Config, prefix: str = "") -> list[tuple[str, Any, str, str]]:
     """(key, default, unit, doc) for every leaf value, for the docs."""
     rows = []

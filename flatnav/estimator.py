@@ -91,11 +91,6 @@ REST_Z_M = 0.05   # below this with a thrust short of the weight: on the ground,
 GATED_RUN_INVALID = 10   # this many measurements of one kind refused in a row: not valid
 
 
-def estimator_in_loop(cfg: Config) -> bool:
-    """Whether control depends on the estimator (its estimate or its force)."""
-    return cfg.control.state == "estimate" or cfg.control.wind_compensation
-
-
 @dataclass(order=True)
 class Event:
     t: float

@@ -37,6 +37,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
+from flatnav.track_zone import predicted, zone
 from flatnav.vision import Detection, Roi
 
 
@@ -54,22 +55,6 @@ class TrackEstimate:
     confirmed: bool = True      # False while the track is tentative (``confirm_frames``)
 
 
-def _transition(dt: float) -> np.ndarray:
-    f = np.eye(6)
-    f[0:3, 3:6] = dt * np.eye(3)
-    return f
-
-
-def _process_noise(dt: float, q_u: float, q_area: float) -> np.ndarray:
-    """Discretized continuous white-noise acceleration, per axis [[dt^3/3, dt^2/2], [dt^2/2, dt]]."""
-    q = np.zeros((6, 6))
-    for axis, intensity in ((0, q_u), (1, q_u), (2, q_area)):
-        q[axis, axis] = intensity * dt ** 3 / 3.0
-        q[axis, axis + 3] = q[axis + 3, axis] = intensity * dt ** 2 / 2.0
-        q[axis + 3, axis + 3] = intensity * dt
-    return q
-
-
 class TargetTracker:
     """Track of one target; feed it every frame that arrives, in time order."""
 
@@ -77,9 +62,7 @@ class TargetTracker:
                  target_cfg: TargetConfig = TargetConfig()):
         self._cfg = cfg
         self._frame_dt = 1.0 / camera_cfg.rate_hz
-        # half-diagonal of the target over sqrt(area): its image radius from its image area
-        self._radius_per_sqrt_area = (0.5 * math.hypot(target_cfg.length_m, target_cfg.width_m)
-                                      / math.sqrt(target_cfg.length_m * target_cfg.width_m))
+        self._target_cfg = target_cfg
         self._kf: KalmanFilter | None = None
         self._t: float | None = None          # time of the last accepted step
         self._t_measured: float | None = None  # time of the last accepted measurement
@@ -113,13 +96,6 @@ class TargetTracker:
         self._hits = 1
         self.starts += 1
 
-    def _predicted(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(F, Q, x, P) of the prediction ``dt`` after the last step, filter untouched."""
-        kf = self._kf
-        q_area = self._cfg.area_process_noise * max(float(kf.x[2, 0]), 1.0) ** 2
-        f, q = _transition(dt), _process_noise(dt, self._cfg.process_noise, q_area)
-        return f, q, f @ kf.x, f @ kf.P @ f.T + q
-
     def _estimate(self, t: float, gated: bool, misses: int) -> TrackEstimate:
         x = self._kf.x[:, 0]
         return TrackEstimate(t, True, True, float(x[0]), float(x[1]), max(float(x[2]), 0.0),
@@ -145,7 +121,7 @@ class TargetTracker:
             return self._estimate(t, False, 0)
         tentative = self._hits < self._cfg.confirm_frames
 
-        f, q, _, _ = self._predicted(dt)
+        f, q, _, _ = predicted(self._cfg, self._kf.x, self._kf.P, dt)
         self._kf.predict(F=f, Q=q)
         gated = False
         if detected:
@@ -199,16 +175,9 @@ class TargetTracker:
 
     def roi(self, t: float | None = None) -> Roi | None:
         """Zone of interest for the frame at ``t`` (default: one frame period after the last
-        step); None when not tracking (search the whole frame) or ``t`` is not after it."""
+        step; flatnav/track_zone.py); None when not tracking (search the whole frame) or
+        ``t`` is not after it."""
         if self._kf is None:
             return None
         dt = self._frame_dt if t is None else t - self._t
-        if not math.isfinite(dt) or dt <= 0.0:
-            return None
-        _, _, x, p = self._predicted(dt)
-        sigma2 = self._cfg.measurement_noise_px ** 2
-        extent = self._radius_per_sqrt_area * math.sqrt(max(float(x[2, 0]), 0.0))
-        half_u = extent + self._cfg.gate_sigma * math.sqrt(p[0, 0] + sigma2)
-        half_v = extent + self._cfg.gate_sigma * math.sqrt(p[1, 1] + sigma2)
-        return Roi(float(x[0, 0]), float(x[1, 0]), max(half_u, self._cfg.roi_half_px),
-                   max(half_v, self._cfg.roi_half_px))
+        return zone(self._cfg, self._target_cfg, self._kf.x, self._kf.P, dt)

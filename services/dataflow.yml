@@ -139,7 +139,7 @@ nodes:
     delivery: direct
     priority: 50
     lockstep: member
-    # control may fly on its estimate: then (flatnav.estimator.estimator_in_loop) the sim
+    # control may fly on its estimate: then (flatnav.config.estimator_in_loop) the sim
     # waits for its ack of every frame's target in every phase, not only while tracking
     in_loop: true
     replay: true

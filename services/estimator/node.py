@@ -32,8 +32,7 @@ from __future__ import annotations
 
 import logging
 
-from flatnav.config import Config
-from flatnav.estimator import estimator_in_loop
+from flatnav.config import Config, estimator_in_loop
 from flatnav.estimator_loop import EstimatorLoop, Tick
 from flatnav.lockstep import Member
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, ESTIMATOR_STATE, LOCKSTEP_ACK,

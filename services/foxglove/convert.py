@@ -38,7 +38,7 @@ from flatnav.messages import (MISSION_STATUS, PLANNER_PLAN, SIM_STATE, STATE_EST
                               VIEW_CALIBRATION, VIEW_SCENE, VIEW_TRANSFORMS, VISION_TARGET,
                               VISION_TRACK, RawImage, Time, VisionTarget, VisionTrack, stamp)
 from flatnav.state import VehicleState
-from flatnav.tracker import TargetTracker
+from flatnav.track_zone import zone
 
 WORLD, DRONE, CAMERA, ESTIMATE = "world", "drone", "camera", "estimate"   # frame ids
 PATH_SAMPLE_S = 0.1          # the performed path keeps one position per this much sim time
@@ -272,12 +272,11 @@ def zone_of_interest(cfg: Config, tracks, t: float):
     (the latest of ``tracks``, ``vision/track`` messages in time order, older than ``t``),
     predicted to ``t``; None while it searched the whole frame (Fig. 10's red box)."""
     before = [k for k in tracks if k.t < t]
-    if not before:
+    if not before or before[-1].x is None:
         return None
-    tracker = TargetTracker(cfg.vision, cfg.camera, cfg.target)
     b = before[-1]
-    tracker.restore(b.t, b.x, b.p, b.t_measured, b.gated_total)
-    return tracker.roi(t)
+    return zone(cfg.vision, cfg.target, np.array(b.x, float).reshape(6, 1),
+                np.array(b.p, float), t - b.t)
 
 
 def _box(ts, u: float, v: float, half_u: float, half_v: float, color) -> fg.PointsAnnotation:

@@ -34,8 +34,7 @@ import logging
 import math
 from typing import Callable, Iterable
 
-from flatnav.config import Config
-from flatnav.estimator import estimator_in_loop
+from flatnav.config import Config, estimator_in_loop
 from flatnav.lockstep import Barrier
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, LOCKSTEP_ACK, MISSION_STATUS,
                               SENSORS_ALTIMETER, SENSORS_IMU, SIM_ALTIMETER, SIM_CAMERA,
