@@ -21,10 +21,12 @@ browser:
 	  { echo "installing chromium (Debian's package) for the report's browser test"; \
 	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; }
 
-# the 25 slowest tests are listed at the end (the 12 min target, README)
+# two passes (tests/conftest.py): two at a time, a module's tests on one worker, then the
+# serial ones (real-time flights, wall-clock watchdogs) alone; each lists its 15 slowest
 test: $(BIN)/.installed browser
 	$(BIN)/python tests/prerequisites.py
-	$(BIN)/python -m pytest -q --durations=25
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial" --durations=15
+	$(BIN)/python -m pytest -q -m serial --durations=15
 
 # the pure core, codecs and protocols: no process, no Zenoh, no flight (tests/conftest.py)
 test-fast: $(BIN)/.installed

@@ -7,7 +7,13 @@ test fails; every session is closed.
 Tiers (README): a module joins the ``fast`` tier only by being named in
 ``FAST_MODULES``; its tests marked ``flight``, ``integration`` or ``bulk`` stay out. A fast
 test that starts a process, opens a Zenoh session or flies a mission fails at once,
-so a slow test cannot join the tier unnoticed. Hypothesis runs derandomized (the
+so a slow test cannot join the tier unnoticed.
+
+``make test`` runs the tests in two passes: everything not ``serial`` two at a time
+(pytest-xdist, a module's tests on one worker), then the ``serial`` ones one by one with
+nothing beside them. A test is ``serial`` when it is not fast and its module is in
+``SERIAL_MODULES`` (real-time flights, watchdogs and rates measured on the wall clock,
+pseudo-terminals, network namespaces, Docker), or when it is marked so by hand. Hypothesis runs derandomized (the
 ``deterministic`` profile) unless ``HYPOTHESIS_PROFILE`` names another: ``fast`` (what
 ``make test-fast`` loads) draws 10 examples a test instead of 100, ``explore`` random ones.
 """
@@ -43,6 +49,16 @@ FAST_MODULES = frozenset({
     "test_virtual_robot", "test_vision", "test_vision_local",
 })
 
+# Their tests that are not fast run alone (the second pass of ``make test``).
+SERIAL_MODULES = frozenset({
+    "test_access", "test_bench_scale", "test_camera_service", "test_card", "test_deploy_files",
+    "test_docker", "test_estimator_loop", "test_faults_realtime", "test_foxglove", "test_hil",
+    "test_hosts", "test_launcher_failures", "test_nodes", "test_phantom", "test_play",
+    "test_prerequisites", "test_radio", "test_radio_endpoint", "test_radio_link",
+    "test_recorder", "test_router_service", "test_signing", "test_sim_endpoints",
+    "test_sweep_hosts", "test_vision", "test_watch", "test_zenoh",
+})
+
 # Derandomized: a failing example is the same on every run and every machine, and the
 # example database stays off so an earlier run cannot change what this one draws.
 settings.register_profile("deterministic", derandomize=True, database=None)
@@ -53,9 +69,12 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if (item.module.__name__.rpartition(".")[2] in FAST_MODULES
+        module = item.module.__name__.rpartition(".")[2]
+        if (module in FAST_MODULES
                 and not any(item.get_closest_marker(m) for m in ("flight", "integration", "bulk"))):
             item.add_marker(pytest.mark.fast)
+        elif module in SERIAL_MODULES:
+            item.add_marker(pytest.mark.serial)
 
 
 class NotInFastTier(AssertionError):

@@ -110,6 +110,7 @@ def test_on_zenoh_the_estimate_flight_is_the_in_process_one(tmp_path_factory, tm
 
 
 @pytest.mark.integration
+@pytest.mark.serial
 @pytest.mark.timeout(900)
 def test_hil_on_the_estimate_completes(tmp_path):
     """Hardware in the loop (real time, radio, pseudo-terminal, card emulator) on the estimate."""

@@ -139,6 +139,7 @@ def test_ctrl_c_stops_every_process_and_finishes_the_file(tmp_path, spawn):
     assert log.truncated is None and len(log.records) > 100
 
 
+@pytest.mark.serial
 def test_realtime_vision_killed_mid_track_is_restarted(tmp_path, spawn):
     prefix = unique_prefix()
     proc = spawn(flatnav_argv("run", "--realtime", "--scenario", str(FIXTURES / "short.toml"),

@@ -107,6 +107,7 @@ def test_lockstep_flight_is_unchanged_by_two_kills_at_once_in_each_phase(service
     assert _states(tmp_path, prefix) == undisturbed
 
 
+@pytest.mark.serial
 @pytest.mark.parametrize("service", SERVICES)
 def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_path):
     metrics, _, phases = _fly_killing(service, str(FIXTURES / "short.toml"), tmp_path, True)
