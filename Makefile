@@ -22,11 +22,14 @@ browser:
 	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; }
 
 # two passes (tests/conftest.py): two at a time, a module's tests on one worker, then the
-# serial ones (real-time flights, wall-clock watchdogs) alone; each lists its 15 slowest
+# serial ones (real-time flights, wall-clock watchdogs) alone; each lists its 15 slowest,
+# and the second runs even when the first failed
 test: $(BIN)/.installed browser
 	$(BIN)/python tests/prerequisites.py
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial" --durations=15
-	$(BIN)/python -m pytest -q -m serial --durations=15
+	status=0; \
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial" --durations=15 || status=$$?; \
+	$(BIN)/python -m pytest -q -m serial --durations=15 || status=$$?; \
+	exit $$status
 
 # the pure core, codecs and protocols: no process, no Zenoh, no flight (tests/conftest.py)
 test-fast: $(BIN)/.installed

@@ -1,4 +1,5 @@
 """The recorder's driver (services/recorder/driver.py) on a stand-in bus: what goes in the file."""
+import threading
 from types import SimpleNamespace
 
 from conftest import hover_state
@@ -165,6 +166,49 @@ def test_a_killed_recorders_messages_are_taken_from_its_journal_into_the_next_pa
     in_second = [p for k, p, _, _ in read_log(second).records if k.endswith("/sim/state")]
     assert in_first + in_second == [encode(st) for st in sent + [hover_state(0.01 * n)]]
     assert list(tmp_path.glob("*.journal")) == []
+
+
+class _RacingBus(_Bus):
+    """A resend that arrives on zenoh's thread the moment the subscription is declared,
+    before the restarted recorder has read the dead one's journal."""
+
+    def __init__(self, resend):
+        super().__init__()
+        self.resend, self.arrival = resend, None
+
+    def subscribe_raw(self, handler, on_arrival=None):
+        super().subscribe_raw(handler, on_arrival)
+        key, payload = SIM_STATE.full_key(PREFIX), encode(self.resend)
+        arrived = lambda: self.queued.append((key, payload, on_arrival(key, payload)))
+        self.arrival = threading.Thread(target=arrived)
+        self.arrival.start()
+        self.arrival.join(0.5)   # without a wait in on_arrival, it is taken here, first
+
+
+def test_a_resend_arriving_while_a_restarted_recorder_takes_over_is_recorded_once(tmp_path):
+    """The sim sends its waiting state again as the recorder restarts (lockstep): if it
+    arrives before the dead recorder's journal is read, it must still be known as held."""
+    from services.recorder.driver import FLUSH_EVERY_MESSAGES
+
+    first = tmp_path / "flight.mcap"
+    rec, bus = _recorder(first)
+    sent = [hover_state(0.01 * i) for i in range(FLUSH_EVERY_MESSAGES)]
+    for st in sent:
+        bus.send(SIM_STATE, st)
+    # killed right after a flush: every state in its part, and in its journal
+    assert sum(k.endswith("/sim/state") for k, _, _, _ in read_log(first).records) == len(sent)
+    manifest = load_manifest()
+    ctx = SimpleNamespace(args={"out": str(tmp_path / "flight.part1.mcap"), "mode": "lockstep"},
+                          cfg=Config(), manifest=manifest, name="recorder",
+                          entry=manifest.nodes["recorder"])
+    bus2 = _RacingBus(sent[-1])
+    rec2 = RecorderDriver(ctx, bus2)
+    bus2.arrival.join(5.0)
+    bus2.spin()
+    rec2.finish()
+    states = [p for part in ("flight.mcap", "flight.part1.mcap")
+              for k, p, _, _ in read_log(tmp_path / part).records if k.endswith("/sim/state")]
+    assert states == [encode(st) for st in sent]
 
 
 def test_the_journal_reads_back_whole_records_only(tmp_path):

@@ -29,7 +29,8 @@ recorder has it, as for any member.
 
 A restarted recorder writes the next part. It starts with what the dead recorders'
 journals hold and their parts do not (by MCAP sequence, oldest part first; those journals
-are then removed), then the latest message the bus's memory holds on every key (the plan,
+are then removed; what arrives meanwhile waits, so that a state the sim sends again, already
+in a dead one's part, is known as such), then the latest message the bus's memory holds on every key (the plan,
 the mission status, and what went out while no recorder was alive: a target published as
 the recorder died with its node), each taken as if it had just arrived (acknowledged in
 lockstep; one it already holds is recorded once). A recorder that finishes its part removes
@@ -85,6 +86,9 @@ class RecorderDriver:
         self.recovered = 0   # messages taken from the dead recorders' journals
         self._recent: dict[str, dict[float, bytes]] = {}   # key -> {time: payload}, newest last
         self._recent_lock = threading.Lock()
+        # set once it knows what the dead recorders' parts hold: until then what arrives
+        # cannot be told from a resend of it (a state already in the last part)
+        self._taken_over = threading.Event()
         self.t = 0.0
         self._last_flush = time.monotonic()
         self._unflushed = 0
@@ -101,11 +105,14 @@ class RecorderDriver:
         bus.subscribe_raw(self.on_payload, on_arrival=self.on_arrival)
         # a restarted recorder (a new part) starts with what the dead ones had received
         # and not written, then with what the nodes latch: the plan
-        for old in earlier_journals(ctx.args["out"]):
-            self._recover(old)
-        self._flush(time.monotonic())
-        for old in earlier_journals(ctx.args["out"]):
-            old.unlink()
+        try:
+            for old in earlier_journals(ctx.args["out"]):
+                self._recover(old)
+            self._flush(time.monotonic())
+            for old in earlier_journals(ctx.args["out"]):
+                old.unlink()
+        finally:
+            self._taken_over.set()
         for key, payload in latest_payloads(bus, (BY_KEY[k] for k in sorted(BY_KEY))).items():
             self.on_payload(key, payload, self.on_arrival(key, payload))
 
@@ -130,7 +137,9 @@ class RecorderDriver:
         """On zenoh's thread, in arrival order: journal it unless it was sent again (so the
         next recorder never writes a second copy from the journal), then acknowledge a state
         or a target, resent ones too (the sim does not wait for the part's writes); its
-        journal record, or SENT_AGAIN."""
+        journal record, or SENT_AGAIN. Waits until the dead recorders' parts are known: a
+        state the sim sends again as this one starts is in one of them."""
+        self._taken_over.wait()
         topic = topic_for_key(key, self.bus.prefix)
         t = None if topic is None else payload_time(topic, payload)
         seq = (SENT_AGAIN if t is not None and self._sent_again(key, t, payload)
