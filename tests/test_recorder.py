@@ -48,12 +48,12 @@ class _Bus:
         return len(items)
 
 
-def _recorder(path):
+def _recorder(path, bus=None):
     manifest = load_manifest()
     ctx = SimpleNamespace(args={"out": str(path), "mode": "lockstep"}, cfg=Config(),
                           manifest=manifest,
                           name="recorder", entry=manifest.nodes["recorder"])
-    bus = _Bus()
+    bus = bus or _Bus()
     return RecorderDriver(ctx, bus), bus
 
 
@@ -197,12 +197,7 @@ def test_a_resend_arriving_while_a_restarted_recorder_takes_over_is_recorded_onc
         bus.send(SIM_STATE, st)
     # killed right after a flush: every state in its part, and in its journal
     assert sum(k.endswith("/sim/state") for k, _, _, _ in read_log(first).records) == len(sent)
-    manifest = load_manifest()
-    ctx = SimpleNamespace(args={"out": str(tmp_path / "flight.part1.mcap"), "mode": "lockstep"},
-                          cfg=Config(), manifest=manifest, name="recorder",
-                          entry=manifest.nodes["recorder"])
-    bus2 = _RacingBus(sent[-1])
-    rec2 = RecorderDriver(ctx, bus2)
+    rec2, bus2 = _recorder(tmp_path / "flight.part1.mcap", _RacingBus(sent[-1]))
     bus2.arrival.join(5.0)
     bus2.spin()
     rec2.finish()
