@@ -25,7 +25,8 @@ def transition(dt: float) -> np.ndarray:
 
 
 def process_noise(dt: float, q_u: float, q_area: float) -> np.ndarray:
-    """Discretized continuous white-noise acceleration, per axis [[dt^3/3, dt^2/2], [dt^2/2, dt]]."""
+    """Discretized continuous white-noise acceleration, per axis
+    [[dt^3/3, dt^2/2], [dt^2/2, dt]]."""
     q = np.zeros((6, 6))
     for axis, intensity in ((0, q_u), (1, q_u), (2, q_area)):
         q[axis, axis] = intensity * dt ** 3 / 3.0

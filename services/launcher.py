@@ -10,8 +10,8 @@ manifest entry (services/dataflow.yml; in brackets below).
    fresh credentials for this run, each service its own user and the rights its
    manifest entry needs (services/access.py); the launcher itself only watches.
 2. ``python -m services.node NAME`` (services/node.py; or the node's own ``module``) for
-   every node of the endpoint's selection, with its args; the leader's ``--mode`` is ``realtime`` or ``lockstep``, a recorder's file
-   [``records``] the next part, the ``flatnav run`` options a node takes [``run_args``].
+   every node of the endpoint's selection, with its args; the leader's ``--mode`` is
+   ``realtime`` or ``lockstep``, a recorder's file [``records``] the next part, the ``flatnav run`` options a node takes [``run_args``].
 3. Wait for their liveliness tokens; the leader (the sim) starts by itself
    once it sees the others. With a ``gate`` (node, wait), that node is spawned only once
    the others are alive and ``wait()`` has returned: flights sharing one router start

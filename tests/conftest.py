@@ -13,8 +13,9 @@ so a slow test cannot join the tier unnoticed.
 (pytest-xdist, a module's tests on one worker), then the ``serial`` ones one by one with
 nothing beside them. A test is ``serial`` when it is not fast and its module is in
 ``SERIAL_MODULES`` (real-time flights, watchdogs and rates measured on the wall clock,
-pseudo-terminals, network namespaces, Docker), or when it is marked so by hand. Hypothesis runs derandomized (the
-``deterministic`` profile) unless ``HYPOTHESIS_PROFILE`` names another: ``fast`` (what
+pseudo-terminals, network namespaces, Docker), or when it is marked so by hand.
+
+Hypothesis runs derandomized (the ``deterministic`` profile) unless ``HYPOTHESIS_PROFILE`` names another: ``fast`` (what
 ``make test-fast`` loads) draws 10 examples a test instead of 100, ``explore`` random ones.
 """
 

@@ -30,11 +30,11 @@ recorder has it, as for any member.
 A restarted recorder writes the next part. It starts with what the dead recorders'
 journals hold and their parts do not (by MCAP sequence, oldest part first; those journals
 are then removed; what arrives meanwhile waits, so that a state the sim sends again, already
-in a dead one's part, is known as such), then the latest message the bus's memory holds on every key (the plan,
-the mission status, and what went out while no recorder was alive: a target published as
-the recorder died with its node), each taken as if it had just arrived (acknowledged in
-lockstep; one it already holds is recorded once). A recorder that finishes its part removes
-its journal. So a killed recorder loses nothing it had received.
+in a dead one's part, is known as such), then the latest message the bus's memory holds on
+every key (the plan, the mission status, and what went out while no recorder was alive: a
+target published as the recorder died with its node), each taken as if it had just arrived
+(acknowledged in lockstep; one it already holds is recorded once). A recorder that finishes
+its part removes its journal. So a killed recorder loses nothing it had received.
 
 The recorder is also the flight's memory: it answers a query on any key with the last
 payload it recorded there, so a restarted node (the sim, the planner) catches up from the
