@@ -124,19 +124,30 @@ def _watch_stderr(proc, lines):
 
 
 def test_ctrl_c_stops_every_process_and_finishes_the_file(tmp_path, spawn):
+    """The file reads back and holds the flight, state after state, at least as far as the
+    progress line seen before Ctrl-C (how far that is depends on the machine's load)."""
     prefix = unique_prefix()
     proc = spawn(flatnav_argv("run", "--scenario", "paper", "--out", str(tmp_path)),
                  _env(prefix), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     lines: list[str] = []
     threading.Thread(target=_watch_stderr, args=(proc, lines), daemon=True).start()
-    flying = re.compile(r"t = +[0-9.]+ s +phase (climb|search|plan|track)")
-    assert wait_until(lambda: any(flying.search(ln) and "t =   0.00" not in ln for ln in lines),
-                      120.0), "".join(lines)
+    flying = re.compile(r"t = +([0-9.]+) s +phase (climb|search|plan|track)")
+
+    def seen_t():
+        return max((float(m.group(1)) for m in map(flying.search, list(lines)) if m),
+                   default=0.0)
+    assert wait_until(lambda: seen_t() >= 1.0, 120.0), "".join(lines)
+    shown = seen_t()
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=60) == 130
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
     log = read_log(tmp_path / "flight.mcap")
-    assert log.truncated is None and len(log.records) > 100
+    assert log.truncated is None
+    cfg = recorded_config(log)[0]
+    period = 1.0 / cfg["control"]["rate_hz"]
+    times = [t for key, _, t, _ in log.records if key == SIM_STATE.full_key(prefix)]
+    assert times[0] == 0.0 and times[-1] >= shown, (shown, times[-3:])
+    assert max(b - a for a, b in zip(times, times[1:])) < 1.5 * period   # no state lost
 
 
 @pytest.mark.serial
