@@ -340,6 +340,16 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
                                                  "endpoint: the video's latency plus the "
                                                  "link's; flatnav phantom --compare measures "
                                                  "it)", ge=0, le=0.5)] = 0.0
+    command_arrival_delay_s: Annotated[float, _meta("s", "on the wall clock, from a command's "
+                                                         "arrival at the estimator to the "
+                                                         "vehicle applying it, against the "
+                                                         "frames (the radio's send, the "
+                                                         "serial line, the video's latency): "
+                                                         "a command control was slow to send "
+                                                         "acts that long after it arrived, "
+                                                         "if that is later than "
+                                                         "command_delay_s after its time",
+                                                    ge=0, le=0.5)] = 0.0
     init_position_std: Annotated[float, _meta("m", "take-off point uncertainty", gt=0)] = 0.05
     init_angle_std: Annotated[float, _meta("rad", "initial attitude uncertainty "
                                                    "(level on the ground)", gt=0)] = 0.001

@@ -10,8 +10,9 @@ and its rate f' (3): f is integrated from f', f' is a random walk (``force_rate_
 
 Prediction: eq. 1 itself (``dynamics.step`` without the ground contact, RK4, sub-steps of at
 most ``MAX_STEP_S``) driven by the thrusts the vehicle applies: the *commanded* ones
-(``control/command``, zero-order hold from each command's time plus ``command_delay_s``; in
-hardware in the loop the card's) under the vehicle's link rule (flatnav/vehicle_link.py): a
+(``control/command``, zero-order hold from each command's time plus ``command_delay_s``, and
+on the wall clock not before its arrival plus ``command_arrival_delay_s``; in hardware in
+the loop the card's) under the vehicle's link rule (flatnav/vehicle_link.py): a
 command computed for a time in a scheduled ``faults.command_gaps`` window never reached the
 vehicle and is not applied (on a real link the sender learns this from the link, and in
 hardware in the loop no card output comes back), and once the latest command applied is
@@ -45,7 +46,8 @@ events it applied since; a measurement older than the filter's time rewinds to t
 snapshot before it and re-applies everything after it, in time order, so the estimate is
 the same whatever the delay within the history. That includes the command computed for the
 snapshot's own time: in lockstep it arrives at the next tick, after the snapshot was taken.
-Older than the history: refused and counted (``late``).
+Older than the history: refused and counted (``late``); an event within ``TIME_EPS_S`` after
+the tick (a sum of times, one rounding past it) is the tick's.
 
 Checkpoint (``checkpoint``/``restored``): x, P and the latest command applied, at the
 filter's time. A filter restored from one goes on from there with an empty history, and
@@ -62,7 +64,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -88,6 +90,7 @@ _VISION_COLS = [0, 1, 2, 6, 7, 8]   # position and attitude (eq. 5)
 # so the first gyro and accelerometer samples are their biases, not a motion.
 _REST_SPEED_STD, _REST_RATE_STD = 1e-3, 1e-4
 REST_Z_M = 0.05   # below this with a thrust short of the weight: on the ground, at rest
+TIME_EPS_S = 1e-9        # times closer than this are the same time (sums of periods)
 GATED_RUN_INVALID = 10   # this many measurements of one kind refused in a row: not valid
 
 
@@ -192,11 +195,15 @@ class Estimator:
         self._seq += 1
         return Event(t, self._seq, kind, data)
 
-    def command(self, computed_for_t: float, thrust) -> Event:
+    def command(self, computed_for_t: float, thrust, arrived_t: float | None = None) -> Event:
         """The event of a command computed for the state at ``computed_for_t``: it acts from
-        ``command_delay_s`` later."""
-        return self.event("command", computed_for_t + self.ec.command_delay_s,
-                          Command(tuple(thrust), computed_for_t))
+        ``command_delay_s`` later; ``arrived_t`` (the wall clock: when it reached the
+        estimator), at the earliest ``command_arrival_delay_s`` after that (a command that
+        control was slow to send reaches the vehicle that much later)."""
+        acts = computed_for_t + self.ec.command_delay_s
+        if arrived_t is not None:
+            acts = max(acts, arrived_t + self.ec.command_arrival_delay_s)
+        return self.event("command", acts, Command(tuple(thrust), computed_for_t))
 
     def tick(self, t: float, events: list[Event]) -> StateEstimate:
         """Apply ``events`` (any times, the late ones re-applied from the history), move the
@@ -204,6 +211,8 @@ class Estimator:
         oldest = self.snapshots[0].t
         fresh = []
         for e in events:
+            if t < e.t <= t + TIME_EPS_S:
+                e = replace(e, t=t)   # a sum of times, one rounding past the tick: at the tick
             if e.t < oldest or e.t > t:
                 self.counts["late"] += 1   # before the history (or from the future): refused
             else:

@@ -28,13 +28,12 @@ from dataclasses import dataclass
 import msgspec
 
 from flatnav.config import Config
-from flatnav.estimator import Estimator, Event
+from flatnav.estimator import TIME_EPS_S, Estimator, Event
 from flatnav.messages import EstimatorState, StateEstimate, VisionTarget
 from flatnav.mission import start_state
 
 REFUSED_INVALID = 5   # inputs refused (NaN, malformed) within the last second: not valid
 FIRST_FRAME_WITHIN_S = 2.0   # a camera's first frame comes within this of its start
-_TIME_EPS = 1e-9
 
 
 @dataclass(frozen=True)
@@ -77,9 +76,10 @@ class EstimatorLoop:
         """An IMU (``imu``) or altimeter (``altimeter``) sample."""
         self._pending.append(self.filter.event(kind, t, msg))
 
-    def command(self, t: float, thrust: tuple) -> list[Tick]:
-        """The thrusts commanded at ``t``; the ticks that were waiting for it."""
-        self._pending.append(self.filter.command(t, thrust))
+    def command(self, t: float, thrust: tuple, arrived_t: float | None = None) -> list[Tick]:
+        """The thrusts commanded at ``t`` (``arrived_t``: when it arrived, on the wall clock);
+        the ticks that were waiting for it."""
+        self._pending.append(self.filter.command(t, thrust, arrived_t))
         self._commands.add(t)
         return self._run()
 
@@ -131,14 +131,14 @@ class EstimatorLoop:
         take, keep = [], []
         for e in self._pending:
             bound = t if e.kind in ("imu", "altimeter") or self.mode == "realtime" else prev
-            (take if bound is not None and e.t <= bound + _TIME_EPS else keep).append(e)
+            (take if bound is not None and e.t <= bound + TIME_EPS_S else keep).append(e)
         self._pending = keep
         est = self._validity(self.filter.tick(t, take))
         self._last_tick = t
-        self._commands = {c for c in self._commands if c >= t - self.period - _TIME_EPS}
+        self._commands = {c for c in self._commands if c >= t - self.period - TIME_EPS_S}
         checkpoint = None
         period = self.cfg.estimator.checkpoint_period_s
-        if self._checkpoint_t is None or t >= self._checkpoint_t + period - _TIME_EPS:
+        if self._checkpoint_t is None or t >= self._checkpoint_t + period - TIME_EPS_S:
             self._checkpoint_t = t
             checkpoint = self.filter.checkpoint()
         return Tick(est, checkpoint)

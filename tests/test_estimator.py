@@ -157,6 +157,28 @@ def test_measurements_too_old_or_not_finite_are_refused_not_fatal():
     assert all(math.isfinite(v) for v in (e.x, e.y, e.z, *e.std))
 
 
+def test_a_command_one_rounding_past_its_tick_is_applied_at_the_tick():
+    """With command_delay_s one control period, a command for tick k acts at tick k + 1;
+    k * 0.01 + 0.01 is one rounding past (k + 1) * 0.01 for a fifth of the ticks (the
+    wall clock's driver ticks at k * period), and such a command was refused as from the
+    future: lost."""
+    cfg = _cfg(imu=False, altimeter=False, command_delay_s=0.01)
+    est = Estimator(cfg, start_state(cfg))
+    assert 5 * 0.01 + 0.01 > 6 * 0.01   # the rounding this is about
+    for k in range(1, 6):
+        est.tick(k * 0.01, [])
+    est.tick(6 * 0.01, [est.command(5 * 0.01, (1.7,) * 4)])
+    assert est.counts["late"] == 0 and est.thrust == (1.7,) * 4
+
+
+def test_a_command_acts_after_its_delay_or_after_a_late_arrival():
+    cfg = _cfg(command_delay_s=0.010, command_arrival_delay_s=0.006)
+    est = Estimator(cfg, start_state(cfg))
+    assert est.command(1.0, (1.7,) * 4).t == pytest.approx(1.010)           # sim clock
+    assert est.command(1.0, (1.7,) * 4, arrived_t=1.002).t == pytest.approx(1.010)
+    assert est.command(1.0, (1.7,) * 4, arrived_t=1.150).t == pytest.approx(1.156)
+
+
 def test_an_update_that_comes_out_non_finite_is_rolled_back():
     """Whatever makes the Kalman update overflow, the filter keeps its state and covariance
     from before it, counts the measurement not_finite, and the estimate stays valid."""

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import cv2
+import msgspec
 import numpy as np
 import pytest
 
@@ -26,7 +27,8 @@ from ptys import PtyPair
 from flatnav.card import Card
 from flatnav.config import Config
 from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, MISSION_PHASES, STATE_ESTIMATE,
-                              VISION_TARGET, MissionStatus, StateEstimate, VisionTarget)
+                              VISION_TARGET, ControlCommand, MissionStatus, RefPoint,
+                              StateEstimate, VisionTarget)
 from flatnav.metrics import compute_metrics
 from flatnav.radio_link import neutral_codes
 from flatnav.reference import climb_profile, climb_reference
@@ -157,6 +159,32 @@ def test_the_wall_clock_slips_rather_than_bursts_after_a_stall():
     assert [e.t for e in got] == pytest.approx([k0 * PERIOD, (k0 + 1) * PERIOD])
     assert driver.slips == 1
     assert driver.k * PERIOD == pytest.approx(wall + 0.5 - 10.0, abs=PERIOD)
+
+
+def test_the_wall_clock_applies_a_late_command_from_its_arrival():
+    """A command control was slow to send acts from its arrival plus
+    ``command_arrival_delay_s``, not its stamp plus ``command_delay_s``; before the camera's
+    t = 0 is known, from its stamp."""
+    cfg = Config()
+    cfg = msgspec.structs.replace(cfg, estimator=msgspec.structs.replace(
+        cfg.estimator, command_delay_s=0.010, command_arrival_delay_s=0.006))
+    bus, node, driver, got, clock = _wall_estimator(cfg)
+
+    def command(t: float, at: float) -> float:
+        clock.now = at
+        bus.publish(CONTROL_COMMAND, ControlCommand(t=t, u=[9.81, 0.0, 0.0, 0.0],
+                                                    thrust=[1.6] * 4, ref=RefPoint(
+                                                        x=0.0, y=0.0, z=0.0, yaw=0.0),
+                                                    mode="hover", saturated=False))
+        bus.spin()
+        return node.loop._pending[-1].t   # when the filter will apply it
+    assert command(0.1, 5.0) == pytest.approx(0.110)   # no time base yet: its stamp
+    assert node.command_lags == []
+    for k in range(SYNC_TARGETS):
+        _arrive(bus, clock, k * FRAME, 10.0 + k * FRAME)
+    assert command(0.5, 10.502) == pytest.approx(0.510)   # on time: stamp + 10 ms
+    assert command(0.51, 10.527) == pytest.approx(0.533)  # 17 ms late: arrival + 6 ms
+    assert node.command_lags == pytest.approx([0.002, 0.017])
 
 
 def test_a_first_target_long_after_the_start_means_a_restarted_estimator():

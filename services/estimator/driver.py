@@ -9,7 +9,8 @@ k is then due at ``k / rate_hz`` of that time base, from the first one not yet p
 then the driver polls once a control period. A driver that fell more than a period behind
 (a stalled process) slips: it goes on from the next tick due rather than publish a burst of
 estimates at once, as the real-time sim does (services/sim/driver.py). On ``clock: sim``
-the node ticks on ``sim/state`` and the driver does nothing.
+the node ticks on ``sim/state`` and the driver does nothing. On the wall clock it also tells the node the flight's time when a
+command arrives (``estimator.command_arrival_delay_s``).
 """
 
 from __future__ import annotations
@@ -36,6 +37,12 @@ class EstimatorDriver:
         self.ticks = self.slips = 0
         if self.wall:
             bus.subscribe(VISION_TARGET, self._on_target)
+            node.flight_time = self.flight_time
+
+    def flight_time(self) -> float | None:
+        """The flight's time now; None until the camera's t = 0 is known."""
+        origin = self.time_base.origin
+        return None if origin is None else self.clock() - origin
 
     def _on_target(self, msg: VisionTarget) -> None:
         self.time_base.observe(msg.t, self.clock())
@@ -66,3 +73,7 @@ class EstimatorDriver:
             pass
         if self.wall:
             log.info("stopped: %d wall-clock ticks, %d slips", self.ticks, self.slips)
+            lags = sorted(self.node.command_lags)
+            if lags:
+                log.info("commands arrived %.1f ms after their time (median; max %.1f ms, "
+                         "%d commands)", 1e3 * lags[len(lags) // 2], 1e3 * lags[-1], len(lags))

@@ -17,7 +17,9 @@ what the card drives (card/output, as the sim takes them): after the radio link 
 commands reach the vehicle late and on the card's own clock, and a filter driven by the
 commands diverges. On the radio endpoint (``link``) there is no card output to read: the
 commands are taken through the link's DAC codes (flatnav/radio_link.py
-``driven_thrusts``), as the card will drive them. When control does not depend on the
+``driven_thrusts``), as the card will drive them. On the wall clock each command goes
+to the filter with the flight's time of its arrival (the driver's ``flight_time``): one that
+control was slow to send acts from then (``estimator.command_arrival_delay_s``). When control does not depend on the
 estimator (``estimator_in_loop``: truth state, no wind compensation) the node stays idle.
 
 Inputs that do not decode (NaN, malformed) are refused by the bus, counted and logged.
@@ -31,6 +33,7 @@ publishes is invalid, so control levels and descends (failsafe) rather than fly 
 from __future__ import annotations
 
 import logging
+from typing import Callable
 
 from flatnav.config import Config, estimator_in_loop
 from flatnav.estimator_loop import EstimatorLoop, Tick
@@ -64,6 +67,10 @@ class EstimatorNode:
         if self.loop.refused_checkpoint is not None:
             log.error("checkpoint refused: %s", self.loop.refused_checkpoint)
         self._said_restarted = False
+        # the flight's time now (the wall clock's driver sets it once it has a time base):
+        # when a command arrived
+        self.flight_time: Callable[[], float | None] = lambda: None
+        self.command_lags: list[float] = []   # arrival - time of each command, wall clock
         if clock == "sim":
             bus.subscribe(SIM_STATE, self.on_state)
         if not self.active:
@@ -87,7 +94,10 @@ class EstimatorNode:
 
     def on_command(self, msg: ControlCommand | CardOutput) -> None:
         thrust = driven_thrusts(self.cfg.radio, msg.thrust) if self.link else tuple(msg.thrust)
-        self._publish(self.loop.command(msg.t, thrust))
+        arrived = self.flight_time()
+        if arrived is not None:
+            self.command_lags.append(arrived - msg.t)
+        self._publish(self.loop.command(msg.t, thrust, arrived))
 
     def on_target(self, msg: VisionTarget) -> None:
         self.loop.target(msg, repeated=self.lockstep.acknowledged(VISION_TARGET.key, msg.t))
