@@ -16,8 +16,11 @@ What the flight stack meets is what the real vehicle gives it:
 The truth goes to ``OUT/phantom.mcap`` (``sim/state`` every control period, the target's
 true projection, the card's outputs, on the phantom's clock) and ``OUT/phantom.json``
 (counts, and ``t0_monotonic``: the system's monotonic clock at the phantom's t = 0). It
-runs until SIGINT/SIGTERM or ``--duration``, at the simulator's real-time priority
-(services/priority.py): it is the vehicle.
+runs until SIGINT/SIGTERM or ``--duration``, at a real-time priority above every flight
+service's (services/priority.py): it is the vehicle, which on the real Phantom has its own
+processor, and a loop that stands still while the ground station is busy is a vehicle
+that stops in the air, which none does. ``stalls`` in ``phantom.json`` counts the times it
+fell behind all the same.
 
 ``flatnav phantom --compare FLIGHT`` then gives the radio flight the figures a simulated
 flight has (flatnav/metrics.py: tracking against the reference, altitude, the estimate
@@ -37,6 +40,7 @@ import http.server
 import json
 import logging
 import os
+import queue
 import re
 import select
 import threading
@@ -60,13 +64,16 @@ from flatnav.state import VehicleState
 from services.manifest import load_manifest
 from services.launcher import SerialPair
 from services.mcap_log import McapLog, load_messages, read_log, recorded_config
-from services.priority import set_priority
+from services.priority import router_priority, set_priority
 from services.signing import load_key
 
 CAMERA_PATH = "/camera.mjpg"
 JPEG_QUALITY = 95                # the video link's compression (the receiver's MJPEG)
 CLIENT_WAIT_S = 0.5              # a stream client checks this often whether the phantom stopped
 READ_SIZE = 4096
+READ_WAIT_S = 0.05               # the link's reader checks this often whether to stop
+ABOVE_THE_FLIGHT = 10            # priority over every flight service: the vehicle is not theirs
+STALL_S = 0.005                  # the loop this far behind its step: the vehicle stalled
 PREFIX = "phantom"               # the recording's key prefix: not a flight's
 _TIME_BASE = re.compile(r"time base: t = 0 at CLOCK_MONOTONIC ([0-9.]+) s")
 
@@ -161,6 +168,39 @@ class UrlPort:
         self.ser.close()
 
 
+class LinkReader:
+    """The radio link read in a thread of its own, each read stamped with the phantom's time
+    of its arrival. A pseudo-terminal's bytes are moved by the kernel's tty worker, which a
+    machine busy with real-time processes can hold back for hundreds of milliseconds; the
+    reader waits for them, the vehicle's loop never does (a vehicle does not stop in the
+    air while its link is late)."""
+
+    def __init__(self, link, clock):
+        self.link, self.clock = link, clock
+        self.stop = threading.Event()
+        self.arrivals: queue.Queue[tuple[float, bytes]] = queue.Queue()
+        self.thread = threading.Thread(target=self._read, name="radio-link", daemon=True)
+        self.thread.start()
+
+    def _read(self) -> None:
+        while not self.stop.is_set():
+            data = self.link.read(READ_WAIT_S)
+            if data:
+                self.arrivals.put((self.clock(), data))
+
+    def next(self, timeout: float) -> tuple[float, bytes] | None:
+        """The next arrival (its time, its bytes), waiting up to ``timeout`` s; None."""
+        try:
+            return self.arrivals.get(timeout=max(0.0, timeout))
+        except queue.Empty:
+            return None
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5 * READ_WAIT_S)
+        self.link.close()
+
+
 class Phantom:
     """The vehicle: the card's firmware on the link's bytes, eq. 1 on the thrusts it drives,
     the camera; the messages of its truth, to record."""
@@ -209,7 +249,8 @@ def run_phantom(cfg: Config, out: Path, port: str | None = None, camera_port: in
                 report=print) -> dict:
     stop = stop or threading.Event()
     out.mkdir(parents=True, exist_ok=True)
-    set_priority(load_manifest().nodes["sim"].priority, os.environ, logging.getLogger("phantom"))
+    set_priority(router_priority(load_manifest()) + ABOVE_THE_FLIGHT, os.environ,
+                 logging.getLogger("phantom"))
     link = PtyPort() if port is None else UrlPort(port, cfg.radio.baud)
     feed = FrameFeed()
     server = http.server.ThreadingHTTPServer(("127.0.0.1", camera_port), _handler(feed))
@@ -220,8 +261,10 @@ def run_phantom(cfg: Config, out: Path, port: str | None = None, camera_port: in
     phantom = Phantom(cfg, load_key(cfg.radio, os.environ))
     by_type = {SIM_STATE.type: SIM_STATE, SIM_TARGET_TRUTH.type: SIM_TARGET_TRUTH,
                CARD_OUTPUT.type: CARD_OUTPUT}
-    frames = 0
+    frames = stalls = 0
+    longest_stall, in_stall = 0.0, False
     t0 = time.monotonic()
+    reader = LinkReader(link, lambda: time.monotonic() - t0)
     report(f"radio port: {link.path}")
     report(f"camera: {url}")
     report(f"fly it: flatnav run --endpoint radio --port {link.path} --camera {url}", flush=True)
@@ -237,6 +280,10 @@ def run_phantom(cfg: Config, out: Path, port: str | None = None, camera_port: in
             if duration_s is not None and now >= duration_s:
                 break
             if now >= tick * phantom.period:
+                behind = now - tick * phantom.period   # the vehicle's time stood still
+                stalls += behind > STALL_S and not in_stall
+                in_stall = behind > STALL_S
+                longest_stall = max(longest_stall, behind)
                 msgs, images = phantom.step(tick * phantom.period)
                 write(msgs)
                 for image in images:
@@ -245,20 +292,23 @@ def run_phantom(cfg: Config, out: Path, port: str | None = None, camera_port: in
                     frames += 1
                 tick += 1
                 continue
-            data = link.read(tick * phantom.period - now)   # until the step, or the bytes
-            if data:
-                write(phantom.feed(data, time.monotonic() - t0))
+            arrival = reader.next(tick * phantom.period - now)   # until the step, or bytes
+            if arrival is not None:
+                write(phantom.feed(arrival[1], arrival[0]))
     finally:
         feed.close()
         server.shutdown()
         server.server_close()
-        link.close()
+        reader.close()
         log.close()
     s = phantom.sim.state
     summary = {"t0_monotonic": t0, "sim_s": s.t, "frames": frames, "card": phantom.card.summary(),
+               "stalls": {"over_s": STALL_S, "count": stalls, "longest_s": longest_stall},
                "final": {"x": s.x, "y": s.y, "z": s.z}, "diverged": phantom.sim.diverged}
     (out / "phantom.json").write_text(json.dumps(summary, indent=2) + "\n")
-    report(f"phantom: {s.t:.2f} s flown, {frames} frames served, card {phantom.card.summary()}; "
+    report(f"phantom: {s.t:.2f} s flown, {frames} frames served, {stalls} stalls over "
+           f"{1e3 * STALL_S:.0f} ms (longest {1e3 * longest_stall:.0f} ms), "
+           f"card {phantom.card.summary()}; "
            f"wrote {out / 'phantom.mcap'}")
     return summary
 
@@ -298,8 +348,10 @@ def truth_metrics(flight: Path, phantom: Path) -> dict:
     msgs[SIM_STATE.key] = [VehicleState.from_vector(t, s) for t, s in zip(times, at)]
     out = compute_metrics(cfg, msgs, wall)
     out["clock_offset_s"] = offset
-    out["command_delay_s"] = command_delay(cfg, msgs[CONTROL_COMMAND.key],
-                                           phantom_msgs[CARD_OUTPUT.key], offset)
+    delays = command_delays(cfg, msgs[CONTROL_COMMAND.key], phantom_msgs[CARD_OUTPUT.key],
+                            offset)
+    out["command_delay_s"] = float(np.median(delays)) if delays else None
+    out["command_delay_max_s"] = max(delays, default=None)   # a link late under load
     out["video_latency_s"] = video_latency([f.t - offset for f in
                                             phantom_msgs[SIM_TARGET_TRUTH.key]],
                                            [v.t for v in msgs.get(VISION_TARGET.key, [])])
@@ -333,10 +385,10 @@ def video_latency(rendered: list[float], stamps: list[float]) -> float | None:
     return float(np.median(lat)) if lat.size else None
 
 
-def command_delay(cfg: Config, commands: list, outputs: list, offset: float) -> float | None:
-    """Median time from a command's stamp to the phantom's card driving it, on the flight's
-    clock (``estimator.command_delay_s``): each command matched to the first output after
-    it with the very thrusts the link's codes give it."""
+def command_delays(cfg: Config, commands: list, outputs: list, offset: float) -> list[float]:
+    """Each command's time from its stamp to the phantom's card driving it, on the flight's
+    clock (their median is ``estimator.command_delay_s``): each command matched to the first
+    output after it with the very thrusts the link's codes give it."""
     driven: dict[tuple, list[float]] = {}
     for o in outputs:
         driven.setdefault(tuple(o.thrust), []).append(o.t - offset)
@@ -345,4 +397,4 @@ def command_delay(cfg: Config, commands: list, outputs: list, offset: float) -> 
         later = [t for t in driven.get(driven_thrusts(cfg.radio, c.thrust), ()) if t >= c.t]
         if later:
             delays.append(later[0] - c.t)
-    return float(np.median(delays)) if delays else None
+    return delays

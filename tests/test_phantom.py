@@ -17,7 +17,7 @@ from conftest import ROOT, flatnav_argv
 from flatnav.config import Config
 from flatnav.messages import CARD_OUTPUT, SIM_STATE
 from flatnav.radio_link import Frame, codes_for, encode_frame
-from flatnav_app.phantom import PREFIX, FrameFeed
+from flatnav_app.phantom import PREFIX, FrameFeed, LinkReader
 from services.mcap_log import load_messages
 
 READY_S = 30.0
@@ -49,6 +49,40 @@ def test_a_stream_client_gets_the_next_frame_and_sees_the_end():
 
 
 @pytest.mark.timeout(120)
+class _SlowLink:
+    """A link whose first read waits 0.3 s, as a pseudo-terminal's can when the kernel's tty
+    worker is held back."""
+    def __init__(self):
+        self.reads = [b"late", b"next"]
+        self.closed = False
+
+    def read(self, timeout: float) -> bytes:
+        if not self.reads:
+            time.sleep(timeout)
+            return b""
+        if len(self.reads) == 2:
+            time.sleep(0.3)
+        return self.reads.pop(0)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_the_link_is_read_beside_the_vehicle_and_each_read_stamped_on_arrival():
+    """While a read waits, the vehicle's loop is not held: it gets nothing, at once; the
+    bytes come with the time they arrived."""
+    t0 = time.monotonic()
+    link = _SlowLink()
+    reader = LinkReader(link, lambda: time.monotonic() - t0)
+    start = time.monotonic()
+    assert reader.next(0.01) is None and time.monotonic() - start < 0.2
+    first = reader.next(2.0)
+    assert first is not None and first[1] == b"late" and first[0] >= 0.3
+    assert reader.next(2.0)[1] == b"next"
+    reader.close()
+    assert link.closed and not reader.thread.is_alive()
+
+
 def test_link_frames_fly_it_and_the_camera_streams(tmp_path, spawn):
     cfg = Config()
     proc = spawn(flatnav_argv("phantom", "--out", str(tmp_path)), dict(os.environ),
@@ -86,18 +120,20 @@ def test_link_frames_fly_it_and_the_camera_streams(tmp_path, spawn):
 def test_command_delay_matches_each_command_to_the_card_driving_it():
     from flatnav.messages import CardOutput, ControlCommand, RefPoint
     from flatnav.radio_link import driven_thrusts
-    from flatnav_app.phantom import command_delay
+    from flatnav_app.phantom import command_delays
 
     cfg = Config()
     ref = RefPoint(0.0, 0.0, 0.0, 0.0)
     cmds = [ControlCommand(t=0.01 * k, u=[0.0] * 4, thrust=[1.0 + 0.01 * k] * 4, ref=ref,
                            mode="track", saturated=False) for k in range(20)]
     offset = 100.0   # the phantom's clock is 100 s ahead of the flight's
-    outs = [CardOutput(t=c.t + 0.021 + offset, seq=k, codes=[0] * 4, words=[0] * 4,
-                       thrust=list(driven_thrusts(cfg.radio, c.thrust)), armed=True,
-                       failsafe=False) for k, c in enumerate(cmds)]
-    assert command_delay(cfg, cmds, outs, offset) == pytest.approx(0.021)
-    assert command_delay(cfg, cmds, [], offset) is None
+    late = {7: 0.2}   # one held back 0.2 s more
+    outs = [CardOutput(t=c.t + 0.021 + late.get(k, 0.0) + offset, seq=k, codes=[0] * 4,
+                       words=[0] * 4, thrust=list(driven_thrusts(cfg.radio, c.thrust)),
+                       armed=True, failsafe=False) for k, c in enumerate(cmds)]
+    delays = command_delays(cfg, cmds, outs, offset)
+    assert delays == pytest.approx([0.021] * 7 + [0.221] + [0.021] * 12)
+    assert command_delays(cfg, cmds, [], offset) == []
 
 
 def test_video_latency_matches_each_stamp_to_the_latest_render_before_it():
@@ -139,11 +175,16 @@ def test_the_radio_endpoint_flies_the_phantom_in_closed_loop(tmp_path, spawn):
                          cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert cmp.returncode == 0, cmp.stderr
     m = json.loads((flight / "truth-metrics.json").read_text())
+    # on failure: the phantom's own stalls and the link's longest delay (docs/flying.md: a
+    # link held back under load is an open defect)
+    why = (f"{json.loads((ph / 'phantom.json').read_text())['stalls']}, longest command -> "
+           f"card {m['command_delay_max_s']} s")
     assert m["phase"] == "done" and m["failsafe_commands"] == 0, \
-        (flight / "control.log").read_text()[-3000:]   # its changes of mode, with why
-    # measured 2026-12-15 over 9 runs on a quiet machine: 0.090-0.155 m RMS, 0.13-0.27 m
-    # max, estimate 0.028-0.071 m, command -> vehicle 4.7-5.8 ms, video 3.3-3.7 ms; the
-    # bounds leave room for a loaded machine (the paper's settings, without the delays,
-    # flew at 0.30 m)
-    assert m["rms_xy_m"] <= 0.25 and m["max_xy_m"] <= 0.5 and m["estimate_rms_xy_m"] <= 0.15
+        (why, (flight / "control.log").read_text()[-3000:])   # its changes of mode, with why
+    # measured 2026-12-24 over 7 runs on a quiet machine: 0.031-0.077 m RMS, 0.06-0.19 m
+    # max, estimate 0.009-0.018 m, command -> vehicle 5-8 ms, video 3.3-3.9 ms; the bounds
+    # leave room for a loaded machine (the passing loaded runs: up to 0.18 m RMS, 0.28 m
+    # max; the paper's settings, without the delays, flew at 0.30 m)
+    assert m["rms_xy_m"] <= 0.25 and m["max_xy_m"] <= 0.5 and m["estimate_rms_xy_m"] <= 0.15, \
+        (why, m)
     assert 0.0 < m["command_delay_s"] < 0.05 and 0.0 < m["video_latency_s"] < 0.05
