@@ -9,8 +9,9 @@ k is then due at ``k / rate_hz`` of that time base, from the first one not yet p
 then the driver polls once a control period. A driver that fell more than a period behind
 (a stalled process) slips: it goes on from the next tick due rather than publish a burst of
 estimates at once, as the real-time sim does (services/sim/driver.py). On ``clock: sim``
-the node ticks on ``sim/state`` and the driver does nothing. On the wall clock it also tells the node the flight's time when a
-command arrives (``estimator.command_arrival_delay_s``).
+the node ticks on ``sim/state`` and the driver does nothing. On the wall clock it also
+tells the node the flight's time when a command arrives
+(``estimator.command_arrival_delay_s``).
 """
 
 from __future__ import annotations

@@ -19,8 +19,9 @@ commands diverges. On the radio endpoint (``link``) there is no card output to r
 commands are taken through the link's DAC codes (flatnav/radio_link.py
 ``driven_thrusts``), as the card will drive them. On the wall clock each command goes
 to the filter with the flight's time of its arrival (the driver's ``flight_time``): one that
-control was slow to send acts from then (``estimator.command_arrival_delay_s``). When control does not depend on the
-estimator (``estimator_in_loop``: truth state, no wind compensation) the node stays idle.
+control was slow to send acts from then (``estimator.command_arrival_delay_s``). When
+control does not depend on the estimator (``estimator_in_loop``: truth state, no wind
+compensation) the node stays idle.
 
 Inputs that do not decode (NaN, malformed) are refused by the bus, counted and logged.
 The filter's checkpoint goes out on ``estimator/state`` (the manifest's ``checkpoint``): a
