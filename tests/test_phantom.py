@@ -48,7 +48,6 @@ def test_a_stream_client_gets_the_next_frame_and_sees_the_end():
     assert feed.next(3) == (3, None)
 
 
-@pytest.mark.timeout(120)
 class _SlowLink:
     """A link whose first read waits 0.3 s, as a pseudo-terminal's can when the kernel's tty
     worker is held back."""
@@ -83,6 +82,7 @@ def test_the_link_is_read_beside_the_vehicle_and_each_read_stamped_on_arrival():
     assert link.closed and not reader.thread.is_alive()
 
 
+@pytest.mark.timeout(120)
 def test_link_frames_fly_it_and_the_camera_streams(tmp_path, spawn):
     cfg = Config()
     proc = spawn(flatnav_argv("phantom", "--out", str(tmp_path)), dict(os.environ),
