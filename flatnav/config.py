@@ -461,6 +461,11 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                                      "image motion since it started is "
                                                      "dropped and its place in the image "
                                                      "refused (0: no check)", ge=0)] = 2.0
+    evidence_frames: Annotated[int, _meta("frames", "local detector: while the target is "
+                                                    "acquired a candidate is judged by its "
+                                                    "mean score over this many whole-frame "
+                                                    "searches (flatnav/vision_evidence.py; "
+                                                    "1: the frame alone)", ge=1)] = 10
     confirm_frames: Annotated[int, _meta("frames", "a new track is tentative until this many "
                                                    "detections in a row agree; a miss or a "
                                                    "gated detection ends a tentative track "

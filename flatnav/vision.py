@@ -66,6 +66,8 @@ class Detection:
     candidates: int = 0   # blobs that passed the size and shape criteria
     score: float = 0.0    # local detector: the winner's score without the distance term
     reason: str = ""      # "ok", "bad_frame", "bad_altitude", "dark_frame", "no_candidate"
+    ranked: tuple[tuple[float, float, float], ...] = ()   # local detector: every candidate's
+    #                       (u, v, score without the distance term), frame px
 
 
 def expected_area_px(target_cfg: TargetConfig, camera_cfg: CameraConfig, altitude_m: float) -> float:

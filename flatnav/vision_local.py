@@ -53,6 +53,7 @@ measured before the surround and rectangle terms of steps 3-4 existed.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import cv2
@@ -189,8 +190,13 @@ def score_candidates(grey: np.ndarray, closing: np.ndarray, dark: np.ndarray,
 
 def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
                  camera_cfg: CameraConfig, target_cfg: TargetConfig,
-                 roi: Roi | None = None) -> Detection:
-    """As :func:`flatnav.vision.detect`, with the local-contrast steps above."""
+                 roi: Roi | None = None,
+                 evidence: Callable[[float, float, float], float] | None = None) -> Detection:
+    """As :func:`flatnav.vision.detect`, with the local-contrast steps above.
+
+    ``evidence`` (whole-frame searches only): maps a candidate's (u, v, score) to the score it
+    is ranked, judged and told apart by, in place of its own -- the pipeline's mean over the
+    frames the same blob was seen in (:class:`flatnav.vision_evidence.CandidateEvidence`)."""
     bad = check_inputs(frame, altitude_m, camera_cfg)
     if bad is not None:
         return bad
@@ -238,23 +244,29 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
     if not found:
         return Detection(False, reason="no_candidate")
 
-    def total(c: Candidate) -> float:
+    seen = tuple((c0 + c.u, r0 + c.v, c.own) for c in found)
+    evidence = evidence if roi is None else None
+
+    def judged(c: Candidate) -> float:   # what max_score is held against
+        return c.own if evidence is None else evidence(c0 + c.u, r0 + c.v, c.own)
+
+    def total(c: Candidate) -> float:    # what ranks: plus the distance in a zone of interest
         if roi is None:
-            return c.own
+            return judged(c)
         return c.own + cfg.association_weight * math.hypot(
             (c0 + c.u - roi.u) / roi.half_u, (r0 + c.v - roi.v) / roi.half_v)
 
     ranked = sorted(found, key=total)
     best = ranked[0]
-    if best.own > cfg.max_score:
-        return Detection(False, candidates=len(found), reason="no_candidate")
+    if judged(best) > cfg.max_score:
+        return Detection(False, candidates=len(found), reason="no_candidate", ranked=seen)
     if len(ranked) > 1 and total(ranked[1]) - total(best) < cfg.ambiguity_margin:
-        return Detection(False, candidates=len(found), reason="ambiguous")
+        return Detection(False, candidates=len(found), reason="ambiguous", ranked=seen)
     dark, labels, stats = levels[best.level]
     left, top, bw, bh, _ = (int(x) for x in stats[best.label])
     if row_stagger(frame, c0 + left, r0 + top, bw, bh) > cfg.max_row_stagger_px:
-        return Detection(False, candidates=len(found), reason="torn")
+        return Detection(False, candidates=len(found), reason="torn", ranked=seen)
     restore = np.ones((cfg.opening_px, cfg.opening_px), np.uint8)
     u, v, area = _restored_centroid(dark, labels, stats[best.label], best.label, restore)
     return Detection(True, c0 + u, r0 + v, area, candidates=len(found), reason="ok",
-                     score=best.own)
+                     score=best.own, ranked=seen)

@@ -49,6 +49,7 @@ from flatnav.config import CameraConfig, TargetConfig, VisionConfig
 from flatnav.messages import VisionTarget
 from flatnav.tracker import TargetTracker, TrackEstimate
 from flatnav.vision import Detection, detect
+from flatnav.vision_evidence import CandidateEvidence
 from flatnav.vision_local import detect_local
 
 
@@ -109,14 +110,15 @@ class VisionPipeline:
     def __init__(self, vision_cfg: VisionConfig, camera_cfg: CameraConfig, target_cfg: TargetConfig):
         self._vision, self._camera, self._target = vision_cfg, camera_cfg, target_cfg
         self.tracker = TargetTracker(vision_cfg, camera_cfg, target_cfg)
-        self._detect = detect_local if vision_cfg.detector == "local" else detect
+        self._local = vision_cfg.detector == "local"
         self.reason = ""        # why this frame's detection is what it is (module docstring)
         self.lost_total = 0     # tracks dropped after too many misses
         self.slipped_total = 0  # tracks dropped for not moving with the ground
         self.slip = math.nan    # the last slip measured (px; module docstring)
         self.camera_fixed: list[tuple[float, float]] = []   # places refused (module docstring)
-        self._slip = (vision_cfg.max_ground_slip_px if vision_cfg.detector == "local" else 0.0)
+        self._slip = vision_cfg.max_ground_slip_px if self._local else 0.0
         self._anchors: list[_Anchor] = []   # ground references of the blobs tracked lately
+        self._evidence = CandidateEvidence(vision_cfg.evidence_frames, vision_cfg.max_score)
 
     def process(self, frame: np.ndarray, t: float, altitude_m: float) -> VisionTarget | None:
         """``vision/target`` fields for the frame taken at ``t`` (s) from ``altitude_m`` (m).
@@ -131,9 +133,10 @@ class VisionPipeline:
             return None  # t is not after the last frame
         # a tentative track is confirmed by whole-frame searches (the paper's detector keeps its
         # zone of interest): each must find it again and no rival too close to call
-        search = None if self._detect is detect_local and not self.tracker.confirmed else roi
-        detection = self._detect(frame, altitude_m, self._vision, self._camera, self._target,
-                                 search)
+        if self._local:
+            detection = self._detect_local(frame, altitude_m, roi)
+        else:
+            detection = detect(frame, altitude_m, self._vision, self._camera, self._target, roi)
         if self._slip and detection.detected and not self.tracker.tracking and any(
                 math.hypot(detection.u - u, detection.v - v) <= CAMERA_FIXED_PX
                 for u, v in self.camera_fixed):
@@ -147,6 +150,18 @@ class VisionPipeline:
         if self.reason != "lost":
             self.reason = detection.reason
         return _message(t, detection, estimate) if estimate.valid else None
+
+    def _detect_local(self, frame: np.ndarray, altitude_m: float, roi) -> Detection:
+        """The local detector: in the zone of interest once a track is confirmed, else on the
+        whole frame with the evidence of the searches before (flatnav/vision_evidence.py)."""
+        if self.tracker.confirmed:
+            self._evidence.clear()
+            return detect_local(frame, altitude_m, self._vision, self._camera, self._target, roi)
+        detection = detect_local(frame, altitude_m, self._vision, self._camera, self._target,
+                                 None, self._evidence.score)
+        if detection.reason in ("ok", "ambiguous", "no_candidate"):   # not a frame refused
+            self._evidence.update(detection.ranked)
+        return detection
 
     def _ground_check(self, frame: np.ndarray, t: float, detection: Detection,
                       estimate: TrackEstimate) -> tuple[TrackEstimate, Detection]:

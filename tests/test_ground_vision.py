@@ -55,10 +55,12 @@ def test_without_the_dark_core_and_the_depth_the_shadow_is_a_rival():
     # see the drone's shadow as a rival of the robot -- too close to call, or a tentative
     # track moved between them -- and lose half the detections; either alone is enough
     # (each removed alone keeps 94 % or more); the other rules still keep every detection
-    # on the robot
+    # on the robot, judged frame by frame (evidence_frames 1: over frames the shadow, which
+    # follows the camera and scores the same in every frame, would win outright)
     runs = [run_sequence("gravel", s, photo_m=HELD_OUT_PHOTO_M,
                          overrides={"confirm_frames": 2, "core_ratio": 1.0,
-                                    "depth_weight": 0.0, "max_depth": 1.0})
+                                    "depth_weight": 0.0, "max_depth": 1.0,
+                                    "evidence_frames": 1})
             for s in HELD_OUT_SEEDS[:2]]
     assert sum(r.detected for r in runs) < 0.9 * sum(r.visible for r in runs)
     assert max(r.max_err_px for r in runs) <= 3.0
@@ -111,3 +113,15 @@ def test_clutter_is_seeded_and_none_leaves_the_photograph_as_it_was():
     assert np.array_equal(a, b)
     assert 0.02 < np.mean(a < plain - 10.0) < 0.5   # stones, tufts, gaps, dark objects
     assert not np.array_equal(a, other)
+
+
+def test_evidence_over_frames_acquires_what_single_frames_cannot_tell_apart():
+    # tuning set (grass photographed 30 m wide, seed 1: docs/vision.md, "Evidence over
+    # frames"): frame by frame a tuft scores within the margin of the robot and most frames
+    # are ambiguous; judged by its mean over 10 searches the robot stands apart at once
+    over_frames = run_sequence("grass", 1, photo_m=30.0, overrides={"confirm_frames": 3})
+    frame_alone = run_sequence("grass", 1, photo_m=30.0,
+                               overrides={"confirm_frames": 3, "evidence_frames": 1})
+    assert over_frames.detected >= 0.9 * over_frames.visible
+    assert over_frames.far == 0 and over_frames.torn_detected == 0
+    assert frame_alone.detected < 0.5 * frame_alone.visible
