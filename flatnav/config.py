@@ -3,7 +3,7 @@
 Each section is a frozen :class:`msgspec.Struct`. Every value's unit, doc and
 limits live in its field's ``msgspec.Meta``: ``description`` is the doc,
 ``extra={"unit": ...}`` the unit (``-`` when dimensionless), ``ge``/``gt``/``le``
-the limits; choices are ``Literal[...]`` types. Scenarios (``scenarios/*.toml``)
+the limits; choices are ``Literal[...]`` types. Scenarios (``services/scenarios/*.toml``)
 override any subset: a TOML table per section, keys named as the fields below.
 They are decoded by :func:`msgspec.convert`; unknown sections or keys, wrong
 types, out-of-range or non-finite values raise :class:`ConfigError` with one

@@ -279,7 +279,7 @@ SCALE_K = (1, 2, 4, 6, 8)   # vehicles on one router; --quick: 1 and 2
 SCALE_K_QUICK = (1, 2)
 SCALE_ALWAYS = 4            # flown whatever the late share: the growth needs a few points
 SCALE_BREAK = 0.05          # past it, a late share far above 1 %: the sweep stops there
-SHORT = "short"   # --quick: scenarios/short.toml, the path in 10 s
+SHORT = "short"   # --quick: services/scenarios/short.toml, the path in 10 s
 
 
 def _nan(x: float | None) -> float:

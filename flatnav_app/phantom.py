@@ -31,7 +31,7 @@ is measured, as on the real link. Two delays are measured on the flight's clock:
 ``command_delay_s``, from a command's stamp to the card driving it (the link's, and the
 estimator's clock against the camera's), and ``video_latency_s``, from a frame's render to
 its capture stamp. Their sum is what ``estimator.command_delay_s`` must know, and
-``control.lead_s`` that plus half a control period (``suggested``; scenarios/phantom.toml).
+``control.lead_s`` that plus half a control period (``suggested``; services/scenarios/phantom.toml).
 """
 
 from __future__ import annotations

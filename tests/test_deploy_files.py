@@ -17,6 +17,7 @@ from conftest import ROOT
 from services.compose import (CAMPAIGN, CAMPAIGN_SERVICES, COMPOSE_PROFILES, DASK_PORT, MISSION,
                               REPLAY, compose_file)
 from services.manifest import load_manifest
+from services.scenarios import available
 
 MANIFEST = load_manifest(everything=True)
 IN_COMPOSE = [n for n, e in MANIFEST.nodes.items()
@@ -73,7 +74,7 @@ def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name):
         return
     entry = MANIFEST.nodes[name]
     parsed = build_parser(name, entry).parse_args(args)   # exits 2 if refused
-    assert parsed.scenario == "paper" and (ROOT / "scenarios" / "paper.toml").is_file()
+    assert parsed.scenario == "paper" and "paper" in available()
     assert parsed.profile == compose["services"][name].get("profiles", [None])[0]
     expected = {**entry.args, **entry.profile_args.get(parsed.profile, {}), **entry.compose_args}
     for key, value in expected.items():
@@ -142,7 +143,7 @@ def test_the_campaign_profile_runs_flatnav_sweep_on_a_dask_scheduler_and_workers
     assert worker["depends_on"] == {"scheduler": {"condition": "service_healthy"}}
     args = _cli_args(sweep["entrypoint"] + sweep["command"])
     assert args.command == "sweep" and args.scheduler == address and args.runs >= 1
-    assert (ROOT / "scenarios" / f"{args.scenario}.toml").is_file()
+    assert args.scenario in available()
     volume, _, path = sweep["volumes"][0].partition(":")
     assert volume in compose["volumes"] and args.out.startswith(path + "/")
     # no router, no Zenoh, no secrets: a run is an in-process mission
@@ -272,25 +273,22 @@ def test_dockerfile_copies_what_exists_and_what_the_install_needs(dockerfile):
         assert (ROOT / src).exists(), f"COPY {src}: not in the repository"
     copied = {PurePosixPath(src.rstrip("/")).as_posix() for src, _ in copies}
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    needed = {"pyproject.toml", project["project"]["readme"], "scenarios"}
+    needed = {"pyproject.toml", project["project"]["readme"]}
     needed |= {p.rstrip("*") for p in project["tool"]["setuptools"]["packages"]["find"]["include"]}
     assert needed <= copied, f"not copied: {sorted(needed - copied)}"
 
 
-def test_the_installed_package_finds_the_scenarios(dockerfile):
-    # services/scenarios.py: SCENARIO_DIR = <services package>/../scenarios. A regular install
-    # would move the packages into site-packages, away from scenarios/: it must be editable,
-    # with scenarios/ beside them in the image.
-    from pathlib import Path
-
-    from services import scenarios
-
-    assert scenarios.SCENARIO_DIR == Path(scenarios.__file__).resolve().parent.parent / "scenarios"
+def test_the_image_runs_a_regular_install_not_the_sources(dockerfile):
+    # The data the services read is package data (tests/test_packaging.py), so the image
+    # installs a copy and drops the sources: what runs is what a user's pip install gives.
     dest = {src.rstrip("/"): target for src, target in _copies(dockerfile)}
-    assert dest["flatnav"].parent == dest["scenarios"].parent
-    assert dest["flatnav"].name == "flatnav" and dest["scenarios"].name == "scenarios"
+    src = dest["pyproject.toml"].parent
     installs = [rest for w, rest in dockerfile if w == "RUN" and "pip install" in rest]
-    assert installs and all(" -e " in f" {r} " for r in installs), \
-        "install in editable mode (a site-packages copy has no scenarios/ beside it)"
-    workdir = [PurePosixPath(rest) for w, rest in dockerfile if w == "WORKDIR"][-1]
-    assert dest["flatnav"].parent == workdir, "the editable install (pip install -e .) is of WORKDIR"
+    assert len(installs) == 1
+    argv = shlex.split(installs[0])
+    assert not {"-e", "--editable"} & set(argv), "a regular install, not an editable one"
+    assert argv[argv.index("install"):].count(".") == 1, "installs the copied project"
+    assert f"rm -rf {src}" in installs[0], "the sources go once installed"
+    workdirs = [PurePosixPath(rest) for w, rest in dockerfile if w == "WORKDIR"]
+    assert workdirs[-1] != src and src not in workdirs[-1].parents, \
+        "python -m would import the sources of the working directory, not the install"

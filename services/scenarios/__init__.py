@@ -1,4 +1,5 @@
-"""Named scenarios: ``scenarios/<name>.toml`` or a path to a TOML file.
+"""Named scenarios: ``<name>.toml`` in this package (package data, so an installed copy
+has them) or a path to a TOML file.
 
 A scenario is a TOML document whose tables override the defaults of
 :mod:`flatnav.config`. A top-level ``base = "name"`` starts from another
@@ -13,7 +14,7 @@ from pathlib import Path
 
 from flatnav.config import Config, ConfigError, config_from_dict
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIO_DIR = Path(__file__).resolve().parent
 DEFAULT_SCENARIO = "paper"
 
 
