@@ -17,18 +17,14 @@ starts it before the sim: services/compose.py).
 
 from __future__ import annotations
 
-import time
 from collections import defaultdict
 from typing import Mapping
 
 from flatnav.config import Config
-from flatnav.messages import (DEFAULT_PREFIX, MISSION_STATUS, SIM_STATE, SIM_TARGET_TRUTH,
-                              MissionStatus)
-from flatnav.metrics import compute_metrics
-from services.inproc import Progress
+from flatnav.messages import DEFAULT_PREFIX, MISSION_STATUS, SIM_STATE, SIM_TARGET_TRUTH
+from services.follow import Follower, Stalled
 from services.launcher import LOCKSTEP_TIMEOUT_S, WATCH_S
 from services.manifest import Manifest
-from services.mission_end import mission_over
 from services.observers import WATCH_INPUTS
 from services.processes import Harness, StartupError
 from services.zenoh_bus import ZenohConfigError, ZenohSettings
@@ -40,38 +36,27 @@ class WatchError(RuntimeError):
     """The flight could not be followed to its end (services not up, a stall)."""
 
 
-class Watch:
+class Watch(Follower):
     """The messages of a flight as they arrive on ``bus``, and whether it is over."""
 
-    def __init__(self, cfg: Config, bus):
-        self.frame_period = 1.0 / cfg.camera.rate_hz
+    def __init__(self, cfg: Config, bus, progress: bool = False,
+                 stall_s: float = LOCKSTEP_TIMEOUT_S):
+        super().__init__(cfg, progress, stall_s)
         self.msgs: dict[str, list] = defaultdict(list)
-        self.last_arrival = time.monotonic()
         for topic in WATCH_INPUTS:
             bus.subscribe(topic, lambda msg, key=topic.key: self._on(key, msg))
 
     def _on(self, key: str, msg) -> None:
         self.msgs[key].append(msg)
         if key == SIM_TARGET_TRUTH.key:
-            self.last_arrival = time.monotonic()
-
-    @property
-    def sim_t(self) -> float:
-        truth = self.msgs[SIM_TARGET_TRUTH.key]
-        return truth[-1].t if truth else -1.0
-
-    @property
-    def status(self) -> MissionStatus:
-        statuses = self.msgs[MISSION_STATUS.key]
-        return statuses[-1] if statuses else MissionStatus(t=0.0, phase="climb", detail="")
+            self.on_clock(msg.t)
+        elif key == MISSION_STATUS.key:
+            self.on_status(msg)
 
     def joined_at(self) -> float | None:
         """The time of the first state seen, when it is not the flight's first (0)."""
         states = self.msgs[SIM_STATE.key]
         return states[0].t if states and states[0].t > 0.0 else None
-
-    def finished(self) -> bool:
-        return mission_over(self.status, self.sim_t, self.frame_period)
 
 
 def watch(cfg: Config, manifest: Manifest, env: Mapping[str, str], prefix: str | None = None,
@@ -85,29 +70,24 @@ def watch(cfg: Config, manifest: Manifest, env: Mapping[str, str], prefix: str |
     prefix = prefix or env.get("FLATNAV_PREFIX") or DEFAULT_PREFIX
     harness = Harness(env, prefix, "watch")
     try:
-        flight = Watch(cfg, harness.bus)
+        flight = Watch(cfg, harness.bus, progress, stall_s)
         try:
             harness.wait_alive(manifest.names, timeout_s=startup_timeout_s)
         except StartupError as exc:
             raise WatchError(str(exc)) from None
-        bar = Progress(progress)
-        wall0 = flight.last_arrival = time.monotonic()
-        while not flight.finished():
+        flight.start()
+        while not flight.over():
             harness.bus.spin(timeout=WATCH_S)
-            now = time.monotonic()
-            if now - flight.last_arrival > stall_s:
-                raise WatchError(f"nothing new from the sim for {stall_s:g} s: the mission "
-                                 f"stalled at t = {flight.sim_t:.3f} s in phase "
-                                 f"{flight.status.phase}")
-            bar.show(max(flight.sim_t, 0.0), flight.status.phase, now - wall0)
-        wall = time.monotonic() - wall0
-        bar.show(flight.sim_t, flight.status.phase, wall, force=True)
+            try:
+                flight.check()
+            except Stalled as exc:
+                raise WatchError(str(exc)) from None
+        wall = flight.end()
         while harness.bus.spin(timeout=WATCH_S):   # what is already on its way (the end)
             pass
     finally:
         harness.close()
-    metrics = compute_metrics(cfg, flight.msgs, wall)
-    metrics["phase"], metrics["phase_detail"] = flight.status.phase, flight.status.detail
+    metrics = flight.metrics(cfg, flight.msgs, wall)
     metrics["transport"] = "zenoh"
     metrics["watch_joined_at_s"] = flight.joined_at()
     return metrics

@@ -9,38 +9,15 @@ publication order.
 from __future__ import annotations
 
 import json
-import sys
-import time
 from pathlib import Path
 
 from flatnav.config import Config, config_to_dict
-from flatnav.messages import MISSION_STATUS, MissionStatus
-from flatnav.metrics import compute_metrics
+from flatnav.messages import MISSION_STATUS
 from services.bus import InprocBus
+from services.follow import Follower
 from services.manifest import Manifest, load_manifest
 from services.foxglove.convert import FoxgloveView
 from services.mcap_log import McapLog, load_messages
-
-PROGRESS_EVERY_S = 1.0     # wall seconds between progress lines
-
-
-class Progress:
-    def __init__(self, enabled: bool, stream=sys.stderr):
-        self.enabled, self.stream = enabled, stream
-        self._last = -1e9
-        self._tty = enabled and stream.isatty()
-
-    def show(self, t: float, phase: str, wall: float, force: bool = False) -> None:
-        if not self.enabled or (wall - self._last < PROGRESS_EVERY_S and not force):
-            return
-        self._last = wall
-        rate = f"{t / wall:5.1f}x real time" if wall > 0 else ""
-        line = f"  t = {t:6.2f} s  phase {phase:<8} {rate}"
-        self.stream.write(("\r" + line) if self._tty else line + "\n")
-        if self._tty and force:
-            self.stream.write("\n")
-        self.stream.flush()
-
 
 SPIN_BATCH = 200   # messages delivered between progress checks
 
@@ -53,28 +30,24 @@ def run_inproc(cfg: Config, out: Path, progress: bool = True,
     log = McapLog(out / "flight.mcap", bus.prefix, config=config_to_dict(cfg),
                   view=FoxgloveView(cfg))
     bus.tap(log.write)
-    phase = {"phase": "climb", "t": 0.0}
-
-    def on_status(msg: MissionStatus) -> None:
-        phase.update(phase=msg.phase, t=msg.t)
-
+    follow = Follower(cfg, progress)   # no stall on the wall clock: the bus runs dry instead
     nodes = {name: manifest.build_node(name, cfg, bus) for name in manifest.in_process()}
     sim = nodes[manifest.leader]
-    bus.subscribe(MISSION_STATUS, on_status)
-    bar = Progress(progress)
-    wall0 = time.perf_counter()
+    bus.subscribe(MISSION_STATUS, follow.on_status)
+    follow.start()
     try:
         sim.start()
         while bus.spin(max_messages=SPIN_BATCH):
-            bar.show(sim.state.t, phase["phase"], time.perf_counter() - wall0)
+            follow.on_clock(sim.state.t)
+            follow.check()
         if not sim.finished:
             raise RuntimeError(f"the mission stalled at t = {sim.state.t:.3f} s "
                                f"(diverged: {sim.diverged})")
     finally:
         log.close()
-    wall = time.perf_counter() - wall0
-    bar.show(sim.state.t, phase["phase"], wall, force=True)
-    metrics = compute_metrics(cfg, load_messages(out / "flight.mcap"), wall)
+    follow.on_clock(sim.state.t)
+    wall = follow.end()
+    metrics = follow.metrics(cfg, load_messages(out / "flight.mcap"), wall)
     metrics["dropped_messages"] = bus.drops.total
     metrics["nodes"] = list(nodes)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

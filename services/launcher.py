@@ -61,13 +61,11 @@ from typing import Callable
 
 from flatnav.config import Config
 from flatnav.messages import BY_KEY, DEFAULT_PREFIX, MISSION_STATUS, MissionStatus
-from flatnav.metrics import compute_metrics
 from services.access import LAUNCHER_USER, launcher_role
-from services.inproc import Progress
+from services.follow import Follower, Stalled
 from services.manifest import Manifest, arg_flags, load_flight
 from services.mcap_log import load_messages, read_log
 from services.processes import STOP_TIMEOUT_S, Harness, StartupError, service_argv, stop_all
-from services.mission_end import mission_over
 
 log = logging.getLogger("flatnav.launcher")
 
@@ -136,11 +134,13 @@ class Launcher:
         self.failsafe_s = cfg.radio.command_timeout_s
         self.ended_by = ""
         self.actuator_failsafe = False
-        self.out, self.progress = out, progress
+        self.out = out
         # a serial link runs on wall time; the real Phantom has nothing else
         self.realtime = realtime or self.manifest.endpoints[self.endpoint].wall_time
         self.serial: SerialPair | None = None
-        self.frame_period = 1.0 / cfg.camera.rate_hz
+        self.follow = Follower(
+            cfg, progress, REALTIME_TIMEOUT_S if self.realtime else LOCKSTEP_TIMEOUT_S,
+            "the " + self.manifest.publishers(self.progress_topic.key)[0])
         self.prefix = prefix or env.get("FLATNAV_PREFIX") or DEFAULT_PREFIX
         self.env = dict(env)
         if self.manifest.path is not None:
@@ -149,10 +149,16 @@ class Launcher:
         self.children: dict[str, Child] = {}
         self.harness: Harness | None = None
         self.parts: dict[str, list[Path]] = {n: [] for n in self.manifest.recorders}
-        self.phase = MissionStatus(t=0.0, phase="climb", detail="")
-        self.sim_t = -1.0
-        self._last_sim_wall = 0.0
         self.router_restarts = 0
+
+    @property
+    def phase(self) -> MissionStatus:
+        return self.follow.status
+
+    @property
+    def sim_t(self) -> float:
+        """The clock's time (s): its progress topic's last message."""
+        return self.follow.sim_t
 
     @property
     def recorder_parts(self) -> list[Path]:
@@ -254,8 +260,7 @@ class Launcher:
     # -- the run --------------------------------------------------------------------
     def _on_truth(self, msg) -> None:
         """The clock's progress topic (sim/target_truth; the estimate without a simulator)."""
-        self.sim_t = msg.t
-        self._last_sim_wall = time.monotonic()
+        self.follow.on_clock(msg.t)
         if self.on_progress is not None:
             self.on_progress(self, msg.t)
 
@@ -270,15 +275,12 @@ class Launcher:
             return None
         return proc if proc is not None and proc.poll() is None else None
 
-    def _on_status(self, msg: MissionStatus) -> None:
-        self.phase = msg
-
     def _on_actuator(self, msg) -> None:
         self.actuator_failsafe = msg.failsafe
 
     def _finished(self) -> bool:
         if not self.wall_clock:
-            return mission_over(self.phase, self.sim_t, self.frame_period)
+            return self.follow.over()
         if self.phase.phase in ("done", "abort"):
             self.ended_by = f"mission {self.phase.phase}"
         if not self.ended_by and self.children[self.clock].proc.poll() == 0:
@@ -297,7 +299,7 @@ class Launcher:
                                router_process=True, role=launcher_role(self.manifest))
         bus = self.harness.bus
         bus.subscribe(self.progress_topic, self._on_truth)
-        bus.subscribe(MISSION_STATUS, self._on_status)
+        bus.subscribe(MISSION_STATUS, self.follow.on_status)
         if self.actuator is not None:
             bus.subscribe(BY_KEY[self.manifest.nodes[self.actuator].actuator.status],
                           self._on_actuator)
@@ -315,28 +317,20 @@ class Launcher:
                 self.harness.wait_alive(self.manifest.names, check=self._check_children)
         except StartupError as exc:
             raise LaunchError(str(exc)) from None
-        wall0 = self._last_sim_wall = time.monotonic()
-        bar = Progress(self.progress)
-        stall_s = REALTIME_TIMEOUT_S if self.realtime else LOCKSTEP_TIMEOUT_S
-        source = "the " + self.manifest.publishers(self.progress_topic.key)[0]
+        self.follow.start()
         try:
             while not self._finished():
                 bus.spin(timeout=WATCH_S)
                 self._check_children()
-                now = time.monotonic()
-                if now - self._last_sim_wall > stall_s:
-                    raise LaunchError(f"nothing new from {source} for {stall_s:g} s: the "
-                                      f"mission stalled at t = {self.sim_t:.3f} s in phase "
-                                      f"{self.phase.phase}")
-                bar.show(max(self.sim_t, 0.0), self.phase.phase, now - wall0)
+                self.follow.check()
+        except Stalled as exc:
+            raise LaunchError(str(exc)) from None
         except KeyboardInterrupt:
             if not self.wall_clock:
                 raise
             self.ended_by = "interrupted (Ctrl-C or SIGTERM)"
             print(f"  {self.ended_by}: failsafe and stop", file=sys.stderr)
-        wall = time.monotonic() - wall0
-        bar.show(max(self.sim_t, 0.0), self.phase.phase, wall, force=True)
-        return wall
+        return self.follow.end()
 
     def close(self) -> None:
         try:
@@ -375,9 +369,8 @@ def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
     for part in launcher.recorder_parts:   # flight.mcap, then one part per recorder restart
         for key, items in load_messages(part, launcher.prefix).items():
             msgs[key].extend(items)
-    metrics = compute_metrics(cfg, msgs, wall)
     # the end as the launcher saw it on the bus (a recording may stop early: a full disk)
-    metrics["phase"], metrics["phase_detail"] = launcher.phase.phase, launcher.phase.detail
+    metrics = launcher.follow.metrics(cfg, msgs, wall)
     metrics["recording_truncated"] = [p.name for p in launcher.recorder_parts
                                       if read_log(p).truncated]
     metrics["transport"] = "zenoh"

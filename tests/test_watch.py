@@ -32,7 +32,7 @@ def test_the_watch_ends_with_the_mission_and_summarises_the_recording(scenario, 
     sim.start()
     over_at = None
     while bus.spin(max_messages=50):
-        if over_at is None and watch.finished():
+        if over_at is None and watch.over():
             over_at = watch.sim_t
     assert sim.finished and watch.status.phase == phase
     assert over_at is not None, "the watch never saw the end"
