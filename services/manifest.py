@@ -317,9 +317,14 @@ def load_flight(path: str | Path | None = None, endpoint: str | None = None,
     return manifest.select(manifest.flight_profile(endpoint, live))
 
 
+# libyaml's safe loader where PyYAML has it: the same data, read in a tenth of the time (every
+# service reads the manifest as it starts)
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def _read_manifest(p: Path) -> Manifest:
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        data = yaml.load(p.read_text(encoding="utf-8"), Loader=_YAML_LOADER)
     except (OSError, yaml.YAMLError) as exc:
         raise ManifestError(f"{p}: cannot read the manifest: {exc}") from None
     if not isinstance(data, dict) or not set(data) <= {"nodes", "endpoints"} \

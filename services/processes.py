@@ -42,10 +42,10 @@ from typing import Callable, Iterable, Mapping, Sequence
 from services.access import (EVERYTHING, LAUNCHER_USER, WATCH, Credentials, Role,
                              observer_roles, roles)
 from services.manifest import load_manifest
+from services.runtime import STOP_TIMEOUT_S
 from services.zenoh_bus import ZenohBus, ZenohSettings, open_router, open_session
 
 STARTUP_TIMEOUT_S = 60.0   # all services alive (imports, sessions) on a busy machine
-STOP_TIMEOUT_S = 10.0      # SIGTERM to exit, then SIGKILL
 ROUTER_UP_TIMEOUT_S = 20.0   # a router process listening
 POLL_S = 0.05
 

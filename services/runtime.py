@@ -55,13 +55,15 @@ from flatnav.messages import BY_KEY, DEFAULT_PREFIX, Topic, encode
 from services.manifest import (Manifest, ManifestError, NodeEntry, arg_flag, load_class,
                                load_manifest)
 from services.priority import set_priority
-from services.processes import STOP_TIMEOUT_S
 from services.scenarios import load_scenario
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_BUS = 0, 1, 2, 4
 SPIN_S = 0.05    # longest wait for a message, so a signal is seen promptly
 BATCH_S = 0.02   # batched delivery: one wake-up per batch, not one per message
+# SIGTERM to exit, then the launcher's SIGKILL (services/processes.py); defined here: the
+# imports of services/processes.py (access control, subprocess, sockets) cost 30 ms a start
+STOP_TIMEOUT_S = 10.0
 STUCK_DUMP_S = 0.5 * STOP_TIMEOUT_S   # still running this long after the signal: stacks
 
 

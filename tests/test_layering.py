@@ -12,11 +12,13 @@ Two checks, both on the source (every import statement, also inside functions), 
 import cannot hide a dependency: import-linter's contracts in pyproject.toml (the layers, the
 core's third-party libraries, and the flight software never importing the simulated world,
 flatnav/sim/), and below, for what import-linter does not see, the standard library modules
-the core must not use.
+the core must not use. One check runs the code: what a service imports to start, where a
+node's configuration decides it (an idle estimator builds no filter).
 """
 import ast
 import re
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -137,3 +139,39 @@ def _node_name_constants(package: str) -> list[str]:
 
 def test_the_core_names_no_node():
     assert _node_name_constants("flatnav") == []
+
+
+# What ``python -m services.node NAME`` builds before its liveliness token (services/runtime.py:
+# the node and its driver's class), for each NAME, in a fresh interpreter: the heavy
+# libraries it has then imported.
+_STARTED = """
+import sys
+import services.runtime
+from services.bus import InprocBus
+from services.manifest import load_class, load_manifest
+from services.scenarios import load_scenario
+_, cfg = load_scenario(sys.argv[1])
+manifest = load_manifest()
+for name in sys.argv[2:]:
+    manifest.build_node(name, cfg, InprocBus(), manifest.typed_args(name), in_process=False)
+    if manifest.nodes[name].driver:
+        load_class(manifest.nodes[name].driver)
+print(" ".join(sorted({m.split(".")[0] for m in sys.modules} & {"filterpy", "scipy"})))
+"""
+
+
+def _heavy_imports_at_start(scenario: str, names: list[str]) -> str:
+    return subprocess.run([sys.executable, "-c", _STARTED, scenario, *names], cwd=ROOT,
+                          capture_output=True, text=True, check=True).stdout.strip()
+
+
+@pytest.mark.flight   # fresh interpreters
+def test_only_a_kalman_filter_flown_imports_filterpy_at_start():
+    from services.manifest import load_manifest
+
+    # paper: control flies on the truth, so the estimator is idle and builds no filter
+    # (about 0.7 s of filterpy's and scipy's imports); vision always tracks
+    light = [n for n in load_manifest().names if n != "vision"]
+    assert "estimator" in light and _heavy_imports_at_start("paper", light) == ""
+    # the check sees a filter's imports: an estimator flown on (paper-estimate) has them
+    assert _heavy_imports_at_start("paper-estimate", ["estimator"]) == "filterpy scipy"

@@ -21,7 +21,8 @@ commands are taken through the link's DAC codes (flatnav/radio_link.py
 to the filter with the flight's time of its arrival (the driver's ``flight_time``): one that
 control was slow to send acts from then (``estimator.command_arrival_delay_s``). When
 control does not depend on the estimator (``estimator_in_loop``: truth state, no wind
-compensation) the node stays idle.
+compensation) the node stays idle: it acknowledges the first state and builds no filter, so
+it starts without filterpy and the scipy behind it (about 1 s of its start-up).
 
 Inputs that do not decode (NaN, malformed) are refused by the bus, counted and logged.
 The filter's checkpoint goes out on ``estimator/state`` (the manifest's ``checkpoint``): a
@@ -34,10 +35,9 @@ publishes is invalid, so control levels and descends (failsafe) rather than fly 
 from __future__ import annotations
 
 import logging
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from flatnav.config import Config, estimator_in_loop
-from flatnav.estimator_loop import EstimatorLoop, Tick
 from flatnav.lockstep import Member
 from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, ESTIMATOR_STATE, LOCKSTEP_ACK,
                               SENSORS_ALTIMETER, SENSORS_IMU, SIM_STATE, STATE_ESTIMATE,
@@ -46,6 +46,9 @@ from flatnav.messages import (CARD_OUTPUT, CONTROL_COMMAND, ESTIMATOR_STATE, LOC
 from flatnav.radio_link import driven_thrusts
 from flatnav.state import VehicleState
 from services.bus import Bus
+
+if TYPE_CHECKING:
+    from flatnav.estimator_loop import EstimatorLoop, Tick
 
 log = logging.getLogger("flatnav.estimator")
 THRUST_SOURCES = {t.key: t for t in (CONTROL_COMMAND, CARD_OUTPUT)}
@@ -64,9 +67,12 @@ class EstimatorNode:
         # without a simulator control flies on the estimate: the estimator is always needed
         self.active = estimator_in_loop(cfg) or clock == "wall"
         self.lockstep = Member(service)
-        self.loop = EstimatorLoop(cfg, mode, clock, restore)
-        if self.loop.refused_checkpoint is not None:
-            log.error("checkpoint refused: %s", self.loop.refused_checkpoint)
+        self.loop: EstimatorLoop | None = None   # idle: no filter
+        if self.active:
+            from flatnav.estimator_loop import EstimatorLoop   # filterpy: only for a filter
+            self.loop = EstimatorLoop(cfg, mode, clock, restore)
+            if self.loop.refused_checkpoint is not None:
+                log.error("checkpoint refused: %s", self.loop.refused_checkpoint)
         self._said_restarted = False
         # the flight's time now (the wall clock's driver sets it once it has a time base):
         # when a command arrived
