@@ -4,8 +4,9 @@
 What the flight stack meets is what the real vehicle gives it:
 
 - the radio link: a serial port (by default a new pseudo-terminal, whose path is printed;
-  ``--port URL``: any pyserial URL). Its bytes go to the joystick card's firmware
-  (flatnav/card.py), whose outputs are the thrusts;
+  ``--port URL``: any pyserial URL), read through the card emulator's own ports
+  (services/card/ports.py) in a thread of its own. Its bytes go to the joystick card's
+  firmware (flatnav/card.py), whose outputs are the thrusts;
 - the video link: the camera's frames as an MJPEG stream over HTTP on the loopback
   (``http://127.0.0.1:PORT/camera.mjpg``), which OpenCV's ``VideoCapture`` (the camera
   service) opens like the video receiver's stream;
@@ -42,14 +43,12 @@ import logging
 import os
 import queue
 import re
-import select
 import threading
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
-import serial
 from msgspec.structs import replace
 
 from flatnav.card import Card
@@ -62,6 +61,7 @@ from flatnav.radio_link import driven_thrusts
 from flatnav.sim.simulation import Simulation
 from flatnav.state import VehicleState
 from services.manifest import load_manifest
+from services.card.ports import READ_TIMEOUT_S, RETRY_S, FdPort, SerialPort
 from services.launcher import SerialPair
 from services.mcap_log import McapLog, load_messages, read_log, recorded_config
 from services.priority import router_priority, set_priority
@@ -70,8 +70,6 @@ from services.signing import load_key
 CAMERA_PATH = "/camera.mjpg"
 JPEG_QUALITY = 95                # the video link's compression (the receiver's MJPEG)
 CLIENT_WAIT_S = 0.5              # a stream client checks this often whether the phantom stopped
-READ_SIZE = 4096
-READ_WAIT_S = 0.05               # the link's reader checks this often whether to stop
 ABOVE_THE_FLIGHT = 10            # priority over every flight service: the vehicle is not theirs
 STALL_S = 0.005                  # the loop this far behind its step: the vehicle stalled
 PREFIX = "phantom"               # the recording's key prefix: not a flight's
@@ -131,41 +129,18 @@ def _handler(feed: FrameFeed) -> type[http.server.BaseHTTPRequestHandler]:
     return Handler
 
 
-class PtyPort:
+class PtyLink(FdPort):
     """A new pseudo-terminal, as hardware in the loop makes it (``SerialPair``): the flight's
-    radio opens ``path``; the phantom reads the other side."""
+    radio opens ``path``; the phantom reads the other side, as the card's process reads its
+    own (services/card/ports.py)."""
 
     def __init__(self):
         self.pair = SerialPair()
+        super().__init__(self.pair.master)
         self.path = self.pair.device
-
-    def read(self, timeout: float) -> bytes:
-        """What has arrived, waiting up to ``timeout`` s for it."""
-        ready, _, _ = select.select([self.pair.master], [], [], max(0.0, timeout))
-        if not ready:
-            return b""
-        try:
-            return os.read(self.pair.master, READ_SIZE)
-        except OSError:   # EIO: nobody holds the other side
-            return b""
 
     def close(self) -> None:
         self.pair.close()
-
-
-class UrlPort:
-    def __init__(self, url: str, baud: int):
-        self.path = url
-        self.ser = serial.serial_for_url(url, baudrate=baud, timeout=0)
-
-    def read(self, timeout: float) -> bytes:
-        """What has arrived, waiting up to ``timeout`` s for a first byte."""
-        self.ser.timeout = max(0.0, timeout)
-        data = self.ser.read(1)
-        return data + self.ser.read(self.ser.in_waiting) if data else b""
-
-    def close(self) -> None:
-        self.ser.close()
 
 
 class LinkReader:
@@ -184,7 +159,12 @@ class LinkReader:
 
     def _read(self) -> None:
         while not self.stop.is_set():
-            data = self.link.read(READ_WAIT_S)
+            try:
+                data = self.link.read()
+            except (OSError, EOFError):   # a lost port (a serial device gone): reopened
+                self.link.lost()          # after RETRY_S, as the card's process does
+                self.stop.wait(RETRY_S)
+                continue
             if data:
                 self.arrivals.put((self.clock(), data))
 
@@ -197,7 +177,7 @@ class LinkReader:
 
     def close(self) -> None:
         self.stop.set()
-        self.thread.join(timeout=5 * READ_WAIT_S)
+        self.thread.join(timeout=5 * READ_TIMEOUT_S)
         self.link.close()
 
 
@@ -251,7 +231,8 @@ def run_phantom(cfg: Config, out: Path, port: str | None = None, camera_port: in
     out.mkdir(parents=True, exist_ok=True)
     set_priority(router_priority(load_manifest()) + ABOVE_THE_FLIGHT, os.environ,
                  logging.getLogger("phantom"))
-    link = PtyPort() if port is None else UrlPort(port, cfg.radio.baud)
+    link = PtyLink() if port is None else SerialPort(port, cfg.radio.baud)
+    where = port or link.path
     feed = FrameFeed()
     server = http.server.ThreadingHTTPServer(("127.0.0.1", camera_port), _handler(feed))
     server.daemon_threads = True
@@ -265,9 +246,9 @@ def run_phantom(cfg: Config, out: Path, port: str | None = None, camera_port: in
     longest_stall, in_stall = 0.0, False
     t0 = time.monotonic()
     reader = LinkReader(link, lambda: time.monotonic() - t0)
-    report(f"radio port: {link.path}")
+    report(f"radio port: {where}")
     report(f"camera: {url}")
-    report(f"fly it: flatnav run --endpoint radio --port {link.path} --camera {url}", flush=True)
+    report(f"fly it: flatnav run --endpoint radio --port {where} --camera {url}", flush=True)
 
     def write(msgs: list[Message]) -> None:
         for m in msgs:

@@ -18,6 +18,7 @@ from flatnav.config import Config
 from flatnav.messages import CARD_OUTPUT, SIM_STATE
 from flatnav.radio_link import Frame, codes_for, encode_frame
 from flatnav_app.phantom import PREFIX, FrameFeed, LinkReader
+from services.card.ports import READ_TIMEOUT_S, RETRY_S
 from services.mcap_log import load_messages
 
 READY_S = 30.0
@@ -49,19 +50,26 @@ def test_a_stream_client_gets_the_next_frame_and_sees_the_end():
 
 
 class _SlowLink:
-    """A link whose first read waits 0.3 s, as a pseudo-terminal's can when the kernel's tty
-    worker is held back."""
+    """A link lost at first (a serial device gone: the reader used to die of it), then whose
+    first read waits 0.3 s, as a pseudo-terminal's can when the kernel's tty worker is held
+    back."""
     def __init__(self):
-        self.reads = [b"late", b"next"]
+        self.reads = [OSError(5, "Input/output error"), b"late", b"next"]
+        self.lost_calls = 0
         self.closed = False
 
-    def read(self, timeout: float) -> bytes:
+    def read(self) -> bytes:
         if not self.reads:
-            time.sleep(timeout)
+            time.sleep(READ_TIMEOUT_S)
             return b""
+        if isinstance(self.reads[0], OSError):
+            raise self.reads.pop(0)
         if len(self.reads) == 2:
             time.sleep(0.3)
         return self.reads.pop(0)
+
+    def lost(self) -> None:
+        self.lost_calls += 1
 
     def close(self) -> None:
         self.closed = True
@@ -76,10 +84,12 @@ def test_the_link_is_read_beside_the_vehicle_and_each_read_stamped_on_arrival():
     start = time.monotonic()
     assert reader.next(0.01) is None and time.monotonic() - start < 0.2
     first = reader.next(2.0)
-    assert first is not None and first[1] == b"late" and first[0] >= 0.3
+    # the loss waited for (RETRY_S), not read again at once; then the slow read
+    assert first is not None and first[1] == b"late" and first[0] >= 0.3 + RETRY_S
     assert reader.next(2.0)[1] == b"next"
     reader.close()
-    assert link.closed and not reader.thread.is_alive()
+    assert link.closed and not reader.thread.is_alive() and link.lost_calls == 1
+
 
 
 @pytest.mark.timeout(120)
