@@ -45,7 +45,6 @@ import logging
 import os
 import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Protocol
@@ -80,6 +79,27 @@ class ServiceContext:
     entry: NodeEntry
     manifest: Manifest
     args: dict          # the node's args as given on the command line, typed (args_type)
+
+
+class StopRequest:
+    """A stop asked for by a signal handler, which runs in the main thread between two of its
+    bytecodes: it must take no lock. ``threading.Event.set`` takes the lock that the same
+    thread holds inside ``Event.wait`` once its timeout is up, so a SIGTERM landing there
+    hung the service until the launcher's SIGKILL (a recorder, its file left unfinished)."""
+
+    def __init__(self):
+        self._signals: list[int] = []   # list.append takes no lock
+
+    def request(self, signum: int = signal.SIGTERM) -> None:
+        self._signals.append(signum)
+
+    @property
+    def requested(self) -> bool:
+        return bool(self._signals)
+
+    def pause(self, s: float) -> None:
+        """Wait ``s`` seconds, a signal handler free to run meanwhile."""
+        time.sleep(s)
 
 
 class NodeDriver:
@@ -189,12 +209,12 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         log.error("%s", exc)
         return EXIT_BUS
 
-    stop = threading.Event()
+    stop = StopRequest()
 
     def on_signal(signum, _frame):
         log.info("%s received: stopping", signal.Signals(signum).name)
         faulthandler.dump_traceback_later(STUCK_DUMP_S)   # to stderr, the log
-        stop.set()
+        stop.request()
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
@@ -233,11 +253,11 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         bus.declare_alive(name)
         log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
         batched = entry.delivery == "batched"
-        while not stop.is_set() and not getattr(driver, "done", False):
+        while not stop.requested and not getattr(driver, "done", False):
             with bus.lock:   # a direct bus delivers under it: the node is never entered twice
                 wait = driver.poll(time.monotonic())
             if batched:   # not on the critical path: wake once per batch, not per message
-                stop.wait(BATCH_S)
+                stop.pause(BATCH_S)
                 bus.spin()
             else:
                 bus.spin(timeout=SPIN_S if wait is None else max(0.0, min(SPIN_S, wait)))
