@@ -179,12 +179,13 @@ def test_the_wall_clock_applies_a_late_command_from_its_arrival():
         bus.spin()
         return node.loop._pending[-1].t   # when the filter will apply it
     assert command(0.1, 5.0) == pytest.approx(0.110)   # no time base yet: its stamp
-    assert node.command_lags == []
+    assert list(node.command_lags) == [] and node.commands_timed == 0
     for k in range(SYNC_TARGETS):
         _arrive(bus, clock, k * FRAME, 10.0 + k * FRAME)
     assert command(0.5, 10.502) == pytest.approx(0.510)   # on time: stamp + 10 ms
     assert command(0.51, 10.527) == pytest.approx(0.533)  # 17 ms late: arrival + 6 ms
-    assert node.command_lags == pytest.approx([0.002, 0.017])
+    assert list(node.command_lags) == pytest.approx([0.002, 0.017])
+    assert node.command_lag_max == pytest.approx(0.017) and node.commands_timed == 2
 
 
 def test_a_first_target_long_after_the_start_means_a_restarted_estimator():

@@ -76,5 +76,6 @@ class EstimatorDriver:
             log.info("stopped: %d wall-clock ticks, %d slips", self.ticks, self.slips)
             lags = sorted(self.node.command_lags)
             if lags:
-                log.info("commands arrived %.1f ms after their time (median; max %.1f ms, "
-                         "%d commands)", 1e3 * lags[len(lags) // 2], 1e3 * lags[-1], len(lags))
+                log.info("commands arrived %.1f ms after their time (median of the last %d; "
+                         "max %.1f ms, %d commands)", 1e3 * lags[len(lags) // 2], len(lags),
+                         1e3 * self.node.command_lag_max, self.node.commands_timed)

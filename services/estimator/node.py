@@ -35,6 +35,8 @@ publishes is invalid, so control levels and descends (failsafe) rather than fly 
 from __future__ import annotations
 
 import logging
+import math
+from collections import deque
 from typing import TYPE_CHECKING, Callable
 
 from flatnav.config import Config, estimator_in_loop
@@ -52,6 +54,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("flatnav.estimator")
 THRUST_SOURCES = {t.key: t for t in (CONTROL_COMMAND, CARD_OUTPUT)}
+COMMAND_LAGS_KEPT = 60_000   # 10 min of commands at 100 Hz
 
 
 class EstimatorNode:
@@ -77,7 +80,11 @@ class EstimatorNode:
         # the flight's time now (the wall clock's driver sets it once it has a time base):
         # when a command arrived
         self.flight_time: Callable[[], float | None] = lambda: None
-        self.command_lags: list[float] = []   # arrival - time of each command, wall clock
+        # arrival - time of the latest commands (wall clock; bounded on a long flight), and
+        # the largest and the count over the whole flight
+        self.command_lags: deque[float] = deque(maxlen=COMMAND_LAGS_KEPT)
+        self.command_lag_max = -math.inf
+        self.commands_timed = 0
         if clock == "sim":
             bus.subscribe(SIM_STATE, self.on_state)
         if not self.active:
@@ -104,6 +111,8 @@ class EstimatorNode:
         arrived = self.flight_time()
         if arrived is not None:
             self.command_lags.append(arrived - msg.t)
+            self.command_lag_max = max(self.command_lag_max, arrived - msg.t)
+            self.commands_timed += 1
         self._publish(self.loop.command(msg.t, thrust, arrived))
 
     def on_target(self, msg: VisionTarget) -> None:
