@@ -253,13 +253,18 @@ class Harness:
         (it raises to give up early: a child that exited)."""
         names = set(names)
         deadline = time.monotonic() + timeout_s
-        while not names <= self.alive:
+        changed = self.bus.alive_changed
+        while True:
+            changed.clear()   # before the test: a token arriving after it wakes the wait
+            if names <= self.alive:
+                return
             if check:
                 check()
             if time.monotonic() > deadline:
                 raise StartupError(f"services not alive after {timeout_s:g} s: "
                                    f"{', '.join(sorted(names - self.alive))}")
-            self.bus.spin(timeout=POLL_S)
+            self.bus.spin()   # what has arrived meanwhile
+            changed.wait(POLL_S)   # a token, or the next check
 
     def _close_router(self) -> None:
         if self.router is not None:

@@ -201,6 +201,7 @@ class ZenohBus(Bus):
         self._declared: list = []   # subscribers and tokens, undeclared on close
         self._closed = False
         self._held: list[tuple[str, bytes]] | None = None   # direct delivery on hold
+        self.alive_changed = threading.Event()   # watch_alive's set changed
 
     # -- publishing -----------------------------------------------------------------
     def publish_raw(self, key: str, payload: bytes, t: float = 0.0) -> None:
@@ -377,7 +378,8 @@ class ZenohBus(Bus):
             self._session.liveliness().declare_token(liveliness_key(service, self.prefix)))
 
     def watch_alive(self) -> set[str]:
-        """A set of the services holding a liveliness token, kept up to date by zenoh."""
+        """A set of the services holding a liveliness token, kept up to date by zenoh;
+        ``alive_changed`` is set at each change (a waiter wakes at once)."""
         base = liveliness_key("", self.prefix)
         alive: set[str] = set()
 
@@ -387,6 +389,7 @@ class ZenohBus(Bus):
                 alive.add(name)
             else:
                 alive.discard(name)
+            self.alive_changed.set()
 
         self._declared.append(self._session.liveliness().declare_subscriber(
             base + "*", _on_zenoh_thread(on_token), history=True))

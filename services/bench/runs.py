@@ -25,7 +25,6 @@ import re
 import statistics
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -100,25 +99,13 @@ def _bare_argv(prefix: str) -> list[str]:
 
 def startup_times(repeat: int = 3) -> dict:
     """Median seconds from spawn to liveliness token, per service and for the bare child;
-    the bare child's peak RSS (MiB) once up, the baseline of :func:`fly`'s. Each token is
-    timed on zenoh's thread as it arrives (``Harness.wait_alive`` polls: up to 50 ms late)."""
+    the bare child's peak RSS (MiB) once up, the baseline of :func:`fly`'s.
+    ``Harness.wait_alive`` wakes as the token arrives."""
     manifest = load_manifest()
     prefix = f"benchup{os.getpid()}"
     harness = Harness(clean_env(os.environ), prefix, "bench")
     times: dict[str, list[float]] = {BARE_NAME: [], **{n: [] for n in manifest.names}}
     bare_rss: list[float] = []
-    base = liveliness_key("", prefix)
-    arrived: dict[str, float] = {}   # name -> perf_counter() when its token arrived
-    woke = threading.Event()
-
-    def on_token(sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            arrived.setdefault(str(sample.key_expr)[len(base):], time.perf_counter())
-            woke.set()
-
-    session = open_session(ZenohSettings.from_env(harness.env))
-    tokens = session.liveliness().declare_subscriber(
-        base + "*", zenoh.handlers.Callback(on_token, indirect=False))
     try:
         for _ in range(repeat):
             for name in times:
@@ -126,18 +113,14 @@ def startup_times(repeat: int = 3) -> dict:
                         service_argv(*manifest.entry_point(name), "--prefix", prefix,
                                      "--log-level", "WARNING",
                                      *(["--out", os.devnull] if name == "recorder" else [])))
-                arrived.pop(name, None)
                 t0 = time.perf_counter()
                 proc = harness.spawn(argv, stderr=subprocess.DEVNULL)
                 try:
-                    while name not in arrived:
-                        if proc.poll() is not None:
-                            raise RuntimeError(f"{name} exited with code {proc.returncode}")
-                        if time.perf_counter() - t0 > READY_TIMEOUT_S:
-                            raise RuntimeError(f"{name} not alive after {READY_TIMEOUT_S:g} s")
-                        woke.wait(0.05)
-                        woke.clear()
-                    times[name].append(arrived[name] - t0)
+                    def exited(p=proc, n=name) -> None:
+                        if p.poll() is not None:
+                            raise RuntimeError(f"{n} exited with code {p.returncode}")
+                    harness.wait_alive([name], READY_TIMEOUT_S, exited)
+                    times[name].append(time.perf_counter() - t0)
                     if name == BARE_NAME:
                         bare_rss.append(peak_rss_mib(proc.pid) or 0.0)
                 finally:
@@ -145,8 +128,6 @@ def startup_times(repeat: int = 3) -> dict:
                 while name in harness.alive:   # its token gone before the next start
                     harness.bus.spin(timeout=0.05)
     finally:
-        tokens.undeclare()
-        session.close()
         harness.close()
     return {"startup_s": {n: statistics.median(v) for n, v in times.items()},
             "bare_rss_mib": statistics.median(bare_rss), "runs": repeat}
