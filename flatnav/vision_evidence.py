@@ -55,11 +55,12 @@ class CandidateEvidence:
         blobs, nearest first; a blob not found scores ``missing_score``, a new one starts."""
         pairs = sorted((math.hypot(b.u - u, b.v - v), i, j)
                        for i, b in enumerate(self._blobs) for j, (u, v, _) in enumerate(ranked))
-        blob_of: dict[int, int] = {}
+        blob_of: dict[int, int] = {}   # candidate -> its blob
+        matched: set[int] = set()
         for d, i, j in pairs:
-            if d <= ASSOCIATE_PX and i not in blob_of.values() and j not in blob_of:
+            if d <= ASSOCIATE_PX and i not in matched and j not in blob_of:
                 blob_of[j] = i
-        matched = set(blob_of.values())
+                matched.add(i)
         for i, b in enumerate(self._blobs):
             if i not in matched:
                 b.scores.append(self._missing)

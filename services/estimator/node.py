@@ -110,8 +110,9 @@ class EstimatorNode:
         thrust = driven_thrusts(self.cfg.radio, msg.thrust) if self.link else tuple(msg.thrust)
         arrived = self.flight_time()
         if arrived is not None:
-            self.command_lags.append(arrived - msg.t)
-            self.command_lag_max = max(self.command_lag_max, arrived - msg.t)
+            lag = arrived - msg.t
+            self.command_lags.append(lag)
+            self.command_lag_max = max(self.command_lag_max, lag)
             self.commands_timed += 1
         self._publish(self.loop.command(msg.t, thrust, arrived))
 
