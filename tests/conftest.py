@@ -13,7 +13,7 @@ so a slow test cannot join the tier unnoticed.
 (pytest-xdist, a module's tests on one worker), then the ``serial`` ones one by one with
 nothing beside them. A test is ``serial`` when it is not fast and its module is in
 ``SERIAL_MODULES`` (real-time flights, watchdogs and rates measured on the wall clock,
-pseudo-terminals, network namespaces, Docker), or when it is marked so by hand.
+pseudo-terminals), or when it is marked so by hand.
 
 Hypothesis runs derandomized (the ``deterministic`` profile) unless ``HYPOTHESIS_PROFILE`` names another: ``fast`` (what
 ``make test-fast`` loads) draws 10 examples a test instead of 100, ``explore`` random ones.
@@ -37,6 +37,12 @@ ROOT = Path(__file__).resolve().parent.parent
 FIXTURES = ROOT / "tests" / "fixtures"
 _counter = itertools.count()
 
+# A session started in the background without job control (`nohup make test &`) inherits
+# SIGINT ignored, and so would every process it starts: the Ctrl-C tests' flights and
+# sweeps would never see their Ctrl-C. The tests run as from a terminal.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 # The pure core, codecs and protocols: no process, no Zenoh, no flight.
 FAST_MODULES = frozenset({
     "test_bench_tools", "test_camera", "test_card", "test_config", "test_control",
@@ -52,13 +58,14 @@ FAST_MODULES = frozenset({
 })
 
 # Their tests that are not fast run alone (the second pass of ``make test``).
+# Lockstep flights over namespaces or Docker (test_hosts, test_sweep_hosts, test_docker)
+# and the launcher's grace periods (seconds of margin) run in the first pass.
 SERIAL_MODULES = frozenset({
     "test_access", "test_bench_scale", "test_camera_service", "test_card", "test_deploy_files",
-    "test_docker", "test_estimator_loop", "test_faults_realtime", "test_foxglove", "test_hil",
-    "test_hosts", "test_launcher_failures", "test_nodes", "test_phantom", "test_play",
-    "test_prerequisites", "test_radio", "test_radio_endpoint", "test_radio_link",
-    "test_recorder", "test_router_service", "test_signing", "test_sim_endpoints",
-    "test_sweep_hosts", "test_vision", "test_watch", "test_zenoh",
+    "test_estimator_loop", "test_faults_realtime", "test_foxglove", "test_hil", "test_nodes",
+    "test_phantom", "test_play", "test_prerequisites", "test_radio", "test_radio_endpoint",
+    "test_radio_link", "test_recorder", "test_router_service", "test_signing",
+    "test_sim_endpoints", "test_vision", "test_zenoh",
 })
 
 # Derandomized: a failing example is the same on every run and every machine, and the

@@ -25,10 +25,11 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
 SCENARIO = str(FIXTURES / "short.toml")
 FAULT_AT_S = 9.0          # sim time of the fault: tracking the path
-# (RMS, max) margin over twice the undisturbed flight flown just before, m: real time on
-# 2 shared cores jitters (measured with the rogue 0.75 mm / 1.1 mm on a quiet machine, 33
-# to 55 mm RMS at a load of 5-10, from late commands, none forged; the forged
-# commands made 14 mm / 33 mm on a quiet one)
+# (RMS, max) horizontal error of a flight the rogue must leave as it was, m: undisturbed,
+# `short` in real time tracks within 0.3 mm (the kill matrix's quiet rows); measured with
+# the rogue 0.75 mm / 1.1 mm on a quiet machine (33 to 55 mm RMS at a load of 5-10, from
+# late commands, none forged: the serial pass runs alone); the forged commands
+# made 14 mm / 33 mm on a quiet one
 QUIET = (0.005, 0.01)
 DOWN_S = 0.7              # the router stays dead this long before its restart
 # A killed control is held back this long before its restart, so that with its start-up
@@ -132,7 +133,6 @@ class Rogue(threading.Thread):
 
 
 def test_a_rogue_client_is_refused_and_changes_nothing(tmp_path, monkeypatch):
-    quiet, _, _ = _fly(tmp_path / "undisturbed", lambda launcher, t: None)
     rogues = []
 
     def start_rogue(launcher, t):
@@ -153,16 +153,12 @@ def test_a_rogue_client_is_refused_and_changes_nothing(tmp_path, monkeypatch):
     recorded = [p for k, p, _, _ in read_log(tmp_path / "flight.mcap").records if k == key]
     print(f"rogue: {len(rogue.forged)} forged commands sent; recorded commands "
           f"{len(recorded)}, forged among them {len(rogue.forged & set(recorded))}; "
-          f"rms {metrics['rms_xy_m'] * 1e3:.3f} mm, max {metrics['max_xy_m'] * 1e3:.3f} mm "
-          f"(undisturbed, just before: {quiet['rms_xy_m'] * 1e3:.3f} mm, "
-          f"{quiet['max_xy_m'] * 1e3:.3f} mm)")
+          f"rms {metrics['rms_xy_m'] * 1e3:.3f} mm, max {metrics['max_xy_m'] * 1e3:.3f} mm")
     assert len(rogue.forged) >= 200
     assert metrics["phase"] == "done"
     assert not rogue.forged & set(recorded)
     assert not any(msgspec.json.decode(p)["thrust"] == [0.0] * 4 for p in recorded)
-    # the undisturbed value, within the jitter of real time on a shared machine
-    assert metrics["rms_xy_m"] <= 2 * quiet["rms_xy_m"] + QUIET[0], (metrics, quiet)
-    assert metrics["max_xy_m"] <= 2 * quiet["max_xy_m"] + QUIET[1], (metrics, quiet)
+    assert metrics["rms_xy_m"] <= QUIET[0] and metrics["max_xy_m"] <= QUIET[1], metrics
 
 
 def test_router_sigkilled_and_restarted_mid_flight(tmp_path, monkeypatch):

@@ -10,7 +10,7 @@ import threading
 import pytest
 
 from services.manifest import load_manifest
-from conftest import (FIXTURES, Fault, flatnav_argv, processes_with, unique_prefix,
+from conftest import (Fault, flatnav_argv, processes_with, unique_prefix,
                       wait_until)
 from flatnav_app.cli import main as flatnav_main
 from flatnav.messages import (CONTROL_COMMAND, ESTIMATOR_STATE, SENSORS_ALTIMETER, SENSORS_IMU,
@@ -148,33 +148,6 @@ def test_ctrl_c_stops_every_process_and_finishes_the_file(tmp_path, spawn):
     times = [t for key, _, t, _ in log.records if key == SIM_STATE.full_key(prefix)]
     assert times[0] == 0.0 and times[-1] >= shown, (shown, times[-3:])
     assert max(b - a for a, b in zip(times, times[1:])) < 1.5 * period   # no state lost
-
-
-@pytest.mark.serial
-def test_realtime_vision_killed_mid_track_is_restarted(tmp_path, spawn):
-    prefix = unique_prefix()
-    proc = spawn(flatnav_argv("run", "--realtime", "--scenario", str(FIXTURES / "short.toml"),
-                              "--out", str(tmp_path)),
-                 _env(prefix), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines: list[str] = []
-    threading.Thread(target=_watch_stderr, args=(proc, lines), daemon=True).start()
-    assert wait_until(lambda: sum("phase track" in ln for ln in lines) >= 2, 120.0), "".join(lines)
-    vision = [pid for pid in processes_with(prefix) if b"services.node\0vision\0" in
-              open(f"/proc/{pid}/cmdline", "rb").read()]
-    assert len(vision) == 1, vision
-    os.kill(vision[0], signal.SIGKILL)
-    out, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 0, "".join(lines)[-2000:]
-    assert "mission done" in out, out
-    assert processes_with(prefix) == []
-    metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert metrics["restarts"] == {"vision": 1}, metrics
-    log = read_log(tmp_path / "flight.mcap")
-    targets = [json.loads(p)["t"] for k, p, _, _ in log.records if k == f"{prefix}/vision/target"]
-    gaps = [b - a for a, b in zip(targets, targets[1:])]
-    assert max(gaps) > 0.2, "the kill left no gap: was vision killed?"
-    assert max(gaps) <= 2.0, f"vision published again only after {max(gaps):.2f} s"
-    assert metrics["rms_xy_m"] < 0.05, metrics   # the offline plan is flown on regardless
 
 
 def _fly_paper_killing(service, at_t, prefix, tmp_path, monkeypatch, **launcher_constants):

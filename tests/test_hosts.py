@@ -8,8 +8,8 @@ switch), on 10.201.0.0/24, all inside namespaces this test creates and deletes:
 - ``b`` 10.201.0.3: vision, planner, the estimator, control and the memory (apart from the
   recorder, the other memory).
 
-``paper`` flies in lockstep across them; the recording's ``sim/state`` must be byte-identical
-to ``flatnav run --inproc`` on one host. With TLS, the router listens on ``tls/`` only, with
+``short`` (``paper`` with the path in 10 s) flies in lockstep across them; the recording's
+``sim/state`` must be byte-identical to ``flatnav run --inproc`` on one host. With TLS, the router listens on ``tls/`` only, with
 certificates this test makes (``openssl``: an authority, the router's certificate for its
 address, one client certificate per host), and asks for client certificates (mutual TLS):
 a client without one is refused. Routers per site: a and b each run a router that their
@@ -39,6 +39,7 @@ HOSTS = {"r": 1, "a": 2, "b": 3}                 # host -> last byte of its addr
 PLACEMENT = {"a": ("sim", "recorder"),
              "b": ("vision", "planner", "estimator", "control", "memory")}
 PORT = 7447
+SCENARIO = "short"
 ROUTER_UP_S = 30.0
 FLIGHT_TIMEOUT_S = 300.0
 
@@ -113,7 +114,7 @@ def hosts():
 def one_host_states(tmp_path_factory):
     out = tmp_path_factory.mktemp("inproc")
     proc = subprocess.run([sys.executable, "-m", "flatnav_app.cli", "run", "--inproc", "--quiet",
-                           "--no-report", "--scenario", "paper", "--out", str(out)],
+                           "--no-report", "--scenario", SCENARIO, "--out", str(out)],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-1500:]
     return _states(out / "flight.mcap", "flatnav")
@@ -184,7 +185,7 @@ def fly_across(hosts: Hosts, tmp_path, transport: str, sites: bool) -> tuple[str
             args = dict(manifest.nodes[name].args)
             if name == "recorder":
                 args["out"] = str(recording)
-            argv = [sys.executable, "-m", *manifest.entry_point(name), "--scenario", "paper",
+            argv = [sys.executable, "-m", *manifest.entry_point(name), "--scenario", SCENARIO,
                     "--prefix", prefix, *arg_flags(args)]
             with open(logs / f"{name}.log", "ab") as log:
                 nodes[name] = hosts.popen(host, argv, env[host], log)
@@ -192,7 +193,7 @@ def fly_across(hosts: Hosts, tmp_path, transport: str, sites: bool) -> tuple[str
 
     watch = subprocess.run(
         ["ip", "netns", "exec", hosts.ns["a"], sys.executable, "-m", "flatnav_app.cli", "watch",
-         "--scenario", "paper"], env=env["a"], cwd=ROOT,
+         "--scenario", SCENARIO], env=env["a"], cwd=ROOT,
         capture_output=True, text=True, timeout=FLIGHT_TIMEOUT_S)
     crashed = {n: p.returncode for n, p in nodes.items() if p.poll() is not None}
     assert watch.returncode == 0 and not crashed, (
@@ -213,8 +214,8 @@ def fly_across(hosts: Hosts, tmp_path, transport: str, sites: bool) -> tuple[str
 
 @pytest.mark.parametrize("transport, sites", [("tcp", False), ("tls", False), ("tls", True)],
                          ids=["tcp", "tls", "tls-routers-per-site"])
-def test_paper_across_three_hosts_flies_the_one_host_states(hosts, tmp_path, transport, sites,
+def test_a_flight_across_three_hosts_flies_the_one_host_states(hosts, tmp_path, transport, sites,
                                                             one_host_states):
     _, states = fly_across(hosts, tmp_path, transport, sites)
-    assert len(states) > 2000
+    assert len(states) > 1600   # short: 16.8 s of flight, a state every 10 ms
     assert states == one_host_states

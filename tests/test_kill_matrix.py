@@ -11,10 +11,11 @@ docs/services.md ("The kill matrix").
 import os
 import re
 
+import msgspec
 import pytest
 
 from conftest import FIXTURES, Fault, processes_with, unique_prefix, wait_until
-from flatnav.messages import SIM_STATE
+from flatnav.messages import SIM_STATE, VISION_TARGET
 from services.mcap_log import read_log
 from services.scenarios import load_scenario, scenario_path
 
@@ -36,6 +37,9 @@ KILL_AT_S = {"climb": 2.0, "search": 5.1, "track": 10.0}   # sim time of each ki
 # 0.11 m / 0.21 m (router); the others stay within 0.3 mm as without a kill.
 REALTIME_BOUNDS = {"control": (0.2, 0.6), "router": (0.2, 0.6)}
 QUIET_BOUNDS = (0.01, 0.02)
+# A restarted vision publishes again within this long of its kill, s (its start-up and the
+# next frame)
+VISION_BACK_S = 2.0
 
 
 def _fly_killing(services, scenario, tmp_path, realtime):
@@ -59,14 +63,17 @@ def _fly_killing(services, scenario, tmp_path, realtime):
     return metrics, prefix, list(phases.pop())
 
 
+def _payloads(out, topic, prefix):
+    """Every recorded payload of ``topic``, parts in order."""
+    key = topic.full_key(prefix)
+    return [p for part in sorted(out.glob("flight*.mcap"))
+            for k, p, _, _ in read_log(part).records if k == key]
+
+
 def _states(out, prefix):
-    """Every recorded sim/state payload, parts in order. A resumed sim, or one that resends
-    after a restart, sends its waiting state again: the recorder records it once."""
-    key = SIM_STATE.full_key(prefix)
-    payloads = []
-    for part in sorted(out.glob("flight*.mcap")):
-        payloads += [p for k, p, _, _ in read_log(part).records if k == key]
-    return payloads
+    """Every recorded sim/state payload. A resumed sim, or one that resends after a
+    restart, sends its waiting state again: the recorder records it once."""
+    return _payloads(out, SIM_STATE, prefix)
 
 
 @pytest.fixture(scope="module")
@@ -110,9 +117,16 @@ def test_lockstep_flight_is_unchanged_by_two_kills_at_once_in_each_phase(service
 @pytest.mark.serial
 @pytest.mark.parametrize("service", SERVICES)
 def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_path):
-    metrics, _, phases = _fly_killing(service, str(FIXTURES / "short.toml"), tmp_path, True)
+    metrics, prefix, phases = _fly_killing(service, str(FIXTURES / "short.toml"), tmp_path,
+                                           True)
     assert phases == ["climb", "search", "track"]
     assert metrics["phase"] == "done" and metrics["restarts"] == {service: 3}
+    if service == "vision":   # a target every frame, detected or not, but after each kill
+        times = [msgspec.json.decode(p)["t"] for p in _payloads(tmp_path, VISION_TARGET, prefix)]
+        gaps = [b - a for a, b in zip(times, times[1:])]
+        print(f"realtime vision: its 3 longest gaps {sorted(gaps)[-3:]} s")
+        assert sum(g > 0.2 for g in gaps) >= 3, "a kill left no gap: was vision killed?"
+        assert max(gaps) <= VISION_BACK_S, f"vision published again only after {max(gaps):.2f} s"
     rms, worst = REALTIME_BOUNDS.get(service, QUIET_BOUNDS)
     print(f"realtime {service}: rms {metrics['rms_xy_m']:.4g} m, max {metrics['max_xy_m']:.4g} m, "
           f"image {metrics['rms_image_px']:.3g} px, wall {metrics['wall_s']:.1f} s")
