@@ -4,9 +4,9 @@ for state. Real time: the mission completes within the bounds below. Double faul
 recorder together with the nodes that restart from the bus's memory, and the router with
 control, in lockstep.
 
-One flight per service and mode (its three kills in the same flight, each waiting until
-the service is back), so the 36 cases take 12 flights. The table of outcomes is in
-docs/services.md ("The kill matrix").
+Every flight is `short`. One flight per service and mode (its three kills in the same
+flight, each waiting until the service is back), so the 42 cases take 14 flights. The
+table of outcomes is in docs/services.md ("The kill matrix").
 """
 import os
 import re
@@ -27,6 +27,7 @@ SERVICES = ("sim", "vision", "planner", "control", "memory", "recorder", "router
 # plan, 500 states more) and recorder+vision flew 1801 states differently (by 1e-11)
 DOUBLE_FAULTS = (("recorder", "sim"), ("recorder", "vision"), ("recorder", "planner"),
                  ("router", "control"))
+SHORT = str(FIXTURES / "short.toml")   # `paper` with the path in 10 s: tracked from 5.8 s
 KILL_AT_S = {"climb": 2.0, "search": 5.1, "track": 10.0}   # sim time of each kill
 # Real time, per service: (RMS, max) horizontal error against the planned path, m: the
 # recovery issue's real-time target. A dead control or router stops the commands (the
@@ -81,13 +82,13 @@ def undisturbed(tmp_path_factory):
     from services.inproc import run_inproc
 
     out = tmp_path_factory.mktemp("undisturbed")
-    run_inproc(load_scenario("paper")[1], out, progress=False)
+    run_inproc(load_scenario(SHORT)[1], out, progress=False)
     return _states(out, "flatnav")
 
 
 @pytest.mark.parametrize("service", SERVICES)
 def test_lockstep_flight_is_unchanged_by_a_kill_in_each_phase(service, undisturbed, tmp_path):
-    metrics, prefix, phases = _fly_killing(service, "paper", tmp_path, False)
+    metrics, prefix, phases = _fly_killing(service, SHORT, tmp_path, False)
     print(f"lockstep {service}: wall {metrics['wall_s']:.1f} s, restarts {metrics['restarts']}")
     assert phases == ["climb", "search", "track"]
     assert metrics["phase"] == "done" and metrics["restarts"] == {service: 3}
@@ -108,7 +109,7 @@ def test_lockstep_flight_is_unchanged_by_a_kill_in_each_phase(service, undisturb
 @pytest.mark.parametrize("services", DOUBLE_FAULTS, ids="+".join)
 def test_lockstep_flight_is_unchanged_by_two_kills_at_once_in_each_phase(services, undisturbed,
                                                                           tmp_path):
-    metrics, prefix, phases = _fly_killing(services, "paper", tmp_path, False)
+    metrics, prefix, phases = _fly_killing(services, SHORT, tmp_path, False)
     assert phases == ["climb", "search", "track"]
     assert metrics["phase"] == "done" and metrics["restarts"] == {s: 3 for s in services}
     assert _states(tmp_path, prefix) == undisturbed
@@ -117,8 +118,7 @@ def test_lockstep_flight_is_unchanged_by_two_kills_at_once_in_each_phase(service
 @pytest.mark.serial
 @pytest.mark.parametrize("service", SERVICES)
 def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_path):
-    metrics, prefix, phases = _fly_killing(service, str(FIXTURES / "short.toml"), tmp_path,
-                                           True)
+    metrics, prefix, phases = _fly_killing(service, SHORT, tmp_path, True)
     assert phases == ["climb", "search", "track"]
     assert metrics["phase"] == "done" and metrics["restarts"] == {service: 3}
     if service == "vision":   # a target every frame, detected or not, but after each kill
