@@ -12,13 +12,16 @@ COPY flatnav/ flatnav/
 COPY services/ services/
 COPY flatnav_app/ flatnav_app/
 RUN pip install --no-cache-dir . \
+ && python -m services.compose_secrets folders /secrets \
  && rm -rf /src \
  && useradd --create-home --uid 10001 flatnav \
- && mkdir /data && chown flatnav:flatnav /data
+ && mkdir /data && chown -R flatnav:flatnav /data /secrets
 # python -m imports from the working directory first: one without sources
 WORKDIR /app
 
-# /data: where the recorder writes; a named volume mounted there starts with this owner
+# /data: where the recorder writes; /secrets/*: the credentials' folders (the router makes
+# them on the first start, services/compose_secrets.py); a named volume mounted on one
+# starts with this owner
 USER flatnav
 EXPOSE 7447
 CMD ["python", "-m", "services.router"]

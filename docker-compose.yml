@@ -1,29 +1,30 @@
 # Generated from services/dataflow.yml by `python -m services.compose`;
 # tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.
-#   docker compose build
-#   docker compose up --exit-code-from mission   # flies the `paper` mission,
-#       prints progress and the summary, ends with the mission's exit code
+#   docker compose up --exit-code-from mission   # builds the image the first
+#       time, flies the `paper` mission, prints progress and the summary, ends
+#       with the mission's exit code
 #   docker compose --profile hardware up --exit-code-from mission   # + the radio
 #   docker compose --profile live up --exit-code-from mission   # + the Foxglove
 #       live view on ws://127.0.0.1:8765
 #   docker compose run --rm replay [--service NAME]   # replay the recording
 #   docker compose --profile campaign up --scale worker=4 --exit-code-from sweep
 #       sweep   # flatnav sweep on a Dask scheduler and 4 workers (docs/campaigns.md)
-#   docker compose down -v   # remove the containers and the recording's volume
+#   docker compose down -v   # remove the containers, the recording and the
+#       credentials (fresh ones on the next up)
 # One image, built once by the router service, shared by every service
 # (pull_policy: never on the others: nothing is pulled from a registry). The
 # router listens on 0.0.0.0 inside its container, on the compose network only.
 # docs/deploy.md: several hosts, routers per site, TLS.
-# Access control (services/access.py): make the secrets first, fresh, with
-#   python -m services.access secrets --readable --dictionary /run/secrets/flatnav-users
-#   (or FLATNAV_SECRETS=DIR for another folder of them)
+# Access control (services/access.py): the router makes a password per service
+# on the first up, in a volume per service; each service mounts its own
+# (services/compose_secrets.py).
 services:
   router:
     build: .
     image: flatnav:latest
     pull_policy: build
-    command: [python, -m, services.router]
-    environment: {ZENOH_CONFIG: /run/secrets/flatnav-router.json5}
+    command: [python, -m, services.router, --credentials, /secrets]
+    environment: {ZENOH_LISTEN: 'tcp/0.0.0.0:7447'}
     healthcheck:
       test: [CMD, python, -c, 'import socket; socket.create_connection((''127.0.0.1'', 7447), 1)']
       interval: 1s
@@ -32,80 +33,84 @@ services:
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-    secrets: [flatnav-router.json5, flatnav-users]
+    volumes: ['secrets-router:/secrets/router', 'secrets-sim:/secrets/sim', 'secrets-vision:/secrets/vision',
+      'secrets-planner:/secrets/planner', 'secrets-control:/secrets/control', 'secrets-estimator:/secrets/estimator',
+      'secrets-radio:/secrets/radio', 'secrets-card:/secrets/card', 'secrets-camera:/secrets/camera',
+      'secrets-foxglove:/secrets/foxglove', 'secrets-memory:/secrets/memory', 'secrets-recorder:/secrets/recorder',
+      'secrets-launcher:/secrets/launcher', 'secrets-watch:/secrets/watch']
   mission:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, flatnav_app.cli, watch, --scenario, paper]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: watch, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-watch}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: watch, ZENOH_PASSWORD_FILE: /secrets/watch/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-    secrets: [flatnav-watch]
+    volumes: ['secrets-watch:/secrets/watch:ro']
   sim:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.node, sim, --scenario, paper, --mode, lockstep, --thrust-from, control/command]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: sim, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-sim}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: sim, ZENOH_PASSWORD_FILE: /secrets/sim/password}
     depends_on:
       router: {condition: service_healthy}
       mission: {condition: service_started}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-    secrets: [flatnav-sim]
+    volumes: ['secrets-sim:/secrets/sim:ro']
   vision:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.node, vision, --scenario, paper, --image, sim/camera]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: vision, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-vision}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: vision, ZENOH_PASSWORD_FILE: /secrets/vision/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-    secrets: [flatnav-vision]
+    volumes: ['secrets-vision:/secrets/vision:ro']
   planner:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.node, planner, --scenario, paper, --state, sim/state]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: planner, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-planner}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: planner, ZENOH_PASSWORD_FILE: /secrets/planner/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-    secrets: [flatnav-planner]
+    volumes: ['secrets-planner:/secrets/planner:ro']
   control:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.node, control, --scenario, paper, --state, '']
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: control, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-control}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: control, ZENOH_PASSWORD_FILE: /secrets/control/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-    secrets: [flatnav-control]
+    volumes: ['secrets-control:/secrets/control:ro']
   estimator:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.node, estimator, --scenario, paper, --mode, lockstep, --thrust-from,
       control/command, --clock, sim, --link, 'False']
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: estimator, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-estimator}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: estimator, ZENOH_PASSWORD_FILE: /secrets/estimator/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-    secrets: [flatnav-estimator]
+    volumes: ['secrets-estimator:/secrets/estimator:ro']
   radio:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.node, radio, --scenario, paper, --profile, hardware, --port, /dev/rfcomm0]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: radio, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-radio}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: radio, ZENOH_PASSWORD_FILE: /secrets/radio/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
@@ -113,12 +118,12 @@ services:
     stop_grace_period: 15s
     profiles: [hardware]
     devices: ['/dev/rfcomm0:/dev/rfcomm0']
-    secrets: [flatnav-radio]
+    volumes: ['secrets-radio:/secrets/radio:ro']
   camera:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.camera, --scenario, paper, --profile, hardware, --source, '0']
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: camera, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-camera}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: camera, ZENOH_PASSWORD_FILE: /secrets/camera/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
@@ -126,13 +131,13 @@ services:
     stop_grace_period: 15s
     profiles: [hardware]
     devices: ['/dev/video0:/dev/video0']
-    secrets: [flatnav-camera]
+    volumes: ['secrets-camera:/secrets/camera:ro']
   foxglove:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.node, foxglove, --scenario, paper, --profile, live, --host, 0.0.0.0,
       --port, '8765']
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: foxglove, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-foxglove}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: foxglove, ZENOH_PASSWORD_FILE: /secrets/foxglove/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
@@ -140,31 +145,30 @@ services:
     stop_grace_period: 15s
     profiles: [live]
     ports: ['127.0.0.1:8765:8765']
-    secrets: [flatnav-foxglove]
+    volumes: ['secrets-foxglove:/secrets/foxglove:ro']
   memory:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.node, memory, --scenario, paper]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: memory, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-memory}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: memory, ZENOH_PASSWORD_FILE: /secrets/memory/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-    secrets: [flatnav-memory]
+    volumes: ['secrets-memory:/secrets/memory:ro']
   recorder:
     image: flatnav:latest
     pull_policy: never
     command: [python, -m, services.node, recorder, --scenario, paper, --out, /data/flight.mcap, --mode,
       lockstep]
-    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: recorder, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-recorder}
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: recorder, ZENOH_PASSWORD_FILE: /secrets/recorder/password}
     depends_on:
       router: {condition: service_healthy}
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-    volumes: ['flight-data:/data']
-    secrets: [flatnav-recorder]
+    volumes: ['flight-data:/data', 'secrets-recorder:/secrets/recorder:ro']
   replay:
     image: flatnav:latest
     pull_policy: never
@@ -212,18 +216,7 @@ services:
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
-volumes: {flight-data: null, campaign-data: null}
-secrets:
-  flatnav-router.json5: {file: '${FLATNAV_SECRETS:-./secrets}/router.json5'}
-  flatnav-users: {file: '${FLATNAV_SECRETS:-./secrets}/users.txt'}
-  flatnav-watch: {file: '${FLATNAV_SECRETS:-./secrets}/watch.password'}
-  flatnav-sim: {file: '${FLATNAV_SECRETS:-./secrets}/sim.password'}
-  flatnav-vision: {file: '${FLATNAV_SECRETS:-./secrets}/vision.password'}
-  flatnav-planner: {file: '${FLATNAV_SECRETS:-./secrets}/planner.password'}
-  flatnav-control: {file: '${FLATNAV_SECRETS:-./secrets}/control.password'}
-  flatnav-estimator: {file: '${FLATNAV_SECRETS:-./secrets}/estimator.password'}
-  flatnav-radio: {file: '${FLATNAV_SECRETS:-./secrets}/radio.password'}
-  flatnav-camera: {file: '${FLATNAV_SECRETS:-./secrets}/camera.password'}
-  flatnav-foxglove: {file: '${FLATNAV_SECRETS:-./secrets}/foxglove.password'}
-  flatnav-memory: {file: '${FLATNAV_SECRETS:-./secrets}/memory.password'}
-  flatnav-recorder: {file: '${FLATNAV_SECRETS:-./secrets}/recorder.password'}
+volumes: {flight-data: null, campaign-data: null, secrets-router: null, secrets-sim: null, secrets-vision: null,
+  secrets-planner: null, secrets-control: null, secrets-estimator: null, secrets-radio: null, secrets-card: null,
+  secrets-camera: null, secrets-foxglove: null, secrets-memory: null, secrets-recorder: null, secrets-launcher: null,
+  secrets-watch: null}

@@ -160,7 +160,7 @@ def router_config(users: Mapping[str, Role], prefix: str | Sequence[str], listen
             "access_control": access_control(users, prefix)}
 
 
-def _write_private(path: Path, text: str, mode: int = 0o600) -> None:
+def write_private(path: Path, text: str, mode: int = 0o600) -> None:
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
     os.fchmod(fd, mode)   # an existing file keeps its mode otherwise
     with os.fdopen(fd, "w") as f:
@@ -185,8 +185,8 @@ class Credentials:
         users = tuple(users)
         passwords = {u: secrets.token_urlsafe(24) for u in users}   # never a ':'
         for user, password in passwords.items():
-            _write_private(directory / f"{user}{PASSWORD_SUFFIX}", password, file_mode)
-        _write_private(directory / DICTIONARY,
+            write_private(directory / f"{user}{PASSWORD_SUFFIX}", password, file_mode)
+        write_private(directory / DICTIONARY,
                        "".join(f"{u}:{p}\n" for u, p in passwords.items()), file_mode)
         return cls(directory, users, file_mode)
 
@@ -214,7 +214,7 @@ class Credentials:
                             listen: Iterable[str], dictionary_file: str | None = None) -> Path:
         path = self.directory / ROUTER_CONFIG
         conf = router_config(users, prefix, listen, dictionary_file or str(self.dictionary))
-        _write_private(path, json.dumps(conf, indent=2) + "\n", self.file_mode)
+        write_private(path, json.dumps(conf, indent=2) + "\n", self.file_mode)
         return path
 
 

@@ -4,8 +4,8 @@
 file against it. One container per node of the profiles compose offers, the router, the
 mission watcher (``flatnav watch``, ending ``up`` with the mission's code), the replay
 profile, the campaign profile (``flatnav sweep`` on a Dask scheduler and workers,
-docs/campaigns.md), and access control's secrets (the files ``python -m services.access``
-writes).
+docs/campaigns.md), and access control's credentials (made by the router on the first
+start: services/compose_secrets.py).
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ import sys
 
 import yaml
 
-from services.access import DICTIONARY, PASSWORD_SUFFIX, ROUTER_CONFIG, ROUTER_PORT, WATCH
+from services import compose_secrets
+from services.access import ROUTER_PORT, WATCH
 from services.manifest import Manifest, arg_flags, load_manifest
 
 COMPOSE_PROFILES = ("hardware", "live")   # profiles docker compose offers
@@ -102,32 +103,26 @@ def _compose_campaign(scenario: str) -> dict:
     }
 
 
-SECRETS_DIR = "secrets"          # next to docker-compose.yml, written by services.access
-SECRET_PREFIX = "flatnav-"
-RUN_SECRETS = "/run/secrets"     # where compose mounts them
-
-
-def _secrets_hook(services: dict) -> dict:
-    """Compose's side of access control: the router reads its config (and through it the
-    user dictionary) from secrets, each client its own password (a node as itself, the
-    mission watcher as ``watch``; the replay uses no router); the compose file's
-    ``secrets`` section, pointing at the files ``python -m services.access`` writes."""
-    # zenoh reads a config file by its extension: the secret's name keeps it
-    files = {"router.json5": ROUTER_CONFIG, "users": DICTIONARY}
+def _credentials_hook(services: dict, manifest: Manifest) -> dict:
+    """Compose's side of access control (services/compose_secrets.py): the router makes
+    the credentials on the first start in a volume per user, and reads its config from
+    its own; each client mounts its user's volume alone, read-only (a node as itself, the
+    mission watcher as ``watch``; the replay and the campaign use no router). The volumes,
+    for the compose file's ``volumes``."""
+    folders = [compose_secrets.ROUTER, *compose_secrets.users(manifest)]
+    root = compose_secrets.ROOT
     router = services["router"]
-    router["environment"] = {"ZENOH_CONFIG": f"{RUN_SECRETS}/{SECRET_PREFIX}router.json5"}
-    router["secrets"] = [f"{SECRET_PREFIX}router.json5", f"{SECRET_PREFIX}users"]
+    router["command"] = [*router["command"], "--credentials", root]
+    router["volumes"] = [f"{compose_secrets.volume(f)}:{root}/{f}" for f in folders]
     for name, svc in services.items():
         if name in ("router", REPLAY, *CAMPAIGN_SERVICES):
             continue
         user = WATCH if name == MISSION else name
-        files[user] = user + PASSWORD_SUFFIX
         svc["environment"].update({"ZENOH_USER": user, "ZENOH_PASSWORD_FILE":
-                                   f"{RUN_SECRETS}/{SECRET_PREFIX}{user}"})
-        svc["secrets"] = [SECRET_PREFIX + user]
-    # ${FLATNAV_SECRETS}: another folder of them (a test's); compose's own interpolation
-    return {SECRET_PREFIX + k: {"file": f"${{FLATNAV_SECRETS:-./{SECRETS_DIR}}}/{f}"}
-            for k, f in files.items()}
+                                   f"{root}/{user}/{compose_secrets.PASSWORD}"})
+        svc["volumes"] = [*svc.get("volumes", []),
+                          f"{compose_secrets.volume(user)}:{root}/{user}:ro"]
+    return {compose_secrets.volume(f): None for f in folders}
 
 
 def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
@@ -170,28 +165,28 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
                                            str(recorder.args[recorder.records]))
     services.update(_compose_campaign(scenario))
     volumes[f"{CAMPAIGN}-data"] = None
-    secrets = _secrets_hook(services)
+    volumes.update(_credentials_hook(services, manifest))
     header = ("# Generated from services/dataflow.yml by `python -m services.compose`;\n"
               "# tests/test_deploy_files.py checks that it is up to date. Do not edit by hand.\n"
-              "#   docker compose build\n"
-              "#   docker compose up --exit-code-from mission   # flies the `paper` mission,\n"
-              "#       prints progress and the summary, ends with the mission's exit code\n"
+              "#   docker compose up --exit-code-from mission   # builds the image the first\n"
+              "#       time, flies the `paper` mission, prints progress and the summary, ends\n"
+              "#       with the mission's exit code\n"
               "#   docker compose --profile hardware up --exit-code-from mission   # + the radio\n"
               "#   docker compose --profile live up --exit-code-from mission   # + the Foxglove\n"
               "#       live view on ws://127.0.0.1:8765\n"
               "#   docker compose run --rm replay [--service NAME]   # replay the recording\n"
               "#   docker compose --profile campaign up --scale worker=4 --exit-code-from sweep\n"
               "#       sweep   # flatnav sweep on a Dask scheduler and 4 workers (docs/campaigns.md)\n"
-              "#   docker compose down -v   # remove the containers and the recording's volume\n"
+              "#   docker compose down -v   # remove the containers, the recording and the\n"
+              "#       credentials (fresh ones on the next up)\n"
               "# One image, built once by the router service, shared by every service\n"
               "# (pull_policy: never on the others: nothing is pulled from a registry). The\n"
               "# router listens on 0.0.0.0 inside its container, on the compose network only.\n"
               "# docs/deploy.md: several hosts, routers per site, TLS.\n"
-              "# Access control (services/access.py): make the secrets first, fresh, with\n"
-              f"#   python -m services.access {SECRETS_DIR} --readable --dictionary "
-              f"{RUN_SECRETS}/{SECRET_PREFIX}users\n"
-              "#   (or FLATNAV_SECRETS=DIR for another folder of them)\n")
-    body = yaml.safe_dump({"services": services, "volumes": volumes, "secrets": secrets},
+              "# Access control (services/access.py): the router makes a password per service\n"
+              "# on the first up, in a volume per service; each service mounts its own\n"
+              "# (services/compose_secrets.py).\n")
+    body = yaml.safe_dump({"services": services, "volumes": volumes},
                           sort_keys=False, default_flow_style=None, width=100)
     return header + body.replace("null\n", "{}\n")
 

@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from conftest import ROOT
+from services import compose_secrets
 from services.compose import (CAMPAIGN, CAMPAIGN_SERVICES, COMPOSE_PROFILES, DASK_PORT, MISSION,
                               REPLAY, compose_file)
 from services.manifest import load_manifest
@@ -69,8 +70,8 @@ def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name):
     assert command[:2 + len(entry)] == ["python", "-m", *entry]
     assert _runnable(entry[0]), f"python -m {entry[0]}: no such module in the image"
     args = command[2 + len(entry):]
-    if name == "router":
-        assert args == [], "the router takes no arguments (its environment configures it)"
+    if name == "router":   # its credentials' folder, the rest from its environment
+        assert args == ["--credentials", compose_secrets.ROOT]
         return
     entry = MANIFEST.nodes[name]
     parsed = build_parser(name, entry).parse_args(args)   # exits 2 if refused
@@ -84,10 +85,10 @@ def test_each_service_runs_its_module_with_arguments_it_accepts(compose, name):
 def test_every_client_joins_the_router(compose):
     services = compose["services"]
     router_env = _env(services["router"])
-    assert "ZENOH_CONNECT" not in router_env
-    # its config is a secret (services.access writes it, listening on the default port)
-    assert router_env["ZENOH_CONFIG"] == "/run/secrets/flatnav-router.json5"
+    assert "ZENOH_CONNECT" not in router_env and "ZENOH_CONFIG" not in router_env
+    # its config is made with the credentials (services/compose_secrets.py), listening here
     from services.access import DEFAULT_LISTEN
+    assert router_env["ZENOH_LISTEN"] == DEFAULT_LISTEN
     port = _port(DEFAULT_LISTEN)
     assert port in " ".join(services["router"]["healthcheck"]["test"]), \
         "the healthcheck probes another port"
@@ -125,7 +126,10 @@ def test_the_replay_profile_reads_the_recording_read_only(compose):
     recorder = services["recorder"]
     out = recorder["command"][recorder["command"].index("--out") + 1]
     assert args.log == out
-    assert replay["volumes"] == [f"{v}:ro" for v in recorder["volumes"]]
+    assert replay["volumes"] == [f"{v}:ro" for v in recorder["volumes"]
+                                 if not v.startswith("secrets-")]   # no credentials
+
+
 def test_the_campaign_profile_runs_flatnav_sweep_on_a_dask_scheduler_and_workers(compose):
     services = compose["services"]
     scheduler, worker, sweep = (services[n] for n in ("scheduler", "worker", "sweep"))
@@ -148,32 +152,41 @@ def test_the_campaign_profile_runs_flatnav_sweep_on_a_dask_scheduler_and_workers
     assert volume in compose["volumes"] and args.out.startswith(path + "/")
     # no router, no Zenoh, no secrets: a run is an in-process mission
     for name in CAMPAIGN_SERVICES:
-        assert "router" not in services[name].get("depends_on", {}) and "secrets" not in \
-            services[name] and not any(k.startswith("ZENOH") for k in _env(services[name]))
+        assert "router" not in services[name].get("depends_on", {}) and not any(
+            v.startswith("secrets-") for v in services[name].get("volumes", [])) and not any(
+            k.startswith("ZENOH") for k in _env(services[name]))
     assert "--profile campaign up --scale worker=" in (ROOT / "docker-compose.yml").read_text()
 
 
-def test_access_control_comes_from_secrets(compose, tmp_path):
-    """The compose secrets hook: the router's config and dictionary, each node's password,
-    all files python -m services.access writes (and that the image never contains)."""
+def _secret_mounts(svc) -> dict[str, str]:
+    """{volume: mount} of a service's credential volumes."""
+    return dict(m.split(":")[:2] for m in svc.get("volumes", []) if m.startswith("secrets-"))
+
+
+def test_access_control_comes_from_volumes_the_router_fills(compose, tmp_path):
+    """The router mounts every user's credential volume and its own; each client mounts its
+    user's alone, read-only, and reads its password there; the router's config from the
+    first start names the dictionary where the router mounts it."""
     from services import access
 
-    secrets = compose["secrets"]
-    assert compose["services"]["router"]["secrets"] == ["flatnav-router.json5", "flatnav-users"]
-    for name in IN_COMPOSE:
+    users = compose_secrets.users(MANIFEST)
+    router = compose["services"]["router"]
+    folders = [compose_secrets.ROUTER, *users]
+    assert _secret_mounts(router) == {compose_secrets.volume(f): f"/secrets/{f}"
+                                      for f in folders}
+    assert all(compose_secrets.volume(f) in compose["volumes"] for f in folders)
+    for name in (MISSION, *IN_COMPOSE):
         svc = compose["services"][name]
-        assert svc["secrets"] == [f"flatnav-{name}"]
-        assert _env(svc)["ZENOH_USER"] == name
-        assert _env(svc)["ZENOH_PASSWORD_FILE"] == f"/run/secrets/flatnav-{name}"
-    assert _env(compose["services"][MISSION])["ZENOH_USER"] == access.WATCH
-    assert "secrets" not in compose["services"][REPLAY]   # no router: no credentials
-    assert access.main([str(tmp_path / "secrets"), "--dictionary",
-                        "/run/secrets/flatnav-users"]) == 0
-    for key, spec in secrets.items():
-        assert spec["file"].startswith("${FLATNAV_SECRETS:-./secrets}/"), key
-        assert (tmp_path / "secrets" / spec["file"].rsplit("/", 1)[1]).is_file(), key
-    conf = json.loads((tmp_path / "secrets" / "router.json5").read_text())
-    assert conf["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/run/secrets/flatnav-users"
+        user = access.WATCH if name == MISSION else name
+        assert _env(svc)["ZENOH_USER"] == user
+        assert _secret_mounts(svc) == {compose_secrets.volume(user): f"/secrets/{user}"}
+        assert f"{compose_secrets.volume(user)}:/secrets/{user}:ro" in svc["volumes"]
+        assert _env(svc)["ZENOH_PASSWORD_FILE"] == f"/secrets/{user}/password"
+    assert _secret_mounts(compose["services"][REPLAY]) == {}   # no router: no credentials
+    config, _ = compose_secrets.ensure(tmp_path, MANIFEST, "flatnav", access.DEFAULT_LISTEN)
+    conf = json.loads(config.read_text())
+    assert conf["transport"]["auth"]["usrpwd"]["dictionary_file"] == \
+        str(tmp_path / "router" / "users.txt")
     assert "secrets/" in (ROOT / ".dockerignore").read_text().split()
 
 

@@ -1,8 +1,8 @@
-"""docker compose for real: build the image, ``up`` flies ``paper`` and ends by itself with
-the mission's code, the replay profile replays the recording, the recording in the volume
-has the ``sim/state`` of ``flatnav run --inproc`` in the same image byte for byte, then
-``down -v``. Access control is on, as for a user: fresh secrets from ``python -m services.access`` (in the
-test's folder, named by ``FLATNAV_SECRETS``).
+"""docker compose for real, as a user on a fresh clone: a bare ``up`` builds the image, the
+router makes the credentials (access control on: services/compose_secrets.py), the flight
+flies ``paper`` and ends by itself with the mission's code; the replay profile replays the
+recording, the recording in the volume has the ``sim/state`` of ``flatnav run --inproc`` in
+the same image byte for byte, then ``down -v``.
 
 Docker comes from ``../shared/tools/docker-offline start`` (beside the clone, where CI
 lays shared/; ``FLATNAV_DOCKER_OFFLINE`` names it elsewhere): Debian's docker.io and
@@ -13,7 +13,6 @@ A daemon the tool started for this test is stopped again at the end.
 import os
 import shutil
 import subprocess
-import sys
 
 import pytest
 
@@ -85,19 +84,17 @@ def _states(path, prefix="flatnav"):
     return [p for k, p, _, _ in read_log(path).records if k == SIM_STATE.full_key(prefix)]
 
 
-def test_compose_up_flies_paper_ends_with_its_code_and_records_the_inproc_states(
+def test_a_bare_compose_up_flies_paper_ends_with_its_code_and_records_the_inproc_states(
         docker, tmp_path):
     compose = [*docker, "-p", f"fn{unique_prefix().lower()}"]
-    secrets = _run([sys.executable, "-m", "services.access", str(tmp_path / "secrets"),
-                    "--readable", "--dictionary", "/run/secrets/flatnav-users"], 60, text=True)
-    assert secrets.returncode == 0, secrets.stderr
-    os.environ["FLATNAV_SECRETS"] = str(tmp_path / "secrets")   # compose reads it
+    # a fresh machine has no image: a bare up builds it, and the router makes the credentials
+    _run(["docker", "image", "rm", "--force", "flatnav:latest"], 120)
     try:
-        build = _run([*compose, "build"], BUILD_TIMEOUT_S, text=True)
-        assert build.returncode == 0, f"image build failed:\n{build.stdout[-2000:]}{build.stderr[-2000:]}"
-        up = _run([*compose, "up", "--exit-code-from", MISSION], UP_TIMEOUT_S, text=True)
+        up = _run([*compose, "up", "--exit-code-from", MISSION], BUILD_TIMEOUT_S + UP_TIMEOUT_S,
+                  text=True)
         out = up.stdout + up.stderr
         assert up.returncode == 0, f"docker compose up exited {up.returncode}:\n{out[-4000:]}"
+        assert "fresh credentials in /secrets" in out, out[-4000:]   # the router's log
         assert "mission done" in out and "rms_xy_m" in out, out[-4000:]   # the summary
         assert "phase track" in out, "no progress line"
         ps = _run([*compose, "ps", "-q"], 60, text=True).stdout.split()
@@ -111,7 +108,6 @@ def test_compose_up_flies_paper_ends_with_its_code_and_records_the_inproc_states
         _volume_file(f"{project}_flight-data", "/data/flight.mcap", tmp_path / "flight.mcap")
     finally:
         down = _run([*compose, "down", "-v", "--remove-orphans"], DOWN_TIMEOUT_S, text=True)
-        os.environ.pop("FLATNAV_SECRETS", None)
     assert down.returncode == 0, down.stderr[-1500:]
     log = read_log(tmp_path / "flight.mcap")
     assert log.truncated is None, f"the recording was not finished: {log.truncated}"
