@@ -15,7 +15,10 @@ fresh credentials; docs/services.md, "Access control").
   puts); answer queries on its ``latched`` outputs (a node reading every key, the
   recorder, is the bus's memory and answers on every key); ask for the latest message
   of its inputs and outputs (a restarted node catches up); hold its liveliness token;
-  the leader (the sim) also watches the others' tokens. So only control may put
+  the leader (the sim) also watches the others' tokens. Every publisher is a zenoh.ext
+  advanced publisher whose cache answers on ``<key>/@adv/pub/...`` (services/zenoh_bus.py):
+  a node answers there for its ``outputs``, and a node reading every key (the recorder) may
+  ask there for every key (``**`` does not match the ``@adv`` chunk). So only control may put
   ``control/command``, and only the nodes with it in their inputs (sim, radio, the
   recorder, the live-view bridge) receive it. The launcher and ``flatnav watch``, which
   follow a flight, may subscribe to what they declare (services/observers.py) and watch
@@ -40,6 +43,7 @@ from services.observers import WATCH_INPUTS, launcher_inputs
 from services.zenoh_bus import SHARED_MEMORY_OFF
 
 ALL = "**"
+ADV = "@adv/**"            # zenoh.ext's own keys under a published key: its cache's queryable
 ROUTER_PORT = 7447         # the deployment router's port inside the compose network
 LIVE = "live"              # liveliness tokens: <prefix>/live/<service> (flatnav.messages)
 DICTIONARY = "users.txt"   # the router's user:password dictionary
@@ -125,6 +129,18 @@ def _rules(user: str, role: Role, prefix: str | Sequence[str]) -> list[dict]:
         (role.query, "query", ["query"], "ingress"),
         (role.query, "answered", ["reply"], "egress"),
         (anything if role.query else (), "queryables", ["declare_queryable"], "egress"),
+    ]
+    # zenoh.ext: each publisher's cache, and the recorder asking it for what it missed
+    # (a recovery query is on the subscriber's key expression, ``<prefix>/**/@adv/pub/<zid>/
+    # <eid>/**``, and its cache replies with the samples' own keys)
+    cached = [f"{k}/{ADV}" for k in role.put]
+    recovers = [f"{ALL}/{ADV}"] if ALL in role.subscribe else []
+    wanted += [
+        (cached, "cache", ["declare_queryable"], "ingress"),
+        ([*role.put, *cached], "cache-replies", ["reply"], "ingress"),
+        ([f"{ALL}/{ADV}"] if role.put else [], "cache-queried", ["query"], "egress"),
+        (recovers, "recover", ["query"], "ingress"),
+        (recovers, "recovered", ["reply", "declare_queryable"], "egress"),
     ]
     rules = [_rule(f"{user}:{what}", msgs, flow, full(keys))
              for keys, what, msgs, flow in wanted if keys]

@@ -64,7 +64,7 @@ from flatnav.messages import BY_KEY, DEFAULT_PREFIX, MISSION_STATUS, MissionStat
 from services.access import LAUNCHER_USER, launcher_role
 from services.follow import Follower, Stalled
 from services.manifest import Manifest, arg_flags, load_flight
-from services.mcap_log import load_messages, read_log
+from services.mcap_log import load_messages, read_log, recorded_missed
 from services.processes import STOP_TIMEOUT_S, Harness, StartupError, service_argv, stop_all
 
 log = logging.getLogger("flatnav.launcher")
@@ -342,6 +342,22 @@ class Launcher:
                 self.serial.close()
 
 
+def missed_samples(logs: dict) -> dict:
+    """The recorders' missed-sample counts, per topic, summed over the parts (``logs``: part
+    name -> its read_log; the recorder's metadata); ``unknown``: the parts whose recorder
+    was killed before writing it."""
+    counts: dict[str, int] = {}
+    unknown = []
+    for name, contents in logs.items():
+        found = recorded_missed(contents)
+        if found is None:
+            unknown.append(name)
+        for key, n in (found or {}).items():
+            counts[key] = counts.get(key, 0) + n
+    return {"total": sum(counts.values()), "by_topic": dict(sorted(counts.items())),
+            "unknown": unknown}
+
+
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -366,13 +382,13 @@ def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
         launcher.close()
         signal.signal(signal.SIGTERM, previous)
     msgs: dict[str, list] = defaultdict(list)
-    for part in launcher.recorder_parts:   # flight.mcap, then one part per recorder restart
-        for key, items in load_messages(part, launcher.prefix).items():
+    logs = {p.name: read_log(p) for p in launcher.recorder_parts}
+    for contents in logs.values():   # flight.mcap, then one part per recorder restart
+        for key, items in load_messages(contents, launcher.prefix).items():
             msgs[key].extend(items)
     # the end as the launcher saw it on the bus (a recording may stop early: a full disk)
     metrics = launcher.follow.metrics(cfg, msgs, wall)
-    metrics["recording_truncated"] = [p.name for p in launcher.recorder_parts
-                                      if read_log(p).truncated]
+    metrics["recording_truncated"] = [name for name, c in logs.items() if c.truncated]
     metrics["transport"] = "zenoh"
     metrics["mode"] = "realtime" if launcher.realtime else "lockstep"
     metrics["endpoint"] = launcher.endpoint
@@ -382,5 +398,6 @@ def run_zenoh(cfg: Config, scenario: str, out: Path, realtime: bool = False,
     if launcher.router_restarts:
         metrics["restarts"]["router"] = launcher.router_restarts
     metrics["recording_parts"] = [p.name for p in launcher.recorder_parts]
+    metrics["missed_samples"] = missed_samples(logs)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics

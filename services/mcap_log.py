@@ -40,6 +40,8 @@ from services.foxglove.protobuf import message_class
 ZSTD_LEVEL = 1   # mcap compresses chunks at zstd's default level 3; 1 is 4x faster, 15 % larger
 CONFIG_METADATA = "flatnav.config"   # {"json": the config as JSON, "prefix": the key prefix}
 TOPICS_METADATA = "flatnav.topics"   # {"keys": JSON list of the topic keys flatnav had}
+MISSED_METADATA = "flatnav.missed"   # {"counts": JSON {key after the prefix: samples the
+                                     # recorder detected as missed and could not recover}}
 
 
 class _ChunkCompressor:
@@ -154,6 +156,11 @@ class McapLog:
         if not (self.closed or self.failed):
             self._guarded(self._writer.flush)
 
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        """A metadata record (the recorder's missed-sample counts, at the end)."""
+        if not (self.closed or self.failed):
+            self._guarded(self._writer.add_metadata, name, values)
+
     def close(self) -> None:
         if self.closed:
             return
@@ -239,6 +246,13 @@ def known_topics(log: LogContents) -> set[str] | None:
     recording older than that metadata."""
     meta = log.metadata.get(TOPICS_METADATA)
     return set(json.loads(meta["keys"])) if meta else None
+
+
+def recorded_missed(log: LogContents) -> dict[str, int] | None:
+    """Samples the recorder detected as missed, per topic key (after the prefix); None: the
+    file does not say (a recorder killed before its end, or an older recording)."""
+    meta = log.metadata.get(MISSED_METADATA)
+    return json.loads(meta["counts"]) if meta else None
 
 
 def recorded_config(log: LogContents) -> tuple[dict, str] | None:

@@ -38,6 +38,15 @@ ordering; tests/test_zenoh.py checks the order). Two ways to deliver:
   No thread hand-off on the lockstep round trip (sim, control, planner); an
   exception in a handler is raised again by the next :meth:`spin`. Publishers are
 reliable and block on congestion: lockstep must not lose a message.
+
+Every publisher is a zenoh.ext advanced publisher: it numbers its samples (the sample's
+source info, beside the payload: the payload stays the bytes the node encoded) and keeps
+its last :data:`CACHE_SAMPLES` for recovery. The recorder's subscriber
+(:meth:`ZenohBus.subscribe_raw` with ``on_miss``) is an advanced subscriber: a gap in a
+publisher's numbers is recovered from that publisher's cache (at once, and by a query
+every :data:`RECOVERY_PERIOD_S`), and what cannot be recovered is reported as missed.
+The other nodes' subscribers are plain ones: their losses, in lockstep, are covered by the
+sim's barrier and resends.
 """
 
 from __future__ import annotations
@@ -48,16 +57,23 @@ import queue
 import threading
 from collections import defaultdict, deque
 from dataclasses import dataclass
+from datetime import timedelta
 from pathlib import Path
 from typing import Callable, Iterator, Mapping
 
 import zenoh
+import zenoh.ext
 
 from flatnav.messages import (DEFAULT_PREFIX, DecodeError, Message, Topic, all_keys, decode,
                               liveliness_key)
 from services.bus import Bus, DropCounter, Handler, InvalidHandler, Subscription
 
 RawHandler = Callable[[str, bytes], None]   # full key, payload
+MissHandler = Callable[[str, int], None]    # full key, samples missed there
+CACHE_SAMPLES = 16        # samples each publisher keeps for a subscriber that missed them: a
+                          # lockstep sim holds at each router restart, so a restart loses at
+                          # most a few per key (the frames: 16 x 300 kB in the sim)
+RECOVERY_PERIOD_S = 1.0   # the recorder asks every publisher's cache for what it may have missed
 RECONNECT_MAX_MS = 200        # longest wait between two attempts to reach a lost router
 RAW_QUEUE_CAPACITY = 100_000   # raw samples zenoh may hold before it pushes back on the router
 # zenoh 1.x copies every payload over 3 KB (each camera frame) into the publisher's shared
@@ -196,6 +212,8 @@ class ZenohBus(Bus):
         self._raw: list[RawHandler] = []
         self._raw_sub: zenoh.Subscriber | None = None
         self._arrived: deque | None = None   # raw samples, with on_arrival
+        # what this bus publishes, to its own advanced raw subscriber (see subscribe_raw)
+        self._to_self: RawHandler | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._served: dict[str, bytes | None] = {}   # key -> latest payload, for serve_latest
         self._declared: list = []   # subscribers and tokens, undeclared on close
@@ -209,11 +227,17 @@ class ZenohBus(Bus):
             self._served[key] = payload
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self._session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK,
-                reliability=zenoh.Reliability.RELIABLE)
+            local = {} if self._to_self is None else {"allowed_destination":
+                                                      zenoh.Locality.REMOTE}
+            pub = zenoh.ext.declare_advanced_publisher(
+                self._session, key, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+                cache=zenoh.ext.CacheConfig(CACHE_SAMPLES),
+                sample_miss_detection=zenoh.ext.MissDetectionConfig(), **local)
             self._publishers[key] = pub
         pub.put(payload)
+        if self._to_self is not None:
+            self._to_self(key, payload)
 
     # -- subscribing ----------------------------------------------------------------
     def subscribe(self, topic: Topic, handler: Handler,
@@ -262,7 +286,8 @@ class ZenohBus(Bus):
             for key, payload in held:
                 self._dispatch_direct(key, payload)
 
-    def subscribe_raw(self, handler: RawHandler, on_arrival: RawHandler | None = None) -> None:
+    def subscribe_raw(self, handler: RawHandler, on_arrival: RawHandler | None = None,
+                      on_miss: MissHandler | None = None) -> None:
         """Every payload under the prefix, undecoded (the recorder), handed to ``handler`` by
         :meth:`spin`, in arrival order; one subscriber per bus.
 
@@ -270,6 +295,10 @@ class ZenohBus(Bus):
         ``on_arrival``, by a callback in order on zenoh's receive thread that first calls
         ``on_arrival(key, payload)`` (the recorder's journal, before it acknowledges); then
         ``handler`` gets a third argument, what ``on_arrival`` returned for that payload.
+
+        ``on_miss`` (with ``on_arrival``): an advanced subscriber (zenoh.ext) that recovers
+        the samples it missed from their publishers' caches (services in order, per
+        publisher), and calls ``on_miss(key, n)`` for ``n`` it could not recover.
         """
         if self._raw_sub is not None:
             raise RuntimeError("one raw subscriber per bus")
@@ -280,12 +309,44 @@ class ZenohBus(Bus):
         else:
             arrived = self._arrived = deque()
 
-            def on_sample(sample):
-                key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            def arrive(key: str, payload: bytes) -> None:
                 arrived.append((key, payload, on_arrival(key, payload)))
-            self._raw_sub = self._session.declare_subscriber(all_keys(self.prefix),
-                                                             _on_zenoh_thread(on_sample))
+
+            def on_sample(sample):
+                arrive(str(sample.key_expr), sample.payload.to_bytes())
+            if on_miss is None:
+                self._raw_sub = self._session.declare_subscriber(all_keys(self.prefix),
+                                                                 _on_zenoh_thread(on_sample))
+            else:
+                if self._publishers:
+                    raise RuntimeError("subscribe_raw with on_miss before publishing")
+                # zenoh.ext's subscriber holds its lock while it calls back, and zenoh hands
+                # a session's own put to its subscribers inside the put: an ack published
+                # from the callback (the recorder's) would wait on that lock forever. This
+                # bus's publishers send to the others only, and it hands its own puts to
+                # the callback itself, at the same point: inside the put.
+                self._to_self = arrive
+                self._raw_sub = self._advanced_subscriber(on_sample, on_miss)
         self._declared.append(self._raw_sub)
+
+    def _advanced_subscriber(self, on_sample, on_miss: MissHandler):
+        """``<prefix>/**`` with recovery; a miss is reported on the key its publisher puts
+        (learnt from the samples' source info: a gap is seen after a sample of it)."""
+        keys: dict[str, str] = {}   # publisher (its entity id) -> its key
+
+        def on_numbered(sample):
+            info = sample.source_info
+            if info is not None and info.source_id is not None:
+                keys.setdefault(str(info.source_id), str(sample.key_expr))
+            on_sample(sample)
+
+        sub = zenoh.ext.declare_advanced_subscriber(
+            self._session, all_keys(self.prefix), _on_zenoh_thread(on_numbered),
+            recovery=zenoh.ext.RecoveryConfig(
+                periodic_queries=timedelta(seconds=RECOVERY_PERIOD_S)))
+        self._declared.append(sub.sample_miss_listener(
+            _on_zenoh_thread(lambda miss: on_miss(keys.get(str(miss.source), "?"), miss.nb))))
+        return sub
 
     def _raw_samples(self) -> Iterator[tuple]:
         if self._arrived is not None:

@@ -53,6 +53,8 @@ def test_zenoh_flight_completes_and_leaves_no_process(paper_flights):
     metrics = json.loads((paper_flights["zenoh"] / "metrics.json").read_text())
     assert metrics["transport"] == "zenoh" and metrics["phase"] == "done"
     assert metrics["restarts"] == {}
+    # the recorder's advanced subscriber saw no gap in any publisher's numbers
+    assert metrics["missed_samples"] == {"total": 0, "by_topic": {}, "unknown": []}
 
 
 def test_zenoh_states_are_identical_to_inproc(paper_flights):

@@ -28,8 +28,8 @@ class _Bus:
     def serve_store(self, latest):
         pass
 
-    def subscribe_raw(self, handler, on_arrival=None):
-        self.handler, self.on_arrival = handler, on_arrival
+    def subscribe_raw(self, handler, on_arrival=None, on_miss=None):
+        self.handler, self.on_arrival, self.on_miss = handler, on_arrival, on_miss
 
     def fetch_latest(self, topic, timeout_s=2.0):
         return None
@@ -176,8 +176,8 @@ class _RacingBus(_Bus):
         super().__init__()
         self.resend, self.arrival = resend, None
 
-    def subscribe_raw(self, handler, on_arrival=None):
-        super().subscribe_raw(handler, on_arrival)
+    def subscribe_raw(self, handler, on_arrival=None, on_miss=None):
+        super().subscribe_raw(handler, on_arrival, on_miss)
         key, payload = SIM_STATE.full_key(PREFIX), encode(self.resend)
         arrived = lambda: self.queued.append((key, payload, on_arrival(key, payload)))
         self.arrival = threading.Thread(target=arrived)

@@ -36,6 +36,12 @@ target published as the recorder died with its node), each taken as if it had ju
 (acknowledged in lockstep; one it already holds is recorded once). A recorder that finishes
 its part removes its journal. So a killed recorder loses nothing it had received.
 
+It counts, per topic, the samples it detected as missed: its subscriber is a zenoh.ext
+advanced subscriber (services/zenoh_bus.py), which sees a gap in a publisher's sample numbers,
+recovers what it can from that publisher's cache and reports the rest. The counts go into
+the part's metadata (``flatnav.missed``, at its end) and the log; ``flatnav run`` sums the
+parts' into ``metrics.json`` (``missed_samples``).
+
 The recorder is also the flight's memory: it answers a query on any key with the last
 payload it recorded there, so a restarted node (the sim, the planner) catches up from the
 bus even when the one that published it is the one that died.
@@ -48,6 +54,7 @@ chunk, and the flight goes on.
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
@@ -58,7 +65,7 @@ from flatnav.lockstep import Member
 from flatnav.messages import (BY_KEY, LOCKSTEP_ACK, SIM_STATE, VISION_TARGET, Topic,
                               payload_time, topic_for_key)
 from services.foxglove.convert import FoxgloveView
-from services.mcap_log import McapLog, sequences
+from services.mcap_log import MISSED_METADATA, McapLog, sequences
 from services.recorder.journal import Journal, earlier_journals, read_journal
 from services.runtime import latest_payloads
 
@@ -84,6 +91,7 @@ class RecorderDriver:
         self.unknown = 0
         self.resent = 0
         self.recovered = 0   # messages taken from the dead recorders' journals
+        self.missed: dict[str, int] = {}   # topic key (after the prefix) -> samples missed
         self._recent: dict[str, dict[float, bytes]] = {}   # key -> {time: payload}, newest last
         self._recent_lock = threading.Lock()
         # set once it knows what the dead recorders' parts hold: until then what arrives
@@ -102,7 +110,7 @@ class RecorderDriver:
             self._state_t = 0.0   # the latest state it has
             self._acked = {SIM_STATE.full_key(bus.prefix): SIM_STATE,
                            VISION_TARGET.full_key(bus.prefix): VISION_TARGET}
-        bus.subscribe_raw(self.on_payload, on_arrival=self.on_arrival)
+        bus.subscribe_raw(self.on_payload, on_arrival=self.on_arrival, on_miss=self.on_miss)
         # a restarted recorder (a new part) starts with what the dead ones had received
         # and not written, then with what the nodes latch: the plan
         try:
@@ -147,6 +155,12 @@ class RecorderDriver:
         if key in self._acked and t is not None:
             self._ack(topic.key, t)
         return seq
+
+    def on_miss(self, key: str, n: int) -> None:
+        """``n`` samples of ``key`` (full key) the subscriber saw were sent and could not get."""
+        short = key.removeprefix(self.bus.prefix + "/")
+        self.missed[short] = self.missed.get(short, 0) + n
+        log.warning("missed %d samples on %s (%d so far)", n, short, self.missed[short])
 
     def on_payload(self, key: str, payload: bytes, sequence: int | None = None) -> None:
         """``sequence``: what :meth:`on_arrival` returned (its journal record, 0 when the
@@ -217,12 +231,14 @@ class RecorderDriver:
             if self.bus.spin(timeout=DRAIN_QUIET_S / 3):
                 quiet_since = time.monotonic()
         try:
+            self.log.add_metadata(MISSED_METADATA, {"counts": json.dumps(dict(sorted(
+                self.missed.items())))})
             self.log.close()
         except OSError:
             self._report_failure()
         if not self.log.failed:
             self.journal.remove()   # the part is whole
         log.info("%s: %d messages (%d invalid, %d on unknown keys, %d from the journals of "
-                 "killed recorders), %d not recorded, %d sent again (recorded once)",
+                 "killed recorders), %d not recorded, %d sent again (recorded once), missed %s",
                  self.log.path, self.log.messages, self.invalid, self.unknown, self.recovered,
-                 self.log.unrecorded, self.resent)
+                 self.log.unrecorded, self.resent, sum(self.missed.values()))
