@@ -15,6 +15,7 @@ import pytest
 
 from conftest import FIXTURES, Fault, processes_with, unique_prefix, wait_until
 from flatnav.messages import SIM_STATE
+from services.manifest import load_manifest
 from services.mcap_log import read_log
 from services.scenarios import load_scenario, scenario_path
 
@@ -117,3 +118,74 @@ def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_pa
     print(f"realtime {service}: rms {metrics['rms_xy_m']:.4g} m, max {metrics['max_xy_m']:.4g} m, "
           f"image {metrics['rms_image_px']:.3g} px, wall {metrics['wall_s']:.1f} s")
     assert metrics["rms_xy_m"] <= rms and metrics["max_xy_m"] <= worst, metrics
+
+
+# 20 router restarts in one lockstep flight of the short scenario (issue 21): 14 kills
+# spread over the flight, and 3 more in which the router is killed again the moment the
+# launcher has it listening again, before the nodes are back (that stalled a flight once).
+ROUTER_KILLS_AT_S = tuple(0.5 + 0.9 * i for i in range(17))
+KILLED_AGAIN_AT = {2, 8, 14}   # indexes into ROUTER_KILLS_AT_S
+
+
+@pytest.fixture(scope="module")
+def undisturbed_short(tmp_path_factory):
+    from services.inproc import run_inproc
+
+    out = tmp_path_factory.mktemp("undisturbed_short")
+    run_inproc(load_scenario(str(FIXTURES / "short.toml"))[1], out, progress=False)
+    return _states(out, "flatnav")
+
+
+def test_lockstep_flight_is_whole_through_20_router_restarts(undisturbed_short, tmp_path,
+                                                             monkeypatch):
+    import threading
+
+    from services import launcher
+    from services.processes import clean_env
+
+    monkeypatch.setattr(launcher, "ROUTER_RESTARTS", 20)
+    prefix = unique_prefix()
+    again: list[threading.Thread] = []
+    killed_again: list[int] = []   # at each second kill, how many nodes were back (alive)
+    stop = threading.Event()
+
+    def kill_again(launcher_, first):
+        """Once the launcher has a new router listening (its next spare is up), kill it."""
+        h = launcher_.harness
+        old_spare = h._spare
+        ok = wait_until(lambda: stop.is_set() or (h.router_proc is not first and h._spare
+                                                  is not old_spare and h._spare is not None),
+                        30.0, 0.001)
+        proc = h.router_proc
+        if ok and not stop.is_set() and proc.poll() is None:
+            proc.kill()
+            killed_again.append(len(h.alive))
+
+    def action(launcher_, proc, t):
+        index = len(fault.fired) - 1
+        proc.kill()
+        if index in KILLED_AGAIN_AT:
+            again.append(threading.Thread(target=kill_again, args=(launcher_, proc)))
+            again[-1].start()
+
+    fault = Fault("router", *ROUTER_KILLS_AT_S, action=action)
+    launcher_nodes = load_manifest().names
+    env = {**clean_env(os.environ), "FLATNAV_PREFIX": prefix}
+    _, cfg = load_scenario(str(FIXTURES / "short.toml"))
+    try:
+        metrics = launcher.run_zenoh(cfg, str(FIXTURES / "short.toml"), tmp_path,
+                                     progress=False, env=env, on_progress=fault)
+    finally:
+        stop.set()
+        for thread in again:
+            thread.join(10)
+    assert wait_until(lambda: processes_with(prefix) == [], 10.0)
+    flown = _states(tmp_path, prefix)
+    print(f"20 router restarts: wall {metrics['wall_s']:.1f} s, kills at {fault.fired}, "
+          f"killed again with {killed_again} of {len(launcher_nodes)} nodes back, "
+          f"{len(flown)} states, missed {metrics['missed_samples']}")
+    assert len(fault.fired) == len(ROUTER_KILLS_AT_S) and len(killed_again) == 3
+    assert min(killed_again) < len(launcher_nodes)   # at least once before they were back
+    assert metrics["phase"] == "done" and metrics["restarts"] == {"router": 20}
+    assert flown == undisturbed_short   # every state of the flight, each once
+    assert metrics["missed_samples"] == {"total": 0, "by_topic": {}, "unknown": []}
