@@ -7,6 +7,8 @@
 #   docker compose --profile live up --exit-code-from mission   # + the Foxglove
 #       live view on ws://127.0.0.1:8765
 #   docker compose run --rm replay [--service NAME]   # replay the recording
+#   docker compose --profile replay up play   # play it onto the bus, on its
+#       timing, in Foxglove on ws://127.0.0.1:8765 (docs/services.md, play)
 #   docker compose --profile campaign up --scale worker=4 --exit-code-from sweep
 #       sweep   # flatnav sweep on a Dask scheduler and 4 workers (docs/campaigns.md)
 #   docker compose down -v   # remove the containers and the recording's volume
@@ -175,6 +177,22 @@ services:
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+  play:
+    image: flatnav:latest
+    pull_policy: never
+    entrypoint: [python, -m, flatnav_app.cli, play, /data/flight.mcap, --prefix, play, --live, '8765',
+      --live-host, 0.0.0.0]
+    command: [--rate, '1']
+    volumes: ['flight-data:/data:ro']
+    profiles: [replay]
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: play, ZENOH_PASSWORD_FILE: /run/secrets/flatnav-play}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+    ports: ['127.0.0.1:8765:8765']
+    secrets: [flatnav-play]
   scheduler:
     image: flatnav:latest
     pull_policy: never
@@ -227,3 +245,4 @@ secrets:
   flatnav-foxglove: {file: '${FLATNAV_SECRETS:-./secrets}/foxglove.password'}
   flatnav-memory: {file: '${FLATNAV_SECRETS:-./secrets}/memory.password'}
   flatnav-recorder: {file: '${FLATNAV_SECRETS:-./secrets}/recorder.password'}
+  flatnav-play: {file: '${FLATNAV_SECRETS:-./secrets}/play.password'}

@@ -335,13 +335,14 @@ def cmd_play(args) -> int:
     try:
         live = None if live_dir is None else (
             recorded_scenario(log, Path(live_dir.name)), args.live,
-            Path(live_dir.name) / "foxglove.log")
+            Path(live_dir.name) / "foxglove.log", args.live_host)
     except PlayError as exc:
         live_dir.cleanup()
         return _fail(str(exc))
     print(f"playing {args.log} under the key prefix {prefix} on "
           f"{os.environ.get('ZENOH_CONNECT') or os.environ.get('ZENOH_CONFIG')}"
-          + (f"; live view on ws://127.0.0.1:{args.live}" if args.live else ""),
+          + (f"; live view on ws://{args.live_host or '127.0.0.1'}:{args.live}"
+             if args.live else ""),
           file=sys.stderr, flush=True)
     stop = threading.Event()
     handlers = {sig: signal.signal(sig, lambda *_: stop.set())   # Ctrl-C: a clean end
@@ -554,6 +555,9 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--live", nargs="?", type=int, const=LIVE_PORT, default=None,
                     metavar="PORT", help="show it in Foxglove as flatnav run --live does: "
                     f"the WebSocket on PORT (default {LIVE_PORT})")
+    pb.add_argument("--live-host", default=None, metavar="HOST",
+                    help="the address the live view listens on (default 127.0.0.1; in a "
+                         "container 0.0.0.0, as docker compose's replay profile does)")
     pb.add_argument("--quiet", action="store_true", help="no status line")
     pb.set_defaults(func=cmd_play)
     pl = sub.add_parser("plot", help="the paper's figures from a recording")

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
-from services.manifest import Manifest, load_manifest
+from services.manifest import LIVE_PROFILE, Manifest, load_manifest
 from services.observers import WATCH_INPUTS, launcher_inputs
 from services.zenoh_bus import SHARED_MEMORY_OFF
 
@@ -61,10 +61,13 @@ class Role:
     query: tuple[str, ...] = ()
     tokens: tuple[str, ...] = ()      # liveliness tokens it holds (service names, * : any)
     watch: bool = False               # sees the liveliness tokens of the services
+    under: tuple[str, ...] = ()       # its own key prefixes instead of the flights' (play)
 
 
 LAUNCHER_USER = "launcher"
 WATCH = "watch"            # `flatnav watch`, the mission service of docker compose
+PLAY = "play"              # `flatnav play`, docker compose's replay profile
+PLAY_PREFIXES = ("play", "play/*")   # its --prefix: `play` (compose), `play/<random>` (default)
 # a harness on its own private router (tests, replay, benchmarks) drives every node
 EVERYTHING = Role(put=(ALL,), subscribe=(ALL,), serve=(ALL,), query=(ALL,), tokens=("*",),
                   watch=True)
@@ -92,9 +95,21 @@ def watcher_role() -> Role:
     return Role(subscribe=tuple(t.key for t in WATCH_INPUTS), watch=True)
 
 
+def play_role(manifest: Manifest) -> Role:
+    """``flatnav play``: put any recorded topic, and its live view (the live profile's
+    nodes, run by the play under its own user) reads theirs; only under the play's own
+    prefixes (:data:`PLAY_PREFIXES`), never a flight's: a recording played on a router
+    cannot command a vehicle."""
+    live = [n for n, e in manifest.nodes.items() if LIVE_PROFILE in e.profiles]
+    inputs = tuple(dict.fromkeys(k for n in live for k in manifest.nodes[n].inputs))
+    return Role(put=(ALL,), subscribe=inputs, query=inputs, tokens=tuple(live), watch=True,
+                under=PLAY_PREFIXES)
+
+
 def observer_roles(manifest: Manifest) -> dict[str, Role]:
-    """The users that follow a flight without being nodes of it."""
-    return {LAUNCHER_USER: launcher_role(manifest), WATCH: watcher_role()}
+    """The users that follow a flight without being nodes of it, and the play."""
+    return {LAUNCHER_USER: launcher_role(manifest), WATCH: watcher_role(),
+            PLAY: play_role(manifest)}
 
 
 def _rule(rule_id: str, messages: list[str], flow: str, keys: Iterable[str]) -> dict:
@@ -109,6 +124,8 @@ def _prefixes(prefix: str | Sequence[str]) -> list[str]:
 
 
 def _rules(user: str, role: Role, prefix: str | Sequence[str]) -> list[dict]:
+    prefix = role.under or prefix
+
     def full(keys):
         keys = list(keys)
         return [f"{p}/{k}" for p in _prefixes(prefix) for k in keys]

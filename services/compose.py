@@ -3,7 +3,8 @@
 ``python -m services.compose > docker-compose.yml`` writes it; a test checks the committed
 file against it. One container per node of the profiles compose offers, the router, the
 mission watcher (``flatnav watch``, ending ``up`` with the mission's code), the replay
-profile, the campaign profile (``flatnav sweep`` on a Dask scheduler and workers,
+profile (``flatnav replay`` of the recording, and ``flatnav play`` of it onto the bus with
+its live view), the campaign profile (``flatnav sweep`` on a Dask scheduler and workers,
 docs/campaigns.md), and access control's secrets (the files ``python -m services.access``
 writes).
 """
@@ -14,8 +15,9 @@ import sys
 
 import yaml
 
-from services.access import DICTIONARY, PASSWORD_SUFFIX, ROUTER_CONFIG, ROUTER_PORT, WATCH
-from services.manifest import Manifest, arg_flags, load_manifest
+from services.access import (DICTIONARY, PASSWORD_SUFFIX, PLAY, PLAY_PREFIXES, ROUTER_CONFIG,
+                             ROUTER_PORT, WATCH)
+from services.manifest import LIVE_PROFILE, Manifest, arg_flags, load_manifest
 
 COMPOSE_PROFILES = ("hardware", "live")   # profiles docker compose offers
 
@@ -62,6 +64,27 @@ def _compose_replay(manifest: Manifest, volumes: list[str], out: str) -> dict:
             "entrypoint": ["python", "-m", "flatnav_app.cli", "replay", out],
             "command": ["--service", manifest.replayable()[0]],
             "volumes": [f"{v}:ro" for v in volumes], "profiles": [REPLAY], **_compose_stop()}
+
+
+def _compose_play(manifest: Manifest, volumes: list[str], out: str) -> dict:
+    """``docker compose --profile replay up play``: the recording published onto the bus
+    again on its timing (``flatnav play``, ``--rate 1`` unless the command says otherwise),
+    under the play's own prefix, and shown in Foxglove by the live profile's nodes, run by
+    the play in its container (``--live``) on the port and address they take in compose."""
+    live = [e for e in manifest.nodes.values() if LIVE_PROFILE in e.profiles]
+    ports = [p for e in live for p in e.ports]
+    entry = ["python", "-m", "flatnav_app.cli", "play", out, "--prefix", PLAY_PREFIXES[0]]
+    if live:
+        entry += ["--live", ports[0].rsplit(":", 1)[1] if ports else ""]
+        host = [e.compose_args[arg] for e in live for arg, opt in e.run_args.items()
+                if opt == "live_host" and arg in e.compose_args]
+        entry += ["--live-host", host[0]] if host else []
+    svc = {"image": IMAGE, "pull_policy": "never", "entrypoint": [a for a in entry if a],
+           "command": ["--rate", "1"], "volumes": [f"{v}:ro" for v in volumes],
+           "profiles": [REPLAY], **_compose_client()}
+    if ports:
+        svc["ports"] = ports
+    return svc
 
 
 CAMPAIGN = "campaign"   # the compose profile (and volume prefix) of flatnav sweep on Dask
@@ -168,6 +191,8 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
     if recorder is not None and recorder.volumes and manifest.replayable():
         services[REPLAY] = _compose_replay(manifest, recorder.volumes,
                                            str(recorder.args[recorder.records]))
+        services[PLAY] = _compose_play(manifest, recorder.volumes,
+                                       str(recorder.args[recorder.records]))
     services.update(_compose_campaign(scenario))
     volumes[f"{CAMPAIGN}-data"] = None
     secrets = _secrets_hook(services)
@@ -180,6 +205,8 @@ def compose_file(manifest: Manifest, scenario: str = "paper") -> str:
               "#   docker compose --profile live up --exit-code-from mission   # + the Foxglove\n"
               "#       live view on ws://127.0.0.1:8765\n"
               "#   docker compose run --rm replay [--service NAME]   # replay the recording\n"
+              "#   docker compose --profile replay up play   # play it onto the bus, on its\n"
+              "#       timing, in Foxglove on ws://127.0.0.1:8765 (docs/services.md, play)\n"
               "#   docker compose --profile campaign up --scale worker=4 --exit-code-from sweep\n"
               "#       sweep   # flatnav sweep on a Dask scheduler and 4 workers (docs/campaigns.md)\n"
               "#   docker compose down -v   # remove the containers and the recording's volume\n"

@@ -206,7 +206,7 @@ nodes:
     profiles: [live]
     args: {host: 127.0.0.1, port: 8765}
     args_type: services.foxglove.args:FoxgloveArgs
-    run_args: {port: live}
+    run_args: {port: live, host: live_host}   # flatnav run --live, flatnav play --live-host
     # in a container it listens on the compose network; the host sees it on its loopback
     compose_args: {host: 0.0.0.0}
     ports: ["127.0.0.1:8765:8765"]

@@ -155,16 +155,20 @@ def recorded_scenario(log: LogContents, folder: Path) -> Path:
 
 
 def start_live_view(harness: Harness, scenario: Path, port: int, prefix: str,
-                    log_path: Path) -> None:
+                    log_path: Path, host: str | None = None) -> None:
     """The live view of ``flatnav run --live`` (the manifest's nodes of the live profile,
-    their ``live`` run arg set to ``port``), under the play's prefix, up before the first
-    message goes out; stopped with the harness."""
+    their ``live`` run arg set to ``port``, their ``live_host`` one to ``host`` if given: a
+    container's 0.0.0.0), under the play's prefix, up before the first message goes out;
+    stopped with the harness."""
     manifest = load_manifest(everything=True)
     names = [n for n, e in manifest.nodes.items() if LIVE_PROFILE in e.profiles]
+    options = {"live": port, "live_host": host}
     procs = [harness.spawn(service_argv(
         *manifest.entry_point(name), "--scenario", str(scenario), "--prefix", prefix, "--profile",
-        LIVE_PROFILE, *arg_flags({arg: port for arg, opt in manifest.nodes[name].run_args.items()
-                                  if opt == "live"})), log_path) for name in names]
+        LIVE_PROFILE, *arg_flags({arg: options[opt] for arg, opt
+                                  in manifest.nodes[name].run_args.items()
+                                  if options.get(opt) is not None})), log_path)
+             for name in names]
 
     def tail() -> str:
         lines = log_path.read_text(errors="replace").splitlines() if log_path.is_file() else []
@@ -184,10 +188,11 @@ def start_live_view(harness: Harness, scenario: Path, port: int, prefix: str,
 def play(sends: Iterator[Send], options: PlayOptions, env: Mapping[str, str], prefix: str,
          stop: threading.Event, status: Status | None = None,
          paused: threading.Event | None = None,
-         live: tuple[Path, int, Path] | None = None) -> int:
+         live: tuple[Path, int, Path, str | None] | None = None) -> int:
     """Publish ``sends`` (:func:`prepare`) under ``prefix`` on the router ``env`` names,
     each at its time, holding while ``paused`` is set; the number of messages sent.
-    ``live``: (scenario, port, log) of a live view to show them in (:func:`start_live_view`)."""
+    ``live``: (scenario, port, log, host) of a live view to show them in
+    (:func:`start_live_view`)."""
     status = status or Status(False)
     paused = paused or threading.Event()
     rate = "max" if options.max_speed else f"{options.rate:g}x"
@@ -195,7 +200,7 @@ def play(sends: Iterator[Send], options: PlayOptions, env: Mapping[str, str], pr
     sent, flight_s, wall0 = 0, 0.0, time.monotonic()
     try:
         if live is not None:
-            start_live_view(harness, live[0], live[1], prefix, live[2])
+            start_live_view(harness, live[0], live[1], prefix, live[2], live[3])
             wall0 = time.monotonic()
         for s in sends:
             while not stop.is_set():

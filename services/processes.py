@@ -39,7 +39,7 @@ import time
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
-from services.access import (EVERYTHING, LAUNCHER_USER, WATCH, Credentials, Role,
+from services.access import (EVERYTHING, LAUNCHER_USER, PLAY, WATCH, Credentials, Role,
                              observer_roles, roles)
 from services.manifest import load_manifest
 from services.runtime import STOP_TIMEOUT_S
@@ -158,6 +158,7 @@ class Harness:
         users = roles(manifest)
         observers = observer_roles(manifest)
         users[WATCH] = observers[WATCH]   # flatnav watch may follow any flight
+        users[PLAY] = observers[PLAY]     # and flatnav play play under its own prefix
         if self.flights:   # the flights' launchers join this router
             users[LAUNCHER_USER] = observers[LAUNCHER_USER]
         users[self.name] = role

@@ -11,7 +11,8 @@ import pytest
 from conftest import hover_state, spin_until, unique_prefix, wait_until
 from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, SIM_STATE, VISION_TARGET,
                               ControlCommand, MissionStatus, RefPoint, VisionTarget)
-from services.access import access_control, launcher_role, roles, watcher_role
+from services.access import (PLAY, PLAY_PREFIXES, access_control, launcher_role, observer_roles,
+                             roles, watcher_role)
 from services.manifest import load_manifest
 from services.processes import Harness, clean_env
 from services.zenoh_bus import ZenohBus, ZenohConfigError, ZenohSettings, open_session
@@ -44,6 +45,20 @@ def test_the_rules_derive_from_the_manifest():
     for name, role in roles(manifest).items():
         assert set(role.put) == set(manifest.nodes[name].outputs)
         assert role.tokens == (name,)
+
+
+def test_the_play_puts_only_under_its_own_prefixes_and_its_cache_answers_there():
+    """flatnav play (docker compose's replay profile) may put any topic, but only under
+    play's prefixes: a recording played on a flight's router cannot command its vehicle."""
+    manifest = load_manifest(everything=True)
+    acl = access_control({**roles(manifest), PLAY: observer_roles(manifest)[PLAY]}, "p")
+    rules = [r for r in acl["rules"] if r["id"].startswith(f"{PLAY}:")]
+    assert rules and all(k.split("/")[0] == "play" for r in rules for k in r["key_exprs"])
+    assert _rule_users(acl, "put", "ingress", "p/control/command") == {"control"}
+    for prefix in PLAY_PREFIXES:
+        assert _rule_users(acl, "put", "ingress", f"{prefix}/**") == {PLAY}
+        # its publishers' caches (zenoh.ext) answer under it too
+        assert _rule_users(acl, "declare_queryable", "ingress", f"{prefix}/**/@adv/**") == {PLAY}
 
 
 def test_the_observers_may_read_what_they_subscribe_to_and_no_more(tmp_path):

@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from conftest import ROOT
+from services.access import PLAY, PLAY_PREFIXES
 from services.compose import (CAMPAIGN, CAMPAIGN_SERVICES, COMPOSE_PROFILES, DASK_PORT, MISSION,
                               REPLAY, compose_file)
 from services.manifest import load_manifest
@@ -22,7 +23,7 @@ from services.scenarios import available
 MANIFEST = load_manifest(everything=True)
 IN_COMPOSE = [n for n, e in MANIFEST.nodes.items()
               if not e.profiles or set(e.profiles) & set(COMPOSE_PROFILES)]
-SERVICES = ("router", MISSION, *IN_COMPOSE, REPLAY, *CAMPAIGN_SERVICES)
+SERVICES = ("router", MISSION, *IN_COMPOSE, REPLAY, PLAY, *CAMPAIGN_SERVICES)
 IMAGE = "flatnav:latest"
 
 
@@ -126,6 +127,28 @@ def test_the_replay_profile_reads_the_recording_read_only(compose):
     out = recorder["command"][recorder["command"].index("--out") + 1]
     assert args.log == out
     assert replay["volumes"] == [f"{v}:ro" for v in recorder["volumes"]]
+def test_the_replay_profile_plays_the_recording_onto_the_bus_and_into_foxglove(compose):
+    """``docker compose --profile replay up play``: flatnav play of the recorder's file (read
+    only) on the router, as the play user, under the play's prefix, with its live view on
+    the port and address the live profile's bridge takes in compose."""
+    services = compose["services"]
+    play = services[PLAY]
+    assert play["profiles"] == [REPLAY]
+    args = _cli_args(play["entrypoint"] + play["command"])
+    recorder = services["recorder"]
+    assert args.command == "play" and args.log == recorder["command"][
+        recorder["command"].index("--out") + 1]
+    assert play["volumes"] == [f"{v}:ro" for v in recorder["volumes"]]
+    assert args.rate == 1.0 and not args.max and args.prefix in PLAY_PREFIXES
+    live = services["foxglove"]
+    assert args.live == int(live["command"][live["command"].index("--port") + 1])
+    assert args.live_host == live["command"][live["command"].index("--host") + 1] == "0.0.0.0"
+    assert play["ports"] == live["ports"]
+    assert play["depends_on"] == {"router": {"condition": "service_healthy"}}
+    assert _env(play)["ZENOH_USER"] == PLAY and play["secrets"] == [f"flatnav-{PLAY}"]
+    assert "--profile replay up play" in (ROOT / "docker-compose.yml").read_text()
+
+
 def test_the_campaign_profile_runs_flatnav_sweep_on_a_dask_scheduler_and_workers(compose):
     services = compose["services"]
     scheduler, worker, sweep = (services[n] for n in ("scheduler", "worker", "sweep"))
