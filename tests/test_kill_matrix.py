@@ -8,6 +8,7 @@ One flight per service and mode (its three kills in the same flight, each waitin
 the service is back), so the 36 cases take 12 flights. The table of outcomes is in
 docs/services.md ("The kill matrix").
 """
+import json
 import os
 import re
 
@@ -111,13 +112,22 @@ def test_lockstep_flight_is_unchanged_by_two_kills_at_once_in_each_phase(service
 @pytest.mark.serial
 @pytest.mark.parametrize("service", SERVICES)
 def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_path):
-    metrics, _, phases = _fly_killing(service, str(FIXTURES / "short.toml"), tmp_path, True)
+    metrics, prefix, phases = _fly_killing(service, str(FIXTURES / "short.toml"), tmp_path, True)
     assert phases == ["climb", "search", "track"]
     assert metrics["phase"] == "done" and metrics["restarts"] == {service: 3}
     rms, worst = REALTIME_BOUNDS.get(service, QUIET_BOUNDS)
     print(f"realtime {service}: rms {metrics['rms_xy_m']:.4g} m, max {metrics['max_xy_m']:.4g} m, "
-          f"image {metrics['rms_image_px']:.3g} px, wall {metrics['wall_s']:.1f} s")
+          f"image {metrics['rms_image_px']:.3g} px, wall {metrics['wall_s']:.1f} s, "
+          f"missed {metrics['missed_samples']}")
     assert metrics["rms_xy_m"] <= rms and metrics["max_xy_m"] <= worst, metrics
+    if service == "router":   # in real time nothing waits: what flowed while it was down and
+        # is older than the publishers' caches is lost, and the recorder says so, never more
+        # than the states absent from the file (the sim's period, 10 ms, numbers them)
+        steps = sorted(round(json.loads(p)["t"] * 100) for p in _states(tmp_path, prefix))
+        absent = steps[-1] - steps[0] + 1 - len(set(steps))
+        missed = metrics["missed_samples"]["by_topic"].get("sim/state", 0)
+        print(f"sim/state: {missed} reported missed, {absent} absent from the file")
+        assert 0 < missed <= absent, metrics
 
 
 # 20 router restarts in one lockstep flight of the short scenario (issue 21): 14 kills
