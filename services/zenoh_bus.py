@@ -297,7 +297,7 @@ class ZenohBus(Bus):
         ``handler`` gets a third argument, what ``on_arrival`` returned for that payload.
 
         ``on_miss`` (with ``on_arrival``): an advanced subscriber (zenoh.ext) that recovers
-        the samples it missed from their publishers' caches (services in order, per
+        the samples it missed from their publishers' caches (delivered in order, per
         publisher), and calls ``on_miss(key, n)`` for ``n`` it could not recover.
         """
         if self._raw_sub is not None:
@@ -319,7 +319,7 @@ class ZenohBus(Bus):
                                                                  _on_zenoh_thread(on_sample))
             else:
                 if self._publishers:
-                    raise RuntimeError("subscribe_raw with on_miss before publishing")
+                    raise RuntimeError("subscribe_raw(on_miss=...) must come before this bus publishes")
                 # zenoh.ext's subscriber holds its lock while it calls back, and zenoh hands
                 # a session's own put to its subscribers inside the put: an ack published
                 # from the callback (the recorder's) would wait on that lock forever. This
