@@ -319,7 +319,8 @@ class ZenohBus(Bus):
                                                                  _on_zenoh_thread(on_sample))
             else:
                 if self._publishers:
-                    raise RuntimeError("subscribe_raw(on_miss=...) must come before this bus publishes")
+                    raise RuntimeError("subscribe_raw(on_miss=...) must come before this bus "
+                                       "publishes")
                 # zenoh.ext's subscriber holds its lock while it calls back, and zenoh hands
                 # a session's own put to its subscribers inside the put: an ack published
                 # from the callback (the recorder's) would wait on that lock forever. This
