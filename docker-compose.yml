@@ -7,6 +7,8 @@
 #   docker compose --profile live up --exit-code-from mission   # + the Foxglove
 #       live view on ws://127.0.0.1:8765
 #   docker compose run --rm replay [--service NAME]   # replay the recording
+#   docker compose --profile replay up play   # play it onto the bus, on its
+#       timing, in Foxglove on ws://127.0.0.1:8765 (docs/services.md, play)
 #   docker compose --profile campaign up --scale worker=4 --exit-code-from sweep
 #       sweep   # flatnav sweep on a Dask scheduler and 4 workers (docs/campaigns.md)
 #   docker compose down -v   # remove the containers, the recording and the
@@ -37,7 +39,7 @@ services:
       'secrets-planner:/secrets/planner', 'secrets-control:/secrets/control', 'secrets-estimator:/secrets/estimator',
       'secrets-radio:/secrets/radio', 'secrets-card:/secrets/card', 'secrets-camera:/secrets/camera',
       'secrets-foxglove:/secrets/foxglove', 'secrets-memory:/secrets/memory', 'secrets-recorder:/secrets/recorder',
-      'secrets-launcher:/secrets/launcher', 'secrets-watch:/secrets/watch']
+      'secrets-launcher:/secrets/launcher', 'secrets-watch:/secrets/watch', 'secrets-play:/secrets/play']
   mission:
     image: flatnav:latest
     pull_policy: never
@@ -179,6 +181,21 @@ services:
     init: true
     stop_signal: SIGTERM
     stop_grace_period: 15s
+  play:
+    image: flatnav:latest
+    pull_policy: never
+    entrypoint: [python, -m, flatnav_app.cli, play, /data/flight.mcap, --prefix, play, --live, '8765',
+      --live-host, 0.0.0.0]
+    command: [--rate, '1']
+    volumes: ['flight-data:/data:ro', 'secrets-play:/secrets/play:ro']
+    profiles: [replay]
+    environment: {ZENOH_CONNECT: 'tcp/router:7447', FLATNAV_PREFIX: flatnav, ZENOH_USER: play, ZENOH_PASSWORD_FILE: /secrets/play/password}
+    depends_on:
+      router: {condition: service_healthy}
+    init: true
+    stop_signal: SIGTERM
+    stop_grace_period: 15s
+    ports: ['127.0.0.1:8765:8765']
   scheduler:
     image: flatnav:latest
     pull_policy: never
@@ -219,4 +236,4 @@ services:
 volumes: {flight-data: null, campaign-data: null, secrets-router: null, secrets-sim: null, secrets-vision: null,
   secrets-planner: null, secrets-control: null, secrets-estimator: null, secrets-radio: null, secrets-card: null,
   secrets-camera: null, secrets-foxglove: null, secrets-memory: null, secrets-recorder: null, secrets-launcher: null,
-  secrets-watch: null}
+  secrets-watch: null, secrets-play: null}

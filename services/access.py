@@ -15,7 +15,10 @@ fresh credentials; docs/services.md, "Access control").
   puts); answer queries on its ``latched`` outputs (a node reading every key, the
   recorder, is the bus's memory and answers on every key); ask for the latest message
   of its inputs and outputs (a restarted node catches up); hold its liveliness token;
-  the leader (the sim) also watches the others' tokens. So only control may put
+  the leader (the sim) also watches the others' tokens. Every publisher is a zenoh.ext
+  advanced publisher whose cache answers on ``<key>/@adv/pub/...`` (services/zenoh_bus.py):
+  a node answers there for its ``outputs``, and a node reading every key (the recorder) may
+  ask there for every key (``**`` does not match the ``@adv`` chunk). So only control may put
   ``control/command``, and only the nodes with it in their inputs (sim, radio, the
   recorder, the live-view bridge) receive it. The launcher and ``flatnav watch``, which
   follow a flight, may subscribe to what they declare (services/observers.py) and watch
@@ -35,11 +38,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
-from services.manifest import Manifest, load_manifest
+from services.manifest import LIVE_PROFILE, Manifest, load_manifest
 from services.observers import WATCH_INPUTS, launcher_inputs
 from services.zenoh_bus import SHARED_MEMORY_OFF
 
 ALL = "**"
+ADV = "@adv/**"            # zenoh.ext's own keys under a published key: its cache's queryable
 ROUTER_PORT = 7447         # the deployment router's port inside the compose network
 LIVE = "live"              # liveliness tokens: <prefix>/live/<service> (flatnav.messages)
 DICTIONARY = "users.txt"   # the router's user:password dictionary
@@ -57,10 +61,13 @@ class Role:
     query: tuple[str, ...] = ()
     tokens: tuple[str, ...] = ()      # liveliness tokens it holds (service names, * : any)
     watch: bool = False               # sees the liveliness tokens of the services
+    under: tuple[str, ...] = ()       # its own key prefixes instead of the flights' (play)
 
 
 LAUNCHER_USER = "launcher"
 WATCH = "watch"            # `flatnav watch`, the mission service of docker compose
+PLAY = "play"              # `flatnav play`, docker compose's replay profile
+PLAY_PREFIXES = ("play", "play/*")   # its --prefix: `play` (compose), `play/<random>` (default)
 # a harness on its own private router (tests, replay, benchmarks) drives every node
 EVERYTHING = Role(put=(ALL,), subscribe=(ALL,), serve=(ALL,), query=(ALL,), tokens=("*",),
                   watch=True)
@@ -88,9 +95,21 @@ def watcher_role() -> Role:
     return Role(subscribe=tuple(t.key for t in WATCH_INPUTS), watch=True)
 
 
+def play_role(manifest: Manifest) -> Role:
+    """``flatnav play``: put any recorded topic, and its live view (the live profile's
+    nodes, run by the play under its own user) reads theirs; only under the play's own
+    prefixes (:data:`PLAY_PREFIXES`), never a flight's: a recording played on a router
+    cannot command a vehicle."""
+    live = [n for n, e in manifest.nodes.items() if LIVE_PROFILE in e.profiles]
+    inputs = tuple(dict.fromkeys(k for n in live for k in manifest.nodes[n].inputs))
+    return Role(put=(ALL,), subscribe=inputs, query=inputs, tokens=tuple(live), watch=True,
+                under=PLAY_PREFIXES)
+
+
 def observer_roles(manifest: Manifest) -> dict[str, Role]:
-    """The users that follow a flight without being nodes of it."""
-    return {LAUNCHER_USER: launcher_role(manifest), WATCH: watcher_role()}
+    """The users that follow a flight without being nodes of it, and the play."""
+    return {LAUNCHER_USER: launcher_role(manifest), WATCH: watcher_role(),
+            PLAY: play_role(manifest)}
 
 
 def _rule(rule_id: str, messages: list[str], flow: str, keys: Iterable[str]) -> dict:
@@ -105,6 +124,8 @@ def _prefixes(prefix: str | Sequence[str]) -> list[str]:
 
 
 def _rules(user: str, role: Role, prefix: str | Sequence[str]) -> list[dict]:
+    prefix = role.under or prefix
+
     def full(keys):
         keys = list(keys)
         return [f"{p}/{k}" for p in _prefixes(prefix) for k in keys]
@@ -125,6 +146,18 @@ def _rules(user: str, role: Role, prefix: str | Sequence[str]) -> list[dict]:
         (role.query, "query", ["query"], "ingress"),
         (role.query, "answered", ["reply"], "egress"),
         (anything if role.query else (), "queryables", ["declare_queryable"], "egress"),
+    ]
+    # zenoh.ext: each publisher's cache, and the recorder asking it for what it missed
+    # (a recovery query is on the subscriber's key expression, ``<prefix>/**/@adv/pub/<zid>/
+    # <eid>/**``, and its cache replies with the samples' own keys)
+    cached = [f"{k}/{ADV}" for k in role.put]
+    recovers = [f"{ALL}/{ADV}"] if ALL in role.subscribe else []
+    wanted += [
+        (cached, "cache", ["declare_queryable"], "ingress"),
+        ([*role.put, *cached], "cache-replies", ["reply"], "ingress"),
+        ([f"{ALL}/{ADV}"] if role.put else [], "cache-queried", ["query"], "egress"),
+        (recovers, "recover", ["query"], "ingress"),
+        (recovers, "recovered", ["reply", "declare_queryable"], "egress"),
     ]
     rules = [_rule(f"{user}:{what}", msgs, flow, full(keys))
              for keys, what, msgs, flow in wanted if keys]
