@@ -33,6 +33,7 @@ def _meta(unit: str, doc: str, **limits: float) -> msgspec.Meta:
 # Element types of tuples (the field's own Meta carries the unit and the doc).
 _NonNeg = Annotated[float, msgspec.Meta(ge=0)]
 _Pos = Annotated[float, msgspec.Meta(gt=0)]
+_Pole = Annotated[float, msgspec.Meta(gt=0, le=10)]
 
 _STRUCT = dict(frozen=True, forbid_unknown_fields=True, kw_only=True)
 
@@ -180,6 +181,13 @@ class ControlConfig(msgspec.Struct, **_STRUCT):
                                                  "(state time): a plan costs up to about 20 "
                                                  "ms, and a control that falls behind its "
                                                  "states loses the link by itself", ge=0)] = 0.1
+    estimate_pole_rad_s: Annotated[_Pole | None, _meta("rad/s", "flying on the estimate, the "
+                                                          "lateral gains k2 and k3 are those of "
+                                                          "(s + a)^4 with a this, 0 < a <= 10 "
+                                                          "(beyond the paper, docs/errata.md "
+                                                          "#7); none: k2 and k3 as set (Table "
+                                                          "1) on the estimate too. On the "
+                                                          "truth: k2 and k3")] = 1.5
     wind_compensation: Annotated[bool, _meta("", "subtract the estimator's external force "
                                                  "from the commanded accelerations (beyond "
                                                  "the paper; its gains are kept)")] = False

@@ -29,6 +29,13 @@ Loop 2, lateral tracking, ``cfg.variant``:
 
   which gives the same (s + 1)^4 error dynamics without the small-angle assumption.
 
+Gains on the estimate (deviation, not in the paper: docs/errata.md #7): flying on
+``state/estimate`` with ``estimate_pole_rad_s`` = a set, ``for_state`` gives k2 = k3 =
+(4a, 6a^2, 4a^3, a^4), the error dynamics (s + a)^4 (a = 1: Table 1). The estimate's errors
+in velocity, acceleration and jerk then hold the vehicle k3/k4 = 4/a, k2/k4 = 6/a^2 and
+k1/k4 = 4/a^3 times as far off as a position error. On the truth the gains are ``k2``,
+``k3`` (Table 1's by default).
+
 Yaw (eq. 34, third line, errata 5): u4 = psi_d'' + k41 e_psi' + k42 e_psi, e_psi
 wrapped to (-pi, pi].
 
@@ -53,6 +60,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+
+import msgspec
 
 from flatnav.config import ControlConfig, VehicleConfig
 from flatnav.flatness import input_rows, lateral_derivatives
@@ -81,6 +90,20 @@ class ControlOutput:
 def wrap_angle(a: float) -> float:
     """a wrapped to (-pi, pi]."""
     return math.pi - (math.pi - a) % (2.0 * math.pi)
+
+
+def pole_gains(a: float) -> tuple[float, float, float, float]:
+    """k1..k4 of e^(4) + k1 e^(3) + k2 e'' + k3 e' + k4 e = 0 with its four poles at -a."""
+    return (4.0 * a, 6.0 * a ** 2, 4.0 * a ** 3, a ** 4)
+
+
+def for_state(cfg: ControlConfig, state: str) -> ControlConfig:
+    """The controller's config for flying on ``state`` (truth or estimate): on the estimate,
+    with ``estimate_pole_rad_s`` set, the lateral gains of its poles; else ``cfg``."""
+    if state != "estimate" or cfg.estimate_pole_rad_s is None:
+        return cfg
+    k = pole_gains(cfg.estimate_pole_rad_s)
+    return msgspec.structs.replace(cfg, k2=k, k3=k)
 
 
 def hold_lead_s(cfg: ControlConfig) -> float:

@@ -8,16 +8,20 @@ simulator's ``sim/state``, or ``estimate``, the estimator's ``state/estimate``
 (level and descend, on the estimate's attitude). With ``control.wind_compensation`` the
 command compensates the estimator's external force (flatnav.control._law); flying on the
 truth, it then waits for the estimate of the same time, so the lockstep flight stays
-deterministic. Every change of mode is logged, with why for a failsafe.
+deterministic. Flying on the estimate, the lateral gains are ``control.estimate_pole_rad_s``'s
+(flatnav.control.for_state); on the truth, ``k2`` and ``k3``. Every change of mode is
+logged, with why for a failsafe.
 """
 
 from __future__ import annotations
 
 import logging
 
+import msgspec
+
 from flatnav.commander import Commander, Decision
 from flatnav.config import Config
-from flatnav.control import NO_FORCE
+from flatnav.control import NO_FORCE, for_state
 from flatnav.messages import (CONTROL_COMMAND, PLANNER_PLAN, SIM_STATE, STATE_ESTIMATE,
                               ControlCommand, Plan, RefPoint, StateEstimate)
 from flatnav.state import VehicleState
@@ -34,7 +38,9 @@ class ControlNode:
             raise ValueError(f"control state {state!r} is not one of {STATES}")
         self.cfg, self.bus, self.source = cfg, bus, state
         self.compensate = cfg.control.wind_compensation
-        self.commander = Commander(cfg)
+        # the gains of the state flown on (flatnav.control.for_state)
+        self.commander = Commander(msgspec.structs.replace(
+            cfg, control=for_state(cfg.control, state)))
         self.last_state: VehicleState | None = None
         self.invalid_states = 0
         self.mode: str | None = None
