@@ -40,7 +40,7 @@ _counter = itertools.count()
 # The pure core, codecs and protocols: no process, no Zenoh, no flight.
 FAST_MODULES = frozenset({
     "test_bench_tools", "test_camera", "test_card", "test_config", "test_control",
-    "test_decoders", "test_deploy_files", "test_dynamics", "test_encoding",
+    "test_decoders", "test_deploy_files", "test_dynamics", "test_encoding", "test_estimate_gains",
     "test_estimator", "test_estimator_jacobians", "test_flatness_eq29", "test_follow",
     "test_ground_vision", "test_hil", "test_image_path", "test_jet", "test_layering",
     "test_link_faults", "test_lockstep", "test_mcap_log", "test_mission", "test_nodes",
