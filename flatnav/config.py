@@ -185,8 +185,8 @@ class ControlConfig(msgspec.Struct, **_STRUCT):
                                                           "lateral gains k2 and k3 are those of "
                                                           "(s + a)^4 with a this, 0 < a <= 10 "
                                                           "(beyond the paper, docs/errata.md "
-                                                          "#7); none: k2 and k3 as set (Table "
-                                                          "1) on the estimate too. On the "
+                                                          "#7); 1: Table 1's; none: k2 and k3 "
+                                                          "as set on the estimate too. On the "
                                                           "truth: k2 and k3")] = 1.5
     wind_compensation: Annotated[bool, _meta("", "subtract the estimator's external force "
                                                  "from the commanded accelerations (beyond "
