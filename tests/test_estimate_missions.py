@@ -52,9 +52,10 @@ def test_paper_on_the_estimate_with_imu_and_altimeter(tmp_path_factory):
     _, m = _fly(tmp_path_factory, "paper-estimate")
     assert m["phase"] == "done"
     assert (m["failsafe_commands"], m["saturated_commands"], m["estimate_invalid"]) == (0, 0, 0)
-    # the issue's targets; measured 0.036 m RMS, 0.069 m max, 0.011 m altitude RMS
+    # the issue's targets; measured 0.020 m RMS, 0.042 m max with the estimate's gains,
+    # (s + 1.5)^4 (2026-12-25; 0.036 m and 0.069 m with Table 1's), 0.011 m altitude RMS
     assert m["rms_xy_m"] <= 0.05 and m["max_xy_m"] <= 0.15 and m["rms_z_m"] <= 0.1
-    assert m["max_xy_m"] <= 0.1                              # regression, 45 % margin
+    assert m["max_xy_m"] <= 0.06                             # regression, 45 % margin
     # the estimate itself: measured 0.019 m horizontal, 0.011 m altitude RMS
     assert m["estimate_rms_xy_m"] <= 0.03 and m["estimate_rms_z_m"] <= 0.03
 
@@ -65,9 +66,9 @@ def test_paper_on_the_estimate_camera_only(tmp_path_factory):
     """No IMU, no altimeter: the commanded thrusts through eq. 1 and the frames."""
     _, m = _fly(tmp_path_factory, "paper", state="estimate", sensors="none")
     assert m["phase"] == "done" and m["failsafe_commands"] == 0
-    # measured 0.059 m RMS, 0.136 m max (0.033 m and 0.072 m before the estimator's replay
-    # fix of 2026-12-22, docs/flying.md): bounds with 50 % margin
-    assert m["rms_xy_m"] <= 0.09 and m["max_xy_m"] <= 0.2 and m["rms_z_m"] <= 0.1
+    # measured 0.017 m RMS, 0.042 m max with the estimate's gains, (s + 1.5)^4 (2026-12-25;
+    # with Table 1's 0.059 m and 0.136 m, docs/flying.md): bounds with 50 % margin
+    assert m["rms_xy_m"] <= 0.03 and m["max_xy_m"] <= 0.065 and m["rms_z_m"] <= 0.1
 
 
 @pytest.mark.integration
