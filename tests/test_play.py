@@ -188,27 +188,35 @@ def test_ctrl_c_ends_a_looping_play_cleanly(harness):
                                                    "vision/target")}
 
 
-@pytest.mark.integration
-@pytest.mark.timeout(120)
-def test_a_play_with_live_shows_the_recording_in_foxglove(harness):
-    """--live: the bridge of flatnav run --live, under the play's prefix and with the
-    recording's config, is up before the first frame; a WebSocket client sees the frames."""
+def _play_live(harness, prefix: str, *extra: str, user: str | None = None):
+    """Play the vision fixture at its timing under ``prefix`` with its live view, watched by
+    a WebSocket client; (the client, the key of the camera under ``prefix``)."""
     from foxglove_client import LiveClient
     from services.processes import free_port
 
-    port, prefix = free_port(), harness.bus.prefix
+    port = free_port()
     client = LiveClient(port)
     client.start()
     played = harness.spawn(flatnav_argv("play", str(VISION), "--rate", "1", "--quiet",
-                                        "--prefix", prefix, "--live", str(port)), cwd=ROOT,
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                                        "--prefix", prefix, "--live", str(port), *extra),
+                           user=user, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     out, err = played.communicate(timeout=90)
     client.join(timeout=30)
     assert played.returncode == 0, err.decode()
     assert client.error is None, client.error
     camera = SIM_CAMERA.full_key(prefix)
-    assert camera in {c["topic"] for c in client.channels.values()}
     assert len(client.arrivals.get(camera, [])) >= 30, client.arrivals.keys()   # of the 33
+    return client, camera
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(120)
+def test_a_play_with_live_shows_the_recording_in_foxglove(harness):
+    """--live: the bridge of flatnav run --live, under the play's prefix and with the
+    recording's config, is up before the first frame; a WebSocket client sees the frames."""
+    prefix = harness.bus.prefix
+    client, camera = _play_live(harness, prefix)
+    assert camera in {c["topic"] for c in client.channels.values()}
     assert client.arrivals.get(VIEW_ANNOTATIONS.full_key(prefix))   # the recorded targets
 
 
@@ -218,19 +226,4 @@ def test_the_play_user_plays_with_its_live_view_under_its_own_prefix_only(harnes
     """docker compose's replay profile: ``flatnav play --live --live-host`` as the ``play``
     user of the router's access control (services/access.py): it puts under its own
     prefix, and its live view, run under the same user, reads it there."""
-    from foxglove_client import LiveClient
-    from services.processes import free_port
-
-    port, prefix = free_port(), f"play/{harness.bus.prefix}"
-    client = LiveClient(port)
-    client.start()
-    played = harness.spawn(flatnav_argv("play", str(VISION), "--rate", "1", "--quiet",
-                                        "--prefix", prefix, "--live", str(port), "--live-host",
-                                        "127.0.0.1"), user="play", cwd=ROOT,
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    out, err = played.communicate(timeout=90)
-    client.join(timeout=30)
-    assert played.returncode == 0, err.decode()
-    assert client.error is None, client.error
-    camera = SIM_CAMERA.full_key(prefix)
-    assert len(client.arrivals.get(camera, [])) >= 30, client.arrivals.keys()   # of the 33
+    _play_live(harness, f"play/{harness.bus.prefix}", "--live-host", "127.0.0.1", user="play")
