@@ -200,6 +200,16 @@ def write_private(path: Path, text: str, mode: int = 0o600) -> None:
         f.write(text)
 
 
+def fresh_passwords(users: Iterable[str]) -> dict[str, str]:
+    """A new random password per user (URL-safe: never a ':')."""
+    return {u: secrets.token_urlsafe(24) for u in users}
+
+
+def dictionary_text(passwords: Mapping[str, str]) -> str:
+    """The router's usrpwd dictionary: ``user:password`` per line."""
+    return "".join(f"{u}:{p}\n" for u, p in passwords.items())
+
+
 @dataclass(frozen=True)
 class Credentials:
     """Fresh passwords for a set of users, in ``directory`` (mode 0700, files 0600): the
@@ -216,11 +226,10 @@ class Credentials:
         still keeps them from anyone else on the host)."""
         directory.mkdir(mode=0o700, parents=True, exist_ok=True)
         users = tuple(users)
-        passwords = {u: secrets.token_urlsafe(24) for u in users}   # never a ':'
+        passwords = fresh_passwords(users)
         for user, password in passwords.items():
             write_private(directory / f"{user}{PASSWORD_SUFFIX}", password, file_mode)
-        write_private(directory / DICTIONARY,
-                       "".join(f"{u}:{p}\n" for u, p in passwords.items()), file_mode)
+        write_private(directory / DICTIONARY, dictionary_text(passwords), file_mode)
         return cls(directory, users, file_mode)
 
     @classmethod

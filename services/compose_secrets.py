@@ -22,12 +22,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import secrets
 import sys
 from pathlib import Path
 
-from services.access import (DICTIONARY, ROUTER_CONFIG, Role, observer_roles, roles,
-                             router_config, write_private)
+from services.access import (DICTIONARY, ROUTER_CONFIG, Role, dictionary_text,
+                             fresh_passwords, observer_roles, roles, router_config,
+                             write_private)
 from services.manifest import Manifest, load_manifest
 
 ROOT = "/secrets"      # where every container mounts its volume(s)
@@ -51,6 +51,13 @@ def folders(root: Path, manifest: Manifest) -> list[Path]:
     return [root / ROUTER, *(root / u for u in users(manifest))]
 
 
+def make_folders(root: Path, manifest: Manifest) -> None:
+    """Each of :func:`folders`, mode 0700 (the image's build, and a first start)."""
+    for folder in folders(root, manifest):
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        os.chmod(folder, 0o700)
+
+
 def ensure(root: Path, manifest: Manifest, prefix: str, listen: str) -> tuple[Path, bool]:
     """(the router's config, made now): the credentials under ``root`` as they are when
     the config and every user's password are there, else fresh ones for every user."""
@@ -58,14 +65,15 @@ def ensure(root: Path, manifest: Manifest, prefix: str, listen: str) -> tuple[Pa
     admitted = users(manifest)
     if config.exists() and all((root / u / PASSWORD).exists() for u in admitted):
         return config, False
-    passwords = {u: secrets.token_urlsafe(24) for u in admitted}   # never a ':'
+    # the config goes first and comes back last: a start interrupted between makes
+    # everything fresh again, never keeps passwords the dictionary does not hold
+    config.unlink(missing_ok=True)
+    make_folders(root, manifest)
+    passwords = fresh_passwords(admitted)
     for user, password in passwords.items():
-        (root / user).mkdir(mode=0o700, parents=True, exist_ok=True)
         write_private(root / user / PASSWORD, password)
-    (root / ROUTER).mkdir(mode=0o700, parents=True, exist_ok=True)
     dictionary = root / ROUTER / DICTIONARY
-    write_private(dictionary, "".join(f"{u}:{p}\n" for u, p in passwords.items()))
-    # the config last: a start interrupted before it makes everything fresh again
+    write_private(dictionary, dictionary_text(passwords))
     conf = router_config(admitted, prefix, [listen], str(dictionary))
     write_private(config, json.dumps(conf, indent=2) + "\n")
     return config, True
@@ -80,9 +88,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("action", choices=["folders"])
     p.add_argument("root", type=Path)
     a = p.parse_args(argv)
-    for folder in folders(a.root, load_manifest(None, everything=True)):
-        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-        os.chmod(folder, 0o700)
+    make_folders(a.root, load_manifest(None, everything=True))
     return 0
 
 
