@@ -41,10 +41,11 @@ reliable and block on congestion: lockstep must not lose a message.
 
 Every publisher is a zenoh.ext advanced publisher: it numbers its samples (the sample's
 source info, beside the payload: the payload stays the bytes the node encoded) and keeps
-its last :data:`CACHE_SAMPLES` for recovery. The recorder's subscriber
+its last samples for recovery (:func:`cache_depth`). The recorder's subscriber
 (:meth:`ZenohBus.subscribe_raw` with ``on_miss``) is an advanced subscriber: a gap in a
 publisher's numbers is recovered from that publisher's cache (at once, and by a query
-every :data:`RECOVERY_PERIOD_S`), and what cannot be recovered is reported as missed.
+every :data:`RECOVERY_PERIOD_S`); what zenoh.ext could not recover is asked for again
+(services/second_try.py), and only what that cannot recover either is reported as missed.
 The other nodes' subscribers are plain ones: their losses, in lockstep, are covered by the
 sim's barrier and resends.
 """
@@ -55,6 +56,7 @@ import json
 import os
 import queue
 import threading
+import time
 from collections import defaultdict, deque
 from dataclasses import dataclass
 from datetime import timedelta
@@ -67,12 +69,16 @@ import zenoh.ext
 from flatnav.messages import (DEFAULT_PREFIX, DecodeError, Message, Topic, all_keys, decode,
                               liveliness_key)
 from services.bus import Bus, DropCounter, Handler, InvalidHandler, Subscription
+from services.second_try import SecondTry
 
 RawHandler = Callable[[str, bytes], None]   # full key, payload
 MissHandler = Callable[[str, int], None]    # full key, samples missed there
-CACHE_SAMPLES = 16        # samples each publisher keeps for a subscriber that missed them: a
-                          # lockstep sim holds at each router restart, so a restart loses at
-                          # most a few per key (the frames: 16 x 300 kB in the sim)
+CACHE_SAMPLES = 16        # samples each publisher keeps for a subscriber that missed them, at
+                          # least: a lockstep sim holds at each router restart, so a restart
+                          # loses at most a few per key
+CACHE_BYTES = 8 << 20     # and as many more as fit in this, by its first payload's size (the
+CACHE_MAX_SAMPLES = 1024  # frames: 26 x 300 kB; a state: 1024), so that a second try 3 s on
+                          # (services/second_try.py) still finds a lockstep flight's
 RECOVERY_PERIOD_S = 1.0   # the recorder asks every publisher's cache for what it may have missed
 RECONNECT_MAX_MS = 200        # longest wait between two attempts to reach a lost router
 RAW_QUEUE_CAPACITY = 100_000   # raw samples zenoh may hold before it pushes back on the router
@@ -82,6 +88,11 @@ RAW_QUEUE_CAPACITY = 100_000   # raw samples zenoh may hold before it pushes bac
 # a backlog) then reads a frame that a later one overwrote (tests/test_zenoh.py). Payloads go
 # by the socket instead: one copy more, and what a session holds is its own.
 SHARED_MEMORY_OFF = {"enabled": False}
+
+
+def cache_depth(payload_bytes: int) -> int:
+    """Samples an advanced publisher caches, for payloads of about this size."""
+    return max(CACHE_SAMPLES, min(CACHE_MAX_SAMPLES, CACHE_BYTES // max(payload_bytes, 1)))
 
 
 class ZenohConfigError(ValueError):
@@ -219,6 +230,7 @@ class ZenohBus(Bus):
         self._declared: list = []   # subscribers and tokens, undeclared on close
         self._closed = False
         self._held: list[tuple[str, bytes]] | None = None   # direct delivery on hold
+        self._second_try: SecondTry | None = None   # the raw subscriber's, with on_miss
         self.alive_changed = threading.Event()   # watch_alive's set changed
 
     # -- publishing -----------------------------------------------------------------
@@ -232,7 +244,7 @@ class ZenohBus(Bus):
             pub = zenoh.ext.declare_advanced_publisher(
                 self._session, key, congestion_control=zenoh.CongestionControl.BLOCK,
                 reliability=zenoh.Reliability.RELIABLE,
-                cache=zenoh.ext.CacheConfig(CACHE_SAMPLES),
+                cache=zenoh.ext.CacheConfig(cache_depth(len(payload))),
                 sample_miss_detection=zenoh.ext.MissDetectionConfig(), **local)
             self._publishers[key] = pub
         pub.put(payload)
@@ -332,22 +344,37 @@ class ZenohBus(Bus):
 
     def _advanced_subscriber(self, on_sample, on_miss: MissHandler):
         """``<prefix>/**`` with recovery; a miss is reported on the key its publisher puts
-        (learnt from the samples' source info: a gap is seen after a sample of it)."""
+        (learnt from the samples' source info: a gap is seen after a sample of it), once a
+        second try at it has failed too (services/second_try.py)."""
         keys: dict[str, str] = {}   # publisher (its entity id) -> its key
+        second = self._second_try = SecondTry(self._session, all_keys(self.prefix), on_sample,
+                                              on_miss, time.monotonic)
 
         def on_numbered(sample):
             info = sample.source_info
-            if info is not None and info.source_id is not None:
-                keys.setdefault(str(info.source_id), str(sample.key_expr))
-            on_sample(sample)
+            with second.lock:   # a sample a second try brings never interleaves with these
+                if info is not None and info.source_id is not None:
+                    keys.setdefault(str(info.source_id), str(sample.key_expr))
+                    second.delivered(sample)
+                on_sample(sample)
 
         sub = zenoh.ext.declare_advanced_subscriber(
             self._session, all_keys(self.prefix), _on_zenoh_thread(on_numbered),
             recovery=zenoh.ext.RecoveryConfig(
                 periodic_queries=timedelta(seconds=RECOVERY_PERIOD_S)))
-        self._declared.append(sub.sample_miss_listener(
-            _on_zenoh_thread(lambda miss: on_miss(keys.get(str(miss.source), "?"), miss.nb))))
+        self._declared.append(sub.sample_miss_listener(_on_zenoh_thread(
+            lambda miss: second.missed(miss.source, keys.get(str(miss.source), "?"), miss.nb))))
         return sub
+
+    def settle_misses(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for the second tries at missed samples, then report what
+        they still want as missed: the raw subscriber's ``on_miss`` counts are then final."""
+        if self._second_try is None:
+            return
+        deadline = time.monotonic() + timeout_s
+        while self._second_try.pending() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        self._second_try.settle()
 
     def _raw_samples(self) -> Iterator[tuple]:
         if self._arrived is not None:
@@ -461,6 +488,8 @@ class ZenohBus(Bus):
         if self._closed:
             return
         self._closed = True
+        if self._second_try is not None:
+            self._second_try.close()
         for entity in self._declared + list(self._publishers.values()):
             try:
                 entity.undeclare()

@@ -134,19 +134,24 @@ def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_pa
           f"image {metrics['rms_image_px']:.3g} px, wall {metrics['wall_s']:.1f} s, "
           f"missed {metrics['missed_samples']}")
     assert metrics["rms_xy_m"] <= rms and metrics["max_xy_m"] <= worst, metrics
-    if service == "router":   # in real time nothing waits: what flowed while it was down and
-        # is older than the publishers' caches is lost, and the recorder says so, never more
-        # than the states absent from the file (the sim's period, 10 ms, numbers them)
+    if service == "router":   # in real time nothing waits: what flowed while it was down is
+        # recovered from the publishers' caches (seconds of each topic), and what could not be
+        # would be counted exactly: the states absent from the file (the sim's period, 10 ms,
+        # numbers them). Before the second tries and the caches sized by payload (16
+        # samples), 33-39 states were lost here and counted.
         steps = sorted(round(json.loads(p)["t"] * 100) for p in _states(tmp_path, prefix))
         absent = steps[-1] - steps[0] + 1 - len(set(steps))
         missed = metrics["missed_samples"]["by_topic"].get("sim/state", 0)
         print(f"sim/state: {missed} reported missed, {absent} absent from the file")
-        assert 0 < missed <= absent, metrics
+        assert missed == absent == 0, metrics
 
 
-# 20 router restarts in one lockstep flight of the short scenario (issue 21): 14 kills
-# spread over the flight, and 3 more in which the router is killed again the moment the
-# launcher has it listening again, before the nodes are back (that stalled a flight once).
+# 20 router restarts in one lockstep flight of the short scenario (issue 21): 17 kills
+# spread over the flight, 3 of them followed by a second: the router killed again the moment
+# the launcher has it listening again, while the nodes reconnect (that stalled a flight
+# once). How many nodes were back then is printed, not asserted: it is the launcher's view of
+# the liveliness tokens, which a warm spare's restart (milliseconds) can outrun, so that the
+# tokens of the dead router's session still count (measured: [7, 7, 7] and [7, 7, 0] of 7).
 ROUTER_KILLS_AT_S = tuple(0.5 + 0.9 * i for i in range(17))
 KILLED_AGAIN_AT = {2, 8, 14}   # indexes into ROUTER_KILLS_AT_S
 
@@ -161,7 +166,7 @@ def test_lockstep_flight_is_whole_through_20_router_restarts(undisturbed, tmp_pa
     monkeypatch.setattr(launcher, "ROUTER_RESTARTS", 20)
     prefix = unique_prefix()
     again: list[threading.Thread] = []
-    killed_again: list[int] = []   # at each second kill, how many nodes were back (alive)
+    killed_again: list[int] = []   # at each second kill, how many nodes the launcher saw alive
     stop = threading.Event()
 
     def kill_again(launcher_, first):
@@ -197,10 +202,9 @@ def test_lockstep_flight_is_whole_through_20_router_restarts(undisturbed, tmp_pa
     assert wait_until(lambda: processes_with(prefix) == [], 10.0)
     flown = _states(tmp_path, prefix)
     print(f"20 router restarts: wall {metrics['wall_s']:.1f} s, kills at {fault.fired}, "
-          f"killed again with {killed_again} of {len(launcher_nodes)} nodes back, "
+          f"killed again with {killed_again} of {len(launcher_nodes)} nodes seen alive, "
           f"{len(flown)} states, missed {metrics['missed_samples']}")
     assert len(fault.fired) == len(ROUTER_KILLS_AT_S) and len(killed_again) == 3
-    assert min(killed_again) < len(launcher_nodes)   # at least once before they were back
     assert metrics["phase"] == "done" and metrics["restarts"] == {"router": 20}
     assert flown == undisturbed   # every state of the flight, each once
     assert metrics["missed_samples"] == {"total": 0, "by_topic": {}, "unknown": []}

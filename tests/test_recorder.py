@@ -9,7 +9,7 @@ from flatnav.messages import (LOCKSTEP_ACK, SIM_CAMERA, SIM_STATE, VISION_TARGET
 from flatnav.lockstep import Barrier
 from services.manifest import load_manifest
 from services.mcap_log import read_log
-from services.recorder.driver import RESEND_MEMORY, RecorderDriver
+from services.recorder.driver import RESEND_WINDOW_S, RecorderDriver
 
 PREFIX = "rec"
 
@@ -33,6 +33,9 @@ class _Bus:
 
     def fetch_latest(self, topic, timeout_s=2.0):
         return None
+
+    def settle_misses(self, timeout_s):
+        pass
 
     def send(self, topic, msg, handled: bool = True):
         """``handled``: the recorder's thread takes it at once (else it stays queued)."""
@@ -89,15 +92,28 @@ def test_a_message_sent_again_is_recorded_once(tmp_path):
 
 
 def test_a_time_seen_long_ago_is_recorded_again(tmp_path):
-    """Only the last RESEND_MEMORY payloads of a key are remembered."""
+    """A key's payloads are remembered for RESEND_WINDOW_S of sim time, however many: a
+    state lost and recovered late (a second try, 3 s of wall time on: thousands of lockstep
+    states later) after the sim's resend of it is recorded once; an older one again."""
     rec, bus = _recorder(tmp_path / "f.mcap")
-    ts = [0.01 * i for i in range(RESEND_MEMORY + 1)]
-    for t in ts + ts[-RESEND_MEMORY:] + ts[:1]:
+    ts = [0.01 * i for i in range(2000)] + [RESEND_WINDOW_S + 1.0]
+    for t in ts + ts[100:101] + ts[:1]:
         bus.send(SIM_STATE, hover_state(t))
     rec.finish()
     states = [p for k, p, _, _ in read_log(tmp_path / "f.mcap").records if "/view/" not in k]
     assert states == [encode(hover_state(t)) for t in ts + ts[:1]]
-    assert rec.resent == RESEND_MEMORY
+    assert rec.resent == 1
+
+
+def test_a_sample_recovered_late_does_not_replace_a_newer_one_in_memory(tmp_path):
+    """The bus's memory (what a restarted node catches up from) keeps each key's newest."""
+    rec, bus = _recorder(tmp_path / "f.mcap")
+    for t in (0.1, 0.3, 0.2):   # 0.2 recovered late
+        bus.send(SIM_STATE, hover_state(t))
+    rec.finish()
+    assert rec.latest[SIM_STATE.full_key(PREFIX)] == encode(hover_state(0.3))
+    states = [p for k, p, _, _ in read_log(tmp_path / "f.mcap").records if "/view/" not in k]
+    assert states == [encode(hover_state(t)) for t in (0.1, 0.3, 0.2)]   # as they came
 
 
 def test_what_a_killed_recorder_loses_is_bounded_by_messages(tmp_path):

@@ -13,10 +13,11 @@ the recorder had written and lost is bounded by messages, whatever the flight's 
 recorder drains what has arrived until the bus has been quiet for
 ``DRAIN_QUIET_S``, then finishes the file.
 
-A message sent again is recorded once: a payload equal, byte for byte, to one of the last
-``RESEND_MEMORY`` of its key with the same time (the state, frames and acks a lockstep sim or
-planner sends again after a restart of a node or of the router) is counted in ``resent``, not
-written. The replay then feeds it once, as the service handled it once.
+A message sent again is recorded once: a payload equal, byte for byte (by digest), to one of
+its key with the same time in the last ``RESEND_WINDOW_S`` of sim time (the state, frames and
+acks a lockstep sim or planner sends again after a restart of a node or of the router; or a
+lost sample that a second try recovered after its resend had come) is counted in ``resent``,
+not written. The replay then feeds it once, as the service handled it once.
 
 Every payload goes to the part's journal as it arrives, on zenoh's thread
 (services/recorder/journal.py: one write(2) each, the kernel's once it returns), before
@@ -38,9 +39,12 @@ its part removes its journal. So a killed recorder loses nothing it had received
 
 It counts, per topic, the samples it detected as missed: its subscriber is a zenoh.ext
 advanced subscriber (services/zenoh_bus.py), which sees a gap in a publisher's sample numbers,
-recovers what it can from that publisher's cache and reports the rest. The counts go into
-the part's metadata (``flatnav.missed``, at its end) and the log; ``flatnav run`` sums the
-parts' into ``metrics.json`` (``missed_samples``).
+recovers what it can from that publisher's cache, asks again for the rest
+(services/second_try.py) and reports what it still lacks. A sample recovered late is recorded
+where it arrived, and does not replace a newer one in the bus's memory. On stop the recorder
+waits for those second tries (``SETTLE_MAX_S``); the counts then go into the part's metadata
+(``flatnav.missed``, at its end) and the log; ``flatnav run`` sums the parts' into
+``metrics.json`` (``missed_samples``).
 
 The recorder is also the flight's memory: it answers a query on any key with the last
 payload it recorded there, so a restarted node (the sim, the planner) catches up from the
@@ -54,6 +58,7 @@ chunk, and the flight goes on.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import threading
@@ -77,9 +82,10 @@ FLUSH_EVERY_MESSAGES = 50   # messages per chunk at most (a SIGKILL loses at mos
                             # whose recording is then 4 % larger than in 512 kB chunks
 DRAIN_QUIET_S = 0.3     # on stop, keep recording until nothing arrived for this long
 DRAIN_MAX_S = 5.0       # but never longer than this
+SETTLE_MAX_S = 4.0      # on stop, wait this long at most for second tries at missed samples
 SENT_AGAIN = -1         # on_arrival's record for a payload it holds already (not journaled)
-RESEND_MEMORY = 16      # payloads per key kept to recognise one sent again (the sim resends
-                        # every frame still awaited, and the state)
+RESEND_WINDOW_S = 60.0  # sim seconds of each key's payload digests kept, to recognise one sent
+                        # again or recovered late (a second try, 3 s on, at 13x real time)
 
 
 class RecorderDriver:
@@ -92,7 +98,7 @@ class RecorderDriver:
         self.resent = 0
         self.recovered = 0   # messages taken from the dead recorders' journals
         self.missed: dict[str, int] = {}   # topic key (after the prefix) -> samples missed
-        self._recent: dict[str, dict[float, bytes]] = {}   # key -> {time: payload}, newest last
+        self._recent: dict[str, dict[float, bytes]] = {}   # key -> {time: digest}, arrival order
         self._recent_lock = threading.Lock()
         # set once it knows what the dead recorders' parts hold: until then what arrives
         # cannot be told from a resend of it (a state already in the last part)
@@ -100,7 +106,8 @@ class RecorderDriver:
         self.t = 0.0
         self._last_flush = time.monotonic()
         self._unflushed = 0
-        self.latest: dict[str, bytes] = {}   # the last payload of every key, for catching up
+        self.latest: dict[str, bytes] = {}   # the newest payload of every key, for catching up
+        self._latest_t: dict[str, float] = {}   # its time
         bus.serve_store(self.latest)
         self.journal = Journal(ctx.args["out"])
         self.member: Member | None = None
@@ -166,14 +173,17 @@ class RecorderDriver:
         """``sequence``: what :meth:`on_arrival` returned (its journal record, 0 when the
         journal cannot grow, SENT_AGAIN); None: taken over from a dead recorder's journal,
         not journaled by this one, recorded with sequence 0."""
-        self.latest[key] = payload
+        topic = topic_for_key(key, self.bus.prefix)
+        t = None if topic is None else payload_time(topic, payload)
+        if t is None or t >= self._latest_t.get(key, t):   # not one recovered late
+            self.latest[key] = payload
+            if t is not None:
+                self._latest_t[key] = t
         if sequence == SENT_AGAIN:
             return
-        topic = topic_for_key(key, self.bus.prefix)
         if topic is None:
             self.unknown += 1
         else:
-            t = payload_time(topic, payload)
             if t is None:
                 self.invalid += 1
             else:
@@ -197,14 +207,15 @@ class RecorderDriver:
     def _sent_again(self, key: str, t: float, payload: bytes) -> bool:
         """On zenoh's thread for what arrives, on the service's for what a restarted recorder
         takes over: under a lock, so that either order records a message once."""
+        digest = hashlib.blake2b(payload, digest_size=16).digest()
         with self._recent_lock:
             recent = self._recent.setdefault(key, {})
-            if recent.get(t) == payload:
+            if recent.get(t) == digest:
                 self.resent += 1
                 return True
-            recent[t] = payload
-            if len(recent) > RESEND_MEMORY:
-                del recent[next(iter(recent))]
+            recent[t] = digest
+            while (oldest := next(iter(recent))) < t - RESEND_WINDOW_S:
+                del recent[oldest]
             return False
 
     def _report_failure(self) -> None:
@@ -230,6 +241,8 @@ class RecorderDriver:
                and time.monotonic() - start < DRAIN_MAX_S):
             if self.bus.spin(timeout=DRAIN_QUIET_S / 3):
                 quiet_since = time.monotonic()
+        self.bus.settle_misses(SETTLE_MAX_S)
+        self.bus.spin()   # what the second tries brought
         try:
             self.log.add_metadata(MISSED_METADATA, {"counts": json.dumps(dict(sorted(
                 self.missed.items())))})
