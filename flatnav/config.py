@@ -84,9 +84,11 @@ class PathConfig(msgspec.Struct, **_STRUCT):
 
 class PlannerConfig(msgspec.Struct, **_STRUCT):
     """Virtual robot and image-based law of the planner (eqs. 3, 9-14)."""
-    robot: Annotated[Literal["unicycle", "holonomic"],
-                     _meta("", "virtual robot: the paper's unicycle (eqs. 3, 9-14) or the "
-                               "holonomic robot of errata 1 (docs/errata.md)")] = "unicycle"
+    robot: Annotated[Literal["unicycle", "holonomic", "auto"],
+                     _meta("", "virtual robot: the paper's unicycle (eqs. 3, 9-14), the "
+                               "holonomic robot of errata 1 (docs/errata.md), or auto: the "
+                               "unicycle unless its path is singular, then the holonomic "
+                               "robot")] = "unicycle"
     k1: Annotated[float, _meta("1/s", "eq. 14 gain on x_m", gt=0)] = 10.0
     k2: Annotated[float, _meta("1/s", "eq. 14 gain on y_m", gt=0)] = 10.0
     yaw_mode: Annotated[Literal["hold", "path"],

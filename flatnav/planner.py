@@ -1,7 +1,8 @@
 """Step 1 of the method (paper §3.1, §4.1): offline plan from a detection.
 
 Builds the desired image path (eqs. 35-40), runs the virtual robot (eqs. 3,
-9-14, or the holonomic robot of errata 1 (docs/errata.md)) to get the Cartesian reference
+9-14, or the holonomic robot of errata 1 (docs/errata.md); ``auto``: the unicycle unless
+its path is singular, then the holonomic robot, with a warning check) to get the Cartesian reference
 (x_d, y_d, psi_d) with its derivatives, adds the altitude profile z_d(t), and
 checks feasibility (flatnav.feasibility). Pure: the caller gives the plan time,
 the drone's pose and the detection; the result reports, the caller decides.
@@ -86,6 +87,14 @@ def _dynamic_checks(cfg: Config, t, x_d, y_d, z_d, yaw, note: str) -> list[Check
     return checks
 
 
+def _virtual_robot(cfg: Config, kind: str, z: float, path: ImagePath, start: RobotStart, t):
+    """The virtual robot ``kind`` along ``path`` and its singularity check."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        vr = plan_virtual_robot(kind, cfg.planner.yaw_mode, cfg.planner.k1, cfg.planner.k2, z,
+                                path, start, t)
+    return vr, check_singularity(cfg.camera, cfg.limits, kind, t, vr.m_x.value)
+
+
 def plan(cfg: Config, req: PlanRequest) -> Plan:
     cam, pc, lim = cfg.camera, cfg.planner, cfg.limits
     if not (req.z > 0 and math.isfinite(req.z)):
@@ -104,15 +113,22 @@ def plan(cfg: Config, req: PlanRequest) -> Plan:
     robot_px = req.robot_start_px or req.start_px
     rx, ry = pixel_to_normalized(cam, *robot_px)
     start = RobotStart(req.x, req.y, req.yaw, float(rx), float(ry))
+    z_d = z_profile.jet(t, 4).derivatives()
+    kind = "unicycle" if pc.robot == "auto" else pc.robot
+    vr, singular = _virtual_robot(cfg, kind, req.z, path, start, t)
+    switched = None
+    if pc.robot == "auto" and not singular.ok:
+        # errata 1: the unicycle cannot fly this path; the holonomic robot can
+        switched = Check("robot", True, f"the unicycle's path is singular ({singular.detail}): "
+                         "flown on the holonomic robot (planner.robot = auto)", level="warning")
+        kind = "holonomic"
+        vr, singular = _virtual_robot(cfg, kind, req.z, path, start, t)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        vr = plan_virtual_robot(pc.robot, pc.yaw_mode, pc.k1, pc.k2, req.z, path, start, t)
         x_d, y_d, yaw = vr.x.derivatives(), vr.y.derivatives(), vr.yaw.derivatives()[:3]
-        z_d = z_profile.jet(t, 4).derivatives()
         xs, ys = path.jets(t, 0)
         image_u, image_v = normalized_to_pixel(cam, xs.value, ys.value)
         robot_u, robot_v = project_nadir(cam, vr.target_xy, x_d[0], y_d[0], req.z, yaw[0])
         view_u, view_v = project_nadir(cam, vr.target_xy, x_d[0], y_d[0], z_d[0], yaw[0])
-    singular = check_singularity(cam, lim, pc.robot, t, vr.m_x.value)
     checks = [check_frame(cam, lim, t, image_u, image_v), singular,
               check_finite(t, {"x_d": x_d, "y_d": y_d, "psi_d": yaw, "z_d": z_d})]
     if singular.ok:
@@ -125,8 +141,10 @@ def plan(cfg: Config, req: PlanRequest) -> Plan:
                                   hol.yaw.derivatives()[:3], " (holonomic robot: the unicycle's "
                                   "is unbounded at the singular column)")
     checks.append(check_descent_view(cam, t, view_u, view_v, np.abs(z_d[0] - req.z) > 1e-6))
-    robot = {"kind": pc.robot, "k1": pc.k1, "k2": pc.k2,
-             "yaw_mode": pc.yaw_mode if pc.robot == "holonomic" else "eq4",
+    if switched is not None:
+        checks.append(switched)
+    robot = {"kind": kind, "k1": pc.k1, "k2": pc.k2,
+             "yaw_mode": pc.yaw_mode if kind == "holonomic" else "eq4",
              "inputs": vr.inputs}
     feasible = all(c.ok for c in checks if c.level == "error")
     return Plan(req.t0, feasible, checks, robot, t, x_d, y_d, z_d, yaw, image_u, image_v,

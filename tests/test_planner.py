@@ -76,3 +76,33 @@ def test_plan_message_round_trips_through_its_schema():
     # an infeasible plan still encodes (non-finite values become null)
     bad = plan_message(_plan("paper-experiment"))
     assert decode(PLANNER_PLAN, encode(bad)).feasible is False
+
+
+def _crossing(robot):
+    """paper, the target first seen left of the singular column (u = 160 px): its path to
+    (220, 120) px crosses it."""
+    from msgspec.structs import replace
+
+    cfg = load_scenario("paper")[1]
+    cfg = replace(cfg, path=replace(cfg.path, start_px=(100.0, 200.0)),
+                  planner=replace(cfg.planner, robot=robot))
+    return plan_from_scenario(cfg)
+
+
+def test_auto_flies_a_path_the_unicycle_cannot_on_the_holonomic_robot():
+    refused = _crossing("unicycle")
+    assert not refused.feasible and {"singularity", "finite"} == {c.name for c in refused.failed()}
+    p = _crossing("auto")
+    assert p.feasible and p.robot["kind"] == "holonomic" and p.robot["yaw_mode"] == "hold"
+    switched = next(c for c in p.checks if c.name == "robot")
+    assert switched.level == "warning" and "singular column" in switched.detail
+    assert np.array_equal(p.x, _crossing("holonomic").x)
+
+
+def test_auto_keeps_the_unicycle_where_it_can_fly_byte_for_byte():
+    from msgspec.structs import replace
+
+    cfg = load_scenario("paper")[1]
+    auto = plan_from_scenario(replace(cfg, planner=replace(cfg.planner, robot="auto")))
+    assert auto.robot["kind"] == "unicycle" and "robot" not in {c.name for c in auto.checks}
+    assert encode(plan_message(auto)) == encode(plan_message(plan_from_scenario(cfg)))
