@@ -25,6 +25,22 @@ from services.control.node import ControlNode
 from services.estimator.node import EstimatorNode
 
 
+def _flown_cfg() -> Config:
+    """_cfg's, with control flying on the estimate (so the estimator node runs its filter)."""
+    cfg = _cfg()
+    return msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
+                                                                        state="estimate"))
+
+
+def _node(cfg):
+    """(the in-process bus, an estimator node on it, the estimates it publishes)."""
+    bus = InprocBus()
+    node = EstimatorNode(cfg, bus)
+    estimates = []
+    bus.subscribe(STATE_ESTIMATE, estimates.append)
+    return bus, node, estimates
+
+
 def _cfg(imu=True, altimeter=True, **estimator) -> Config:
     """Sensors on; the target 1.1 m from the take-off point, in view from 1.4 m up."""
     cfg = Config()
@@ -251,9 +267,7 @@ def _estimate(t: float, valid: bool, z: float = 0.0) -> StateEstimate:
 
 def test_control_on_an_invalid_estimate_is_failsafe(caplog):
     caplog.set_level("INFO", logger="flatnav.control")
-    cfg = _cfg()
-    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
-                                                                       state="estimate"))
+    cfg = _flown_cfg()
     bus = InprocBus()
     ControlNode(cfg, bus)
     commands = []
@@ -270,9 +284,7 @@ def test_control_on_an_invalid_estimate_is_failsafe(caplog):
 
 
 def test_the_estimator_node_waits_for_the_command_and_acknowledges_targets():
-    cfg = _cfg()
-    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
-                                                                       state="estimate"))
+    cfg = _flown_cfg()
     bus = InprocBus()
     node = EstimatorNode(cfg, bus)
     estimates, acks = [], []
@@ -326,13 +338,8 @@ def test_wind_compensation_holds_position_in_a_steady_wind(variant):
 
 
 def test_an_estimator_restarted_mid_flight_is_never_valid():
-    cfg = _cfg()
-    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
-                                                                       state="estimate"))
-    bus = InprocBus()
-    node = EstimatorNode(cfg, bus)
-    estimates = []
-    bus.subscribe(STATE_ESTIMATE, estimates.append)
+    cfg = _flown_cfg()
+    bus, node, estimates = _node(cfg)
     from flatnav.messages import SIM_STATE
     bus.publish(SIM_STATE, VehicleState.at_rest(7.5, 3.0, -2.0, 15.0))
     while bus.spin():
@@ -418,9 +425,7 @@ def _restarted_node(cfg: Config, restore) -> tuple:
 def test_an_estimator_restarted_from_a_checkpoint_goes_on_valid_and_checkpoints():
     """Restarted with the dead one's checkpoint: valid estimates from the first tick (control
     leaves its failsafe), and its own checkpoint every ``checkpoint_period_s`` of ticks."""
-    cfg = _cfg()
-    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
-                                                                       state="estimate"))
+    cfg = _flown_cfg()
     cp = msgspec.structs.replace(Estimator(cfg, start_state(cfg)).checkpoint(), t=7.45)
     node, estimates, checkpoints = _restarted_node(cfg, cp)
     assert node.loop.restarted_at is None and node.loop.restored_from == 7.45
@@ -452,13 +457,8 @@ def test_measurements_refused_in_a_row_invalidate_the_estimate():
 
 def test_refused_inputs_make_the_estimate_invalid_and_never_crash():
     """NaN sensor samples (refused by the decoder) degrade ``valid``; the node goes on."""
-    cfg = _cfg()
-    cfg = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control,
-                                                                       state="estimate"))
-    bus = InprocBus()
-    node = EstimatorNode(cfg, bus)
-    estimates = []
-    bus.subscribe(STATE_ESTIMATE, estimates.append)
+    cfg = _flown_cfg()
+    bus, node, estimates = _node(cfg)
     from flatnav.messages import SENSORS_IMU, SIM_STATE
     bus.publish(SIM_STATE, start_state(cfg))
     for k in range(6):

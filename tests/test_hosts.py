@@ -98,9 +98,10 @@ class Hosts:
                 subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=30)
 
 
-@pytest.fixture
-def hosts():
-    h = Hosts(f"fn{os.getpid() % 100000}{unique_prefix()[-4:]}")
+def made_hosts(letter: str):
+    """Three namespace hosts tagged ``f<letter>...`` (unique per test process), deleted at
+    the end; none may be left behind."""
+    h = Hosts(f"f{letter}{os.getpid() % 100000}{unique_prefix()[-4:]}")
     try:
         h.create()
         yield h
@@ -108,6 +109,11 @@ def hosts():
         h.delete()
     left = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
     assert h.tag not in left, f"namespaces left behind: {left}"
+
+
+@pytest.fixture
+def hosts():
+    yield from made_hosts("n")
 
 
 @pytest.fixture(scope="module")

@@ -92,6 +92,17 @@ def test_the_default_manifest_derives_the_flight():
     assert m.latched_inputs("planner") == []
 
 
+def _refused(tmp_path, change, error):
+    """The default manifest with ``change`` (node -> fields) is refused with ``error``."""
+    data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
+    for node, fields in change.items():
+        data["nodes"][node].update(fields)
+    path = tmp_path / "bad.yml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ManifestError, match=error.replace("(", r"\(").replace("`", ".")):
+        load_manifest(path)
+
+
 @pytest.mark.parametrize("change, error", [
     ({"planner": {"inputs": ["sim/nope"]}}, "planner.inputs: unknown topic 'sim/nope'"),
     ({"control": {"latched": ["sim/state"]}}, "control.latched: only outputs can be latched"),
@@ -103,13 +114,7 @@ def test_the_default_manifest_derives_the_flight():
 ], ids=["unknown-topic", "latched-input", "two-leaders", "no-node", "bad-class-path",
         "bad-delivery", "unknown-field"])
 def test_a_wrong_manifest_is_refused_with_its_reason(tmp_path, change, error):
-    data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
-    for node, fields in change.items():
-        data["nodes"][node].update(fields)
-    path = tmp_path / "bad.yml"
-    path.write_text(yaml.safe_dump(data))
-    with pytest.raises(ManifestError, match=error.replace("(", r"\(").replace("`", ".")):
-        load_manifest(path)
+    _refused(tmp_path, change, error)
 
 
 def test_a_new_node_runs_in_process_from_its_entry_alone(heartbeat, tmp_path):
@@ -207,13 +212,7 @@ def test_the_critical_path_runs_at_real_time_priority_unless_told_not_to():
 ], ids=["actuator-status-not-an-output", "records-no-such-arg", "two-clocks", "bad-arg-value",
         "args-rule", "unknown-arg"])
 def test_a_wrong_role_or_arg_is_refused_when_the_manifest_is_read(tmp_path, change, error):
-    data = yaml.safe_load(DEFAULT_MANIFEST.read_text())
-    for node, fields in change.items():
-        data["nodes"][node].update(fields)
-    path = tmp_path / "bad.yml"
-    path.write_text(yaml.safe_dump(data))
-    with pytest.raises(ManifestError, match=error.replace("(", r"\(").replace("`", ".")):
-        load_manifest(path)
+    _refused(tmp_path, change, error)
 
 
 def _renamed_manifest(tmp_path):

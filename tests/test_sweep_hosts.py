@@ -16,16 +16,14 @@ import csv
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from conftest import unique_prefix
 from flatnav_app.sweep import sweep
-from test_hosts import Hosts
+from test_hosts import made_hosts
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 
@@ -37,14 +35,7 @@ DASK = str(Path(sys.executable).with_name("dask"))
 
 @pytest.fixture
 def hosts():
-    h = Hosts(f"fd{os.getpid() % 100000}{unique_prefix()[-4:]}")
-    try:
-        h.create()
-        yield h
-    finally:
-        h.delete()
-    left = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
-    assert h.tag not in left, f"namespaces left behind: {left}"
+    yield from made_hosts("d")
 
 
 def _rows(path):
