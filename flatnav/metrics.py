@@ -146,6 +146,7 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     out["phase"] = statuses[-1].phase if statuses else None
     out["phase_detail"] = statuses[-1].detail if statuses else None
     out["feasible"] = plan.feasible if plan else None
+    out["robot"] = plan.virtual_robot.kind if plan else None   # planner.robot = auto may switch
 
     ref_at = {c.t: c.ref for c in commands}
     feasible = plan is not None and plan.feasible

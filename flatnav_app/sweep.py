@@ -51,7 +51,7 @@ from scipy.stats import binomtest
 from flatnav.campaign import perturbed, success
 from flatnav.config import Config
 
-METRICS = ("phase", "phase_detail", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_image_px",
+METRICS = ("phase", "phase_detail", "robot", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_image_px",
            "vision_rms_px", "vision_max_px", "detection_rate_in_view", "max_missed_run_frames",
            "max_missed_run_tracking_frames", "max_tilt_deg",
            "saturated_commands", "failsafe_commands", "gap_max_growth_m", "gap_max_recovery_s")
