@@ -339,6 +339,12 @@ class EstimatorConfig(msgspec.Struct, **_STRUCT):
                                                "cue: shadow, blur)", gt=0)] = 0.25
     gate_sigma: Annotated[float, _meta("sigma", "reject a measurement beyond this "
                                                 "Mahalanobis distance", gt=0)] = 6.0
+    vision_max_jump_m: Annotated[float, _meta("m", "reject a target seen farther than this, "
+                                                   "on the ground, from where the estimate "
+                                                   "puts it, however wide the gate (a blob "
+                                                   "that moves with the camera, the drone's "
+                                                   "shadow, cannot pull the estimate away)",
+                                              gt=0)] = 3.0
     history_s: Annotated[float, _meta("s", "how far back a late measurement is re-applied",
                                       gt=0)] = 0.5
     checkpoint_period_s: Annotated[float, _meta("s", "how often the filter's checkpoint goes "

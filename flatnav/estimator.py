@@ -33,7 +33,9 @@ Corrections (each optional, whatever arrives):
   world frame is the target's; the paper never estimates a state: docs/errata.md #7); the
   blob's area, L W f^2 / Z_c^2, as a weak altitude cue.
 
-A measurement beyond ``gate_sigma`` (Mahalanobis) is refused and counted; after
+A measurement beyond ``gate_sigma`` (Mahalanobis) is refused and counted, and so is a target
+seen more than ``vision_max_jump_m`` on the ground from where the estimate puts the landmark,
+however uncertain the filter; after
 ``GATED_RUN_INVALID`` refused in a row of one kind the estimate is not ``valid`` (the filter
 has lost them). The filter's accelerometer and altimeter noise are its own settings, above
 the sensors' (docs/errata.md #7: vibration, and the barometer kept out of the stiff
@@ -357,7 +359,16 @@ class Estimator:
         z = [m.u, m.v] + ([m.area] if with_area else [])
         r = [ec.pixel_std ** 2] * 2 + ([(ec.area_std_frac * m.area) ** 2] if with_area else [])
         # the columns h depends on (position and attitude); the others are zero
-        self._update(np.array(z), *_jacobian(h, self.kf.x, _VISION_COLS), np.diag(r))
+        hx, H = _jacobian(h, self.kf.x, _VISION_COLS)
+        x = self.kf.x
+        depth = project(cam, self._target_w, x[:3], x[6], x[7], x[8]).depth
+        if math.hypot(m.u - hx[0], m.v - hx[1]) * depth / cam.focal_px > ec.vision_max_jump_m:
+            # however uncertain the filter: a blob this far from the landmark's place is
+            # another one (the drone's own shadow, fixed in the image, once locked the
+            # estimate while the vehicle flew away)
+            self._refuse()
+            return
+        self._update(np.array(z), hx, H, np.diag(r))
 
     def _update(self, z: np.ndarray, hx: np.ndarray, H: np.ndarray, r: np.ndarray) -> None:
         """Correct with measurement ``z`` = h(x) + noise of covariance ``r``, h(x) = ``hx``
@@ -369,8 +380,7 @@ class Estimator:
         S = H @ self.kf.P @ H.T + r
         d2 = float(y @ np.linalg.solve(S, y))
         if d2 > self.ec.gate_sigma ** 2 * len(z):
-            self._count("gated")
-            self._gated_run[self._kind] = self._gated_run.get(self._kind, 0) + 1
+            self._refuse()
             return
         self._gated_run[self._kind] = 0
         before = (self.kf.x.copy(), self.kf.P.copy())
@@ -381,6 +391,11 @@ class Estimator:
             self._count("not_finite")
             return
         self._count("applied")
+
+    def _refuse(self) -> None:
+        """A measurement refused: counted, and one more of its kind in a row."""
+        self._count("gated")
+        self._gated_run[self._kind] = self._gated_run.get(self._kind, 0) + 1
 
     def _count(self, what: str) -> None:
         if self._fresh:

@@ -184,6 +184,10 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     out["failsafe_commands"] = sum(1 for c in commands if c.mode == "failsafe")
     out["max_tilt_deg"] = _max([math.degrees(math.acos(min(1.0, math.cos(s.roll) *
                                                         math.cos(s.pitch)))) for s in states])
+    # how far from the target the vehicle ever was (a flyaway shows here even when the
+    # mission aborted before any plan, where no tracking error is measured)
+    tx, ty = cfg.target.xy
+    out["max_range_m"] = _max([math.hypot(s.x - tx, s.y - ty) for s in states])
 
     truth_at = {m.t: m for m in truth}
     vis_errs = [math.hypot(m.est_u - truth_at[m.t].u, m.est_v - truth_at[m.t].v)

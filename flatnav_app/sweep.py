@@ -53,7 +53,7 @@ from flatnav.config import Config
 
 METRICS = ("phase", "phase_detail", "robot", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_image_px",
            "vision_rms_px", "vision_max_px", "detection_rate_in_view", "max_missed_run_frames",
-           "max_missed_run_tracking_frames", "max_tilt_deg",
+           "max_missed_run_tracking_frames", "max_tilt_deg", "max_range_m",
            "saturated_commands", "failsafe_commands", "gap_max_growth_m", "gap_max_recovery_s")
 PERCENTILES = (50, 90, 95, 99, 100)
 RETRIES = 3                 # a run whose worker died, or that raised, is flown again this often

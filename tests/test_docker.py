@@ -11,6 +11,7 @@ Nothing is pulled. When Docker cannot be had, the test fails and says why: it ne
 A daemon the tool started for this test is stopped again at the end.
 """
 import os
+import re
 import shutil
 import subprocess
 
@@ -18,6 +19,7 @@ import pytest
 
 from conftest import ROOT, unique_prefix
 from flatnav.messages import SIM_STATE
+from services.access import PLAY
 from services.compose import MISSION, REPLAY
 from services.mcap_log import read_log
 
@@ -104,6 +106,13 @@ def test_a_bare_compose_up_flies_paper_ends_with_its_code_and_records_the_inproc
         replay = _run([*compose, "run", "--rm", REPLAY], UP_TIMEOUT_S, text=True)
         assert replay.returncode == 0 and "outputs match the recording" in replay.stdout, \
             f"replay profile: exit {replay.returncode}\n{replay.stdout[-2000:]}{replay.stderr[-2000:]}"
+        # the recording played onto the bus again (the replay profile's play, at 8x its
+        # timing), through the router's access control as the play user, under its prefix
+        play = _run([*compose, "--profile", REPLAY, "run", "--rm", PLAY, "--rate", "8"],
+                    UP_TIMEOUT_S, text=True)
+        played = re.search(r"played: (\d+) messages under \S+", play.stdout)
+        assert play.returncode == 0 and played and int(played[1]) > 1000, \
+            f"play: exit {play.returncode}\n{play.stdout[-2000:]}{play.stderr[-2000:]}"
         project = compose[-1]
         _volume_file(f"{project}_flight-data", "/data/flight.mcap", tmp_path / "flight.mcap")
     finally:

@@ -473,3 +473,23 @@ def test_refused_inputs_make_the_estimate_invalid_and_never_crash():
     assert node.loop.refused_inputs == 6
     assert [e.valid for e in estimates] == [True, False]
     assert "6 inputs refused" in estimates[-1].reason
+
+
+@pytest.mark.parametrize("offset_px, taken", [(233.0, False), (20.0, True)])
+def test_a_target_seen_far_from_the_landmark_is_refused_however_wide_the_gate(offset_px, taken):
+    """In a search on photographed ground vision locked onto the drone's own shadow, 93 px
+    from the image centre and fixed in the image. The filter, 2.3 m unsure after seconds
+    without a fix, took it: the estimate jumped 18 m and the vehicle, flown on it, left for
+    1.9 km. A target farther than vision_max_jump_m (3 m) on the ground from where the
+    estimate puts it is refused, counted as gated, and moves nothing; a nearer one corrects."""
+    cfg = _cfg()
+    s = VehicleState.at_rest(0.0, 0.0, 0.0, 15.0)
+    est = Estimator(cfg, s)
+    est.kf.P[0, 0] = est.kf.P[1, 1] = 10.0 ** 2     # 10 m unsure: the 6-sigma gate is wide
+    p = project(cfg.camera, np.array([*cfg.target.xy, 0.0]), [s.x, s.y, s.z], 0.0, 0.0, 0.0)
+    seen = VisionTarget(t=0.01, detected=True, u=p.u - offset_px, v=p.v, area=None,
+                        est_u=None, est_v=None, est_area=None)
+    e = est.tick(0.01, [est.event("vision", 0.01, seen)])
+    moved = math.hypot(e.x, e.y)
+    assert (est.counts["applied"], est.counts["gated"]) == ((1, 0) if taken else (0, 1))
+    assert (moved > 0.5) == taken, moved   # 20 px at 15 m is 1.5 m
