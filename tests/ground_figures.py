@@ -5,8 +5,9 @@ tests/ground_sequences.py), per ground, for the local detector and the paper's:
 
 SEEDS: how many of the split's seeds (default: all), after the first SKIP (default 0):
 ``held-out 8`` runs seeds 100-107, ``held-out 8 8`` seeds 108-115, ``held-out 8 24`` seeds
-124-131, ``held-out 8 32`` seeds 132-139 (the learned verifier's, docs/vision.md). Every
-held-out seed has now been seen: a next measurement needs new ones (140 on).
+124-131, ``held-out 8 32`` seeds 132-139 (the learned verifier's, docs/vision.md), ``held-out
+8 40`` seeds 140-147 (the whole-frame tear check's). Every held-out seed has now been seen: a
+next measurement needs new ones (148 on).
 
 Per ground and detector: visible clean frames, detections within 3 px of the truth, wrong
 locks (detections of clean or corrupted frames more than 3 px and more than 5 px off; a
@@ -27,7 +28,7 @@ from ground_sequences import run_sequence  # noqa: E402
 # docs/vision.md, "The split": (grounds, photograph widths, clutter densities, seeds)
 SPLIT = {"tuning": (("grass", "gravel"), (6.0, 20.0, 30.0), (0.0, 1.0), range(0, 8)),
          "held-out": (("brick", "moon", "grass", "gravel"), (4.0, 5.0, 12.0, 40.0), (0.0, 1.0),
-                      range(100, 140))}
+                      range(100, 148))}
 DETECTORS = (("local", {"confirm_frames": 3}), ("paper", {}))   # as the ground scenarios
 
 
