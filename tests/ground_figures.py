@@ -12,7 +12,9 @@ next measurement needs new ones (148 on).
 Per ground and detector: visible clean frames, detections within 3 px of the truth, wrong
 locks (detections of clean or corrupted frames more than 3 px and more than 5 px off; a
 detection while the target is out of view counts as wrong), median and largest error of the
-detections, torn frames taken.
+detections, torn frames taken, visible clean frames the whole-frame tear check refuses
+(flatnav/tear_check.py; the detectors ask it only when a detection would go out, so this
+bounds its false refusals; 0 on a checkout without it).
 """
 from __future__ import annotations
 
@@ -54,7 +56,8 @@ def figures(split: str, n_seeds: int | None = None, detectors=DETECTORS,
                         "median": float(np.median(errors)) if errors else float("nan"),
                         "max": max(errors, default=float("nan")),
                         "torn": sum(r.torn for r in runs),
-                        "torn_taken": sum(r.torn_detected for r in runs)})
+                        "torn_taken": sum(r.torn_detected for r in runs),
+                        "clean_torn": sum(r.clean_torn for r in runs)})
                     print(_line(rows[-1]), flush=True)
     return rows
 
@@ -63,11 +66,12 @@ def _line(r: dict) -> str:
     return (f"| {r['ground']} | {r['photo_m']:g} | {r['clutter']:g} | {r['detector']} | "
             f"{r['detected']}/{r['visible']} ({100 * r['detected'] / max(r['visible'], 1):.1f} %)"
             f" | {r['wrong3']} | {r['wrong5']} | {r['median']:.2f} | {r['max']:.1f} | "
-            f"{r['torn_taken']}/{r['torn']} |")
+            f"{r['torn_taken']}/{r['torn']} | {r['clean_torn']} |")
 
 
 if __name__ == "__main__":
     print("| ground | photo m | clutter | detector | within 3 px | wrong > 3 px | wrong > 5 px "
-          "| median px | max px | torn taken |\n|---|---|---|---|---|---|---|---|---|---|")
+          "| median px | max px | torn taken | clean refused torn |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|")
     figures(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else None,
             skip=int(sys.argv[3]) if len(sys.argv) > 3 else 0)

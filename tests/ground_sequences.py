@@ -22,6 +22,11 @@ from flatnav.sim.render import Renderer, target_truth
 from flatnav.state import VehicleState
 from flatnav.vision_pipeline import VisionPipeline
 
+try:   # a checkout before the whole-frame tear check (docs/vision.md, "Torn frames") has none
+    from flatnav.tear_check import is_torn
+except ImportError:
+    is_torn = None
+
 
 @dataclass
 class SequenceResult:
@@ -31,6 +36,7 @@ class SequenceResult:
     torn: int = 0             # torn frames with the target in view
     torn_detected: int = 0    # ... taken as detections
     corrupted_far: int = 0    # corrupted frames whose detection is > 3 px off
+    clean_torn: int = 0       # visible clean frames the whole-frame tear check refuses
     far: int = 0              # detections (clean or corrupted frames) > 3 px off
     errors: list[float] = field(default_factory=list)   # every detection's error (not torn)
 
@@ -100,6 +106,7 @@ def run_sequence(ground: str, seed: int, altitude: float = 15.0, frames: int = 8
         elif in_view:
             out.visible += 1
             out.detected += det and err <= 3.0
+            out.clean_torn += is_torn is not None and is_torn(img, cfg.vision)
         if det and not torn:
             out.max_err_px = max(out.max_err_px, err)
             out.far += err > 3.0
