@@ -61,10 +61,15 @@ class LinkFaults:
             elif kind == 1:   # tearing: rows below r0 shifted sideways, jittering line by line
                 r0 = int(rng.integers(0, h - 1))
                 shift = int(rng.integers(-w // 4, w // 4 + 1))
-                jitter = rng.integers(-3, 4, h - r0)
-                for i, row in enumerate(range(r0, h)):
-                    img[row] = np.roll(img[row], shift + int(jitter[i]))
+                tear_rows(img, r0, shift, rng.integers(-3, 4, h - r0))
             else:   # brightness flash or dip (sync loss / AGC), whole frame or its lower part
                 r0 = int(rng.integers(0, h // 2)) if rng.random() < 0.5 else 0
                 img[r0:] = img[r0:] * rng.uniform(0.7, 1.6) + rng.uniform(-30.0, 60.0)
         return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def tear_rows(img: np.ndarray, r0: int, shift: int, jitter: np.ndarray) -> None:
+    """The link's line tearing, in place: row r0 + i (to the bottom) rolled sideways by
+    ``shift + jitter[i]`` px (``corrupt``'s kind 1 draws ``jitter`` in -3..3)."""
+    for i, row in enumerate(range(r0, img.shape[0])):
+        img[row] = np.roll(img[row], shift + int(jitter[i]))
