@@ -465,6 +465,24 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                                      "stagger across the robot; refuse a "
                                                      "mean best row shift above this",
                                                ge=0)] = 0.7
+    tear_margin: Annotated[float, _meta("grey levels", "whole-frame tear check (flatnav/"
+                                                       "tear_check.py): a row pair is "
+                                                       "misaligned when its best sideways "
+                                                       "shift is not 0 and beats shift 0 by "
+                                                       "more than this (mean clipped "
+                                                       "difference per column)", ge=0)] = 0.6
+    tear_clean_fraction: Annotated[float, _meta("-", "tear check: the share of row pairs, "
+                                                     "each way (left, right), a run may hold "
+                                                     "misaligned and still be clean (clean "
+                                                     "frames: ~0; below a tear: 0.15 each "
+                                                     "way on smooth ground to 0.4)",
+                                                ge=0, le=1)] = 0.05
+    tear_min_excess: Annotated[float, _meta("row pairs", "tear check: a frame is torn when, "
+                                                         "from some sampled row pair down to "
+                                                         "the bottom, the pairs misaligned "
+                                                         "each way exceed tear_clean_fraction "
+                                                         "of the pairs by at least this many",
+                                            gt=0)] = 1.0
     max_ground_slip_px: Annotated[float, _meta("px", "local detector: a static target moves "
                                                      "with the ground; a track that slips "
                                                      "farther than this against the ground's "

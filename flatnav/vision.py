@@ -27,7 +27,10 @@ Additions to the paper, each with its config field:
   its centroid biased: rejected (the target then reads as missed);
 - the opening selects the blob, but its centroid and area include the dark
   pixels within ``opening_px`` of it (the opening shaves the corners of an
-  8x6 px target, which costs sub-pixel accuracy).
+  8x6 px target, which costs sub-pixel accuracy);
+- a torn frame (the link's line tearing) is refused, reason "torn": the whole-frame
+  check of ``flatnav.tear_check`` (``tear_margin``, ``tear_clean_fraction``,
+  ``tear_min_excess``), run only when a candidate would be reported.
 
 Pixel convention (OpenCV's, as ``flatnav.sim.render`` samples the image): the
 pixel of column i, row j is at (u, v) = (i, j).
@@ -46,6 +49,7 @@ import cv2
 import numpy as np
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
+from flatnav.tear_check import is_torn
 
 @dataclass(frozen=True)
 class Roi:
@@ -65,7 +69,8 @@ class Detection:
     area: float | None = None
     candidates: int = 0   # blobs that passed the size and shape criteria
     score: float = 0.0    # local detector: the winner's score without the distance term
-    reason: str = ""      # "ok", "bad_frame", "bad_altitude", "dark_frame", "no_candidate"
+    reason: str = ""      # "ok", "bad_frame", "bad_altitude", "dark_frame", "no_candidate",
+    #                       "torn"
     ranked: tuple[tuple[float, float, float], ...] = ()   # local detector: every candidate's
     #                       (u, v, score without the distance term), frame px
 
@@ -167,6 +172,8 @@ def detect(frame: np.ndarray, altitude_m: float, cfg: VisionConfig, camera_cfg: 
             best, best_cost = i, cost
     if best is None:
         return Detection(False, candidates=0, reason="no_candidate")
+    if is_torn(frame, cfg):   # last: its cost only when a detection would go out
+        return Detection(False, candidates=candidates, reason="torn")
     restore = np.ones((cfg.opening_px, cfg.opening_px), np.uint8)
     u, v, area = _restored_centroid(dark[r0:r1, c0:c1], labels, stats[best], best, restore)
     return Detection(True, c0 + u, r0 + v, area, candidates=candidates, reason="ok")

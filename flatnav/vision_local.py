@@ -40,7 +40,8 @@ dark as the robot. Here:
    the gate, with no rival too close to call; and a track must move with the ground
    (``max_ground_slip_px``): a blob fixed to the camera, the drone's shadow on dark ground,
    is dropped and its place refused;
-5. a torn frame is refused (reason "torn"): the rows across the winner must line up
+5. a torn frame is refused (reason "torn"): the whole frame's rows must line up
+   (``flatnav.tear_check``, as the paper's detector), and so must the rows across the winner
    (trimmed mean best row shift, :func:`row_stagger`, at most ``max_row_stagger_px``);
 6. the centroid of the winner with the contrast pixels within ``opening_px`` restored
    (as in ``flatnav.vision``).
@@ -61,6 +62,7 @@ import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
+from flatnav.tear_check import is_torn
 from flatnav.vision import (Detection, Roi, _elongation, _restored_centroid, _window,
                             check_inputs, expected_area_px, opening_kernel_px)
 
@@ -264,7 +266,8 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
         return Detection(False, candidates=len(found), reason="ambiguous", ranked=seen)
     dark, labels, stats = levels[best.level]
     left, top, bw, bh, _ = (int(x) for x in stats[best.label])
-    if row_stagger(frame, c0 + left, r0 + top, bw, bh) > cfg.max_row_stagger_px:
+    if (is_torn(frame, cfg)
+            or row_stagger(frame, c0 + left, r0 + top, bw, bh) > cfg.max_row_stagger_px):
         return Detection(False, candidates=len(found), reason="torn", ranked=seen)
     restore = np.ones((cfg.opening_px, cfg.opening_px), np.uint8)
     u, v, area = _restored_centroid(dark, labels, stats[best.label], best.label, restore)

@@ -53,7 +53,8 @@ FAST_MODULES = frozenset({
     "test_link_faults", "test_lockstep", "test_mcap_log", "test_mission", "test_nodes",
     "test_planner", "test_play", "test_prerequisites", "test_radio", "test_radio_endpoint",
     "test_radio_link", "test_render", "test_signing", "test_sim_endpoints",
-    "test_simulation", "test_speed_equivalence", "test_stop_request", "test_time_base",
+    "test_simulation", "test_speed_equivalence", "test_stop_request", "test_tear_check",
+    "test_time_base",
     "test_tracker", "test_virtual_robot", "test_vision", "test_vision_evidence",
     "test_vision_local",
 })
