@@ -118,10 +118,12 @@ def test_clutter_is_seeded_and_none_leaves_the_photograph_as_it_was():
 def test_evidence_over_frames_acquires_what_single_frames_cannot_tell_apart():
     # tuning set (grass photographed 30 m wide, seed 1: docs/vision.md, "Evidence over
     # frames"): frame by frame a tuft scores within the margin of the robot and most frames
-    # are ambiguous; judged by its mean over 10 searches the robot stands apart at once
+    # are ambiguous; judged by its mean over 10 searches the robot stands apart within the
+    # first 10 frames (frame 0 is torn by the link and refused since the whole-frame tear
+    # check: the evidence starts a frame later, and the robot is confirmed at frame 10, not 2)
     over_frames = run_sequence("grass", 1, photo_m=30.0, overrides={"confirm_frames": 3})
     frame_alone = run_sequence("grass", 1, photo_m=30.0,
                                overrides={"confirm_frames": 3, "evidence_frames": 1})
-    assert over_frames.detected >= 0.9 * over_frames.visible
+    assert over_frames.detected >= 0.85 * over_frames.visible
     assert over_frames.far == 0 and over_frames.torn_detected == 0
     assert frame_alone.detected < 0.5 * frame_alone.visible
