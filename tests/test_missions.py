@@ -97,8 +97,10 @@ def test_gust_bridges_lost_frames(tmp_path_factory):
     assert m["vision_rms_px"] <= 3.0         # the bound
     assert m["vision_rms_px"] <= 0.8         # regression: measured 0.57 px, 40 % margin
     # the estimate alone, on the delivered frames without a detection (corrupted, missed):
-    # measured 12 frames, worst 2.34 px
-    assert m["vision_undetected_frames"] >= 10 and m["vision_undetected_max_px"] <= 3.0
+    # measured 17 frames, worst 3.57 px; 12 and 2.34 px before the whole-frame tear check
+    # refused 5 more frames the link tore (all 5 with a tear; the worst, frame 55 at 3.67 s,
+    # just after acquisition, where the prediction alone is 3.6 px off)
+    assert m["vision_undetected_frames"] >= 10 and m["vision_undetected_max_px"] <= 4.5
 
 
 def test_gust_tracking_is_bounded_without_compensation(tmp_path_factory):
