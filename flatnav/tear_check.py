@@ -24,17 +24,19 @@ The check, on sampled row pairs (r, r + 1), r = 0, ``ROW_STEP``, ..., over the c
    pairs by at least ``tear_min_excess`` (one-sided CUSUMs from the bottom up: one or two
    stray pairs do not make a tear, a long torn run with only a third of its pairs seen
    misaligned does). Both ways, because the jitters' differences are as often negative as
-   positive, while a straight edge or an oriented texture (a row of bricks, a furrow) lines
-   up at one shift, the same sign on every row it crosses.
+   positive, while a straight edge lines up at one shift, the same sign on every row it
+   crosses.
 
-Measured on rendered frames at 2-15 m (tests/test_tear_check.py, docs/vision.md): no clean
-pair of grass, gravel or the paper's procedural soil misaligned at these settings; below a
-tear 70-85 % of the pairs on the photographs, 30-45 % on the smooth procedural soil. So a
-tear within the last ~20 rows (10 pairs) can be missed on smooth ground, within the last ~6
-on any; and a tear whose rows all keep the same jitter (p = 7^-n) is not seen.
+Measured on rendered frames at 2-15 m (docs/vision.md, "Torn frames"): no clean pair of
+grass, gravel or the paper's procedural soil misaligned at these settings; below a tear
+75-85 % of the pairs on the photographs, 30-45 % on the smooth procedural soil, so a tear of
+the last 20-40 rows can be missed (more often on smooth ground), and a tear whose rows all
+keep the same jitter is not seen. Not handled: a periodic oriented texture (brick
+photographed 4 m wide) matches at the slope's shift and at the same one period away, of the
+other sign, and passes for jitter (13 false refusals in 16 928 held-out frames).
 
-Cost: 120 row pairs x 13 shifts x 308 columns, one OpenCV pass per shift (docs/vision.md, "Torn
-frames": measured per 320 x 240 frame).
+Cost: 120 row pairs x 13 shifts x 308 columns, one OpenCV pass per shift: 0.14-0.19 ms per
+320 x 240 frame on a loaded 2-core machine (tests/tear_check_cost.py).
 """
 
 from __future__ import annotations

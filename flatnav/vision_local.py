@@ -48,7 +48,8 @@ dark as the robot. Here:
 
 Cost: the black-hat is computed on the search window (plus half a kernel) only: 0.43-0.47 ms
 per tracked frame with the Kalman filter (``flatnav_app/bench.py``, ``vision_local_*``),
-measured before the surround and rectangle terms of steps 3-4 existed.
+measured before the surround and rectangle terms of steps 3-4 existed; the whole-frame tear
+check adds 0.14-0.19 ms to a frame with a detection to report (``flatnav.tear_check``).
 """
 
 from __future__ import annotations
