@@ -1,4 +1,4 @@
-"""Whole-frame tear check (issue 25), used by both detectors (``flatnav.vision``,
+"""Whole-frame tear check (docs/vision.md, torn frames), used by both detectors (``flatnav.vision``,
 ``flatnav.vision_local``) before a detection is reported.
 
 The analogue video link tears frames (``flatnav.sim.link_faults``, corruption kind 1): every

@@ -36,7 +36,7 @@ def test_the_rules_derive_from_the_manifest():
     assert _rule_users(acl, "put", "ingress", "p/control/command") == {"control"}
     readers = {n for n in manifest.names if "control/command" in manifest.nodes[n].inputs}
     # the vehicle's two command paths, and the estimator (its model is driven by the
-    # commanded thrusts: issue 10); the live-view bridge does not need them
+    # commanded thrusts: docs/flying.md, flying on the estimate); the live-view bridge does not need them
     assert readers == {"sim", "radio", "estimator"}
     assert _rule_users(acl, "declare_subscriber", "ingress", "p/control/command") == readers
     assert _rule_users(acl, "declare_subscriber", "ingress", "p/**") == {"memory", "recorder"}

@@ -1,7 +1,7 @@
 """Every message type encodes from the core's outputs with the strict encoder (no enc_hook:
 a numpy scalar in a message is a bug at its source, flatnav/messages.py), saturation
 included: the numpy bool of ``clipped != u1`` on a numpy reference crashed control
-in flight when u1 saturated in the hover after the plan (issue 11)."""
+in flight when u1 saturated in the hover after the plan."""
 import msgspec
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Whole missions flown on the state estimate (issue 10), measured from the recording against
+"""Whole missions flown on the state estimate (docs/flying.md), measured from the recording against
 ``sim/state``: the paper's mission with the IMU and altimeter, camera only, the gust on the
 estimate, over Zenoh (deterministic lockstep) and in hardware in the loop; replay of the
 estimator. Bounds: the issue's, and regression bounds near the values measured 2026-12-15

@@ -1,5 +1,5 @@
 """The emulated sensors, the state estimator (flatnav/estimator.py) and control on it: unit
-tests on the pure core and the nodes on the in-process bus (issue 10)."""
+tests on the pure core and the nodes on the in-process bus."""
 import math
 import re
 

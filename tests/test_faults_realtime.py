@@ -1,4 +1,4 @@
-"""Faults in a `--realtime` flight (issue 11): a rogue client, the router SIGKILLed and
+"""Faults in a `--realtime` flight (docs/services.md, faults in real time): a rogue client, the router SIGKILLed and
 restarted, control SIGKILLed. The launcher flies in this process (as in
 tests/test_kill_matrix.py); the fault is injected from its progress callback, and what it
 did is read from the recording and the sim's log (services/sim/node.py logs every gap

@@ -146,7 +146,7 @@ def test_realtime_mission_completes_through_a_kill_in_each_phase(service, tmp_pa
         assert missed == absent == 0, metrics
 
 
-# 20 router restarts in one lockstep flight of the short scenario (issue 21): 17 kills
+# 20 router restarts in one lockstep flight of the short scenario (docs/services.md, the kill matrix): 17 kills
 # spread over the flight, 3 of them followed by a second: the router killed again the moment
 # the launcher has it listening again, while the nodes reconnect (that stalled a flight
 # once). How many nodes were back then is printed, not asserted: it is the launcher's view of

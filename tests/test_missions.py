@@ -113,7 +113,7 @@ def test_gust_tracking_is_bounded_without_compensation(tmp_path_factory):
 
 
 def test_gust_with_wind_compensation(tmp_path_factory):
-    # issue 10: the estimator's force (and its rate) compensated, the paper's gains kept:
+    # flying on the estimate (docs/flying.md): the estimator's force (and its rate) compensated, the paper's gains kept:
     # <= 0.1 m RMS on the truth state; measured 0.062 m RMS, 0.130 m max with the paper's law
     # alone (control.rejoin false), 0.049 m and 0.083 m with the transitions of the default
     _, m = _fly(tmp_path_factory, "gust")
