@@ -19,7 +19,7 @@ this way arrives after later ones of its publisher.
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import zenoh
@@ -35,31 +35,38 @@ class Gap:
     wanted: set[int]          # its sample numbers still missing
     due: float                # when to ask next (the caller's clock)
     tries: int = 0
-    first: int = field(init=False)
 
-    def __post_init__(self) -> None:
-        self.first = min(self.wanted)
+    @property
+    def first(self) -> int:
+        """The first number still wanted (a try asks the cache from there on)."""
+        return min(self.wanted)
 
 
 class Gaps:
-    """Each publisher's last delivered number, and the gaps still wanted."""
+    """Each publisher's last delivered number and its key, and the gaps still wanted."""
 
     def __init__(self, delays: tuple[float, ...] = RETRY_DELAYS_S):
         self.delays = delays
-        self._last: dict[str, int] = {}    # publisher (str of its id) -> last number delivered
+        # publisher (str of its id) -> (last number delivered, the key it puts on)
+        self._last: dict[str, tuple[int, str]] = {}
         self.open: list[Gap] = []
 
-    def delivered(self, source: str, sn: int) -> None:
+    def delivered(self, source_id: object, sn: int, key: str) -> None:
         """A sample zenoh.ext delivered, in its publisher's order."""
-        self._last[source] = sn
+        self._last[str(source_id)] = (sn, key)
 
-    def missed(self, source: str, source_id: object, key: str, n: int, now: float) -> Gap | None:
-        """zenoh.ext reports ``n`` missed after the last delivered of ``source``: the numbers
-        just after it (it reports before it delivers the sample past the gap)."""
-        last = self._last.get(source)
+    def key_of(self, source_id: object) -> str:
+        """The key a publisher puts on ("?": none of its samples delivered yet)."""
+        return self._last.get(str(source_id), (0, "?"))[1]
+
+    def missed(self, source_id: object, n: int, now: float) -> Gap | None:
+        """zenoh.ext reports ``n`` missed after the last delivered of ``source_id``: the
+        numbers just after it (it reports before it delivers the sample past the gap)."""
+        last = self._last.get(str(source_id))
         if last is None or n <= 0:
             return None
-        gap = Gap(source_id, key, set(range(last + 1, last + 1 + n)), now + self.delays[0])
+        sn, key = last
+        gap = Gap(source_id, key, set(range(sn + 1, sn + 1 + n)), now + self.delays[0])
         self.open.append(gap)
         return gap
 
@@ -116,13 +123,15 @@ class SecondTry:
     def delivered(self, sample: zenoh.Sample) -> None:
         info = sample.source_info
         if info is not None and info.source_id is not None:
-            self.gaps.delivered(str(info.source_id), info.source_sn)
+            self.gaps.delivered(info.source_id, info.source_sn, str(sample.key_expr))
 
-    def missed(self, source_id, key: str, n: int) -> None:
+    def missed(self, source_id, n: int) -> None:
+        """zenoh.ext's report of ``n`` samples of ``source_id`` missed (on its thread)."""
         with self.lock:
-            if self.gaps.missed(str(source_id), source_id, key, n, self._clock()) is None:
-                self._report(key, n)   # nothing delivered from it before: nothing to ask
-            self._wake.notify()
+            if self.gaps.missed(source_id, n, self._clock()) is None:
+                # nothing delivered from it before: nothing to ask
+                self._report(self.gaps.key_of(source_id), n)
+            self._wake.notify_all()
 
     def _run(self) -> None:
         with self.lock:
@@ -141,6 +150,7 @@ class SecondTry:
                             self._deliver(sample)
                     if not self.gaps.asked(gap, self._clock()):
                         self._report(gap.key, len(gap.wanted))
+                self._wake.notify_all()   # a settle() waiting for the gaps to close
 
     def _ask(self, gap: Gap) -> list[zenoh.Sample]:
         """One query to the gap's publisher's cache, from its first missing number on; the
@@ -162,16 +172,21 @@ class SecondTry:
 
     def pending(self) -> bool:
         with self.lock:
-            return any(g.wanted for g in self.gaps.open)
+            return self._pending()
 
-    def settle(self) -> None:
-        """Report what is still wanted as missed (the subscriber's counts are final)."""
+    def _pending(self) -> bool:
+        return any(g.wanted for g in self.gaps.open)
+
+    def settle(self, timeout_s: float = 0.0) -> None:
+        """Wait up to ``timeout_s`` for the tries still to come, then report what is still
+        wanted as missed (the subscriber's counts are then final)."""
         with self.lock:
+            self._wake.wait_for(lambda: not self._pending() or self._closed, timeout_s)
             for gap in self.gaps.close_all():
                 self._report(gap.key, len(gap.wanted))
 
     def close(self) -> None:
         with self.lock:
             self._closed = True
-            self._wake.notify()
+            self._wake.notify_all()
         self._thread.join(QUERY_TIMEOUT_S + 1.0)

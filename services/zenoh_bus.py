@@ -346,16 +346,12 @@ class ZenohBus(Bus):
         """``<prefix>/**`` with recovery; a miss is reported on the key its publisher puts
         (learnt from the samples' source info: a gap is seen after a sample of it), once a
         second try at it has failed too (services/second_try.py)."""
-        keys: dict[str, str] = {}   # publisher (its entity id) -> its key
         second = self._second_try = SecondTry(self._session, all_keys(self.prefix), on_sample,
                                               on_miss, time.monotonic)
 
         def on_numbered(sample):
-            info = sample.source_info
             with second.lock:   # a sample a second try brings never interleaves with these
-                if info is not None and info.source_id is not None:
-                    keys.setdefault(str(info.source_id), str(sample.key_expr))
-                    second.delivered(sample)
+                second.delivered(sample)
                 on_sample(sample)
 
         sub = zenoh.ext.declare_advanced_subscriber(
@@ -363,18 +359,14 @@ class ZenohBus(Bus):
             recovery=zenoh.ext.RecoveryConfig(
                 periodic_queries=timedelta(seconds=RECOVERY_PERIOD_S)))
         self._declared.append(sub.sample_miss_listener(_on_zenoh_thread(
-            lambda miss: second.missed(miss.source, keys.get(str(miss.source), "?"), miss.nb))))
+            lambda miss: second.missed(miss.source, miss.nb))))
         return sub
 
     def settle_misses(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for the second tries at missed samples, then report what
         they still want as missed: the raw subscriber's ``on_miss`` counts are then final."""
-        if self._second_try is None:
-            return
-        deadline = time.monotonic() + timeout_s
-        while self._second_try.pending() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        self._second_try.settle()
+        if self._second_try is not None:
+            self._second_try.settle(timeout_s)
 
     def _raw_samples(self) -> Iterator[tuple]:
         if self._arrived is not None:

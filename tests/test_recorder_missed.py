@@ -104,13 +104,13 @@ def test_a_second_try_brings_what_zenoh_ext_reported_missed_and_counts_what_is_g
                        delays=(0.05, 0.1))
     try:
         second.delivered(seen[2])
-        second.missed(source, key, 5)             # 3..7: in the cache
+        second.missed(source, 5)                  # 3..7: in the cache
         assert wait_until(lambda: not second.pending(), 5.0)
         assert got == sent[3:8] and reported == []
         for payload in sent[10:]:                 # 0..9 pushed out of the cache
             sim.publish_raw(key, payload)
         assert wait_until(lambda: len(seen) == len(sent), 5.0)
-        second.missed(source, key, 5)             # after 2 again: 3..7, gone
+        second.missed(source, 5)                  # after 2 again: 3..7, gone
         assert wait_until(lambda: reported, 5.0)
         assert reported == [(key, 5)] and got == sent[3:8]
     finally:

@@ -5,18 +5,18 @@ from services.second_try import RETRY_DELAYS_S, Gaps
 
 def test_a_gap_wants_the_numbers_after_the_last_delivered():
     gaps = Gaps()
-    gaps.delivered("a", 7)
-    gaps.delivered("b", 100)
-    gap = gaps.missed("a", "A", "p/vision/track", 3, now=10.0)
+    gaps.delivered("a", 7, "p/vision/track")
+    gaps.delivered("b", 100, "p/x")
+    gap = gaps.missed("a", 3, now=10.0)
     assert gap.wanted == {8, 9, 10} and gap.first == 8 and gap.key == "p/vision/track"
     assert gap.due == 10.0 + RETRY_DELAYS_S[0]
-    assert gaps.missed("c", "C", "p/x", 2, now=10.0) is None   # nothing delivered from it
+    assert gaps.missed("c", 2, now=10.0) is None   # nothing delivered from it
 
 
 def test_each_wanted_number_is_taken_once():
     gaps = Gaps()
-    gaps.delivered("a", 0)
-    gap = gaps.missed("a", "A", "k", 2, now=0.0)
+    gaps.delivered("a", 0, "k")
+    gap = gaps.missed("a", 2, now=0.0)
     assert gaps.take(gap, 1) and not gaps.take(gap, 1)
     assert not gaps.take(gap, 5)            # a later one the cache also sent: not wanted
     assert gap.wanted == {2}
@@ -25,8 +25,8 @@ def test_each_wanted_number_is_taken_once():
 def test_tries_follow_the_delays_and_the_last_gives_up():
     delays = (0.1, 0.2, 0.4)
     gaps = Gaps(delays)
-    gaps.delivered("a", 0)
-    gap = gaps.missed("a", "A", "k", 1, now=0.0)
+    gaps.delivered("a", 0, "k")
+    gap = gaps.missed("a", 1, now=0.0)
     assert gaps.due(0.05) == [] and gaps.due(0.1) == [gap]
     now = 0.1
     for delay in delays[1:]:
@@ -39,10 +39,10 @@ def test_tries_follow_the_delays_and_the_last_gives_up():
 
 def test_a_gap_filled_is_closed_and_settle_returns_what_is_still_wanted():
     gaps = Gaps()
-    gaps.delivered("a", 0)
-    gaps.delivered("b", 0)
-    done = gaps.missed("a", "A", "k1", 1, now=0.0)
-    left = gaps.missed("b", "B", "k2", 2, now=0.0)
+    gaps.delivered("a", 0, "k1")
+    gaps.delivered("b", 0, "k2")
+    done = gaps.missed("a", 1, now=0.0)
+    left = gaps.missed("b", 2, now=0.0)
     gaps.take(done, 1)
     assert gaps.asked(done, 0.1) and done not in gaps.open
     gaps.take(left, 1)
