@@ -495,6 +495,14 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                                      "image motion since it started is "
                                                      "dropped and its place in the image "
                                                      "refused (0: no check)", ge=0)] = 2.0
+    max_climb_slip_px: Annotated[float, _meta("px", "both detectors: a static target's offset "
+                                                    "from the principal point scales as 1 / "
+                                                    "altitude; a track farther than this "
+                                                    "from where the altitude's change since "
+                                                    "it started puts it is fixed to the "
+                                                    "camera (the drone's shadow): dropped and "
+                                                    "its place refused (0: no check)",
+                                              ge=0)] = 15.0
     evidence_frames: Annotated[int, _meta("frames", "local detector: while the target is "
                                                     "acquired a candidate is judged by its "
                                                     "mean score over this many whole-frame "

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -115,6 +116,21 @@ def _window(roi: Roi | None, width: int, height: int) -> tuple[int, int, int, in
     return c0, r0, c1, r1
 
 
+def search_window(roi: Roi | None, target_cfg: TargetConfig, camera_cfg: CameraConfig,
+                  altitude_m: float, area_tolerance: float
+                  ) -> tuple[tuple[int, int, int, int], float] | None:
+    """The search window's bounds (as :func:`_window`) and the target's expected area there,
+    px; None when there is no window or the target cannot fit in it."""
+    window = _window(roi, camera_cfg.width, camera_cfg.height)
+    if window is None:
+        return None
+    c0, r0, c1, r1 = window
+    expected = expected_area_px(target_cfg, camera_cfg, altitude_m)
+    if not math.isfinite(expected) or (1.0 - area_tolerance) * expected > (c1 - c0) * (r1 - r0):
+        return None
+    return window, expected
+
+
 def check_inputs(frame, altitude_m, camera_cfg: CameraConfig) -> Detection | None:
     """The refusal of a frame that is not a mono8 array of the camera's size, or of an altitude
     that is not a positive finite number; None when both are usable."""
@@ -128,11 +144,14 @@ def check_inputs(frame, altitude_m, camera_cfg: CameraConfig) -> Detection | Non
 
 
 def detect(frame: np.ndarray, altitude_m: float, cfg: VisionConfig, camera_cfg: CameraConfig,
-           target_cfg: TargetConfig, roi: Roi | None = None) -> Detection:
+           target_cfg: TargetConfig, roi: Roi | None = None,
+           refused: Sequence[tuple[float, float]] = (), refused_px: float = 0.0) -> Detection:
     """Find the target in a grey frame (uint8, height x width of ``camera_cfg``).
 
     With ``roi`` only that zone is searched and the candidate closest to its
-    centre wins; without, the whole frame and the area closest to the expected.
+    centre wins; without, the whole frame and the area closest to the expected. A blob
+    within ``refused_px`` of a ``refused`` place (u, v) is no candidate: the pipeline found
+    something fixed to the camera there (flatnav/vision_pipeline.py).
     """
     bad = check_inputs(frame, altitude_m, camera_cfg)
     if bad is not None:
@@ -141,13 +160,10 @@ def detect(frame: np.ndarray, altitude_m: float, cfg: VisionConfig, camera_cfg: 
     if np.count_nonzero(dark) > cfg.max_dark_fraction * dark.size:
         return Detection(False, reason="dark_frame")
 
-    window = _window(roi, camera_cfg.width, camera_cfg.height)
-    if window is None:
+    searched = search_window(roi, target_cfg, camera_cfg, altitude_m, cfg.area_tolerance)
+    if searched is None:
         return Detection(False, reason="no_candidate")
-    c0, r0, c1, r1 = window
-    expected = expected_area_px(target_cfg, camera_cfg, altitude_m)
-    if not math.isfinite(expected) or (1.0 - cfg.area_tolerance) * expected > (c1 - c0) * (r1 - r0):
-        return Detection(False, reason="no_candidate")  # the target cannot fit in the window
+    (c0, r0, c1, r1), expected = searched
     k = opening_kernel_px(cfg, camera_cfg, altitude_m)
     kernel = np.ones((k, k), np.uint8)
     mask = cv2.morphologyEx(dark[r0:r1, c0:c1], cv2.MORPH_OPEN, kernel)
@@ -165,8 +181,10 @@ def detect(frame: np.ndarray, altitude_m: float, cfg: VisionConfig, camera_cfg: 
         blob = (labels[top:top + bh, left:left + bw] == i).view(np.uint8)
         if _elongation(blob) > cfg.max_elongation:
             continue
-        candidates += 1
         u, v = c0 + float(centroids[i][0]), r0 + float(centroids[i][1])
+        if any(math.hypot(u - ru, v - rv) <= refused_px for ru, rv in refused):
+            continue
+        candidates += 1
         cost = math.hypot(u - roi.u, v - roi.v) if roi is not None else abs(area - expected)
         if cost < best_cost:
             best, best_cost = i, cost

@@ -64,8 +64,8 @@ from numpy.lib.stride_tricks import as_strided
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
 from flatnav.tear_check import is_torn
-from flatnav.vision import (Detection, Roi, _elongation, _restored_centroid, _window,
-                            check_inputs, expected_area_px, opening_kernel_px)
+from flatnav.vision import (Detection, Roi, _elongation, _restored_centroid, check_inputs,
+                            opening_kernel_px, search_window)
 
 
 def blackhat_kernel_px(cfg: VisionConfig, camera_cfg: CameraConfig, altitude_m: float) -> int:
@@ -203,13 +203,10 @@ def detect_local(frame: np.ndarray, altitude_m: float, cfg: VisionConfig,
     bad = check_inputs(frame, altitude_m, camera_cfg)
     if bad is not None:
         return bad
-    window = _window(roi, camera_cfg.width, camera_cfg.height)
-    if window is None:
+    searched = search_window(roi, target_cfg, camera_cfg, altitude_m, cfg.area_tolerance)
+    if searched is None:
         return Detection(False, reason="no_candidate")
-    c0, r0, c1, r1 = window
-    expected = expected_area_px(target_cfg, camera_cfg, altitude_m)
-    if not math.isfinite(expected) or (1.0 - cfg.area_tolerance) * expected > (c1 - c0) * (r1 - r0):
-        return Detection(False, reason="no_candidate")
+    (c0, r0, c1, r1), expected = searched
     kb = blackhat_kernel_px(cfg, camera_cfg, altitude_m)
     h_img, w_img = frame.shape
     pc0, pr0 = max(0, c0 - kb // 2), max(0, r0 - kb // 2)

@@ -12,24 +12,40 @@ is confirmed by whole-frame searches, not its zone of interest. A track dropped 
 ``vision.lost_after_frames`` misses is reported (reason "lost", :attr:`VisionPipeline.lost_total`)
 and the next track is acquired by the same rules as the first.
 
-With the local detector a track must move with the ground (``vision.max_ground_slip_px``; 0:
-no check): the target is static (``TargetConfig`` has no motion), so its image motion since it
+A track must also stay on the ground while the vehicle climbs (``vision.max_climb_slip_px``,
+both detectors; 0: no check): a point of the ground moves toward the principal point as
+1 / altitude, and a blob fixed to the camera does not. Against a climb reference at most
+``CLIMB_WINDOW_S`` old (the vehicle's own drift moves the ground too), a detection farther
+than ``max_climb_slip_px`` from where the altitude's change puts the reference's ground point
+drops the track, once that change moves the point more than ``max_climb_slip_px`` (before,
+nothing can be told). Only a climb is judged: a descent flies onto the target, its drift
+moving the ground as much as the zoom does. This is what catches the drone's own shadow,
+which sits at one place in the image at every altitude, before the mission's search: on
+photographed ground it outscores the robot for the paper's global threshold, and in the
+search's hover nothing else tells it from a target (docs/vision.md).
+
+With the local detector a track must move with the ground as well (``vision.max_ground_slip_px``;
+0: no check): the target is static (``TargetConfig`` has no motion), so its image motion since it
 was first seen is the ground's. The ground's shift since that first frame is measured by phase
 correlation of the two frames (halved, ``cv2.phaseCorrelate``; a peak under ``MIN_RESPONSE``,
 two frames with no ground in common, measures nothing) on every second accepted detection of
-a track (``CHECK_EVERY``). A new track found within ``RESUME_PX`` of where an earlier one was
-last seen, less than ``RESUME_S`` before, is the same blob found again: it continues that
-track's first frame and position (tentative tracks on one blob, each ended by a miss, would
-otherwise each start afresh and never slip far enough), and is checked at once. A track whose
-detection lies farther than ``max_ground_slip_px`` from its first position moved by the shift
-is dropped (reason "slipping", :attr:`VisionPipeline.slipped_total`), and the place it was
-found in the image is refused to the next acquisitions (reason "camera_fixed": within
-``CAMERA_FIXED_PX``, for the pipeline's life). Past ``REANCHOR_PX`` of shift the current frame
-becomes the reference. What this catches is a blob fixed to the camera, not to the ground:
-the drone's own shadow over dark ground, which on photographed gravel passes every criterion
-of the detector and outscores the robot (docs/vision.md). It is caught only once the vehicle
-has drifted ``max_ground_slip_px`` against the ground since the blob was first seen: until
-then, a confirmed one goes out. A moving target would be dropped as well.
+a track (``CHECK_EVERY``). A zoom is no shift: once the altitude has changed by more than
+``MAX_ZOOM`` of the reference's, the reference is taken again from the current frame (measured
+across the climb's zoom, the robot slipped 2 px within a few frames and was dropped). A new
+track found within ``RESUME_PX`` of where an earlier one was last seen, less than ``RESUME_S``
+before, is the same blob found again: it continues that track's references (tentative tracks
+on one blob, each ended by a miss, would otherwise each start afresh and never slip far
+enough), and is checked at once. A track whose detection lies farther than
+``max_ground_slip_px`` from its first position moved by the shift is dropped. Past
+``REANCHOR_PX`` of shift the current frame becomes the reference. This catches a blob fixed to
+the camera in a hover with drift; it is caught only once the vehicle has drifted
+``max_ground_slip_px`` against the ground since the blob was first seen: until then, a
+confirmed one goes out. A moving target would be dropped as well.
+
+A dropped track (reason "slipping", :attr:`VisionPipeline.slipped_total`) has its place in the
+image refused to the next acquisitions, within ``CAMERA_FIXED_PX``, for the pipeline's life:
+the paper's detector takes the best other candidate, the local one's detection there goes out
+as none (reason "camera_fixed").
 
 The frame's reason (:attr:`VisionPipeline.reason`: the detector's "ok", "ambiguous",
 "no_candidate", "torn", ..., or the pipeline's "gated", "tentative", "lost", "slipping",
@@ -62,6 +78,9 @@ MAX_CAMERA_FIXED = 8      # places remembered (the oldest forgotten)
 CHECK_EVERY = 2           # the shift is measured on every second detection of a track (cost)
 RESUME_PX = 6.0           # a new track this close to where an earlier one was last seen
 RESUME_S = 1.0            # ... within this time continues its ground reference
+CLIMB_WINDOW_S = 1.0      # the climb check's reference is renewed after this (drift)
+MAX_ZOOM = 0.01           # an altitude change past this share moves a point 150 px off the
+#                           centre by 1.5 px: the ground's shift is then measured afresh
 MAX_ANCHORS = 8           # ground references kept (the oldest forgotten)
 
 
@@ -90,18 +109,27 @@ class GroundShift:
 
 @dataclass
 class _Anchor:
-    """A blob's ground reference: the frame it was first seen in, where, and where last."""
+    """A blob's references: the ground's (the frame it was first seen in, None when the
+    ground's shift is not measured; where, and from which altitude) and the climb's (where,
+    when and from which altitude, at most ``CLIMB_WINDOW_S`` ago); and where it was last."""
     track: int               # TargetTracker.starts of the track it belongs to
-    ground: GroundShift
+    ground: GroundShift | None
     u0: float
     v0: float
+    h0: float                # m
     last_t: float
     count: int = 0           # detections since
     last_u: float = math.nan
     last_v: float = math.nan
+    climb_u: float = math.nan
+    climb_v: float = math.nan
+    climb_h: float = math.nan
+    climb_t: float = math.nan
 
     def __post_init__(self):
         self.last_u, self.last_v = self.u0, self.v0
+        self.climb_u, self.climb_v, self.climb_h, self.climb_t = (self.u0, self.v0, self.h0,
+                                                                  self.last_t)
 
 
 class VisionPipeline:
@@ -117,6 +145,7 @@ class VisionPipeline:
         self.slip = math.nan    # the last slip measured (px; module docstring)
         self.camera_fixed: list[tuple[float, float]] = []   # places refused (module docstring)
         self._slip = vision_cfg.max_ground_slip_px if self._local else 0.0
+        self._climb = vision_cfg.max_climb_slip_px
         self._anchors: list[_Anchor] = []   # ground references of the blobs tracked lately
         self._evidence = CandidateEvidence(vision_cfg.evidence_frames, vision_cfg.max_score)
 
@@ -135,15 +164,18 @@ class VisionPipeline:
         # zone of interest): each must find it again and no rival too close to call
         if self._local:
             detection = self._detect_local(frame, altitude_m, roi)
-        else:
-            detection = detect(frame, altitude_m, self._vision, self._camera, self._target, roi)
-        if self._slip and detection.detected and not self.tracker.tracking and any(
+        else:   # the places found fixed to the camera are no candidates
+            detection = detect(frame, altitude_m, self._vision, self._camera, self._target, roi,
+                               () if self.tracker.tracking else self.camera_fixed,
+                               CAMERA_FIXED_PX)
+        if self._local and detection.detected and not self.tracker.tracking and any(
                 math.hypot(detection.u - u, detection.v - v) <= CAMERA_FIXED_PX
                 for u, v in self.camera_fixed):
             detection = Detection(False, candidates=detection.candidates, reason="camera_fixed")
         estimate = self._step(t, detection)
-        if self._slip and detection.detected and estimate.tracking and not estimate.gated:
-            estimate, detection = self._ground_check(frame, t, detection, estimate)
+        if ((self._slip or self._climb) and detection.detected and estimate.tracking
+                and not estimate.gated):
+            estimate, detection = self._ground_check(frame, t, altitude_m, detection, estimate)
         if estimate.gated or not estimate.confirmed:   # an outlier, or not confirmed yet
             detection = Detection(False, candidates=detection.candidates,
                                   reason="gated" if estimate.gated else "tentative")
@@ -163,10 +195,11 @@ class VisionPipeline:
             self._evidence.update(detection.ranked)
         return detection
 
-    def _ground_check(self, frame: np.ndarray, t: float, detection: Detection,
-                      estimate: TrackEstimate) -> tuple[TrackEstimate, Detection]:
-        """The track's detection against the ground's shift since the blob was first seen
-        (module docstring): the track dropped when it slipped."""
+    def _ground_check(self, frame: np.ndarray, t: float, altitude_m: float,
+                      detection: Detection, estimate: TrackEstimate
+                      ) -> tuple[TrackEstimate, Detection]:
+        """The track's detection against the altitude's change and the ground's shift since
+        the blob was first seen (module docstring): the track dropped when it slipped."""
         track, u, v = self.tracker.starts, detection.u, detection.v
         current = [a for a in self._anchors if a.track == track]
         check = True
@@ -178,26 +211,66 @@ class VisionPipeline:
             seen = [a for a in self._anchors if t - a.last_t <= RESUME_S
                     and math.hypot(u - a.last_u, v - a.last_v) <= RESUME_PX]
             if not seen:
-                self._remember(_Anchor(track, GroundShift(frame), u, v, t))
+                self._remember(self._anchor(track, frame, u, v, t, altitude_m))
                 return estimate, detection
             a = min(seen, key=lambda a: math.hypot(u - a.last_u, v - a.last_v))
             a.track = track
         a.last_u, a.last_v, a.last_t = u, v, t
-        shift = a.ground.since(frame) if check else None
+        if self._climb and self._climb_slip(a, t, u, v, altitude_m) > self._climb:
+            return self._drop(a, t, detection)
+        if a.ground is not None and abs(altitude_m / a.h0 - 1.0) > MAX_ZOOM:
+            # a zoom is no shift: the ground's reference is taken again at this altitude
+            self._anchors.remove(a)
+            self._remember(self._anchor(track, frame, u, v, t, altitude_m, a))
+            return estimate, detection
+        shift = a.ground.since(frame) if check and a.ground is not None else None
         if shift is None:
             return estimate, detection
         self.slip = math.hypot(u - a.u0 - shift[0], v - a.v0 - shift[1])
         if self.slip > self._slip:
-            self.tracker.reset()
-            self._anchors.remove(a)
-            self.slipped_total += 1
-            self.camera_fixed = [*self.camera_fixed, (u, v)][-MAX_CAMERA_FIXED:]
-            return (TrackEstimate(t, True, False),
-                    Detection(False, candidates=detection.candidates, reason="slipping"))
+            return self._drop(a, t, detection)
         if math.hypot(*shift) > REANCHOR_PX:
             self._anchors.remove(a)
-            self._remember(_Anchor(track, GroundShift(frame), u, v, t))
+            self._remember(self._anchor(track, frame, u, v, t, altitude_m, a))
         return estimate, detection
+
+    def _anchor(self, track: int, frame: np.ndarray, u: float, v: float, t: float,
+                altitude_m: float, before: _Anchor | None = None) -> _Anchor:
+        """A blob's references from this frame; ``before``'s climb reference kept."""
+        a = _Anchor(track, GroundShift(frame) if self._slip else None, u, v, altitude_m, t)
+        if before is not None:
+            a.climb_u, a.climb_v, a.climb_h, a.climb_t = (before.climb_u, before.climb_v,
+                                                          before.climb_h, before.climb_t)
+        return a
+
+    def _climb_slip(self, a: _Anchor, t: float, u: float, v: float, altitude_m: float
+                    ) -> float:
+        """How far (px) the detection lies from where the altitude's change since the climb
+        reference puts a point of the ground (its offset from the principal point scales as
+        1 / altitude); 0 while that change moves it too little to tell. The reference is at
+        most ``CLIMB_WINDOW_S`` old, as the vehicle's own drift moves the ground too."""
+        if t - a.climb_t > CLIMB_WINDOW_S:
+            a.climb_u, a.climb_v, a.climb_h, a.climb_t = u, v, altitude_m, t
+            return 0.0
+        if not altitude_m > a.climb_h:   # climbing only: a descent flies onto the target,
+            return 0.0                   # its drift moving the ground as much as the zoom
+        k = a.climb_h / altitude_m
+        pu = self._camera.cu + (a.climb_u - self._camera.cu) * k
+        pv = self._camera.cv + (a.climb_v - self._camera.cv) * k
+        if not math.hypot(pu - a.climb_u, pv - a.climb_v) > self._climb:
+            return 0.0
+        self.slip = math.hypot(u - pu, v - pv)
+        return self.slip
+
+    def _drop(self, a: _Anchor, t: float, detection: Detection
+              ) -> tuple[TrackEstimate, Detection]:
+        """The track slipped: dropped, its place in the image refused to the next ones."""
+        self.tracker.reset()
+        self._anchors.remove(a)
+        self.slipped_total += 1
+        self.camera_fixed = [*self.camera_fixed, (a.last_u, a.last_v)][-MAX_CAMERA_FIXED:]
+        return (TrackEstimate(t, True, False),
+                Detection(False, candidates=detection.candidates, reason="slipping"))
 
     def _remember(self, anchor: _Anchor) -> None:
         self._anchors = [a for a in self._anchors

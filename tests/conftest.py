@@ -57,7 +57,7 @@ FAST_MODULES = frozenset({
     "test_second_try", "test_simulation", "test_speed_equivalence", "test_stop_request",
     "test_tear_check",
     "test_time_base",
-    "test_tracker", "test_virtual_robot", "test_vision", "test_vision_evidence",
+    "test_tracker", "test_virtual_robot", "test_vision", "test_vision_climb", "test_vision_evidence",
     "test_vision_local",
 })
 

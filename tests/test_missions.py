@@ -142,3 +142,16 @@ def test_experiment_aborts_and_hovers(tmp_path_factory):
     _, m = _fly(tmp_path_factory, "paper-experiment")
     assert m["phase"] == "abort" and m["feasible"] is False
     assert "singular column" in m["phase_detail"]
+
+
+@pytest.mark.parametrize("name", ["ground-gravel", "gust-field"])
+def test_the_local_detector_flies_photographed_ground_to_its_end(tmp_path_factory, name):
+    # the robot at its real size on photographed gravel, the drone's shadow in view: the
+    # missions timed out in the search from 2026-12-22 to 2026-12-25 (the ground's shift,
+    # measured across the climb's zoom, dropped the robot and refused its place; no test flew
+    # them). Measured 2026-12-25: gravel 0.010 mm RMS, every detection within 3.6 px;
+    # gust-field 0.048 m RMS, within 3.4 px
+    _, m = _fly(tmp_path_factory, name)
+    assert m["phase"] == "done", m["phase_detail"]
+    assert m["vision_max_px"] <= 5.0    # no wrong detection went out: the shadow never
+    assert m["rms_xy_m"] <= 0.1
