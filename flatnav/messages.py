@@ -204,14 +204,16 @@ class PlannerState(Message, frozen=True):
     announced: bool
 
 
-class VisionTrack(Message, frozen=True):
+class VisionTrack(Message, frozen=True, omit_defaults=True):
     """The tracker's checkpoint (flatnav/tracker.py): the Kalman state after the frame at
-    ``t``, so a restarted vision goes on with the same filter."""
+    ``t``, so a restarted vision goes on with the same filter, and the image places found
+    fixed to the camera (flatnav/vision_pipeline.py), so it does not take them again."""
     t: float
     x: list[float] | None             # [u, v, area, u', v', area'] (None: no track)
     p: list[list[float]] | None       # its 6 x 6 covariance
     t_measured: float | None          # time of the last accepted measurement
     gated_total: Int64
+    camera_fixed: list[tuple[float, float]] = []   # (u, v) px; left out of the JSON when none
 
 
 class EstimatorState(Message, frozen=True):

@@ -93,6 +93,9 @@ def _assert_same(sent, got, schema, where="$"):
     if "anyOf" in schema and sent is not None:
         schema = next(s for s in schema["anyOf"] if s.get("type") != "null")
     if isinstance(sent, dict) and "properties" in schema:
+        # a message that leaves its defaults out of the JSON (omit_defaults) holds them still
+        got = {**{k: sub["default"] for k, sub in schema["properties"].items()
+                  if "default" in sub}, **got}
         assert set(got) == set(schema["properties"]), where
         for k, sub in schema["properties"].items():
             if k in sent:

@@ -1,4 +1,5 @@
 """Node tests on the in-process bus: bad input never crashes a node."""
+import math
 import json
 
 import msgspec
@@ -185,3 +186,34 @@ def test_the_planner_answers_an_input_sent_again_with_its_ack_and_its_status():
     bus.spin()
     assert len(statuses) == 2 and encode(statuses[1]) == encode(statuses[0])
     assert len(acks) == 2 and encode(acks[1]) == encode(acks[0])
+
+
+def test_a_restarted_vision_keeps_refusing_what_it_found_fixed_to_the_camera():
+    # the shadow dropped in a climb (tests/test_vision_climb.py's frames): its place goes out
+    # in vision/track, and a vision restarted from that checkpoint, fresh or stale, refuses it
+    from test_vision_climb import CLIMB, SHADOW, _frame, _ground
+    from flatnav.messages import SIM_ALTIMETER, VISION_TRACK, Altimeter
+
+    cfg = Config()
+    bus = InprocBus("t9")
+    VisionNode(cfg, bus)
+    tracks, targets = _collect(bus, VISION_TRACK), _collect(bus, VISION_TARGET)
+    rng = np.random.default_rng(3)
+    ground = _ground(rng)
+    frames = [_frame(rng, ground, h, fixed=[SHADOW]) for h in CLIMB]
+    for k, (h, img) in enumerate(zip(CLIMB[:20], frames)):
+        bus.publish(SIM_ALTIMETER, Altimeter(t=k / 15, z=h))
+        bus.publish(SIM_CAMERA, _frame_msg(k / 15, img))
+        bus.spin()
+    assert targets[0].detected and not targets[-1].detected
+    fixed = tracks[-1].camera_fixed
+    assert len(fixed) == 1 and math.hypot(fixed[0][0] - SHADOW[0], fixed[0][1] - SHADOW[1]) < 1.0
+    for late in (0.0, 5.0):   # restarted at once, and with a stale checkpoint (a fresh track)
+        again = InprocBus(f"t9{late:g}")
+        VisionNode(cfg, again, restore=tracks[-1])
+        out = _collect(again, VISION_TARGET)
+        for k in range(20, len(CLIMB)):
+            again.publish(SIM_ALTIMETER, Altimeter(t=late + k / 15, z=CLIMB[k]))
+            again.publish(SIM_CAMERA, _frame_msg(late + k / 15, frames[k]))
+            again.spin()
+        assert out and not any(m.detected for m in out), late   # the hover: the shadow alone

@@ -63,7 +63,7 @@ def _fly(cfg, altitudes, on_ground=(), fixed=(), seed=0):
 
 # the end of the climb, 7 -> 15 m in 2 s as a quintic (the mission's climb reference is one),
 # then a hover: 45 frames
-CLIMB = [7.0 + 8.0 * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+CLIMB = [float(7.0 + 8.0 * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5))
          for s in np.linspace(0.0, 1.0, 30)] + [15.0] * 15
 
 

@@ -49,6 +49,7 @@ class VisionNode:
             self._restored = restore.t
             self.pipeline.tracker.restore(restore.t, restore.x, restore.p, restore.t_measured,
                                           restore.gated_total)
+            self.pipeline.camera_fixed = list(restore.camera_fixed)
             self.last_frame_t = restore.t
         bus.subscribe(SIM_ALTIMETER, self.on_altimeter)
         bus.subscribe(IMAGE_TOPICS[image], self.on_camera)
@@ -60,7 +61,9 @@ class VisionNode:
         t = msg.time_s()
         if self._restored is not None:
             if t - self._restored > STALE_TRACK_FRAMES / self.cfg.camera.rate_hz:
+                fixed = self.pipeline.camera_fixed   # a fresh track, the same camera
                 self.pipeline = VisionPipeline(self.cfg.vision, self.cfg.camera, self.cfg.target)
+                self.pipeline.camera_fixed = fixed
             self._restored = None
         if t == self.last_frame_t and self._last_target is not None:
             self.bus.publish(VISION_TARGET, self._last_target)   # sent again: its target was lost
@@ -70,8 +73,9 @@ class VisionNode:
             self.bus.publish(VISION_TARGET, out)
             self.last_frame_t, self._last_target = t, out
             t_step, x, p, t_measured, gated = self.pipeline.tracker.checkpoint()
-            self.bus.publish(VISION_TRACK, VisionTrack(t=t, x=x, p=p, t_measured=t_measured,
-                                                       gated_total=gated))
+            self.bus.publish(VISION_TRACK, VisionTrack(
+                t=t, x=x, p=p, t_measured=t_measured, gated_total=gated,
+                camera_fixed=list(self.pipeline.camera_fixed)))
 
     def catch_up(self, latest: dict) -> None:
         """After a restore: the latest frame (and its altitude) if the dead node had not
