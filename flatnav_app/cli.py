@@ -280,6 +280,12 @@ def cmd_phantom(args) -> int:
             print(f"  command -> vehicle {link * 1e3:.1f} ms on the flight's clock")
         if video is not None:
             print(f"  render -> capture stamp {video * 1e3:.1f} ms (the video's latency)")
+        offset, lag = metrics["estimator_clock_offset_s"], metrics["command_arrival_lag_s"]
+        if offset is not None and lag is not None:
+            rest = metrics["command_arrival_to_card_s"]
+            print(f"  of the command's: the estimator's clock {offset * 1e3:.1f} ms behind the "
+                  f"camera's, stamp -> its arrival there {lag * 1e3:.1f} ms"
+                  + (f", then -> card {rest * 1e3:.1f} ms" if rest is not None else ""))
         for key, value in metrics["suggested"].items():
             print(f"  {key} = {value:.3f} (suggested: {SUGGESTED_WHY[key]})")
         print(f"wrote {out}")

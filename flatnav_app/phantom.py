@@ -74,6 +74,8 @@ ABOVE_THE_FLIGHT = 10            # priority over every flight service: the vehic
 STALL_S = 0.005                  # the loop this far behind its step: the vehicle stalled
 PREFIX = "phantom"               # the recording's key prefix: not a flight's
 _TIME_BASE = re.compile(r"time base: t = 0 at CLOCK_MONOTONIC ([0-9.]+) s")
+_ESTIMATOR_BASE = re.compile(r"wall clock started at .*t = 0 at CLOCK_MONOTONIC ([0-9.]+) s")
+_COMMAND_LAG = re.compile(r"commands arrived ([0-9.]+) ms after their time")
 
 
 class FrameFeed:
@@ -337,7 +339,23 @@ def truth_metrics(flight: Path, phantom: Path) -> dict:
                                             phantom_msgs[SIM_TARGET_TRUTH.key]],
                                            [v.t for v in msgs.get(VISION_TARGET.key, [])])
     out["suggested"] = suggested_settings(cfg, out["command_delay_s"], out["video_latency_s"])
+    out.update(estimator_timing(flight, float(base.group(1)), out["command_delay_s"]))
     return out
+
+
+def estimator_timing(flight: Path, camera_t0: float, command_delay: float | None) -> dict:
+    """The hops the estimator's log gives (services/estimator/driver.py): its clock's offset
+    from the camera's (its t = 0 is the least latency of the first targets, so its ticks run
+    that much after the camera's), the median from a command's stamp to its arrival there,
+    on its clock, and what is left to the card driving it (medians subtracted)."""
+    text = (flight / "estimator.log").read_text() if (flight / "estimator.log").is_file() else ""
+    base, lag = _ESTIMATOR_BASE.search(text), _COMMAND_LAG.search(text)
+    offset = float(base.group(1)) - camera_t0 if base else None
+    lag_s = float(lag.group(1)) * 1e-3 if lag else None
+    rest = (command_delay - offset - lag_s
+            if None not in (command_delay, offset, lag_s) else None)
+    return {"estimator_clock_offset_s": offset, "command_arrival_lag_s": lag_s,
+            "command_arrival_to_card_s": rest}
 
 
 SUGGESTED_WHY = {"estimator.command_delay_s": "the link's delay plus the video's latency",

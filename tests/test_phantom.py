@@ -160,6 +160,23 @@ def test_video_latency_matches_each_stamp_to_the_latest_render_before_it():
     assert suggested_settings(cfg, None, 0.0036) == {}
 
 
+def test_the_estimators_log_gives_its_clock_offset_and_the_commands_arrival(tmp_path):
+    from flatnav_app.phantom import estimator_timing
+
+    (tmp_path / "estimator.log").write_text(
+        "x estimator INFO wall clock started at t = 0.280 s (5 targets in): t = 0 at "
+        "CLOCK_MONOTONIC 100.002500 s\n"
+        "x estimator INFO commands arrived 2.8 ms after their time (median of the last 9; "
+        "max 9.0 ms, 9 commands)\n")
+    got = estimator_timing(tmp_path, 100.0, 0.0058)
+    assert got["estimator_clock_offset_s"] == pytest.approx(0.0025)
+    assert got["command_arrival_lag_s"] == pytest.approx(0.0028)
+    assert got["command_arrival_to_card_s"] == pytest.approx(0.0005)
+    assert estimator_timing(tmp_path / "none", 100.0, 0.0058) == {
+        "estimator_clock_offset_s": None, "command_arrival_lag_s": None,
+        "command_arrival_to_card_s": None}
+
+
 @pytest.mark.integration
 @pytest.mark.timeout(400)
 def test_the_radio_endpoint_flies_the_phantom_in_closed_loop(tmp_path, spawn):
