@@ -208,10 +208,12 @@ def test_the_radio_endpoint_flies_the_phantom_in_closed_loop(tmp_path, spawn):
            f"card {m['command_delay_max_s']} s")
     assert m["phase"] == "done" and m["failsafe_commands"] == 0, \
         (why, (flight / "control.log").read_text()[-3000:])   # its changes of mode, with why
-    # measured 2026-12-24 over 7 runs on a quiet machine: 0.031-0.077 m RMS, 0.06-0.19 m
-    # max, estimate 0.009-0.018 m, command -> vehicle 5-8 ms, video 3.3-3.9 ms; the bounds
-    # leave room for a loaded machine (the passing loaded runs: up to 0.18 m RMS, 0.28 m
-    # max; the paper's settings, without the delays, flew at 0.30 m)
+    # measured 2026-12-25 with the estimate's gains over 27 runs at load 2-8: 0.013-0.055 m
+    # RMS (median 0.027 m), 0.021-0.097 m max, estimate 0.010-0.043 m, command -> vehicle
+    # 4.4-9.2 ms, video 2.2-5.0 ms; Table 1's gains, 2026-12-24: 0.031-0.077 m on a quiet
+    # machine. The bounds leave room for a late link under load (the passing loaded runs:
+    # with Table 1's up to 0.18 m RMS, 0.28 m max; with the estimate's 0.10 m, 0.21 m
+    # beside holds of 128-193 ms; the paper's settings, without the delays, flew at 0.30 m)
     assert m["rms_xy_m"] <= 0.25 and m["max_xy_m"] <= 0.5 and m["estimate_rms_xy_m"] <= 0.15, \
         (why, m)
     assert 0.0 < m["command_delay_s"] < 0.05 and 0.0 < m["video_latency_s"] < 0.05
