@@ -502,7 +502,7 @@ class VisionConfig(msgspec.Struct, **_STRUCT):
                                                     "it started puts it is fixed to the "
                                                     "camera (the drone's shadow): dropped and "
                                                     "its place refused (0: no check)",
-                                              ge=0)] = 15.0
+                                              ge=0)] = 5.0
     evidence_frames: Annotated[int, _meta("frames", "local detector: while the target is "
                                                     "acquired a candidate is judged by its "
                                                     "mean score over this many whole-frame "

@@ -74,8 +74,8 @@ def test_a_blob_fixed_to_the_camera_in_a_climb_is_dropped_and_the_target_taken(c
     reasons = [r for _, r in out]
     assert "slipping" in reasons and p.slipped_total >= 1
     drop = reasons.index("slipping")
-    # as soon as the zoom since 7 m moves a ground point 93 px off the centre 15 px: 8.35 m
-    assert CLIMB[drop] <= 8.5
+    # as soon as the zoom since 7 m moves a ground point 93 px off the centre 5 px: 7.4 m
+    assert CLIMB[drop] <= 7.6
     assert math.hypot(p.camera_fixed[0][0] - SHADOW[0], p.camera_fixed[0][1] - SHADOW[1]) < 1.0
     assert not any(m is not None and m.detected for m, _ in out[drop:])   # never again
     # with the robot on the ground too: never the blob once dropped; the paper's detector then
