@@ -22,6 +22,7 @@ from flatnav.config import Config
 from flatnav.messages import (CONTROL_COMMAND, SIM_STATE, ControlCommand, RefPoint, decode,
                               encode)
 from flatnav.state import VehicleState
+from flatnav_app.bench_campaign import bench_campaign
 
 NOTES_MARKER = "<!-- notes: kept by flatnav bench -->"
 CODEC_CALLS = 20000   # calls per timing of one codec operation
@@ -423,7 +424,7 @@ def _met(r: dict) -> str:
 # measures the bare process whose RSS the services' peak RSS is compared with
 BENCHMARKS = (bench_codec, bench_planner, bench_mission_inproc, bench_vision, bench_vision_local,
               bench_startup, bench_mission_zenoh, bench_rss, bench_round_trip, bench_recorder,
-              bench_realtime, bench_play, bench_scale)
+              bench_realtime, bench_play, bench_scale, bench_campaign)
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> int:

@@ -125,3 +125,22 @@ def test_every_benchmark_takes_the_repetitions_and_the_shared_context():
 
     for bench in BENCHMARKS:
         assert list(inspect.signature(bench).parameters)[:2] == ["repeat", "ctx"], bench.__name__
+
+
+def test_a_campaign_whose_seeds_give_other_rows_on_more_workers_is_flagged(tmp_path,
+                                                                           monkeypatch):
+    from flatnav_app import bench_campaign as bc
+
+    def cost(workers, per_worker, out, scenario, seed):   # seed 1000's row changes with workers
+        return {"workers": workers, "runs": workers * per_worker, "wall_s": 10.0,
+                "runs_per_minute": 6.0 * workers, "mean_run_s": 9.0, "busy_share": 0.9,
+                "rows": [{"seed": seed + i, "rms_xy_m": workers} for i in range(workers)]}
+
+    monkeypatch.setattr(bc, "campaign_cost", cost)
+    monkeypatch.setattr(bc, "task_overhead", lambda n, m: {
+        "per_task_s": 0.002, "round_trip_s": 0.004, "tasks": n, "round_trips": m})
+    rows = {r["name"]: r for r in bc.bench_campaign(1, {"tmp": tmp_path, "quick": True})}
+    assert rows["campaign_rows_differ"]["ok"] is False
+    assert rows["campaign_2_workers"]["value"] == 12.0
+    assert "2.00x the one worker's rate" in rows["campaign_2_workers"]["detail"]
+    assert rows["campaign_task_overhead"]["value"] == 2.0   # ms

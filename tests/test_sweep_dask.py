@@ -182,3 +182,29 @@ def test_resume_after_ctrl_c_flies_only_the_missing_seeds(reference, spawn, tmp_
     assert len({workers[s] for s in done} & {workers[s] for s in set(workers) - done}) == 0
     # and the table is the uninterrupted campaign's
     assert (out / "runs.csv").read_bytes() == ref_table
+
+
+@pytest.mark.timeout(600)
+def test_the_benchmark_of_a_campaign_per_worker_count_and_per_task(tmp_path, monkeypatch):
+    """``flatnav bench``'s campaign rows (flatnav_app/bench_campaign.py), --quick, on the
+    small scenario: one worker then two, one run each; then empty tasks."""
+    from flatnav_app import bench_campaign as bc
+
+    monkeypatch.setattr(bc, "CAMPAIGN_SCENARIO", SCENARIO)
+    monkeypatch.setattr(bc, "EMPTY_TASKS", 40)
+    monkeypatch.setattr(bc, "EMPTY_ROUND_TRIPS", 5)
+    rows = {r["name"]: r for r in bc.bench_campaign(1, {"tmp": tmp_path, "quick": True})}
+    assert list(rows) == ["campaign_1_workers", "campaign_2_workers", "campaign_task_overhead",
+                          "campaign_task_round_trip"]   # no campaign_rows_differ: runs are pure
+    one, two = rows["campaign_1_workers"], rows["campaign_2_workers"]
+    assert (one["runs"], two["runs"]) == (1, 2)
+    for r in (one, two):   # the rate is the runs over the campaign's own wall time
+        seeds = range(bc.CAMPAIGN_SEED, bc.CAMPAIGN_SEED + r["runs"])
+        folder = tmp_path / "campaign" / f"j{r['runs']}"
+        summary = json.loads((folder / "summary.json").read_text())
+        assert r["value"] == round(r["runs"] / summary["wall_s"] * 60.0, 1) > 0.0
+        assert sorted(int(p.stem) for p in (folder / "runs").glob("*.json")) == list(seeds)
+    assert "the same rows as on one worker" in two["detail"]
+    assert rows["campaign_task_overhead"]["runs"] == 40
+    assert 0.0 < rows["campaign_task_overhead"]["value"] < 1000.0   # ms: not seconds
+    assert 0.0 < rows["campaign_task_round_trip"]["value"] < 1000.0
