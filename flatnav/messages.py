@@ -227,6 +227,14 @@ class EstimatorState(Message, frozen=True):
     cmd_t: float | None               # ... and the state's time it was computed for
 
 
+class CameraTimeBase(Message, frozen=True):
+    """Where the camera's t = 0 is on its host's CLOCK_MONOTONIC (``t``: always 0.0), and that
+    clock's boot, so a service on another host or boot never takes it for its own clock."""
+    t: float
+    monotonic_s: float
+    boot_id: str                   # "": unknown (never matches)
+
+
 class CardOutput(Message, frozen=True):
     """What the joystick card drives: one accepted frame, or its own watchdog's neutral."""
     t: float                       # sim time when the card applied it (the card's clock)
@@ -344,6 +352,7 @@ VISION_TRACK = Topic("vision/track", "flatnav.VisionTrack", VisionTrack)
 ESTIMATOR_STATE = Topic("estimator/state", "flatnav.EstimatorState", EstimatorState)
 LOCKSTEP_ACK = Topic("lockstep/ack", "flatnav.LockstepAck", LockstepAck, ordered=False)
 CAMERA_IMAGE = Topic("camera/image", "foxglove.RawImage", RawImage)
+CAMERA_TIME_BASE = Topic("camera/time_base", "flatnav.CameraTimeBase", CameraTimeBase)
 SENSORS_IMU = Topic("sensors/imu", "flatnav.ImuSample", ImuSample)
 SENSORS_ALTIMETER = Topic("sensors/altimeter", "flatnav.Altimeter", Altimeter)
 STATE_ESTIMATE = Topic("state/estimate", "flatnav.StateEstimate", StateEstimate)
@@ -352,7 +361,7 @@ TOPICS: tuple[Topic, ...] = (SIM_STATE, SIM_CAMERA, SIM_TARGET_TRUTH, VISION_TAR
                              PLANNER_PLAN, CONTROL_COMMAND, RADIO_STATUS, MISSION_STATUS,
                              SIM_ALTIMETER, LOCKSTEP_ACK, CARD_OUTPUT, PLANNER_STATE,
                              VISION_TRACK, CAMERA_IMAGE, SENSORS_IMU, SENSORS_ALTIMETER,
-                             STATE_ESTIMATE, ESTIMATOR_STATE)
+                             STATE_ESTIMATE, ESTIMATOR_STATE, CAMERA_TIME_BASE)
 BY_KEY = {t.key: t for t in TOPICS}
 
 

@@ -33,3 +33,20 @@ class TimeBase:
     def origin(self) -> float | None:
         """The local time of the camera's t = 0, once ``samples`` have arrived."""
         return self._bound if self.seen >= self.samples else None
+
+
+MAX_LATENCY_S = 0.5   # a published origin further before the arrivals' bound: not our clock
+
+
+def choose_origin(inferred: float | None, published: float | None, published_boot: str,
+                  local_boot: str) -> float | None:
+    """The camera's t = 0 on the local clock, once the arrivals have given ``inferred`` (their
+    bound; None: not yet). The camera's own ``published`` origin is exact, so it is taken when
+    it comes from the same boot (the same CLOCK_MONOTONIC) and is consistent with the arrivals
+    (at most the bound, within ``MAX_LATENCY_S``); else the bound, late by the least latency."""
+    if inferred is None:
+        return None
+    if (published is not None and published_boot and published_boot == local_boot
+            and inferred - MAX_LATENCY_S <= published <= inferred):
+        return published
+    return inferred

@@ -130,7 +130,7 @@ nodes:
     node: services.estimator.node:EstimatorNode
     driver: services.estimator.driver:EstimatorDriver
     inputs: [sensors/imu, sensors/altimeter, control/command, card/output, vision/target,
-             sim/state]
+             sim/state, camera/time_base]
     outputs: [state/estimate, lockstep/ack, estimator/state]
     # a restarted sim takes over every member's latest ack; a restarted estimator, the
     # filter's checkpoint
@@ -185,7 +185,8 @@ nodes:
     driver: services.camera.driver:CameraDriver
     module: services.camera   # an unopenable source exits 2 before the bus (its __main__.py)
     inputs: []
-    outputs: [camera/image]
+    outputs: [camera/image, camera/time_base]
+    latched: [camera/time_base]   # its t = 0 on its host's clock: the estimator's time base
     delivery: queued
     restart: 0   # its first frame is the flight's t = 0: a restart would start time over
     profiles: [hardware]

@@ -7,7 +7,9 @@ Each frame is converted to mono8 at ``camera.width`` x ``camera.height`` and pub
 flight's time base on the radio endpoint, which the estimator's clock starts from:
 services/estimator/node.py): for a file, the file's own timing (``CAP_PROP_POS_MSEC``),
 paced at that timing, every frame once and in order; for a device or a stream, the
-monotonic clock when it was read. A live source that runs ahead of
+monotonic clock when it was read. That t = 0, on this host's CLOCK_MONOTONIC with the
+boot it belongs to, goes out once on the latched ``camera/time_base`` (the estimator's
+clock on the same host). A live source that runs ahead of
 the service (vision or the bus slower than the camera) has its late frames grabbed and
 dropped, and counted, rather than queued. A device or stream that stops delivering is
 reopened with exponential back-off (``BACKOFF_MIN_S`` to ``BACKOFF_MAX_S``); the end of a
@@ -22,10 +24,11 @@ import time
 
 import cv2
 
-from flatnav.messages import CAMERA_IMAGE, RawImage
+from flatnav.messages import CAMERA_IMAGE, CAMERA_TIME_BASE, CameraTimeBase, RawImage
 from services.camera.capture import SourceError, is_file, open_source, to_mono8
 
 log = logging.getLogger("flatnav.camera")
+BOOT_ID = "/proc/sys/kernel/random/boot_id"   # which CLOCK_MONOTONIC the origin is on
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.1, 5.0
 DEFAULT_FPS = 30.0
 BUFFERED_S = 0.25   # a grab back in under this fraction of a period: a buffered, stale frame
@@ -64,6 +67,7 @@ class CameraDriver:
         t = self.cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
         if self._t0_wall is None:
             self._t0_wall = now - t
+            self._publish_t0()
         self._publish(t, frame)
         self._due = self._t0_wall + t + self.period   # the next frame at the file's timing
         return max(0.0, self._due - time.monotonic())
@@ -90,6 +94,7 @@ class CameraDriver:
                 self._t0_wall = captured
                 # for lining the flight up with another clock (flatnav phantom's truth)
                 log.info("time base: t = 0 at CLOCK_MONOTONIC %.6f s", captured)
+                self._publish_t0()
             self._publish(captured - self._t0_wall, frame)
         return 0.0
 
@@ -106,6 +111,14 @@ class CameraDriver:
             self._backoff = min(2 * self._backoff, BACKOFF_MAX_S)
             self._retry_at = now + self._backoff
             return self._backoff
+
+    def _publish_t0(self) -> None:
+        try:
+            with open(BOOT_ID) as f:
+                boot = f.read().strip()
+        except OSError:
+            boot = ""
+        self.bus.publish(CAMERA_TIME_BASE, CameraTimeBase(0.0, self._t0_wall, boot))
 
     def _publish(self, t: float, frame) -> None:
         self.bus.publish(CAMERA_IMAGE, RawImage.mono8(t, to_mono8(frame, self.cam.width,
