@@ -121,15 +121,12 @@ class _Anchor:
     count: int = 0           # detections since
     last_u: float = math.nan
     last_v: float = math.nan
-    climb_u: float = math.nan
-    climb_v: float = math.nan
-    climb_h: float = math.nan
-    climb_t: float = math.nan
+    climb: tuple[float, float, float, float] | None = None   # (u, v, altitude m, t)
 
     def __post_init__(self):
         self.last_u, self.last_v = self.u0, self.v0
-        self.climb_u, self.climb_v, self.climb_h, self.climb_t = (self.u0, self.v0, self.h0,
-                                                                  self.last_t)
+        if self.climb is None:
+            self.climb = (self.u0, self.v0, self.h0, self.last_t)
 
 
 class VisionPipeline:
@@ -237,11 +234,8 @@ class VisionPipeline:
     def _anchor(self, track: int, frame: np.ndarray, u: float, v: float, t: float,
                 altitude_m: float, before: _Anchor | None = None) -> _Anchor:
         """A blob's references from this frame; ``before``'s climb reference kept."""
-        a = _Anchor(track, GroundShift(frame) if self._slip else None, u, v, altitude_m, t)
-        if before is not None:
-            a.climb_u, a.climb_v, a.climb_h, a.climb_t = (before.climb_u, before.climb_v,
-                                                          before.climb_h, before.climb_t)
-        return a
+        return _Anchor(track, GroundShift(frame) if self._slip else None, u, v, altitude_m, t,
+                       climb=before.climb if before is not None else None)
 
     def _climb_slip(self, a: _Anchor, t: float, u: float, v: float, altitude_m: float
                     ) -> float:
@@ -249,15 +243,16 @@ class VisionPipeline:
         reference puts a point of the ground (its offset from the principal point scales as
         1 / altitude); 0 while that change moves it too little to tell. The reference is at
         most ``CLIMB_WINDOW_S`` old, as the vehicle's own drift moves the ground too."""
-        if t - a.climb_t > CLIMB_WINDOW_S:
-            a.climb_u, a.climb_v, a.climb_h, a.climb_t = u, v, altitude_m, t
+        u1, v1, h1, t1 = a.climb
+        if t - t1 > CLIMB_WINDOW_S:
+            a.climb = (u, v, altitude_m, t)
             return 0.0
-        if not altitude_m > a.climb_h:   # climbing only: a descent flies onto the target,
-            return 0.0                   # its drift moving the ground as much as the zoom
-        k = a.climb_h / altitude_m
-        pu = self._camera.cu + (a.climb_u - self._camera.cu) * k
-        pv = self._camera.cv + (a.climb_v - self._camera.cv) * k
-        if not math.hypot(pu - a.climb_u, pv - a.climb_v) > self._climb:
+        if not altitude_m > h1:   # climbing only: a descent flies onto the target, its
+            return 0.0            # drift moving the ground as much as the zoom does
+        k = h1 / altitude_m
+        pu = self._camera.cu + (u1 - self._camera.cu) * k
+        pv = self._camera.cv + (v1 - self._camera.cv) * k
+        if not math.hypot(pu - u1, pv - v1) > self._climb:
             return 0.0
         self.slip = math.hypot(u - pu, v - pv)
         return self.slip
