@@ -31,8 +31,10 @@ in for ``sim/state``. The camera's latency (encoding, the stream, decoding) is p
 is measured, as on the real link. Two delays are measured on the flight's clock:
 ``command_delay_s``, from a command's stamp to the card driving it (the link's, and the
 estimator's clock against the camera's), and ``video_latency_s``, from a frame's render to
-its capture stamp. Their sum is what ``estimator.command_delay_s`` must know, and
-``control.lead_s`` that plus half a control period (``suggested``; services/scenarios/phantom.toml).
+its capture stamp. The estimator's log gives the command's arrival there, and what is left
+from it to the card plus the video's latency is what ``estimator.command_arrival_delay_s``
+must know; ``control.lead_s`` is the two delays plus half a control period (``suggested``;
+services/scenarios/phantom.toml).
 """
 
 from __future__ import annotations
@@ -338,8 +340,9 @@ def truth_metrics(flight: Path, phantom: Path) -> dict:
     out["video_latency_s"] = video_latency([f.t - offset for f in
                                             phantom_msgs[SIM_TARGET_TRUTH.key]],
                                            [v.t for v in msgs.get(VISION_TARGET.key, [])])
-    out["suggested"] = suggested_settings(cfg, out["command_delay_s"], out["video_latency_s"])
     out.update(estimator_timing(flight, float(base.group(1)), out["command_delay_s"]))
+    out["suggested"] = suggested_settings(cfg, out["command_delay_s"], out["video_latency_s"],
+                                          out["command_arrival_to_card_s"])
     return out
 
 
@@ -358,19 +361,28 @@ def estimator_timing(flight: Path, camera_t0: float, command_delay: float | None
             "command_arrival_to_card_s": rest}
 
 
-SUGGESTED_WHY = {"estimator.command_delay_s": "the link's delay plus the video's latency",
-                 "control.lead_s": "that plus half a control period"}
+SUGGESTED_WHY = {"estimator.command_delay_s": "none: each command acts from its arrival",
+                 "estimator.command_arrival_delay_s": "a command's arrival at the estimator -> "
+                                                      "the card, plus the video's latency",
+                 "control.lead_s": "the link's delay plus the video's, plus half a control "
+                                   "period"}
 
 
-def suggested_settings(cfg: Config, link_s: float | None, video_s: float | None) -> dict:
+def suggested_settings(cfg: Config, link_s: float | None, video_s: float | None,
+                       arrival_to_card_s: float | None = None) -> dict:
     """The settings a flight on this link needs: a frame stamped t shows the vehicle at
-    t - video latency, and a command stamped t acts at t + link delay, so against its
-    frames a command acts their sum later (services/estimator/node.py)."""
+    t - video latency, and a command acts on it when the card drives it, so against its
+    frames a command acts the video's latency after that (services/estimator/node.py). The
+    estimator sees each command's arrival, which follows the machine's load as the card
+    does, so it applies each from there (``arrival_to_card_s`` on, plus the video's) rather
+    than at a fixed delay from its stamp; control leads by the link's delay plus the video's."""
     if link_s is None or video_s is None:
         return {}
-    delay = link_s + video_s
-    return {"estimator.command_delay_s": delay,
-            "control.lead_s": delay + hold_lead_s(cfg.control)}
+    out = {"control.lead_s": link_s + video_s + hold_lead_s(cfg.control)}
+    if arrival_to_card_s is not None:
+        out |= {"estimator.command_delay_s": 0.0,
+                "estimator.command_arrival_delay_s": arrival_to_card_s + video_s}
+    return out
 
 
 def video_latency(rendered: list[float], stamps: list[float]) -> float | None:

@@ -154,9 +154,11 @@ def test_video_latency_matches_each_stamp_to_the_latest_render_before_it():
     assert video_latency(rendered, stamps) == pytest.approx(0.004)
     assert video_latency(rendered, []) is None
     cfg = Config()
-    s = suggested_settings(cfg, 0.0055, 0.0036)
-    assert s["estimator.command_delay_s"] == pytest.approx(0.0091)
+    s = suggested_settings(cfg, 0.0055, 0.0036, 0.0005)
+    assert s["estimator.command_delay_s"] == 0.0   # from the arrival, not the stamp
+    assert s["estimator.command_arrival_delay_s"] == pytest.approx(0.0041)
     assert s["control.lead_s"] == pytest.approx(0.0091 + 0.5 / cfg.control.rate_hz)
+    assert suggested_settings(cfg, 0.0055, 0.0036) == {"control.lead_s": s["control.lead_s"]}
     assert suggested_settings(cfg, None, 0.0036) == {}
 
 
@@ -208,9 +210,11 @@ def test_the_radio_endpoint_flies_the_phantom_in_closed_loop(tmp_path, spawn):
            f"card {m['command_delay_max_s']} s")
     assert m["phase"] == "done" and m["failsafe_commands"] == 0, \
         (why, (flight / "control.log").read_text()[-3000:])   # its changes of mode, with why
-    # measured 2026-12-25 with the estimate's gains over 27 runs at load 2-8: 0.013-0.055 m
-    # RMS (median 0.027 m), 0.021-0.097 m max, estimate 0.010-0.043 m, command -> vehicle
-    # 4.4-9.2 ms, video 2.2-5.0 ms; Table 1's gains, 2026-12-24: 0.031-0.077 m on a quiet
+    # measured 2026-12-25 (session 4), the camera's t = 0 and each command from its arrival,
+    # 9 runs alone: 0.010-0.024 m RMS (median 0.021 m), 0.021-0.054 m max, estimate
+    # 0.009-0.021 m, command -> vehicle 3.8-6.1 ms, video 3.5-5.1 ms; before, with the
+    # estimate's gains over 27 runs at load 2-8: 0.013-0.055 m RMS (median 0.027 m), 0.021-0.097
+    # m max; Table 1's gains, 2026-12-24: 0.031-0.077 m on a quiet
     # machine. The bounds leave room for a late link under load (the passing loaded runs:
     # with Table 1's up to 0.18 m RMS, 0.28 m max; with the estimate's 0.10 m, 0.21 m
     # beside holds of 128-193 ms; the paper's settings, without the delays, flew at 0.30 m)

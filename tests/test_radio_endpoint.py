@@ -26,9 +26,9 @@ from conftest import ROOT, processes_with, unique_prefix, wait_until
 from ptys import PtyPair
 from flatnav.card import Card
 from flatnav.config import Config
-from flatnav.messages import (CONTROL_COMMAND, MISSION_STATUS, MISSION_PHASES, STATE_ESTIMATE,
-                              VISION_TARGET, ControlCommand, MissionStatus, RefPoint,
-                              StateEstimate, VisionTarget)
+from flatnav.messages import (CAMERA_TIME_BASE, CONTROL_COMMAND, MISSION_STATUS, MISSION_PHASES,
+                              STATE_ESTIMATE, VISION_TARGET, CameraTimeBase, ControlCommand,
+                              MissionStatus, RefPoint, StateEstimate, VisionTarget)
 from flatnav.metrics import compute_metrics
 from flatnav.radio_link import neutral_codes
 from flatnav.reference import climb_profile, climb_reference
@@ -37,6 +37,7 @@ from flatnav.state import VehicleState
 from services.bus import InprocBus
 from services.estimator.driver import SYNC_TARGETS, EstimatorDriver
 from services.estimator.node import EstimatorNode
+from services.host_clock import boot_id
 from services.manifest import ManifestError, load_manifest
 from services.mcap_log import load_messages, read_log
 from services.planner.node import PlannerNode
@@ -137,6 +138,20 @@ def test_the_wall_clock_starts_from_the_fastest_of_the_first_targets():
     assert ts == pytest.approx([(first + i) * PERIOD for i in range(len(ts))])   # on the grid
     assert ts[-1] == pytest.approx(0.9 - 0.003, abs=PERIOD)
     assert node.loop.restarted_at is None and all(e.valid for e in got)
+
+
+@pytest.mark.parametrize("same_boot", [True, False])
+def test_the_wall_clock_takes_the_cameras_own_t0_on_the_same_boot(same_boot):
+    """The camera's published t = 0 is exact, the arrivals' bound late by the least latency:
+    the driver takes the camera's on this boot's clock, and the bound on another's."""
+    bus, node, driver, got, clock = _wall_estimator(Config())
+    w0 = 1000.0
+    boot = boot_id() if same_boot else "another-host"
+    bus.publish(CAMERA_TIME_BASE, CameraTimeBase(0.0, w0, boot))
+    for k in range(SYNC_TARGETS):
+        _arrive(bus, clock, k * FRAME, w0 + k * FRAME + 0.003)   # 3 ms at least, every one
+    _first_tick(bus, driver, clock.now)
+    assert driver.origin == pytest.approx(w0 if same_boot else w0 + 0.003)
 
 
 def _first_tick(bus, driver, now: float) -> float:

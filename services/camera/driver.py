@@ -26,9 +26,9 @@ import cv2
 
 from flatnav.messages import CAMERA_IMAGE, CAMERA_TIME_BASE, CameraTimeBase, RawImage
 from services.camera.capture import SourceError, is_file, open_source, to_mono8
+from services.host_clock import boot_id
 
 log = logging.getLogger("flatnav.camera")
-BOOT_ID = "/proc/sys/kernel/random/boot_id"   # which CLOCK_MONOTONIC the origin is on
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.1, 5.0
 DEFAULT_FPS = 30.0
 BUFFERED_S = 0.25   # a grab back in under this fraction of a period: a buffered, stale frame
@@ -113,12 +113,7 @@ class CameraDriver:
             return self._backoff
 
     def _publish_t0(self) -> None:
-        try:
-            with open(BOOT_ID) as f:
-                boot = f.read().strip()
-        except OSError:
-            boot = ""
-        self.bus.publish(CAMERA_TIME_BASE, CameraTimeBase(0.0, self._t0_wall, boot))
+        self.bus.publish(CAMERA_TIME_BASE, CameraTimeBase(0.0, self._t0_wall, boot_id()))
 
     def _publish(self, t: float, frame) -> None:
         self.bus.publish(CAMERA_IMAGE, RawImage.mono8(t, to_mono8(frame, self.cam.width,

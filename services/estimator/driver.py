@@ -23,18 +23,9 @@ import time
 
 from flatnav.messages import CAMERA_TIME_BASE, VISION_TARGET, CameraTimeBase, VisionTarget
 from flatnav.time_base import TimeBase, choose_origin
+from services.host_clock import boot_id
 
 log = logging.getLogger("flatnav.estimator")
-BOOT_ID = "/proc/sys/kernel/random/boot_id"
-
-
-def boot_id(path: str = BOOT_ID) -> str:
-    """This host's boot (its CLOCK_MONOTONIC's identity); "": unknown."""
-    try:
-        with open(path) as f:
-            return f.read().strip()
-    except OSError:
-        return ""
 SYNC_TARGETS = 5   # at the camera's 15 Hz: the clock starts a third of a second in
 
 
