@@ -32,13 +32,26 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from flatnav.config import CameraConfig, TargetConfig, VisionConfig
 from flatnav.track_zone import predicted, zone
 from flatnav.vision import Detection, Roi
+
+if TYPE_CHECKING:
+    from filterpy.kalman import KalmanFilter
+
+
+def _new_filter() -> KalmanFilter:
+    """filterpy's filter with this model's H. Imported at the first track, not with this
+    module: filterpy's package brings scipy's statistics (about 0.7 s), which a vision
+    service imports after it is alive (``warm`` in services/dataflow.yml)."""
+    from filterpy.kalman import KalmanFilter
+    kf = KalmanFilter(dim_x=6, dim_z=3)
+    kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+    return kf
 
 
 @dataclass(frozen=True)
@@ -84,8 +97,7 @@ class TargetTracker:
         return np.diag([sigma ** 2, sigma ** 2, (self._cfg.area_noise_frac * max(area, 1.0)) ** 2])
 
     def _start(self, t: float, det: Detection) -> None:
-        kf = KalmanFilter(dim_x=6, dim_z=3)
-        kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+        kf = _new_filter()
         kf.x = np.array([[det.u], [det.v], [det.area], [0.0], [0.0], [0.0]])
         r = self._measurement_noise(det.area)
         # the area's initial rate: up to its own size per second (fast descent)
@@ -165,8 +177,7 @@ class TargetTracker:
         self._t, self._t_measured, self.gated_total = t, t_measured, gated_total
         self._kf = None
         if x is not None:
-            kf = KalmanFilter(dim_x=6, dim_z=3)
-            kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+            kf = _new_filter()
             kf.x = np.array(x, float).reshape(6, 1)
             kf.P = np.array(p, float)
             self._kf = kf

@@ -60,6 +60,9 @@
 #   profile_args  args an endpoint overrides
 #   compose_args  args a docker compose container overrides
 #   ports      docker compose ports (host:container), published on the host's loopback
+#   warm       modules the node needs only later, imported in a background thread once it is
+#              alive, so its token does not wait for them (a use before they are in waits
+#              for the import; services/runtime.py)
 #   priority   real-time scheduling (SCHED_FIFO, 1-99) of its process, for the nodes on the
 #              loop's critical path (state -> command -> vehicle): vision, the recorder and
 #              the rest never delay a step; without the right (CAP_SYS_NICE) or with
@@ -95,6 +98,7 @@ nodes:
     checkpoint: vision/track
     delivery: queued
     priority: 40
+    warm: [filterpy.kalman]   # the tracker's filter, at the first detection (0.7 s of imports)
     replay: true
     args: {image: sim/camera}   # the frames' topic: the renderer's, or the camera service's
     args_type: services.vision.args:VisionArgs

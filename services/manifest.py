@@ -84,6 +84,7 @@ class NodeEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     run_args: dict[str, str] = {}      # arg -> the `flatnav run` option that sets it, if given
     pty: dict[str, Literal["device", "fd"]] = {}   # arg -> end of the launcher's pty pair
     in_loop: bool = False              # a lockstep member control may fly on (the estimator)
+    warm: list[str] = []               # modules imported after it is alive, in the background
 
 
 def load_class(path: str) -> type:

@@ -10,7 +10,10 @@ and builds, from (config, bus, entry):
 - for a node with a ``checkpoint``: the latest one on the bus (the recorder remembers it
   when the node that published it died), the node built from it, then its
   ``catch_up`` with the latest message of each input;
-- its driver (``driver``), or a :class:`NodeDriver` for a node that only reacts.
+- its driver (``driver``), or a :class:`NodeDriver` for a node that only reacts;
+- once it is alive, the modules it needs only later (``warm``), imported in a background
+  thread (:func:`warm_up`): vision's filter (filterpy, and scipy's statistics behind it) is
+  built at the first detection, and its token does not wait for 0.7 s of imports.
 
 Until its latched inputs are delivered, the bus holds what arrives (:meth:`ZenohBus.hold`),
 then delivers it in order before the catch-up: in real time the sim's states keep coming
@@ -41,10 +44,12 @@ from __future__ import annotations
 import argparse
 import faulthandler
 import gc
+import importlib
 import logging
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Protocol
@@ -164,6 +169,29 @@ def build_parser(name: str, entry: NodeEntry,
     return p
 
 
+def warm_up(modules: list[str], log: logging.Logger) -> threading.Thread | None:
+    """Import ``modules`` in a daemon thread: what a node needs only later, after its token.
+    A use before the import is done waits for it (the import lock); a failed import is
+    logged, and the use then fails as it would have at the start."""
+    if not modules:
+        return None
+
+    def run() -> None:
+        start = time.perf_counter()
+        for module in modules:
+            try:
+                importlib.import_module(module)
+            except Exception:
+                log.exception("warm import of %s failed", module)
+                return
+        log.info("warm imports in %.0f ms: %s", 1e3 * (time.perf_counter() - start),
+                 ", ".join(modules))
+
+    thread = threading.Thread(target=run, name="warm-imports", daemon=True)
+    thread.start()
+    return thread
+
+
 def _manifest_for(argv: list[str], env: Mapping[str, str]) -> Manifest:
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--manifest", default=None)
@@ -251,6 +279,7 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         gc.collect()
         gc.freeze()   # start-up objects (modules, textures, tables) leave the GC's scans
         bus.declare_alive(name)
+        warm_up(entry.warm, log)
         log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
         batched = entry.delivery == "batched"
         while not stop.requested and not getattr(driver, "done", False):

@@ -169,9 +169,39 @@ def _heavy_imports_at_start(scenario: str, names: list[str]) -> str:
 def test_only_a_kalman_filter_flown_imports_filterpy_at_start():
     from services.manifest import load_manifest
 
-    # paper: control flies on the truth, so the estimator is idle and builds no filter
-    # (about 0.7 s of filterpy's and scipy's imports); vision always tracks
-    light = [n for n in load_manifest().names if n != "vision"]
-    assert "estimator" in light and _heavy_imports_at_start("paper", light) == ""
+    # paper: control flies on the truth, so the estimator is idle and builds no filter, and
+    # vision builds its tracker's at the first detection: neither has filterpy (about 0.7 s
+    # of filterpy's and scipy's imports) before its token
+    names = load_manifest().names
+    assert {"estimator", "vision"} <= set(names)
+    assert _heavy_imports_at_start("paper", names) == ""
     # the check sees a filter's imports: an estimator flown on (paper-estimate) has them
     assert _heavy_imports_at_start("paper-estimate", ["estimator"]) == "filterpy scipy"
+
+
+_WARMED = """
+import logging, sys
+from services.manifest import load_manifest
+from services.runtime import warm_up
+warm_up(load_manifest().nodes["vision"].warm, logging.getLogger()).join()
+print(" ".join(sorted({m.split(".")[0] for m in sys.modules} & {"filterpy", "scipy"})))
+"""
+
+
+@pytest.mark.flight   # a fresh interpreter
+def test_vision_imports_its_filter_after_its_token():
+    """What vision's ``warm`` imports in the background is the filter its tracker builds."""
+    got = subprocess.run([sys.executable, "-c", _WARMED], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout.strip()
+    assert got == "filterpy scipy"
+
+
+def test_a_failed_warm_import_is_logged_and_nothing_is_warmed_without_modules(caplog):
+    import logging
+
+    from services.runtime import warm_up
+
+    assert warm_up([], logging.getLogger("t")) is None
+    with caplog.at_level(logging.INFO):
+        warm_up(["json", "flatnav.no_such_module"], logging.getLogger("t")).join(timeout=10)
+    assert "warm import of flatnav.no_such_module failed" in caplog.text
