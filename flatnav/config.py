@@ -267,6 +267,17 @@ class FrameLoss(_Window, **_STRUCT):
     """Every camera frame of the window is lost on the video link."""
 
 
+class VideoLatency(_Window, **_STRUCT):
+    """Frames taken in the window reach vision late: ``latency_s`` plus a seeded jitter of up
+    to ``jitter_s``, never before the frame taken before them (the video link keeps its
+    order), stamped with the time they were taken (flatnav/sim/simulation.py)."""
+    latency_s: Annotated[float, _meta("s", "how late every frame of the window arrives",
+                                      ge=0, le=2)] = 0.1
+    jitter_s: Annotated[float, _meta("s", "a further delay per frame, uniform in "
+                                          "[0, jitter_s] (seeded by sim.seed and the frame)",
+                                     ge=0, le=1)] = 0.0
+
+
 class SensorGlitch(_Window, **_STRUCT):
     """The emulated barometer reads ``offset_m`` off over the window (a pressure step)."""
     offset_m: Annotated[float, _meta("m", "barometric altitude offset")] = 2.0
@@ -279,6 +290,9 @@ class FaultsConfig(msgspec.Struct, **_STRUCT):
                             _meta("-", "command-link gaps ({start_s, duration_s})")] = ()
     frame_losses: Annotated[tuple[FrameLoss, ...],
                             _meta("-", "bursts of lost frames ({start_s, duration_s})")] = ()
+    video_latencies: Annotated[tuple[VideoLatency, ...],
+                               _meta("-", "late frames ({start_s, duration_s, latency_s, "
+                                          "jitter_s})")] = ()
     gusts: Annotated[tuple[GustConfig, ...],
                      _meta("-", "gusts besides sim.gust ({start_s, duration_s, force_n})")] = ()
     sensor_glitches: Annotated[tuple[SensorGlitch, ...],

@@ -290,3 +290,20 @@ def service_argv(name: str, *extra: str) -> list[str]:
 
 def flatnav_argv(*args: str) -> list[str]:
     return [sys.executable, "-m", "flatnav_app.cli", *args]
+
+
+def fly_over_zenoh(scenario: str, out: Path, timeout_s: float) -> tuple[str, str]:
+    """``flatnav run --scenario SCENARIO`` (lockstep, over Zenoh) under a prefix of its own,
+    every process left under it killed after; (its prefix, its stderr). Fails on its exit."""
+    prefix = unique_prefix()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
+    env["FLATNAV_PREFIX"] = prefix
+    try:
+        proc = subprocess.run(flatnav_argv("run", "--scenario", scenario, "--out", str(out),
+                                           "--quiet", "--no-report"),
+                              env=env, capture_output=True, text=True, timeout=timeout_s)
+    finally:
+        for pid in processes_with(prefix):
+            os.kill(pid, signal.SIGKILL)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return prefix, proc.stderr

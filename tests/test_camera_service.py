@@ -155,3 +155,26 @@ def test_a_lost_device_is_reopened_with_back_off(monkeypatch):
     assert cam.poll(10.0) == 0.0 and cam.reopens == 1   # back
     cam.poll(10.0)
     assert cam.published == 2
+
+
+def test_a_live_source_publishes_its_t0_on_this_hosts_clock_once(monkeypatch):
+    """The estimator on wall time takes the camera's own t = 0 when it is on its boot's
+    CLOCK_MONOTONIC (services/estimator/driver.py): the capture time of the first frame."""
+    import time
+
+    from flatnav.messages import CAMERA_TIME_BASE
+    from services.host_clock import boot_id
+
+    cam, bus, got = _driver(monkeypatch, [_FakeLive(buffered=0, period=0.001)])
+    bases = []
+    bus.subscribe(CAMERA_TIME_BASE, bases.append)
+    before = time.monotonic()
+    for _ in range(3):
+        cam.poll(time.monotonic())
+        while bus.spin():
+            pass
+    assert len(got) == 3 and len(bases) == 1
+    (base,) = bases
+    assert base.t == 0.0 and base.boot_id == boot_id() != ""
+    assert before <= base.monotonic_s <= time.monotonic()
+    assert got[0].time_s() == pytest.approx(0.0)   # the first frame is t = 0 there

@@ -95,13 +95,15 @@ def test_a_saturated_command_encodes(flight, when, dz):
 def test_the_hardware_path_encodes_from_the_core_too(flight):
     """The topics a simulator flight does not publish are the hardware path's: the card's
     output from frames of the flight's own commands (saturated ones included), and the
-    radio's status (flown end to end in tests/test_hil.py)."""
+    radio's status (flown end to end in tests/test_hil.py); the camera's frames and its t = 0
+    (tests/test_camera_service.py)."""
     from flatnav.card import Card
     from flatnav.radio import RadioLink
     from flatnav.radio_link import encode_frame
 
     msgs = flight[1]
-    assert set(BY_KEY) - set(msgs) <= {"card/output", "radio/status", "camera/image"}
+    assert set(BY_KEY) - set(msgs) <= {"card/output", "radio/status", "camera/image",
+                                       "camera/time_base"}
     cmds = msgs[CONTROL_COMMAND.key]
     picked = [c for c in cmds if c.saturated][:5] + cmds[::200]
     link, card = RadioLink(CFG.radio), Card(CFG.radio)

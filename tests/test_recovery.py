@@ -4,14 +4,11 @@ lockstep, against the planned path; the same flight in process and over Zenoh.""
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 
 import msgspec
 import pytest
 
-from conftest import flatnav_argv, processes_with, unique_prefix
+from conftest import fly_over_zenoh
 from flatnav.config import config_from_dict
 from flatnav.messages import SIM_STATE
 from flatnav.metrics import RECOVERED_M, gap_recovery
@@ -72,15 +69,7 @@ def test_the_papers_law_alone_swings_out_by_metres(flown):
 @pytest.mark.integration
 @pytest.mark.timeout(240)
 def test_the_gap_is_the_same_flight_over_zenoh(flown, tmp_path):
-    prefix = unique_prefix()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
-    env["FLATNAV_PREFIX"] = prefix
-    proc = subprocess.run(flatnav_argv("run", "--scenario", "paper-gap", "--out",
-                                       str(tmp_path), "--quiet", "--no-report"),
-                          env=env, capture_output=True, text=True, timeout=200)
-    for pid in processes_with(prefix):
-        os.kill(pid, signal.SIGKILL)
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    prefix, _ = fly_over_zenoh("paper-gap", tmp_path, 200)
     zkey = SIM_STATE.full_key(prefix)
     zenoh = [p for k, p, _, _ in read_log(tmp_path / "flight.mcap").records if k == zkey]
     inproc_dir = flown[True][0]

@@ -6,7 +6,10 @@ terrain, noise and link faults come from the config's seed, and each frame's noi
 (seed, frame index), so a simulation resumed from a state (:meth:`Simulation.resume`)
 renders the frames that follow exactly as the uninterrupted one would. A frame falls due at
 the first physics step at or after its slot (``frame_index / rate_hz``) and is
-taken from the state of that step; :meth:`Simulation.frame` renders it, decides
+taken from the state of that step. A scheduled video latency (``faults.video_latencies``)
+holds a frame taken in its window until the first control step at or after its arrival
+(its latency plus a jitter seeded by (seed, frame index), never before the frame taken
+before it); it keeps the time it was taken. :meth:`Simulation.frame` renders it, decides
 whether the link drops or corrupts it, and returns the messages it makes. The emulated
 sensors (flatnav/sensors.py, off unless ``cfg.sensors`` turns them on) sample the physics
 steps at their rates (:meth:`Simulation.take_samples`).
@@ -31,6 +34,7 @@ from flatnav.state import VehicleState
 
 FRAME_SLOT_EPS_S = 1e-9   # a slot at t counts as reached by a step ending at t
 _NOISE_TAG = 0x5E45       # the sensor noise's stream, apart from the terrain's and the link's
+_JITTER_TAG = 0x1A7E      # the video latency's jitter, a stream of its own
 
 
 @dataclass(frozen=True)
@@ -58,12 +62,14 @@ class Simulation:
         self._target_w = np.array([cfg.target.xy[0], cfg.target.xy[1], 0.0])
         self.sensors = SensorModel(cfg)
         self.samples: list = []   # sensor samples the steps reached, until take_samples()
+        self._in_flight: list[tuple[float, FrameSlot]] = []   # (arrival, slot): frames held
 
     def resume(self, state: VehicleState) -> None:
         """Go on from ``state``, a state this simulation published: the frames of slots up
         to its time are taken (they went out with it or before it)."""
         self.state = state
         self.frame_index = math.floor((state.t + FRAME_SLOT_EPS_S) * self.cfg.camera.rate_hz) + 1
+        self._in_flight = []   # what was on the video link is lost with the restart
 
     @property
     def diverged(self) -> bool:
@@ -77,12 +83,26 @@ class Simulation:
         return self._slot_time() <= t + FRAME_SLOT_EPS_S
 
     def frames_due(self) -> list[FrameSlot]:
-        """The frame slots the current state reaches (at the start: frame 0)."""
-        slots = []
+        """The frames that arrive by the current state, in order: the slots it reaches (at the
+        start: frame 0), and those a video latency held that are due."""
         while self._slot_reached(self.state.t):
-            slots.append(FrameSlot(self.frame_index, self.state))
+            slot = FrameSlot(self.frame_index, self.state)
+            self._in_flight.append((slot.state.t + self._latency(slot), slot))
             self.frame_index += 1
-        return slots
+        n = 0   # first in, first out: a frame due behind a later one waits for it
+        now = self.state.t + FRAME_SLOT_EPS_S
+        while n < len(self._in_flight) and self._in_flight[n][0] <= now:
+            n += 1
+        arrived, self._in_flight = self._in_flight[:n], self._in_flight[n:]
+        return [slot for _, slot in arrived]
+
+    def _latency(self, slot: FrameSlot) -> float:
+        """The scheduled video latency of a frame taken at ``slot``: 0 outside every window."""
+        for f in self.cfg.faults.video_latencies:
+            if f.start_s <= slot.state.t < f.start_s + f.duration_s:
+                rng = np.random.default_rng([self.cfg.sim.seed, _JITTER_TAG, slot.index])
+                return f.latency_s + f.jitter_s * float(rng.random())
+        return 0.0
 
     def advance(self, thrust) -> list[FrameSlot]:
         """One control period with the thrusts held; the frame slots it reached, in order.
@@ -107,7 +127,7 @@ class Simulation:
                 return slots
             if self.sensors.enabled:
                 self.samples += self.sensors.samples(t, s, thrusts, force)
-            if slot_t <= t + FRAME_SLOT_EPS_S or k == last:
+            if slot_t <= t + FRAME_SLOT_EPS_S or k == last:   # held frames: at the period's end
                 self.state = VehicleState.from_vector(t, s)
                 slots += self.frames_due()
                 slot_t = self._slot_time()
