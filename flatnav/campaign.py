@@ -14,6 +14,8 @@ alone. The draws (uniform within the bounds of ``SweepConfig``, config.py):
   ``sim.ground_clutter``; else the scenario's);
 - with ``command_gap_s`` not (0, 0): a command-link gap (``faults.command_gaps``), its
   length and start, drawn after the rest so that the other draws of a seed stay the same;
+- with ``video_latency_s`` not (0, 0): a window of late frames (``faults.video_latencies``),
+  its start, length, latency and jitter, drawn after the gap, for the same reason;
 - ``sim.seed`` = the run's seed (terrain placement, per-frame noise, link faults).
 """
 from __future__ import annotations
@@ -23,7 +25,7 @@ import math
 import msgspec
 import numpy as np
 
-from flatnav.config import CommandGap, Config
+from flatnav.config import CommandGap, Config, VideoLatency
 
 _SEED_TAG = 0xCA4B
 
@@ -82,5 +84,14 @@ def perturbed(cfg: Config, seed: int) -> tuple[Config, dict]:
                          duration_s=max(uniform(sw.command_gap_s), 1e-3))
         draws.update(command_gap_start_s=gap.start_s, command_gap_s=gap.duration_s)
         faults = msgspec.structs.replace(faults, command_gaps=(*faults.command_gaps, gap))
+    if sw.video_latency_s[1] > 0.0:
+        late = VideoLatency(start_s=uniform(sw.video_latency_start_s),
+                            duration_s=max(uniform(sw.video_latency_duration_s), 1e-3),
+                            latency_s=uniform(sw.video_latency_s),
+                            jitter_s=uniform(sw.video_jitter_s))
+        draws.update(video_latency_start_s=late.start_s, video_latency_duration_s=late.duration_s,
+                     video_latency_s=late.latency_s, video_jitter_s=late.jitter_s)
+        faults = msgspec.structs.replace(faults,
+                                         video_latencies=(*faults.video_latencies, late))
     return msgspec.structs.replace(cfg, sim=sim, target=target, mission=mission,
                                    faults=faults), draws

@@ -285,7 +285,8 @@ class SensorGlitch(_Window, **_STRUCT):
 
 class FaultsConfig(msgspec.Struct, **_STRUCT):
     """Faults scheduled on sim time, the same on every transport (``[faults]`` of a scenario;
-    ``flatnav sweep`` draws command gaps from ``sweep.command_gap_s``)."""
+    ``flatnav sweep`` draws command gaps from ``sweep.command_gap_s`` and late frames from
+    ``sweep.video_latency_s``)."""
     command_gaps: Annotated[tuple[CommandGap, ...],
                             _meta("-", "command-link gaps ({start_s, duration_s})")] = ()
     frame_losses: Annotated[tuple[FrameLoss, ...],
@@ -594,6 +595,12 @@ class SweepConfig(msgspec.Struct, **_STRUCT):
     command_gap_s: Annotated[_Range, _meta("s", "length of a command-link gap "
                                                 "(faults.command_gaps; (0, 0): none)")] = (0.0, 0.0)
     command_gap_start_s: Annotated[_Range, _meta("s", "its start (sim time)")] = (6.0, 19.0)
+    video_latency_s: Annotated[_Range, _meta("s", "latency of a window of late frames "
+                                                  "(faults.video_latencies; (0, 0): none)")] = (
+        0.0, 0.0)
+    video_jitter_s: Annotated[_Range, _meta("s", "its jitter (jitter_s)")] = (0.0, 0.0)
+    video_latency_start_s: Annotated[_Range, _meta("s", "its start (sim time)")] = (6.0, 19.0)
+    video_latency_duration_s: Annotated[_Range, _meta("s", "its length")] = (1.0, 4.0)
     grounds: Annotated[tuple[Ground, ...], _meta("-", "ground textures drawn from (equally "
                                                       "likely)")] = (
         "procedural", "grass", "gravel", "brick")

@@ -80,17 +80,34 @@ def test_the_gap_is_the_same_flight_over_zenoh(flown, tmp_path):
     assert metrics["gaps"] == flown[True][1]["gaps"]
 
 
-def test_a_gap_campaign_draws_one_gap_and_leaves_the_other_draws_alone():
+def _gap(f) -> dict:
+    assert 0.1 <= f.duration_s <= 1.0 and 6.0 <= f.start_s <= 19.0
+    return {"command_gap_start_s": f.start_s, "command_gap_s": f.duration_s}
+
+
+def _late(f) -> dict:
+    assert 0.05 <= f.latency_s <= 0.4 and 0.0 <= f.jitter_s <= 0.1
+    assert 6.0 <= f.start_s <= 19.0 and 1.0 <= f.duration_s <= 4.0
+    return {"video_latency_start_s": f.start_s, "video_latency_duration_s": f.duration_s,
+            "video_latency_s": f.latency_s, "video_jitter_s": f.jitter_s}
+
+
+@pytest.mark.parametrize("scenario, switch, faults, drawn", [
+    ("gap-campaign", "command_gap_s", "command_gaps", _gap),
+    ("latency-campaign", "video_latency_s", "video_latencies", _late),
+])
+def test_a_fault_campaign_draws_one_window_and_leaves_the_other_draws_alone(
+        scenario, switch, faults, drawn):
+    """A campaign's fault (a command gap, late frames) is drawn after every other draw, which
+    stay those of the same seed without it."""
     from flatnav.campaign import perturbed
 
-    campaign = load_scenario("gap-campaign")[1]
+    campaign = load_scenario(scenario)[1]
     plain = msgspec.structs.replace(campaign, sweep=msgspec.structs.replace(
-        campaign.sweep, command_gap_s=(0.0, 0.0)))
+        campaign.sweep, **{switch: (0.0, 0.0)}))
     for seed in range(20):
         cfg, draws = perturbed(campaign, seed)
         _, before = perturbed(plain, seed)
-        (gap,) = cfg.faults.command_gaps
-        assert 0.1 <= gap.duration_s <= 1.0 and 6.0 <= gap.start_s <= 19.0
-        assert draws == {**before, "command_gap_start_s": gap.start_s,
-                         "command_gap_s": gap.duration_s}
-    assert perturbed(plain, 3)[0].faults.command_gaps == ()
+        (fault,) = getattr(cfg.faults, faults)
+        assert draws == {**before, **drawn(fault)}
+    assert getattr(perturbed(plain, 3)[0].faults, faults) == ()

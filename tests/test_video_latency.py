@@ -84,3 +84,4 @@ def test_the_late_frames_are_the_same_flight_over_zenoh(flown, tmp_path):
         inproc = [p for k, p, _, _ in read_log(flown["late"][0] / "flight.mcap").records
                   if k == topic.full_key()]
         assert len(zenoh) > 100 and zenoh == inproc, topic.key
+
