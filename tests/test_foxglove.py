@@ -18,8 +18,8 @@ from conftest import FIXTURES, ROOT, flatnav_argv, unique_prefix
 from foxglove_client import LiveClient
 from flatnav.camera import body_rotation, camera_rotation
 from flatnav.config import Config
-from flatnav.messages import (COMPRESSED_IMAGE, MISSION_STATUS, PLANNER_PLAN, SIM_CAMERA,
-                              SIM_STATE, VIEW_ANNOTATIONS, VIEW_CALIBRATION, VIEW_SCENE,
+from flatnav.messages import (CAMERA_IMAGE, COMPRESSED_IMAGE, MISSION_STATUS, PLANNER_PLAN,
+                              SIM_CAMERA, SIM_STATE, VIEW_ANNOTATIONS, VIEW_CALIBRATION, VIEW_SCENE,
                               VIEW_TOPICS, VIEW_TRANSFORMS, VISION_TARGET, VISION_TRACK,
                               RawImage, VisionTarget, decode, encode, stamp)
 from flatnav.state import VehicleState
@@ -267,7 +267,10 @@ def test_a_websocket_client_watches_a_realtime_flight_without_changing_it(tmp_pa
     assert camera[-1] - camera[0] >= 14.0 and abs(camera[0] - tf[0]) < 1.0, seen
     advertised = {c["topic"]: c["schemaName"] for c in client.channels.values()}
     assert advertised == {**{t.full_key(prefix): t.schema_name for t in VIEW_TOPICS},
-                          SIM_CAMERA.full_key(prefix): COMPRESSED_IMAGE}
+                          SIM_CAMERA.full_key(prefix): COMPRESSED_IMAGE,
+                          CAMERA_IMAGE.full_key(prefix): COMPRESSED_IMAGE}   # made at start
+    refused = [st for st in client.statuses if "channel" in st["message"].lower()]
+    assert refused == [], refused   # no subscription refused
     assert all(c["encoding"] == "protobuf" for c in client.channels.values())
 
     def rate(topic) -> float:

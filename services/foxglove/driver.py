@@ -17,6 +17,12 @@ never holds a frame back. Two places drop, and the first is counted:
   count them).
 
 Log times are sim times (ns), as in the recording.
+
+Every channel (the views and both cameras) is made before the server starts, so none is
+added while a viewer connects: once, in a fresh-clone CI run, a viewer that connected as the
+flight's first state came in was refused its subscription to the first channel made then
+("Unknown channel ID: 1") and never saw the drone's pose (not reproduced in 250 trials of
+the same timing; a race of the server's advertisement against the connection).
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ import foxglove
 import foxglove.channels
 from foxglove.websocket import StatusLevel
 
-from flatnav.messages import CAMERA_IMAGE, SIM_CAMERA, RawImage
+from flatnav.messages import (CAMERA_IMAGE, COMPRESSED_IMAGE, SIM_CAMERA, VIEW_TOPICS,
+                              RawImage)
 from services.foxglove.convert import VIEW_INPUTS, FoxgloveView, compress_image
 
 log = logging.getLogger("flatnav.foxglove")
@@ -41,16 +48,27 @@ def _ns(t: float) -> int:
     return max(0, int(round(t * 1e9)))
 
 
+def _typed_channel(schema_name: str, key: str, context):
+    """foxglove-sdk's channel for a ``foxglove.<Type>`` schema: ``<Type>Channel``."""
+    return getattr(foxglove.channels, schema_name.split(".", 1)[1] + "Channel")(key,
+                                                                               context=context)
+
+
 class FoxgloveDriver:
     def __init__(self, ctx, bus, node=None):
         self.prefix = bus.prefix
         self.view = FoxgloveView(ctx.cfg)
         self.context = foxglove.Context()
+        self._channels: dict[str, object] = {
+            f"{self.prefix}/{t.key}": _typed_channel(t.schema_name, f"{self.prefix}/{t.key}",
+                                                     self.context) for t in VIEW_TOPICS}
+        for topic in CAMERA_TOPICS:
+            key = topic.full_key(self.prefix)
+            self._channels[key] = _typed_channel(COMPRESSED_IMAGE, key, self.context)
         self.server = foxglove.start_server(name=f"flatnav {bus.prefix}", host=ctx.args["host"],
                                             port=ctx.args["port"], context=self.context,
                                             message_backlog_size=BACKLOG_MESSAGES)
         log.info("Foxglove live view on ws://%s:%d", ctx.args["host"], self.server.port)
-        self._channels: dict[str, object] = {}
         self._frames: dict[str, RawImage] = {}      # per camera topic: the newest, not yet sent
         self.frames_sent = 0
         self.dropped_frames = 0
@@ -65,16 +83,9 @@ class FoxgloveDriver:
     def port(self) -> int:
         return self.server.port
 
-    def _channel(self, key: str, msg):
-        if key not in self._channels:
-            kind = getattr(foxglove.channels, type(msg).__name__ + "Channel")
-            self._channels[key] = kind(key, context=self.context)
-        return self._channels[key]
-
     def _log_all(self, out) -> None:
         for view_key, msg, t in out:
-            key = f"{self.prefix}/{view_key}"
-            self._channel(key, msg).log(msg, log_time=_ns(t))
+            self._channels[f"{self.prefix}/{view_key}"].log(msg, log_time=_ns(t))
 
     def _on_frame(self, key: str, frame: RawImage) -> None:
         if key in self._frames:
@@ -85,7 +96,7 @@ class FoxgloveDriver:
         for key, frame in self._frames.items():
             png = compress_image(frame)
             if png is not None:
-                self._channel(key, png).log(png, log_time=_ns(frame.time_s()))
+                self._channels[key].log(png, log_time=_ns(frame.time_s()))
                 self.frames_sent += 1
         self._frames.clear()
 
