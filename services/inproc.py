@@ -3,11 +3,15 @@ bus, lockstep.
 
 The same node classes run as separate processes on Zenoh (services/<name>/); here
 the recorder is the bus's tap. Deterministic: the queue delivers messages in
-publication order.
+publication order. The recording is written on a thread of its own (services/log_writer.py),
+and what a service imports after its liveliness token (the manifest's ``warm``) is imported
+here before the flight's clock starts: in one thread, the first detection would wait for it
+(filterpy, about 0.6 s, in the wall time of every in-process flight).
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
 
@@ -15,6 +19,7 @@ from flatnav.config import Config, config_to_dict
 from flatnav.messages import MISSION_STATUS
 from services.bus import InprocBus
 from services.follow import Follower
+from services.log_writer import BackgroundLog
 from services.manifest import Manifest, load_manifest
 from services.foxglove.convert import FoxgloveView
 from services.mcap_log import McapLog, load_messages
@@ -25,10 +30,12 @@ SPIN_BATCH = 200   # messages delivered between progress checks
 def run_inproc(cfg: Config, out: Path, progress: bool = True,
                manifest: Manifest | None = None) -> dict:
     manifest = manifest or load_manifest()
+    for module in manifest.warm_modules(manifest.in_process()):
+        importlib.import_module(module)
     out.mkdir(parents=True, exist_ok=True)
     bus = InprocBus()
-    log = McapLog(out / "flight.mcap", bus.prefix, config=config_to_dict(cfg),
-                  view=FoxgloveView(cfg))
+    log = BackgroundLog(McapLog(out / "flight.mcap", bus.prefix, config=config_to_dict(cfg),
+                                view=FoxgloveView(cfg)))
     bus.tap(log.write)
     follow = Follower(cfg, progress)   # no stall on the wall clock: the bus runs dry instead
     nodes = {name: manifest.build_node(name, cfg, bus) for name in manifest.in_process()}

@@ -242,6 +242,10 @@ class Manifest:
         """Nodes that run on the in-process bus (the recorder is the bus's tap there)."""
         return [n for n, e in self.nodes.items() if e.node]
 
+    def warm_modules(self, names) -> list[str]:
+        """What the nodes ``names`` import after they are alive (``warm``), each once."""
+        return list(dict.fromkeys(m for n in names for m in self.nodes[n].warm))
+
     def stop_groups(self) -> list[list[str]]:
         """Node names grouped by stop order, first group first."""
         orders = sorted({e.stop for e in self.nodes.values()})

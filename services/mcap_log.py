@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import struct
+import threading
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,12 +46,17 @@ MISSED_METADATA = "flatnav.missed"   # {"counts": JSON {key after the prefix: sa
 
 
 class _ChunkCompressor:
-    """What mcap's Writer calls as ``zstandard.compress``, at ``ZSTD_LEVEL`` (same format)."""
-    _context = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+    """What mcap's Writer calls as ``zstandard.compress``, at ``ZSTD_LEVEL`` (same format).
+    One context per thread: a context compressing two chunks at once corrupts both (two logs
+    written on two threads, as services/log_writer.py's beside another)."""
+    _local = threading.local()
 
     @classmethod
     def compress(cls, data: bytes) -> bytes:
-        return cls._context.compress(data)
+        context = getattr(cls._local, "context", None)
+        if context is None:
+            context = cls._local.context = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        return context.compress(data)
 
 
 mcap.writer.zstandard = _ChunkCompressor   # the recorder is CPU-bound on a small machine

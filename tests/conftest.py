@@ -50,7 +50,7 @@ FAST_MODULES = frozenset({
     "test_estimate_gains", "test_estimator", "test_estimator_jacobians", "test_flatness_eq29",
     "test_follow",
     "test_ground_vision", "test_hil", "test_image_path", "test_jet", "test_layering",
-    "test_link_faults", "test_lockstep", "test_mcap_log", "test_metrics_range", "test_mission",
+    "test_link_faults", "test_lockstep", "test_log_writer", "test_mcap_log", "test_metrics_range", "test_mission",
     "test_nodes",
     "test_planner", "test_play", "test_prerequisites", "test_radio", "test_radio_endpoint",
     "test_radio_link", "test_render", "test_signing", "test_sim_endpoints",
