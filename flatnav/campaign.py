@@ -31,13 +31,16 @@ _SEED_TAG = 0xCA4B
 
 
 def success(cfg: Config, metrics: dict) -> bool:
-    """Mission done, final horizontal error and the longest run of frames without a detection
-    while the plan is flown (the target in view) within ``cfg.sweep``'s bounds."""
+    """Mission done, the plan made for the right target, and the final horizontal error and
+    the longest run of frames without a detection while the plan is flown (the target in
+    view) within ``cfg.sweep``'s bounds. Without the plan's target (``plan_target_m``) a
+    flight to a wrong blob that tracked its path would count."""
     sw = cfg.sweep
-    final = metrics.get("final_xy_m")
+    final, target = metrics.get("final_xy_m"), metrics.get("plan_target_m")
     gap_s = metrics.get("max_missed_run_tracking_frames", 0) / cfg.camera.rate_hz
     return (metrics.get("phase") == "done" and final is not None
-            and final <= sw.success_final_xy_m and gap_s <= sw.success_lost_s)
+            and final <= sw.success_final_xy_m and gap_s <= sw.success_lost_s
+            and target is not None and target <= sw.success_plan_target_m)
 
 
 def perturbed(cfg: Config, seed: int) -> tuple[Config, dict]:

@@ -614,6 +614,11 @@ class SweepConfig(msgspec.Struct, **_STRUCT):
                                                 "target is never without a detection "
                                                 "longer than this",
                                            gt=0)] = 1.0
+    success_plan_target_m: Annotated[float, _meta("m", "success: the plan's target "
+                                                       "(planner/plan's target_xy) within "
+                                                       "this of the true target, about a "
+                                                       "robot's length (a plan from a wrong "
+                                                       "blob fails)", gt=0)] = 0.5
 
 
 class Config(msgspec.Struct, **_STRUCT):

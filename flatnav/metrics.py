@@ -16,6 +16,9 @@ and returns numbers. Windows:
   against the desired image path at frame times between t_i and t_f, and only
   while the altitude reference is constant (docs/errata.md #6).
 - Vision (``vision_rms_px``): the Kalman estimate against ``sim/target_truth``.
+- The plan's target (``plan_target_m``): the ground point the planner aimed the virtual
+  robot at (``planner/plan``'s ``target_xy``, from vision's detection) against the true
+  target (``target.xy``): metres when the plan was made from a wrong blob.
 - State estimate (``estimate_*``, when ``state/estimate`` was recorded): the estimate against
   ``sim/state`` of the same time (``estimate_rms_xy_m``, ``estimate_max_xy_m``,
   ``estimate_rms_z_m``), and the estimate against the reference (``estimate_track_rms_xy_m``:
@@ -188,6 +191,11 @@ def compute_metrics(cfg: Config, msgs: dict[str, list], wall_s: float) -> dict:
     # mission aborted before any plan, where no tracking error is measured)
     tx, ty = cfg.target.xy
     out["max_range_m"] = _max([math.hypot(s.x - tx, s.y - ty) for s in states])
+    # the plan's target against the true one: a plan made from a wrong blob (clutter, the
+    # drone's shadow) is flown as well as any, to the wrong place
+    out["plan_target_m"] = (math.hypot(plan.virtual_robot.target_xy[0] - tx,
+                                       plan.virtual_robot.target_xy[1] - ty)
+                            if plan is not None and states else None)
 
     truth_at = {m.t: m for m in truth}
     vis_errs = [math.hypot(m.est_u - truth_at[m.t].u, m.est_v - truth_at[m.t].v)

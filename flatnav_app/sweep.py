@@ -53,7 +53,7 @@ from flatnav.config import Config
 
 METRICS = ("phase", "phase_detail", "robot", "final_xy_m", "rms_xy_m", "max_xy_m", "rms_image_px",
            "vision_rms_px", "vision_max_px", "detection_rate_in_view", "max_missed_run_frames",
-           "max_missed_run_tracking_frames", "max_tilt_deg", "max_range_m",
+           "max_missed_run_tracking_frames", "max_tilt_deg", "max_range_m", "plan_target_m",
            "saturated_commands", "failsafe_commands", "gap_max_growth_m", "gap_max_recovery_s")
 PERCENTILES = (50, 90, 95, 99, 100)
 RETRIES = 3                 # a run whose worker died, or that raised, is flown again this often
@@ -107,10 +107,11 @@ def summarize(rows: list[dict], scenario: str, jobs: int, wall_s: float,
         "rms_xy_m": _percentiles([r["rms_xy_m"] for r in rows]),
         "max_xy_m": _percentiles([r.get("max_xy_m") for r in rows]),
         "vision_max_px": _percentiles([r["vision_max_px"] for r in rows]),
+        "plan_target_m": _percentiles([r.get("plan_target_m") for r in rows]),
         "jobs": jobs, "wall_s": round(wall_s, 1), "flown": m,
         "runs_per_minute": round(60.0 * m / wall_s, 1) if wall_s > 0 and m else None,
         "worst": [{"seed": r["seed"], "success": r["success"], "phase": r["phase"],
-                   "final_xy_m": r["final_xy_m"],
+                   "final_xy_m": r["final_xy_m"], "plan_target_m": r.get("plan_target_m"),
                    "max_missed_run_tracking_frames": r["max_missed_run_tracking_frames"],
                    "reproduce": f"flatnav run --inproc --scenario {scenario} --seed {r['seed']}"}
                   for r in worst[:WORST_SHOWN]],
@@ -342,11 +343,14 @@ def summary_text(s: dict) -> str:
              f"({100 * s['success_rate']:.1f} %, Wilson 95 % interval "
              f"{100 * lo:.1f}-{100 * hi:.1f} %)",
              "  final_xy_m   " + "  ".join(f"{k} {v:.3f}" for k, v in s["final_xy_m"].items()),
+             "  plan_target_m " + "  ".join(f"{k} {v:.3f}"
+                                           for k, v in s.get("plan_target_m", {}).items()),
              f"  {s['runs_per_minute']} runs/min with {s['jobs']} worker threads on "
              f"{s.get('scheduler', 'LocalCluster')} ({s['wall_s']} s"
              + (f"; {s['flown']} runs flown now, {s['runs'] - s['flown']} before)"
                 if s.get("flown", s["runs"]) != s["runs"] else ")"),
              "  worst runs:"]
-    lines += [f"    seed {w['seed']}: {w['phase']}, final {w['final_xy_m']}, success "
-              f"{w['success']}  ->  {w['reproduce']}" for w in s["worst"]]
+    lines += [f"    seed {w['seed']}: {w['phase']}, final {w['final_xy_m']}, plan's target "
+              f"{w.get('plan_target_m')}, success {w['success']}  ->  {w['reproduce']}"
+              for w in s["worst"]]
     return "\n".join(lines)

@@ -45,9 +45,12 @@ def test_draws_are_repeatable_and_within_the_stated_bounds(gust):
     assert perturbed(gust, 1)[0] != perturbed(gust, 2)[0]
 
 
-def test_success_needs_done_final_error_and_no_long_gap(gust):
-    ok = {"phase": "done", "final_xy_m": 0.05, "max_missed_run_tracking_frames": 15}
+def test_success_needs_done_final_error_no_long_gap_and_the_right_target(gust):
+    ok = {"phase": "done", "final_xy_m": 0.05, "max_missed_run_tracking_frames": 15,
+          "plan_target_m": 0.3}
     assert success(gust, ok)
+    assert not success(gust, {**ok, "plan_target_m": 0.51})   # a plan from a wrong blob
+    assert not success(gust, {**ok, "plan_target_m": None})   # no plan's target to check
     assert not success(gust, {**ok, "phase": "abort"})
     assert not success(gust, {**ok, "final_xy_m": 0.11})
     assert not success(gust, {**ok, "final_xy_m": None})
