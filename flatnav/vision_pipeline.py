@@ -29,9 +29,15 @@ With the local detector a track must move with the ground as well (``vision.max_
 was first seen is the ground's. The ground's shift since that first frame is measured by phase
 correlation of the two frames (halved, ``cv2.phaseCorrelate``; a peak under ``MIN_RESPONSE``,
 two frames with no ground in common, measures nothing) on every second accepted detection of
-a track (``CHECK_EVERY``). A zoom is no shift: once the altitude has changed by more than
-``MAX_ZOOM`` of the reference's, the reference is taken again from the current frame (measured
-across the climb's zoom, the robot slipped 2 px within a few frames and was dropped). A new
+a track (``CHECK_EVERY``); when that shift puts the blob's first position farther than
+``max_ground_slip_px`` from the detection, the shift is refined into a rotation and a shift of
+the ground (``cv2.findTransformECC``, Euclidean) before the blob is judged: the vehicle's yaw
+turns the image (the unicycle turns up to 90 degrees along its path), and under the turn a
+translation alone made the target slip, dropped it and refused its place for the rest of the
+flight (docs/vision.md, 2026-12-25, session 5). A zoom is no shift: once the altitude has
+changed by more than ``MAX_ZOOM`` of the reference's, the reference is taken again from the
+current frame (measured across the climb's zoom, the robot slipped 2 px within a few frames
+and was dropped). A new
 track found within ``RESUME_PX`` of where an earlier one was last seen, less than ``RESUME_S``
 before, is the same blob found again: it continues that track's references (tentative tracks
 on one blob, each ended by a miss, would otherwise each start afresh and never slip far
@@ -75,6 +81,7 @@ MIN_RESPONSE = 0.4        # a weaker peak: no ground in common, no measurement (
 REANCHOR_PX = 40.0        # past this shift the track's first frame is replaced by the current
 CAMERA_FIXED_PX = 20.0    # a refused place: the +-3 deg rocking moves it +-10 px each way
 MAX_CAMERA_FIXED = 8      # places remembered (the oldest forgotten)
+ECC_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-4)
 CHECK_EVERY = 2           # the shift is measured on every second detection of a track (cost)
 RESUME_PX = 6.0           # a new track this close to where an earlier one was last seen
 RESUME_S = 1.0            # ... within this time continues its ground reference
@@ -98,13 +105,30 @@ class GroundShift:
         return cv2.resize(frame, (w // GROUND_SCALE, h // GROUND_SCALE),
                           interpolation=cv2.INTER_AREA).astype(np.float32)
 
-    def since(self, frame: np.ndarray) -> tuple[float, float] | None:
-        """(du, dv) of the ground from the reference frame to ``frame``; None when the
-        correlation is too weak to say (no ground in common)."""
-        (du, dv), response = cv2.phaseCorrelate(self._ref, self._small(frame), self._window)
+    def where(self, frame: np.ndarray, u: float, v: float,
+              near: tuple[float, float, float]) -> tuple[float, float] | None:
+        """Where the ground point at (u, v) of the reference frame is in ``frame`` (px); None
+        when the correlation is too weak to say (no ground in common). The ground's shift
+        first (phase correlation); when that puts the point farther than ``near`` allows
+        (``(x, y, tolerance)``: the detection and the slip allowed), the shift refined into a
+        rotation and a shift (ECC, Euclidean), as the vehicle's yaw turns the image: a
+        translation alone made the target slip under the unicycle's turn."""
+        cur = self._small(frame)
+        (du, dv), response = cv2.phaseCorrelate(self._ref, cur, self._window)
         if not response >= MIN_RESPONSE:
             return None
-        return GROUND_SCALE * du, GROUND_SCALE * dv
+        shifted = u + GROUND_SCALE * du, v + GROUND_SCALE * dv
+        x, y, tolerance = near
+        if math.hypot(x - shifted[0], y - shifted[1]) <= tolerance:
+            return shifted
+        warp = np.array([[1.0, 0.0, du], [0.0, 1.0, dv]], np.float32)
+        try:
+            _, warp = cv2.findTransformECC(self._ref, cur, warp, cv2.MOTION_EUCLIDEAN,
+                                           ECC_CRITERIA, None, 3)
+        except cv2.error:   # did not converge: the shift stands
+            return shifted
+        pu, pv = warp @ np.array([u / GROUND_SCALE, v / GROUND_SCALE, 1.0])
+        return GROUND_SCALE * float(pu), GROUND_SCALE * float(pv)
 
 
 @dataclass
@@ -220,13 +244,14 @@ class VisionPipeline:
             self._anchors.remove(a)
             self._remember(self._anchor(track, frame, u, v, t, altitude_m, a))
             return estimate, detection
-        shift = a.ground.since(frame) if check and a.ground is not None else None
-        if shift is None:
+        moved = (a.ground.where(frame, a.u0, a.v0, (u, v, self._slip))
+                 if check and a.ground is not None else None)
+        if moved is None:
             return estimate, detection
-        self.slip = math.hypot(u - a.u0 - shift[0], v - a.v0 - shift[1])
+        self.slip = math.hypot(u - moved[0], v - moved[1])
         if self.slip > self._slip:
             return self._drop(a, t, detection)
-        if math.hypot(*shift) > REANCHOR_PX:
+        if math.hypot(moved[0] - a.u0, moved[1] - a.v0) > REANCHOR_PX:
             self._anchors.remove(a)
             self._remember(self._anchor(track, frame, u, v, t, altitude_m, a))
         return estimate, detection

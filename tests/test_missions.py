@@ -151,7 +151,13 @@ def test_the_local_detector_flies_photographed_ground_to_its_end(tmp_path_factor
     # measured across the climb's zoom, dropped the robot and refused its place; no test flew
     # them). Measured 2026-12-25: gravel 0.010 mm RMS, every detection within 3.6 px;
     # gust-field 0.048 m RMS, within 3.4 px
+    # Since 2026-12-25 (session 5) the ground's rotation is measured too: under the
+    # unicycle's turn the target had slipped, was dropped and its place refused, and went
+    # 130 frames (gravel) and 30 (gust-field) without a detection while the plan was flown
+    # (detected in 23 % and 82 % of the frames in view; now 2 and 6 frames, 92 %)
     _, m = _fly(tmp_path_factory, name)
     assert m["phase"] == "done", m["phase_detail"]
     assert m["vision_max_px"] <= 5.0    # no wrong detection went out: the shadow never
     assert m["rms_xy_m"] <= 0.1
+    assert m["plan_target_m"] <= 0.5    # the plan made for the robot
+    assert m["max_missed_run_tracking_frames"] <= 15   # never 1 s without it (sweep's rule)

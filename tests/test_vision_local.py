@@ -180,22 +180,28 @@ def test_a_gated_candidate_never_replaces_the_track_and_the_loss_is_reported():
     assert jumped[-1][0].est_u == pytest.approx(175.0, abs=1.0)
 
 
-def _drifting(rng, n, fixed=(), on_ground=(), drift_px=1.0, noise=3.0):
-    """``n`` frames of textured ground drifting ``drift_px`` to the right per frame, with robots
-    at ``fixed`` image places (fixed to the camera: a shadow) and at ``on_ground`` places of the
-    first frame (they drift with the ground). ``fixed`` and ``on_ground`` are (u, v, yaw)."""
+def _drifting(rng, n, fixed=(), on_ground=(), drift_px=1.0, noise=3.0, turn_deg=0.0):
+    """``n`` frames of textured ground drifting ``drift_px`` to the right per frame and turning
+    ``turn_deg`` per frame about the image's centre (the vehicle's yaw), with robots at
+    ``fixed`` image places (fixed to the camera: a shadow) and at ``on_ground`` places of the
+    first frame (they move with the ground). ``fixed`` and ``on_ground`` are (u, v, yaw)."""
     h, w = CAM.height, CAM.width
-    pad = int(math.ceil(n * drift_px)) + 2
+    pad = int(math.ceil(n * drift_px)) + 2 + (int(w * math.radians(n * turn_deg)) if turn_deg
+                                              else 0)
     coarse = rng.uniform(120, 200, ((h + 2 * pad) // 6 + 2, (w + 2 * pad) // 6 + 2))
     terrain = cv2.resize(coarse.astype(np.float32), (w + 2 * pad, h + 2 * pad),
                          interpolation=cv2.INTER_CUBIC)
     px_per_m = CAM.focal_px / 15.0
     frames = []
     for k in range(n):
-        shift = np.float32([[1, 0, k * drift_px - pad], [0, 1, -pad]])
-        ground = cv2.warpAffine(terrain, shift, (w, h), flags=cv2.INTER_LINEAR)
+        turn = cv2.getRotationMatrix2D((w / 2, h / 2), k * turn_deg, 1.0)
+        move = np.hstack([turn[:, :2], turn[:, :2] @ [[-pad], [-pad]] + turn[:, 2:]
+                          + [[k * drift_px], [0.0]]])   # terrain -> this frame
+        ground = cv2.warpAffine(terrain, move, (w, h), flags=cv2.INTER_LINEAR)
         cover = np.zeros((h * SUPERSAMPLING, w * SUPERSAMPLING), np.uint8)
-        for u, v, yaw in [*fixed, *((u + k * drift_px, v, yaw) for u, v, yaw in on_ground)]:
+        moved = [(*(turn[:, :2] @ [u, v] + turn[:, 2] + [k * drift_px, 0.0]),
+                  yaw - math.radians(k * turn_deg)) for u, v, yaw in on_ground]
+        for u, v, yaw in [*fixed, *moved]:
             _fill(cover, _rectangle((u, v), ROBOT[0] * px_per_m / 2, ROBOT[1] * px_per_m / 2,
                                     yaw))
         coverage = cv2.resize(cover.astype(np.float32) / 255.0, (w, h),
@@ -229,6 +235,22 @@ def test_a_target_moving_with_the_ground_is_kept():
     assert [m.detected for m in out] == [False] + [True] * 13
     assert p.slipped_total == 0 and p.slip < 0.5
     assert out[-1].u == pytest.approx(113.0, abs=0.5)
+
+
+def test_on_turning_ground_a_target_is_kept_and_a_blob_fixed_to_the_camera_dropped():
+    # the vehicle's yaw turns the image (the unicycle turns up to 90 degrees along its path):
+    # the ground's shift alone made the target slip, dropped it and refused its place
+    turning = {"drift_px": 1.0, "turn_deg": 0.8}
+    frames = _drifting(np.random.default_rng(18), 16, on_ground=[(90.0, 60.0, 0.4)], **turning)
+    p = _pipeline()
+    out = [(p.process(f, k / 15, 15.0), p.reason) for k, f in enumerate(frames)]
+    assert [m.detected for m, _ in out] == [False] + [True] * 15, [r for _, r in out]
+    assert p.slipped_total == 0 and p.slip < 1.0
+    frames = _drifting(np.random.default_rng(19), 16, fixed=[(90.0, 60.0, 0.4)], **turning)
+    p = _pipeline()
+    reasons = [(p.process(f, k / 15, 15.0), p.reason)[1] for k, f in enumerate(frames)]
+    assert p.slipped_total == 1 and "slipping" in reasons, reasons
+    assert reasons[-1] == "camera_fixed"
 
 
 def test_a_blob_found_again_keeps_its_ground_reference():
