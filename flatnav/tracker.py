@@ -48,6 +48,11 @@ def _new_filter() -> KalmanFilter:
     """filterpy's filter with this model's H. Imported at the first track, not with this
     module: filterpy's package brings scipy's statistics (about 0.7 s), which a vision
     service imports after it is alive (``warm`` in services/dataflow.yml)."""
+    # The package first: when another thread is importing it (the service's warm import),
+    # this waits for the whole package under its lock. `from filterpy.kalman import` alone
+    # takes filterpy.kalman's lock and then needs ones that thread holds, while it needs
+    # filterpy.kalman's: the two deadlock (a fresh-clone CI run lost vision to it once).
+    import filterpy  # noqa: F401
     from filterpy.kalman import KalmanFilter
     kf = KalmanFilter(dim_x=6, dim_z=3)
     kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])

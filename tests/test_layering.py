@@ -196,6 +196,31 @@ def test_vision_imports_its_filter_after_its_token():
     assert got == "filterpy scipy"
 
 
+_FIRST_FILTERPY_IMPORT = """
+import builtins
+from flatnav.tracker import _new_filter
+seen, real = [], builtins.__import__
+def record(name, globals=None, locals=None, fromlist=(), level=0):
+    if name.startswith("filterpy") and level == 0:
+        seen.append((name, tuple(fromlist or ())))
+    return real(name, globals, locals, fromlist, level)
+builtins.__import__ = record
+_new_filter()
+print(seen[0])
+"""
+
+
+@pytest.mark.flight   # a fresh interpreter
+def test_the_tracker_imports_filterpys_package_before_its_filter():
+    """A warm import of filterpy on another thread and the first detection's import must
+    not take its modules' locks in opposite orders (a deadlock that lost vision once in a
+    fresh-clone CI run): the tracker imports the package, whose lock waits for a warm
+    import whole, before ``filterpy.kalman``."""
+    first = subprocess.run([sys.executable, "-c", _FIRST_FILTERPY_IMPORT], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.strip()
+    assert first == "('filterpy', ())"
+
+
 def test_a_failed_warm_import_is_logged_and_nothing_is_warmed_without_modules(caplog):
     import logging
 
