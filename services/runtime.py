@@ -11,9 +11,11 @@ and builds, from (config, bus, entry):
   when the node that published it died), the node built from it, then its
   ``catch_up`` with the latest message of each input;
 - its driver (``driver``), or a :class:`NodeDriver` for a node that only reacts;
-- once it is alive, the modules it needs only later (``warm``), imported in a background
-  thread (:func:`warm_up`): vision's filter (filterpy, and scipy's statistics behind it) is
-  built at the first detection, and its token does not wait for 0.7 s of imports.
+- once it is alive, the modules it needs only later (``warm``), imported (:func:`warm_up`)
+  before its first message is handled: vision's filter (filterpy, and scipy's statistics
+  behind it) is built at the first detection, and its token does not wait for 0.7 s of
+  imports; its messages wait in the inbox meanwhile (in a background thread beside the
+  handling, a first use racing the import lost vision once).
 
 Until its latched inputs are delivered, the bus holds what arrives (:meth:`ZenohBus.hold`),
 then delivers it in order before the catch-up: in real time the sim's states keep coming
@@ -279,7 +281,11 @@ def main(name: str, argv: list[str] | None = None, env: Mapping[str, str] = os.e
         gc.collect()
         gc.freeze()   # start-up objects (modules, textures, tables) leave the GC's scans
         bus.declare_alive(name)
-        warm_up(entry.warm, log)
+        warming = warm_up(entry.warm, log)
+        if warming is not None:
+            # its first message waits for them: a first use racing the import on another
+            # thread lost vision once in a fresh-clone CI run (2 of 33 targets, then none)
+            warming.join()
         log.info("running on %s (prefix %s)", settings.connect or settings.config_file, prefix)
         batched = entry.delivery == "batched"
         while not stop.requested and not getattr(driver, "done", False):
